@@ -1,0 +1,2 @@
+//! The `peerrl` command-line tool.
+fn main() {}
