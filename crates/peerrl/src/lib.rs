@@ -6,4 +6,5 @@ pub mod data;
 pub mod envs;
 pub mod nn;
 pub mod peers;
+pub mod rng;
 pub mod run;
