@@ -1,2 +1,346 @@
-//! The `peerrl` command-line tool.
-fn main() {}
+//! The `peerrl` command-line tool: train, evaluate, make datasets, benchmark and plot.
+//!
+//! Each subcommand parses its flags and calls one function of `peerrl::run`; the numbers it
+//! prints come from there.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+
+use peerrl::algos::AlgoName;
+use peerrl::envs::BUILTIN_DATASETS;
+use peerrl::run::bench::{BenchConfig, bench};
+use peerrl::run::train::{TrainOptions, TrainSummary, train};
+use peerrl::run::{TrainConfig, analysis, datasets, report};
+
+/// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
+const EMBEDDED_DEFAULT: &str = include_str!("../../../presets/lineworld-hard.toml");
+
+/// Offline reinforcement learning with the Peer-Influenced Constraint (PIC, EPIC) and baselines.
+#[derive(Parser)]
+#[command(name = "peerrl", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an agent offline; with no flags, PIC-TD3 on lineworld-hard (about a minute).
+    Train(TrainArgs),
+    /// Evaluate a checkpoint (a step_*.json sidecar or a run directory) in its environment.
+    Eval(EvalArgs),
+    /// Make, list or inspect datasets.
+    Datasets {
+        #[command(subcommand)]
+        command: DatasetsCommand,
+    },
+    /// Time update steps of each algorithm on a synthetic HalfCheetah-sized dataset.
+    Bench(BenchArgs),
+    /// Draw a run's training curves and what its agent learned into RUN_DIR/plots/.
+    Plot(PlotArgs),
+    /// Tabulate the final evaluations of finished runs, mean over seeds per dataset and algorithm.
+    Report {
+        /// Run directories (each with a summary.json).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// Algorithm: td3-bc or pic-td3 [default: the preset's, else pic-td3].
+    #[arg(long)]
+    algo: Option<String>,
+    /// A D4RL-layout HDF5 file or a built-in dataset name [default: the preset's, else lineworld-hard].
+    #[arg(long)]
+    dataset: Option<String>,
+    /// Gradient steps [default: the preset's].
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of every random draw [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// A TOML preset (see presets/); without one and without --dataset, the embedded
+    /// lineworld-hard preset.
+    #[arg(long)]
+    preset: Option<PathBuf>,
+    /// Override any setting, e.g. --set td3.pic.delta=2 (repeatable; applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Run directory for logs, checkpoints and summary [default: runs/<algo>-<dataset>-s<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// A checkpoint sidecar (step_*.json) or a run directory (its newest checkpoint).
+    checkpoint: PathBuf,
+    /// Episodes [default: 10].
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Environment [default: the one the checkpoint was trained for].
+    #[arg(long)]
+    env: Option<String>,
+    /// Seed of the first episode [default: 0].
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Subcommand)]
+enum DatasetsCommand {
+    /// Write a built-in dataset to an HDF5 file in the D4RL layout.
+    Make {
+        /// lineworld-easy, lineworld-random, lineworld-medium, lineworld-hard or gridworld.
+        name: String,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the behaviour policy (gridworld) [default: 0].
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// List the built-in datasets.
+    List,
+    /// Print the size and shape of a dataset (file or built-in name).
+    Info {
+        /// A D4RL-layout HDF5 file or a built-in dataset name.
+        dataset: String,
+    },
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Transitions in the synthetic dataset [default: 1000000].
+    #[arg(long, default_value_t = 1_000_000)]
+    transitions: usize,
+    /// Timed update steps per algorithm [default: 500].
+    #[arg(long, default_value_t = 500)]
+    steps: u64,
+    /// Untimed warm-up steps per algorithm [default: 50].
+    #[arg(long, default_value_t = 50)]
+    warmup: u64,
+    /// Algorithms to time (repeatable) [default: all].
+    #[arg(long = "algo")]
+    algos: Vec<String>,
+    /// Override any training setting (batch size, hidden sizes, K), as for `train`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Also write the report as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct PlotArgs {
+    /// Run directories.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// With several lineworld runs: also draw their policies side by side (Fig. 12) into this PNG.
+    #[arg(long)]
+    compare: Option<PathBuf>,
+}
+
+fn main() {
+    if let Err(error) = run(Cli::parse()) {
+        eprintln!("error: {error:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Train(args) => train_command(args),
+        Command::Eval(args) => eval_command(args),
+        Command::Datasets { command } => datasets_command(command),
+        Command::Bench(args) => bench_command(args),
+        Command::Plot(args) => plot_command(args),
+        Command::Report { runs } => {
+            print!("{}", report::to_markdown(&report::summarize(&runs)?));
+            Ok(())
+        }
+    }
+}
+
+fn train_command(args: TrainArgs) -> Result<()> {
+    let preset = match &args.preset {
+        Some(path) => Some(
+            std::fs::read_to_string(path)
+                .with_context(|| format!("reading preset {}", path.display()))?,
+        ),
+        None if args.dataset.is_none() => Some(EMBEDDED_DEFAULT.to_string()),
+        None => None,
+    };
+    let mut overrides = Vec::new();
+    if let Some(algo) = &args.algo {
+        algo.parse::<AlgoName>()?;
+        overrides.push(format!("algo=\"{algo}\""));
+    }
+    if let Some(dataset) = &args.dataset {
+        overrides.push(format!("dataset={}", toml_string(dataset)));
+    }
+    if let Some(steps) = args.steps {
+        overrides.push(format!("steps={steps}"));
+    }
+    if let Some(seed) = args.seed {
+        overrides.push(format!("seed={seed}"));
+    }
+    overrides.extend(args.overrides.iter().cloned());
+    let config = TrainConfig::resolve(preset.as_deref(), &overrides)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        let dataset = Path::new(&config.dataset)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| config.dataset.clone());
+        PathBuf::from("runs").join(format!("{}-{dataset}-s{}", config.algo, config.seed))
+    });
+    eprintln!(
+        "training {} on {} for {} steps (seed {}) into {}",
+        config.algo,
+        config.dataset,
+        config.steps,
+        config.seed,
+        out.display()
+    );
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
+    let summary = train(&config, &out, &options)
+        .with_context(|| format!("training into {}", out.display()))?;
+    print_summary(&summary);
+    Ok(())
+}
+
+fn print_summary(summary: &TrainSummary) {
+    println!(
+        "{} on {}: {} steps in {:.1} s ({:.0} steps/s)",
+        summary.algo, summary.dataset, summary.steps, summary.seconds, summary.steps_per_second
+    );
+    if let (Some(seconds), Some(candidates)) = (summary.peer_index_seconds, summary.mean_candidates) {
+        println!("peer index: {seconds:.2} s, mean |A'| {candidates:.2}");
+    }
+    match &summary.final_eval {
+        Some(eval) => println!(
+            "final evaluation over {} episodes: return {:.2} ± {:.2}, success rate {:.2}, length {:.1}",
+            eval.returns.len(),
+            eval.mean_return,
+            eval.std_return,
+            eval.success_rate,
+            eval.mean_length
+        ),
+        None => println!("no evaluation: the dataset names no environment (pass --set env=NAME)"),
+    }
+    println!("checkpoint: {}", summary.checkpoint.display());
+}
+
+fn eval_command(args: EvalArgs) -> Result<()> {
+    let agent = analysis::load_agent(&args.checkpoint)?;
+    let result = analysis::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
+    println!(
+        "{} at step {}: return {:.2} ± {:.2}, success rate {:.2}, length {:.1} over {} episodes",
+        agent.sidecar.algorithm,
+        agent.sidecar.step,
+        result.mean_return,
+        result.std_return,
+        result.success_rate,
+        result.mean_length,
+        result.returns.len()
+    );
+    Ok(())
+}
+
+fn datasets_command(command: DatasetsCommand) -> Result<()> {
+    match command {
+        DatasetsCommand::Make { name, out, seed } => {
+            let dataset = datasets::write_builtin(&name, seed, &out)
+                .with_context(|| format!("making {name} into {}", out.display()))?;
+            println!(
+                "wrote {} transitions (obs {}, act {}) to {}",
+                dataset.len(),
+                dataset.obs_dim(),
+                dataset.act_dim(),
+                out.display()
+            );
+        }
+        DatasetsCommand::List => {
+            for name in BUILTIN_DATASETS {
+                println!("{name}");
+            }
+        }
+        DatasetsCommand::Info { dataset } => {
+            let loaded = datasets::load(&dataset, 0).with_context(|| format!("loading {dataset}"))?;
+            let d = &loaded.dataset;
+            let terminals = d.terminals().iter().filter(|&&t| t).count();
+            let timeouts = d.timeouts().iter().filter(|&&t| t).count();
+            println!(
+                "{dataset}: {} transitions, obs {}, act {}, {terminals} terminals, {timeouts} timeouts, env {}",
+                d.len(),
+                d.obs_dim(),
+                d.act_dim(),
+                loaded.env.as_deref().unwrap_or("unknown")
+            );
+        }
+    }
+    Ok(())
+}
+
+fn bench_command(args: BenchArgs) -> Result<()> {
+    let algos = if args.algos.is_empty() {
+        AlgoName::ALL.to_vec()
+    } else {
+        args.algos
+            .iter()
+            .map(|a| a.parse())
+            .collect::<Result<Vec<AlgoName>, _>>()?
+    };
+    if args.steps == 0 {
+        bail!("--steps must be at least 1");
+    }
+    let config = BenchConfig {
+        transitions: args.transitions,
+        steps: args.steps,
+        warmup: args.warmup,
+        algos,
+        train: TrainConfig::resolve(None, &args.overrides)?,
+        ..BenchConfig::default()
+    };
+    let report = bench(&config, &TrainOptions { progress: true })?;
+    print!("{}", report.to_markdown());
+    if let Some(path) = args.json {
+        let json = serde_json::to_string_pretty(&report)?;
+        std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn plot_command(args: PlotArgs) -> Result<()> {
+    for run in &args.runs {
+        let written = analysis::plot_run(run).with_context(|| format!("plotting {}", run.display()))?;
+        for path in written {
+            println!("{}", path.display());
+        }
+    }
+    if let Some(out) = &args.compare {
+        let agents = args
+            .runs
+            .iter()
+            .map(|run| analysis::load_agent(run))
+            .collect::<Result<Vec<_>, _>>()?;
+        if agents.iter().any(|a| a.sidecar.env.as_deref() != Some("lineworld")) {
+            bail!("--compare draws lineworld policies; every run must be a lineworld run");
+        }
+        analysis::plot_lineworld(&agents, out)?;
+        println!("{}", out.display());
+    }
+    Ok(())
+}
+
+/// `value` as a TOML string literal.
+fn toml_string(value: &str) -> String {
+    toml::Value::String(value.to_string()).to_string()
+}

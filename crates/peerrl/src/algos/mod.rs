@@ -1,1 +1,170 @@
-//! algos (placeholder)
+//! Offline RL algorithms, one file each, and the Peer-Influenced Constraint they share.
+//!
+//! Every algorithm implements [`Algorithm`]: `update` takes a sampled batch and returns its
+//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `tensors`,
+//! `counters` and `load` carry its whole training state for checkpoints. Algorithms never open
+//! files, print or know about the CLI; the training loop in [`crate::run`] drives them all.
+//!
+//! | name      | file          | paper |
+//! |-----------|---------------|-------|
+//! | `td3-bc`  | [`td3_bc`]    | Fujimoto & Gu 2021 |
+//! | `pic-td3` | [`td3_bc`] + [`pic`] | PIC paper, Algorithm 2 |
+
+pub mod pic;
+pub mod td3_bc;
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::data::Batch;
+use crate::nn::NnError;
+use crate::rng::Rng;
+
+/// Errors raised while configuring, building or restoring an algorithm.
+#[derive(Debug, Error)]
+pub enum AlgoError {
+    /// A configuration value breaks a rule.
+    #[error("invalid value {value} for `{field}`: must be {rule}")]
+    InvalidConfig {
+        /// The offending field, as written in presets.
+        field: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must satisfy.
+        rule: &'static str,
+    },
+    /// An algorithm name nobody knows.
+    #[error("unknown algorithm `{0}`; known: {known}", known = AlgoName::ALL_NAMES.join(", "))]
+    UnknownAlgorithm(String),
+    /// A PIC algorithm was built without its peer index.
+    #[error("this algorithm uses the Peer-Influenced Constraint and needs a peer index")]
+    MissingPeerIndex,
+    /// A checkpoint lacks a tensor or counter the algorithm needs.
+    #[error("checkpoint has no `{0}`; was it written by another algorithm?")]
+    MissingTensor(String),
+    /// A network rejected its parameters (wrong shape).
+    #[error(transparent)]
+    Network(#[from] NnError),
+}
+
+/// The algorithms peerrl can train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AlgoName {
+    /// TD3+BC (Fujimoto & Gu, 2021).
+    #[serde(rename = "td3-bc")]
+    Td3Bc,
+    /// PIC-TD3 (Algorithm 2 of the PIC paper).
+    #[serde(rename = "pic-td3")]
+    PicTd3,
+}
+
+impl AlgoName {
+    /// Every algorithm, in the order help texts list them.
+    pub const ALL: [AlgoName; 2] = [AlgoName::Td3Bc, AlgoName::PicTd3];
+    /// Their command-line names.
+    pub const ALL_NAMES: [&'static str; 2] = ["td3-bc", "pic-td3"];
+
+    /// The command-line name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AlgoName::Td3Bc => "td3-bc",
+            AlgoName::PicTd3 => "pic-td3",
+        }
+    }
+
+    /// Whether training needs the peer index (the algorithm uses PIC).
+    pub fn uses_peers(self) -> bool {
+        matches!(self, AlgoName::PicTd3)
+    }
+}
+
+impl fmt::Display for AlgoName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for AlgoName {
+    type Err = AlgoError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|a| a.as_str() == s)
+            .ok_or_else(|| AlgoError::UnknownAlgorithm(s.to_string()))
+    }
+}
+
+/// Named scalar diagnostics of one update, in the order they were recorded.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Metrics {
+    values: Vec<(&'static str, f64)>,
+}
+
+impl Metrics {
+    /// Records `value` under `name`.
+    pub fn push(&mut self, name: &'static str, value: f64) {
+        self.values.push((name, value));
+    }
+
+    /// The recorded values.
+    pub fn values(&self) -> &[(&'static str, f64)] {
+        &self.values
+    }
+
+    /// The value recorded under `name`, if any.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.values.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+}
+
+/// One flat parameter or optimiser tensor of an algorithm's state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedTensor {
+    /// Its name in checkpoints.
+    pub name: String,
+    /// Its values.
+    pub values: Vec<f32>,
+}
+
+impl NamedTensor {
+    /// A tensor called `name` holding a copy of `values`.
+    pub fn new(name: impl Into<String>, values: &[f32]) -> Self {
+        Self {
+            name: name.into(),
+            values: values.to_vec(),
+        }
+    }
+}
+
+/// An acting policy, detached from training so evaluation can run it on other threads.
+pub trait Policy: Send + Sync {
+    /// Writes the deterministic action for each of `rows` observations (`[rows, obs_dim]`, as the
+    /// policy was trained on them, i.e. normalised) into `actions` (`[rows, act_dim]`).
+    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]);
+}
+
+/// What the training loop needs from an algorithm.
+pub trait Algorithm: Send {
+    /// The command-line name.
+    fn name(&self) -> &'static str;
+    /// One gradient update on `batch`; `rng` drives any noise the update draws.
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError>;
+    /// A snapshot of the current policy.
+    fn policy(&self) -> Box<dyn Policy>;
+    /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`.
+    fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
+    /// Every tensor of the training state: networks, targets, optimiser moments.
+    fn tensors(&self) -> Vec<NamedTensor>;
+    /// Every integer counter of the training state (update counts, optimiser steps).
+    fn counters(&self) -> Vec<(String, u64)>;
+    /// Restores the state saved by `tensors` and `counters`.
+    fn load(
+        &mut self,
+        tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
+        counter: &dyn Fn(&str) -> Option<u64>,
+    ) -> Result<(), AlgoError>;
+}

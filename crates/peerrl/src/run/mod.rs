@@ -1,1 +1,81 @@
-//! run (placeholder)
+//! Running algorithms: the offline training loop, evaluation, datasets, checkpoints, logs,
+//! benchmarks and plots. Written once here and shared by every algorithm.
+//!
+//! This is the layer that touches files: algorithms below it only compute, the CLI above it only
+//! parses arguments and prints what these functions return.
+
+pub mod analysis;
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
+pub mod datasets;
+pub mod evaluate;
+pub mod metrics_log;
+pub mod plots;
+pub mod report;
+pub mod train;
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+pub use config::TrainConfig;
+
+/// Errors of the run layer: configuration, I/O, and those of the layers below.
+#[derive(Debug, Error)]
+pub enum RunError {
+    /// A configuration that cannot run.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        source: std::io::Error,
+    },
+    /// A checkpoint that cannot be used.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// Why it cannot be used.
+        reason: String,
+    },
+    /// A dataset that cannot be used.
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    /// An environment that cannot be made.
+    #[error(transparent)]
+    Env(#[from] crate::envs::EnvError),
+    /// The peer index could not be built.
+    #[error(transparent)]
+    Peers(#[from] crate::peers::PeerError),
+    /// The algorithm rejected its configuration or state.
+    #[error(transparent)]
+    Algo(#[from] crate::algos::AlgoError),
+    /// A picture could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] plots::PlotError),
+    /// Training produced a non-finite value.
+    #[error("training diverged at step {step}: `{metric}` is {value}")]
+    Diverged {
+        /// The step.
+        step: u64,
+        /// The metric that stopped being finite.
+        metric: String,
+        /// Its value.
+        value: f64,
+    },
+}
+
+impl RunError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        RunError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

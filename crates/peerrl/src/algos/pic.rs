@@ -1,0 +1,375 @@
+//! The Peer-Influenced Constraint (PIC), shared by every algorithm that uses it.
+//!
+//! Paper: "Efficient Offline Reinforcement Learning via Peer-Influenced Constraint" (§3.1,
+//! Definition 1, Eq. 5–7; Algorithm 1 and 2). For a batch state s the candidate set A' holds the
+//! dataset actions of s and of its K nearest peer states (precomputed by [`PeerIndex`]); the
+//! constraint target is
+//!
+//! a* = argmax_{a ∈ A'} min_i Q_θi(s, a)            (Eq. 6 with two critics, Eq. 11 with N)
+//!
+//! chosen without gradient, and the actor is pulled toward it by δ · E_s ‖π_φ(s) − a*‖ (Eq. 5,
+//! the PIC distance, used in Eq. 9 and Eq. 10).
+//!
+//! PIC is a plug-in: this module knows nothing about the critic's architecture. The caller
+//! passes a closure that evaluates min over its critics on a block of `[s, a]` rows, so TD3's
+//! two critics, an N-member ensemble and IQL's twin Q all use the same code. Differences from the
+//! paper: ties in the argmax go to the earliest candidate, and the candidate lists put the state's
+//! own actions first, so a tie prefers the state's own behaviour action; the `squared` distance is
+//! an ablation the paper does not run.
+
+use serde::{Deserialize, Serialize};
+
+use crate::peers::PeerIndex;
+
+/// Which distance the PIC term measures between π(s) and a*.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PicDistance {
+    /// ‖π(s) − a*‖, the Euclidean norm of Eq. 5.
+    #[default]
+    L2,
+    /// ‖π(s) − a*‖², an ablation shaped like TD3+BC's behaviour-cloning term.
+    Squared,
+}
+
+/// The knobs of the Peer-Influenced Constraint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PicConfig {
+    /// δ, the PIC strength weighting E‖π(s) − a*‖ in the actor loss (Eq. 9, 10; Table 5).
+    pub delta: f32,
+    /// K, the number of peer states whose actions join the candidate set (Eq. 7; Table 5).
+    pub k: usize,
+    /// Largest candidate set |A'| kept per state; larger sets are sampled reproducibly, keeping
+    /// the state's own actions first. The paper sets no cap; this bounds memory on datasets whose
+    /// states repeat many times with many distinct actions.
+    pub max_candidates: usize,
+    /// Distance between π(s) and a* (Eq. 5 uses the Euclidean norm).
+    pub distance: PicDistance,
+}
+
+impl Default for PicConfig {
+    fn default() -> Self {
+        Self {
+            delta: 1.0,
+            k: 10,
+            max_candidates: 64,
+            distance: PicDistance::L2,
+        }
+    }
+}
+
+/// The dataset side of PIC: the peer index and the dataset actions its candidate rows point to.
+#[derive(Clone, Debug)]
+pub struct CandidateActions {
+    index: PeerIndex,
+    actions: Vec<f32>,
+    act_dim: usize,
+}
+
+impl CandidateActions {
+    /// Pairs a peer index with the dataset actions (row-major `[rows, act_dim]`) it was built on.
+    ///
+    /// # Panics
+    /// If `actions` does not hold `index.len()` rows of `act_dim` values.
+    pub fn new(index: PeerIndex, actions: Vec<f32>, act_dim: usize) -> Self {
+        assert_eq!(
+            actions.len(),
+            index.len() * act_dim,
+            "candidate actions must cover every row of the peer index"
+        );
+        Self {
+            index,
+            actions,
+            act_dim,
+        }
+    }
+
+    /// The peer index.
+    pub fn index(&self) -> &PeerIndex {
+        &self.index
+    }
+
+    /// The action dimension.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// The dataset action of `row`.
+    pub fn action(&self, row: usize) -> &[f32] {
+        &self.actions[row * self.act_dim..(row + 1) * self.act_dim]
+    }
+}
+
+/// Buffers for [`best_candidates`], reused across steps.
+#[derive(Clone, Debug, Default)]
+pub struct PicWorkspace {
+    /// `[total candidates, obs_dim + act_dim]` rows `[s_b, a_c]`.
+    inputs: Vec<f32>,
+    /// min over critics for every candidate row.
+    q_min: Vec<f32>,
+    /// The dataset row of every candidate.
+    candidate_rows: Vec<u32>,
+    /// Where each batch state's candidates start in `inputs`; one extra entry at the end.
+    offsets: Vec<usize>,
+    /// a*, `[batch, act_dim]`.
+    a_star: Vec<f32>,
+    /// min over critics of Q(s, a*), `[batch]`.
+    q_star: Vec<f32>,
+    /// Whether a* came from a peer state rather than s itself, `[batch]`.
+    from_peer: Vec<bool>,
+}
+
+impl PicWorkspace {
+    /// a* of the last [`best_candidates`] call, `[batch, act_dim]`.
+    pub fn a_star(&self) -> &[f32] {
+        &self.a_star
+    }
+
+    /// min over critics of Q(s, a*) of the last call, `[batch]`.
+    pub fn q_star(&self) -> &[f32] {
+        &self.q_star
+    }
+
+    /// Share of the batch whose a* is an action of a peer state, not of s itself.
+    pub fn peer_action_share(&self) -> f32 {
+        if self.from_peer.is_empty() {
+            return 0.0;
+        }
+        self.from_peer.iter().filter(|&&p| p).count() as f32 / self.from_peer.len() as f32
+    }
+}
+
+/// Selects a* = argmax over A'(s) of min over critics Q(s, a) for every state of a batch
+/// (Eq. 6 / Eq. 11), without gradient.
+///
+/// `states` are the batch states as the critics see them (`[batch, obs_dim]`, normalised if the
+/// critics were trained on normalised states); `rows[b]` is the dataset row of state `b`, whose
+/// candidate set comes from `candidates`. `min_q(inputs, n, out)` must write min_i Q_θi of the
+/// `n` rows `inputs` (`[n, obs_dim + act_dim]`) into `out[..n]`. The result is in
+/// [`PicWorkspace::a_star`].
+pub fn best_candidates(
+    states: &[f32],
+    obs_dim: usize,
+    rows: &[usize],
+    candidates: &CandidateActions,
+    min_q: &mut dyn FnMut(&[f32], usize, &mut [f32]),
+    ws: &mut PicWorkspace,
+) {
+    let batch = rows.len();
+    let act_dim = candidates.act_dim;
+    let width = obs_dim + act_dim;
+    debug_assert_eq!(states.len(), batch * obs_dim);
+
+    ws.inputs.clear();
+    ws.candidate_rows.clear();
+    ws.offsets.clear();
+    for (b, &row) in rows.iter().enumerate() {
+        ws.offsets.push(ws.candidate_rows.len());
+        let state = &states[b * obs_dim..(b + 1) * obs_dim];
+        for &candidate in candidates.index.candidates(row) {
+            ws.inputs.extend_from_slice(state);
+            ws.inputs
+                .extend_from_slice(candidates.action(candidate as usize));
+            ws.candidate_rows.push(candidate);
+        }
+    }
+    ws.offsets.push(ws.candidate_rows.len());
+    let total = ws.candidate_rows.len();
+    debug_assert_eq!(ws.inputs.len(), total * width);
+
+    ws.q_min.resize(total, 0.0);
+    min_q(&ws.inputs, total, &mut ws.q_min);
+
+    ws.a_star.resize(batch * act_dim, 0.0);
+    ws.q_star.resize(batch, 0.0);
+    ws.from_peer.resize(batch, false);
+    for (b, &row) in rows.iter().enumerate() {
+        let (start, end) = (ws.offsets[b], ws.offsets[b + 1]);
+        let mut best = start;
+        for c in start + 1..end {
+            if ws.q_min[c] > ws.q_min[best] {
+                best = c;
+            }
+        }
+        let best_row = ws.candidate_rows[best] as usize;
+        ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(candidates.action(best_row));
+        ws.q_star[b] = ws.q_min[best];
+        ws.from_peer[b] = candidates.index.group_of(best_row) != candidates.index.group_of(row);
+    }
+}
+
+/// The PIC term δ · mean_b d(π(s_b), a*_b) and its gradient with respect to the policy actions.
+///
+/// `policy_actions` and `a_star` are `[batch, act_dim]`; the gradient is written into
+/// `d_policy_actions` (same shape, overwritten). Where π(s) = a* exactly the L2 norm has no
+/// gradient and the subgradient 0 is used.
+pub fn pic_term(
+    policy_actions: &[f32],
+    a_star: &[f32],
+    act_dim: usize,
+    config: &PicConfig,
+    d_policy_actions: &mut [f32],
+) -> f32 {
+    let batch = policy_actions.len() / act_dim;
+    let scale = config.delta / batch as f32;
+    let mut total = 0.0f64;
+    for b in 0..batch {
+        let range = b * act_dim..(b + 1) * act_dim;
+        let pi = &policy_actions[range.clone()];
+        let target = &a_star[range.clone()];
+        let grad = &mut d_policy_actions[range];
+        let squared: f32 = pi.iter().zip(target).map(|(p, t)| (p - t) * (p - t)).sum();
+        match config.distance {
+            PicDistance::L2 => {
+                let norm = squared.sqrt();
+                total += f64::from(norm);
+                let factor = if norm > 0.0 { scale / norm } else { 0.0 };
+                for ((g, p), t) in grad.iter_mut().zip(pi).zip(target) {
+                    *g = factor * (p - t);
+                }
+            }
+            PicDistance::Squared => {
+                total += f64::from(squared);
+                for ((g, p), t) in grad.iter_mut().zip(pi).zip(target) {
+                    *g = 2.0 * scale * (p - t);
+                }
+            }
+        }
+    }
+    config.delta * (total / batch as f64) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::peers::PeerConfig;
+
+    /// Four states on a line, each with its own action; K = 1.
+    fn line_candidates() -> CandidateActions {
+        let observations = vec![0.0, 1.0, 2.0, 3.0];
+        let actions = vec![-1.0, -0.5, 0.5, 1.0];
+        let config = PeerConfig {
+            k: 1,
+            ..PeerConfig::default()
+        };
+        let index = PeerIndex::build(&observations, 1, &actions, 1, &config, &|_| {})
+            .expect("peer index builds");
+        CandidateActions::new(index, actions, 1)
+    }
+
+    /// A hand-made pair of critics: Q1 = −(a − 0.4)², Q2 = −(a − 0.6)²; their minimum peaks at 0.5.
+    fn hand_made_min_q(inputs: &[f32], n: usize, out: &mut [f32]) {
+        for i in 0..n {
+            let a = inputs[2 * i + 1];
+            let q1 = -(a - 0.4) * (a - 0.4);
+            let q2 = -(a - 0.6) * (a - 0.6);
+            out[i] = q1.min(q2);
+        }
+    }
+
+    #[test]
+    fn a_star_is_argmax_of_min_over_critics() {
+        let candidates = line_candidates();
+        let mut ws = PicWorkspace::default();
+        // State 1 (own action −0.5) has peer state 0 or 2; state 2 (own 0.5) is itself best.
+        let states = [1.0, 2.0, 3.0];
+        let rows = [1, 2, 3];
+        best_candidates(
+            &states,
+            1,
+            &rows,
+            &candidates,
+            &mut hand_made_min_q,
+            &mut ws,
+        );
+        let peers_of_1 = candidates.index().peer_groups(candidates.index().group_of(1));
+        let expected_1 = if peers_of_1.contains(&(candidates.index().group_of(2) as u32)) {
+            0.5
+        } else {
+            -0.5
+        };
+        assert_eq!(ws.a_star()[0], expected_1);
+        assert_eq!(ws.a_star()[1], 0.5);
+        // State 3 (own 1.0) has peer 2 (0.5), which the min of the critics prefers.
+        assert_eq!(ws.a_star()[2], 0.5);
+        assert!(ws.peer_action_share() > 0.0);
+    }
+
+    #[test]
+    fn a_star_uses_min_not_max_of_critics() {
+        let candidates = line_candidates();
+        let mut ws = PicWorkspace::default();
+        // Critic 1 loves a = −1, critic 2 hates it: the minimum must reject −1.
+        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
+            for i in 0..n {
+                let a = inputs[2 * i + 1];
+                let q1 = if a == -1.0 { 10.0 } else { 0.0 };
+                let q2 = if a == -1.0 { -10.0 } else { a };
+                out[i] = q1.min(q2);
+            }
+        };
+        best_candidates(&[0.0], 1, &[0], &candidates, &mut min_q, &mut ws);
+        assert_eq!(ws.a_star()[0], -0.5);
+        assert_eq!(ws.q_star()[0], -0.5);
+    }
+
+    #[test]
+    fn pic_term_is_zero_when_policy_hits_a_star() {
+        let a_star = [0.3, -0.2, 0.9, 0.1];
+        let mut grad = [1.0; 4];
+        let loss = pic_term(&a_star, &a_star, 2, &PicConfig::default(), &mut grad);
+        assert_eq!(loss, 0.0);
+        assert_eq!(grad, [0.0; 4]);
+    }
+
+    #[test]
+    fn pic_term_is_delta_times_mean_euclidean_distance() {
+        let config = PicConfig {
+            delta: 2.0,
+            ..PicConfig::default()
+        };
+        let policy = [3.0, 4.0, 0.0, 0.0];
+        let a_star = [0.0, 0.0, 0.0, 1.0];
+        let mut grad = [0.0; 4];
+        let loss = pic_term(&policy, &a_star, 2, &config, &mut grad);
+        // Distances 5 and 1: δ · mean = 2 · 3.
+        assert!((loss - 6.0).abs() < 1e-6);
+        // d/dπ of δ/B · ‖π − a*‖ = δ/B · (π − a*)/‖π − a*‖.
+        let expected = [0.6, 0.8, 0.0, -1.0];
+        for (g, e) in grad.iter().zip(expected) {
+            assert!((g - e).abs() < 1e-6, "{grad:?}");
+        }
+    }
+
+    #[test]
+    fn pic_term_gradient_matches_finite_difference() {
+        for distance in [PicDistance::L2, PicDistance::Squared] {
+            let config = PicConfig {
+                delta: 1.5,
+                distance,
+                ..PicConfig::default()
+            };
+            let policy = [0.3f32, -0.7, 0.2, 0.5, -0.1, 0.9];
+            let a_star = [-0.4f32, 0.1, 0.6, 0.5, 0.4, -0.2];
+            let mut grad = [0.0; 6];
+            pic_term(&policy, &a_star, 3, &config, &mut grad);
+            let eps = 1e-3;
+            for i in 0..policy.len() {
+                let mut plus = policy;
+                let mut minus = policy;
+                plus[i] += eps;
+                minus[i] -= eps;
+                let mut scratch = [0.0; 6];
+                let numeric = (pic_term(&plus, &a_star, 3, &config, &mut scratch)
+                    - pic_term(&minus, &a_star, 3, &config, &mut scratch))
+                    / (2.0 * eps);
+                assert!(
+                    (numeric - grad[i]).abs() < 2e-3,
+                    "{distance:?} component {i}: numeric {numeric}, analytic {}",
+                    grad[i]
+                );
+            }
+        }
+    }
+}

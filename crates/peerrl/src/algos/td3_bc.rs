@@ -1,0 +1,751 @@
+//! TD3+BC and PIC-TD3: one TD3 core whose actor constraint is either behaviour cloning or PIC.
+//!
+//! TD3+BC: Fujimoto & Gu, "A Minimalist Approach to Offline Reinforcement Learning", NeurIPS
+//! 2021, arXiv:2106.06860 (reference code: github.com/sfujim/TD3_BC). Actor loss
+//! −λ·E[Q1(s, π(s))] + E[(π(s) − a)²] with λ = α / E|Q1(s, π(s))| (detached).
+//!
+//! PIC-TD3: "Efficient Offline RL via Peer-Influenced Constraint", Eq. 9 and Algorithm 2.
+//! Actor loss −β·E[Q1(s, π(s))] + δ·E‖π(s) − a*‖ with a* from [`super::pic`] and β computed as
+//! TD3+BC computes λ.
+//!
+//! Both share TD3 (Fujimoto et al., 2018, arXiv:1802.09477): M critics trained on the clipped
+//! double-Q target with target-policy smoothing, and a delayed actor and target update every d
+//! steps. Where the reference code and the paper differ we follow the reference code: the BC
+//! term is the mean over batch *and* action dimensions (`F.mse_loss`); the critic loss is the sum
+//! over critics of per-critic batch means. a* is chosen on the steps that update the actor,
+//! from the critics as they stand before that step's critic update (Algorithm 2 selects a* before
+//! updating θ).
+
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+use rand_distr::{Distribution, StandardNormal};
+
+use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use crate::data::Batch;
+use crate::nn::{
+    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, right_columns,
+    soft_update,
+};
+use crate::rng::Rng;
+
+/// How the actor is kept near the data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Constraint {
+    /// Behaviour cloning toward the batch action (TD3+BC, Eq. 4).
+    #[default]
+    Bc,
+    /// The Peer-Influenced Constraint toward a* (PIC-TD3, Eq. 9).
+    Pic,
+}
+
+/// Every knob of TD3+BC and PIC-TD3, with the paper's defaults (Table 4, Table 5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Td3Config {
+    /// The actor constraint, set by the algorithm's name (`td3-bc` or `pic-td3`), not by presets.
+    #[serde(skip)]
+    pub constraint: Constraint,
+    /// Hidden layer sizes of actor and critics (Table 4: 256, two layers as TD3+BC).
+    pub hidden: Vec<usize>,
+    /// Actor learning rate (Table 4: 3e-4).
+    pub actor_lr: f32,
+    /// Critic learning rate (Table 4: 3e-4).
+    pub critic_lr: f32,
+    /// γ, the discount (Table 4: 0.99).
+    pub discount: f32,
+    /// τ, the target network update rate (Table 4: 5e-3).
+    pub tau: f32,
+    /// d, the policy and target update frequency in critic steps (Table 4: 2).
+    pub policy_delay: u64,
+    /// σ of the target policy smoothing noise (Table 4: N(0, 0.2)).
+    pub target_noise: f32,
+    /// Clip c of the target policy smoothing noise (Table 4: clip at ±0.5).
+    pub target_noise_clip: f32,
+    /// α in λ = α / E|Q| (TD3+BC) and in β (PIC-TD3, Eq. 9) (Table 4: 2.5).
+    pub alpha: f32,
+    /// M, the number of critics; the target takes their minimum (Table 4: 2).
+    pub num_critics: usize,
+    /// The Peer-Influenced Constraint (δ, K), used when `constraint = "pic"`.
+    pub pic: PicConfig,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Self {
+            constraint: Constraint::Bc,
+            hidden: vec![256, 256],
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            discount: 0.99,
+            tau: 5e-3,
+            policy_delay: 2,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            alpha: 2.5,
+            num_critics: 2,
+            pic: PicConfig::default(),
+        }
+    }
+}
+
+impl Td3Config {
+    /// Rejects values no run can use, before training starts.
+    pub fn validate(&self) -> Result<(), AlgoError> {
+        let bad = |field: &'static str, value: String, rule: &'static str| {
+            Err(AlgoError::InvalidConfig { field, value, rule })
+        };
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden", format!("{:?}", self.hidden), "non-empty, no zero size");
+        }
+        if !(self.actor_lr > 0.0 && self.actor_lr.is_finite()) {
+            return bad("actor_lr", self.actor_lr.to_string(), "> 0");
+        }
+        if !(self.critic_lr > 0.0 && self.critic_lr.is_finite()) {
+            return bad("critic_lr", self.critic_lr.to_string(), "> 0");
+        }
+        if !(0.0..=1.0).contains(&self.discount) {
+            return bad("discount", self.discount.to_string(), "in [0, 1]");
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", self.tau.to_string(), "in (0, 1]");
+        }
+        if self.policy_delay == 0 {
+            return bad("policy_delay", "0".into(), ">= 1");
+        }
+        if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
+            return bad(
+                "target_noise",
+                format!("{} / clip {}", self.target_noise, self.target_noise_clip),
+                ">= 0",
+            );
+        }
+        if !(self.alpha >= 0.0 && self.alpha.is_finite()) {
+            return bad("alpha", self.alpha.to_string(), ">= 0");
+        }
+        if self.num_critics == 0 {
+            return bad("num_critics", "0".into(), ">= 1");
+        }
+        if self.constraint == Constraint::Pic {
+            if !(self.pic.delta >= 0.0 && self.pic.delta.is_finite()) {
+                return bad("pic.delta", self.pic.delta.to_string(), ">= 0");
+            }
+            if self.pic.k == 0 {
+                return bad("pic.k", "0".into(), ">= 1");
+            }
+            if self.pic.max_candidates == 0 {
+                return bad("pic.max_candidates", "0".into(), ">= 1");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Buffers reused by every update, sized for one batch.
+struct Scratch {
+    actor: MlpWorkspace,
+    actor_target: MlpWorkspace,
+    critics: Vec<MlpWorkspace>,
+    critic_targets: Vec<MlpWorkspace>,
+    pic: PicWorkspace,
+    /// π(s) or a′, `[batch, act_dim]`.
+    actions: Vec<f32>,
+    /// `[s, a]` rows for the critics, `[batch, obs_dim + act_dim]`.
+    state_actions: Vec<f32>,
+    /// y, the TD target, `[batch]`.
+    q_target: Vec<f32>,
+    /// Per-critic Q values, `[batch]`.
+    q: Vec<f32>,
+    /// dL/dQ, `[batch]`.
+    d_q: Vec<f32>,
+    /// dL/d[s, a], `[batch, obs_dim + act_dim]`.
+    d_state_actions: Vec<f32>,
+    /// dL/dπ(s), `[batch, act_dim]`.
+    d_actions: Vec<f32>,
+    /// dL/dπ(s) of the constraint term alone.
+    d_constraint: Vec<f32>,
+    actor_grads: Vec<f32>,
+    critic_grads: Vec<f32>,
+}
+
+/// TD3 with a behaviour-cloning or peer-influenced actor constraint.
+pub struct Td3 {
+    config: Td3Config,
+    obs_dim: usize,
+    act_dim: usize,
+    actor: Mlp,
+    actor_target: Mlp,
+    critics: Vec<Mlp>,
+    critic_targets: Vec<Mlp>,
+    actor_optimizer: Adam,
+    critic_optimizers: Vec<Adam>,
+    candidates: Option<Arc<CandidateActions>>,
+    /// Critic updates so far (TD3's `total_it`).
+    iterations: u64,
+    scratch: Scratch,
+}
+
+impl Td3 {
+    /// Builds the networks with fresh weights from `rng`. PIC-TD3 needs `candidates` to train;
+    /// without them it can still act and be restored from a checkpoint.
+    pub fn new(
+        config: Td3Config,
+        obs_dim: usize,
+        act_dim: usize,
+        candidates: Option<Arc<CandidateActions>>,
+        rng: &mut Rng,
+    ) -> Result<Self, AlgoError> {
+        config.validate()?;
+        let actor_sizes = layer_sizes(obs_dim, &config.hidden, act_dim);
+        let critic_sizes = layer_sizes(obs_dim + act_dim, &config.hidden, 1);
+        let actor = Mlp::new(&actor_sizes, OutputActivation::Tanh, rng)?;
+        let critics = (0..config.num_critics)
+            .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
+            .collect::<Result<Vec<_>, _>>()?;
+        let adam = |lr: f32, n: usize| {
+            Adam::new(
+                n,
+                AdamConfig {
+                    lr,
+                    ..AdamConfig::default()
+                },
+            )
+        };
+        let actor_optimizer = adam(config.actor_lr, actor.num_params());
+        let critic_optimizers = critics
+            .iter()
+            .map(|c| adam(config.critic_lr, c.num_params()))
+            .collect();
+        let scratch = Scratch {
+            actor: actor.workspace(1),
+            actor_target: actor.workspace(1),
+            critics: critics.iter().map(|c| c.workspace(1)).collect(),
+            critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
+            pic: PicWorkspace::default(),
+            actions: Vec::new(),
+            state_actions: Vec::new(),
+            q_target: Vec::new(),
+            q: Vec::new(),
+            d_q: Vec::new(),
+            d_state_actions: Vec::new(),
+            d_actions: Vec::new(),
+            d_constraint: Vec::new(),
+            actor_grads: vec![0.0; actor.num_params()],
+            critic_grads: vec![0.0; critics[0].num_params()],
+        };
+        Ok(Self {
+            obs_dim,
+            act_dim,
+            actor_target: actor.clone(),
+            critic_targets: critics.clone(),
+            actor,
+            critics,
+            actor_optimizer,
+            critic_optimizers,
+            candidates,
+            iterations: 0,
+            scratch,
+            config,
+        })
+    }
+
+    /// The configuration this agent was built with.
+    pub fn config(&self) -> &Td3Config {
+        &self.config
+    }
+
+    /// y = r + γ · not_done · min_i Q′_i(s′, a′), a′ = clip(π′(s′) + clip(ε, −c, c), −1, 1),
+    /// ε ~ N(0, σ²) (Algorithm 2, the target of L(θ_i); TD3's target policy smoothing).
+    fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
+        let b = batch.size;
+        let s = &mut self.scratch;
+        let next_actions = self
+            .actor_target
+            .forward(&batch.next_observations, b, &mut s.actor_target);
+        s.actions.clear();
+        s.actions.extend_from_slice(next_actions);
+        let clip = self.config.target_noise_clip;
+        for a in s.actions.iter_mut() {
+            let noise: f32 = StandardNormal.sample(rng);
+            *a = (*a + (noise * self.config.target_noise).clamp(-clip, clip)).clamp(-1.0, 1.0);
+        }
+        fill_state_actions(&batch.next_observations, self.obs_dim, &s.actions, self.act_dim, b, &mut s.state_actions);
+        s.q_target.clear();
+        s.q_target.resize(b, f32::INFINITY);
+        for (target, ws) in self.critic_targets.iter().zip(s.critic_targets.iter_mut()) {
+            let q = target.forward(&s.state_actions, b, ws);
+            for (y, &qi) in s.q_target.iter_mut().zip(q) {
+                *y = y.min(qi);
+            }
+        }
+        for i in 0..b {
+            s.q_target[i] =
+                batch.rewards[i] + batch.not_done[i] * self.config.discount * s.q_target[i];
+        }
+    }
+
+    /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic, one Adam step each (Algorithm 2).
+    fn update_critics(&mut self, batch: &Batch) -> (f32, f32) {
+        let b = batch.size;
+        let s = &mut self.scratch;
+        fill_state_actions(&batch.observations, self.obs_dim, &batch.actions, self.act_dim, b, &mut s.state_actions);
+        let mut loss = 0.0f64;
+        let mut q_sum = 0.0f64;
+        s.d_q.resize(b, 0.0);
+        for ((critic, ws), optimizer) in self
+            .critics
+            .iter_mut()
+            .zip(s.critics.iter_mut())
+            .zip(self.critic_optimizers.iter_mut())
+        {
+            let q = critic.forward(&s.state_actions, b, ws);
+            for i in 0..b {
+                let error = q[i] - s.q_target[i];
+                loss += f64::from(error * error) / b as f64;
+                q_sum += f64::from(q[i]);
+                s.d_q[i] = 2.0 * error / b as f32;
+            }
+            critic.backward(ws, &s.d_q, &mut s.critic_grads, None);
+            optimizer.step(critic.params_mut(), &s.critic_grads);
+        }
+        let q_mean = q_sum / (b * self.critics.len()) as f64;
+        (loss as f32, q_mean as f32)
+    }
+
+    /// a* for the batch from the current critics (Eq. 6, without gradient).
+    fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
+        let critics = &self.critics;
+        let critic_ws = &mut self.scratch.critics;
+        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
+            out[..n].fill(f32::INFINITY);
+            for (critic, ws) in critics.iter().zip(critic_ws.iter_mut()) {
+                let q = critic.forward(inputs, n, ws);
+                for (o, &qi) in out[..n].iter_mut().zip(q) {
+                    *o = o.min(qi);
+                }
+            }
+        };
+        best_candidates(
+            &batch.observations,
+            self.obs_dim,
+            &batch.indices,
+            candidates,
+            &mut min_q,
+            &mut self.scratch.pic,
+        );
+    }
+
+    /// TD3+BC: −λ E[Q1(s, π(s))] + E[(π(s) − a)²];
+    /// PIC-TD3: −β E[Q1(s, π(s))] + δ E‖π(s) − a*‖ (Eq. 9). One Adam step on φ.
+    fn update_actor(&mut self, batch: &Batch, metrics: &mut Metrics) {
+        let b = batch.size;
+        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let s = &mut self.scratch;
+        let pi = self.actor.forward(&batch.observations, b, &mut s.actor);
+        s.actions.clear();
+        s.actions.extend_from_slice(pi);
+        fill_state_actions(&batch.observations, obs_dim, &s.actions, act_dim, b, &mut s.state_actions);
+        let q1 = self.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
+        let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
+        let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
+        // λ (β in Eq. 9) is detached: a plain number computed from this batch's Q.
+        let lambda = (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32;
+
+        s.d_constraint.resize(b * act_dim, 0.0);
+        let constraint_loss = match self.config.constraint {
+            Constraint::Bc => {
+                let n = (b * act_dim) as f32;
+                let mut total = 0.0f64;
+                for ((g, p), a) in s.d_constraint.iter_mut().zip(&s.actions).zip(&batch.actions) {
+                    total += f64::from((p - a) * (p - a));
+                    *g = 2.0 * (p - a) / n;
+                }
+                metrics.push("bc_loss", total / f64::from(n));
+                (total / f64::from(n)) as f32
+            }
+            Constraint::Pic => {
+                let distance = pic_term(
+                    &s.actions,
+                    s.pic.a_star(),
+                    act_dim,
+                    &self.config.pic,
+                    &mut s.d_constraint,
+                );
+                metrics.push("pic_loss", f64::from(distance));
+                metrics.push("peer_action_share", f64::from(s.pic.peer_action_share()));
+                let q_star = s.pic.q_star();
+                metrics.push(
+                    "q_a_star",
+                    q_star.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64,
+                );
+                distance
+            }
+        };
+
+        // dL/dπ = −λ/B · ∂Q1/∂a + d(constraint)/dπ.
+        s.d_q.clear();
+        s.d_q.resize(b, -lambda / b as f32);
+        s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
+        self.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
+        s.d_actions.resize(b * act_dim, 0.0);
+        right_columns(&s.d_state_actions, obs_dim + act_dim, obs_dim, b, &mut s.d_actions);
+        for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
+            *d += c;
+        }
+        self.actor.backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
+        self.actor_optimizer
+            .step(self.actor.params_mut(), &s.actor_grads);
+
+        let actor_loss = -lambda * q_mean as f32 + constraint_loss;
+        metrics.push("actor_loss", f64::from(actor_loss));
+        metrics.push("lambda", f64::from(lambda));
+        metrics.push("q_policy", q_mean);
+    }
+
+    /// θ′_i ← τθ_i + (1 − τ)θ′_i, φ′ ← τφ + (1 − τ)φ′ (Algorithm 2).
+    fn soft_update_targets(&mut self) {
+        let tau = self.config.tau;
+        for (target, critic) in self.critic_targets.iter_mut().zip(&self.critics) {
+            soft_update(target, critic, tau);
+        }
+        soft_update(&mut self.actor_target, &self.actor, tau);
+    }
+}
+
+impl Algorithm for Td3 {
+    fn name(&self) -> &'static str {
+        match self.config.constraint {
+            Constraint::Bc => "td3-bc",
+            Constraint::Pic => "pic-td3",
+        }
+    }
+
+    /// One iteration of Algorithm 2 (PIC-TD3) or of TD3+BC.
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
+        self.iterations += 1;
+        let mut metrics = Metrics::default();
+        let actor_step = self.iterations % self.config.policy_delay == 0;
+
+        // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
+        if actor_step && self.config.constraint == Constraint::Pic {
+            let candidates = self.candidates.clone().ok_or(AlgoError::MissingPeerIndex)?;
+            self.select_a_star(batch, &candidates);
+        }
+
+        // Algorithm 2: update θ_i by minimising L(θ_i).
+        self.compute_q_target(batch, rng);
+        let (critic_loss, q_data) = self.update_critics(batch);
+        metrics.push("critic_loss", f64::from(critic_loss));
+        metrics.push("q_data", f64::from(q_data));
+
+        // Algorithm 2: if t mod d, update φ with L_PT(φ) and the target networks.
+        if actor_step {
+            self.update_actor(batch, &mut metrics);
+            self.soft_update_targets();
+        }
+        Ok(metrics)
+    }
+
+    fn policy(&self) -> Box<dyn Policy> {
+        Box::new(DeterministicPolicy {
+            actor: self.actor.clone(),
+        })
+    }
+
+    fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
+        let mut inputs = Vec::new();
+        fill_state_actions(observations, self.obs_dim, actions, self.act_dim, rows, &mut inputs);
+        out[..rows].fill(f32::INFINITY);
+        for critic in &self.critics {
+            let mut ws = critic.workspace(rows);
+            let q = critic.forward(&inputs, rows, &mut ws);
+            for (o, &qi) in out[..rows].iter_mut().zip(q) {
+                *o = o.min(qi);
+            }
+        }
+    }
+
+    fn tensors(&self) -> Vec<NamedTensor> {
+        let mut tensors = vec![
+            NamedTensor::new("actor", self.actor.params()),
+            NamedTensor::new("actor_target", self.actor_target.params()),
+            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
+            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
+        ];
+        for (i, ((critic, target), optimizer)) in self
+            .critics
+            .iter()
+            .zip(&self.critic_targets)
+            .zip(&self.critic_optimizers)
+            .enumerate()
+        {
+            tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
+            tensors.push(NamedTensor::new(format!("critic_target_{i}"), target.params()));
+            tensors.push(NamedTensor::new(format!("critic_{i}_adam_m"), optimizer.first_moment()));
+            tensors.push(NamedTensor::new(format!("critic_{i}_adam_v"), optimizer.second_moment()));
+        }
+        tensors
+    }
+
+    fn counters(&self) -> Vec<(String, u64)> {
+        let mut counters = vec![
+            ("iterations".to_string(), self.iterations),
+            ("actor_adam_t".to_string(), self.actor_optimizer.step_count()),
+        ];
+        for (i, optimizer) in self.critic_optimizers.iter().enumerate() {
+            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
+        }
+        counters
+    }
+
+    fn load(
+        &mut self,
+        tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
+        counter: &dyn Fn(&str) -> Option<u64>,
+    ) -> Result<(), AlgoError> {
+        let get = |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
+        let count = |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
+        self.actor.set_params(&get("actor")?)?;
+        self.actor_target.set_params(&get("actor_target")?)?;
+        self.actor_optimizer
+            .restore(&get("actor_adam_m")?, &get("actor_adam_v")?, count("actor_adam_t")?)?;
+        for i in 0..self.critics.len() {
+            self.critics[i].set_params(&get(&format!("critic_{i}"))?)?;
+            self.critic_targets[i].set_params(&get(&format!("critic_target_{i}"))?)?;
+            self.critic_optimizers[i].restore(
+                &get(&format!("critic_{i}_adam_m"))?,
+                &get(&format!("critic_{i}_adam_v"))?,
+                count(&format!("critic_{i}_adam_t"))?,
+            )?;
+        }
+        self.iterations = count("iterations")?;
+        Ok(())
+    }
+}
+
+/// π(s) of a deterministic actor, as used at evaluation.
+struct DeterministicPolicy {
+    actor: Mlp,
+}
+
+impl Policy for DeterministicPolicy {
+    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
+        let mut ws = self.actor.workspace(rows);
+        actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
+    }
+}
+
+fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    std::iter::once(input)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(output))
+        .collect()
+}
+
+fn fill_state_actions(
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+    out: &mut Vec<f32>,
+) {
+    out.resize(rows * (obs_dim + act_dim), 0.0);
+    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::peers::{PeerConfig, PeerIndex};
+    use rand::Rng as _;
+
+    const OBS: usize = 3;
+    const ACT: usize = 2;
+
+    fn small_config(constraint: Constraint) -> Td3Config {
+        Td3Config {
+            constraint,
+            hidden: vec![16, 16],
+            pic: PicConfig {
+                k: 3,
+                ..PicConfig::default()
+            },
+            ..Td3Config::default()
+        }
+    }
+
+    /// A random dataset of `n` rows, as (observations, actions).
+    fn random_rows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut rng = crate::rng::seeded(seed);
+        let obs = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let act = (0..n * ACT).map(|_| rng.random_range(-1.0..1.0)).collect();
+        (obs, act)
+    }
+
+    fn candidates(n: usize) -> Arc<CandidateActions> {
+        let (obs, act) = random_rows(n, 1);
+        let config = PeerConfig {
+            k: 3,
+            ..PeerConfig::default()
+        };
+        let index = PeerIndex::build(&obs, OBS, &act, ACT, &config, &|_| {}).expect("index");
+        Arc::new(CandidateActions::new(index, act, ACT))
+    }
+
+    /// The batch of dataset rows `rows` of the `random_rows(n, 1)` dataset.
+    fn batch(rows: &[usize], n: usize) -> Batch {
+        let (obs, act) = random_rows(n, 1);
+        let mut batch = Batch::new(rows.len(), OBS, ACT);
+        batch.indices = rows.to_vec();
+        batch.observations = rows.iter().flat_map(|&r| obs[r * OBS..(r + 1) * OBS].to_vec()).collect();
+        batch.actions = rows.iter().flat_map(|&r| act[r * ACT..(r + 1) * ACT].to_vec()).collect();
+        batch.next_observations = batch.observations.iter().map(|x| -x).collect();
+        batch.rewards = rows.iter().map(|&r| (r % 3) as f32).collect();
+        batch.not_done = rows.iter().map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 }).collect();
+        batch
+    }
+
+    fn agent(constraint: Constraint, seed: u64) -> Td3 {
+        Td3::new(
+            small_config(constraint),
+            OBS,
+            ACT,
+            Some(candidates(40)),
+            &mut crate::rng::seeded(seed),
+        )
+        .expect("agent builds")
+    }
+
+    #[test]
+    fn update_is_deterministic_under_seed() {
+        for constraint in [Constraint::Bc, Constraint::Pic] {
+            let mut a = agent(constraint, 3);
+            let mut b = agent(constraint, 3);
+            let (mut rng_a, mut rng_b) = (crate::rng::seeded(9), crate::rng::seeded(9));
+            let rows: Vec<usize> = (0..16).collect();
+            for _ in 0..6 {
+                let ma = a.update(&batch(&rows, 40), &mut rng_a).expect("update");
+                let mb = b.update(&batch(&rows, 40), &mut rng_b).expect("update");
+                assert_eq!(ma, mb);
+            }
+            assert_eq!(a.actor.params(), b.actor.params());
+            assert_eq!(a.critics[1].params(), b.critics[1].params());
+        }
+    }
+
+    #[test]
+    fn actor_and_targets_update_every_policy_delay_steps() {
+        let mut td3 = agent(Constraint::Bc, 0);
+        let before = td3.actor.params().to_vec();
+        let target_before = td3.critic_targets[0].params().to_vec();
+        let rows: Vec<usize> = (0..8).collect();
+        let mut rng = crate::rng::seeded(0);
+        let first = td3.update(&batch(&rows, 40), &mut rng).expect("update");
+        assert_eq!(td3.actor.params(), &before[..], "step 1 updates only the critics");
+        assert_eq!(td3.critic_targets[0].params(), &target_before[..]);
+        assert!(first.get("actor_loss").is_none());
+        let second = td3.update(&batch(&rows, 40), &mut rng).expect("update");
+        assert_ne!(td3.actor.params(), &before[..], "step 2 updates the actor");
+        assert_ne!(td3.critic_targets[0].params(), &target_before[..]);
+        assert!(second.get("actor_loss").is_some());
+    }
+
+    #[test]
+    fn pic_td3_needs_its_peer_index_to_train() {
+        let mut td3 = Td3::new(small_config(Constraint::Pic), OBS, ACT, None, &mut crate::rng::seeded(0))
+            .expect("builds without peers");
+        let rows: Vec<usize> = (0..4).collect();
+        let mut rng = crate::rng::seeded(0);
+        td3.update(&batch(&rows, 40), &mut rng).expect("a critic-only step needs no peers");
+        let err = td3.update(&batch(&rows, 40), &mut rng).unwrap_err();
+        assert!(matches!(err, AlgoError::MissingPeerIndex));
+    }
+
+    /// The actor loss of Eq. 9 (or TD3+BC's) at the current parameters with λ held fixed.
+    fn actor_loss(td3: &Td3, batch: &Batch, lambda: f32, a_star: &[f32]) -> f64 {
+        let b = batch.size;
+        let mut ws = td3.actor.workspace(b);
+        let pi = td3.actor.forward(&batch.observations, b, &mut ws).to_vec();
+        let mut inputs = Vec::new();
+        fill_state_actions(&batch.observations, OBS, &pi, ACT, b, &mut inputs);
+        let mut cws = td3.critics[0].workspace(b);
+        let q = td3.critics[0].forward(&inputs, b, &mut cws);
+        let q_term = -f64::from(lambda) * q.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
+        let constraint = match td3.config.constraint {
+            Constraint::Bc => {
+                pi.iter().zip(&batch.actions).map(|(p, a)| f64::from((p - a) * (p - a))).sum::<f64>()
+                    / (b * ACT) as f64
+            }
+            Constraint::Pic => {
+                let mut scratch = vec![0.0; b * ACT];
+                f64::from(pic_term(&pi, a_star, ACT, &td3.config.pic, &mut scratch))
+            }
+        };
+        q_term + constraint
+    }
+
+    #[test]
+    fn actor_gradient_matches_finite_difference_of_the_actor_loss() {
+        for constraint in [Constraint::Bc, Constraint::Pic] {
+            let mut td3 = agent(constraint, 5);
+            let rows: Vec<usize> = (0..12).collect();
+            let batch = batch(&rows, 40);
+            let params = td3.actor.params().to_vec();
+            if constraint == Constraint::Pic {
+                let candidates = td3.candidates.clone().expect("candidates");
+                td3.select_a_star(&batch, &candidates);
+            }
+            let a_star = td3.scratch.pic.a_star().to_vec();
+            let mut metrics = Metrics::default();
+            td3.update_actor(&batch, &mut metrics);
+            let lambda = metrics.get("lambda").expect("lambda") as f32;
+            let grads = td3.scratch.actor_grads.clone();
+            td3.actor.set_params(&params).expect("restore");
+
+            let eps = 1e-3;
+            let mut checked = 0;
+            for i in (0..params.len()).step_by(7) {
+                let mut plus = params.clone();
+                let mut minus = params.clone();
+                plus[i] += eps;
+                minus[i] -= eps;
+                td3.actor.set_params(&plus).expect("set");
+                let up = actor_loss(&td3, &batch, lambda, &a_star);
+                td3.actor.set_params(&minus).expect("set");
+                let down = actor_loss(&td3, &batch, lambda, &a_star);
+                let numeric = (up - down) / (2.0 * f64::from(eps));
+                let analytic = f64::from(grads[i]);
+                assert!(
+                    (numeric - analytic).abs() <= 2e-3 + 5e-2 * analytic.abs(),
+                    "{constraint:?} parameter {i}: numeric {numeric}, analytic {analytic}"
+                );
+                checked += 1;
+            }
+            assert!(checked > 20);
+        }
+    }
+
+    #[test]
+    fn critics_learn_a_one_step_reward() {
+        // Terminal transitions with reward 1 where a[0] > 0, else 0: Q must separate them.
+        let mut td3 = agent(Constraint::Bc, 2);
+        let mut rng = crate::rng::seeded(4);
+        let rows: Vec<usize> = (0..40).collect();
+        let mut b = batch(&rows, 40);
+        b.not_done.fill(0.0);
+        for i in 0..b.size {
+            b.rewards[i] = if b.actions[i * ACT] > 0.0 { 1.0 } else { 0.0 };
+        }
+        for _ in 0..1500 {
+            td3.update(&b, &mut rng).expect("update");
+        }
+        let mut q = vec![0.0; b.size];
+        td3.min_q(&b.observations, &b.actions, b.size, &mut q);
+        for i in 0..b.size {
+            assert!((q[i] - b.rewards[i]).abs() < 0.2, "row {i}: Q {} vs reward {}", q[i], b.rewards[i]);
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! Looking at trained agents: reload a checkpoint, evaluate it, and draw what it learned
+//! (training curves; the lineworld action per cell; the gridworld visitation and Q arrows).
+
+use std::path::{Path, PathBuf};
+
+use crate::algos::{Algorithm, Policy};
+use crate::data::Normalizer;
+use crate::envs::gridworld::{GridLayout, Move};
+use crate::envs::lineworld::{lineworld_cells, lineworld_observation};
+
+use super::checkpoint::{self, Sidecar};
+use super::evaluate::{EvalResult, episodes, evaluate};
+use super::metrics_log::read_csv;
+use super::plots::{self, Curve};
+use super::train::build_algorithm;
+use super::RunError;
+
+/// A trained agent read back from a checkpoint.
+pub struct LoadedAgent {
+    /// The sidecar path it was read from.
+    pub path: PathBuf,
+    /// Its sidecar.
+    pub sidecar: Sidecar,
+    /// The restored algorithm.
+    pub algorithm: Box<dyn Algorithm>,
+}
+
+impl LoadedAgent {
+    /// The normaliser the agent was trained with.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.sidecar.normalizer
+    }
+
+    /// The agent's label in pictures: algorithm and seed.
+    pub fn label(&self) -> String {
+        format!("{} (seed {})", self.sidecar.algorithm, self.sidecar.seed)
+    }
+}
+
+/// Loads a checkpoint sidecar, or the newest checkpoint of a run directory.
+pub fn load_agent(path: &Path) -> Result<LoadedAgent, RunError> {
+    let (path, checkpoint) = checkpoint::load(path)?;
+    let sidecar = checkpoint.sidecar.clone();
+    let mut algorithm = build_algorithm(&sidecar.config, sidecar.obs_dim, sidecar.act_dim, None)?;
+    checkpoint.restore_into(algorithm.as_mut(), &path)?;
+    Ok(LoadedAgent {
+        path,
+        sidecar,
+        algorithm,
+    })
+}
+
+/// Evaluates a loaded agent in `env` (default: the environment it was trained for).
+pub fn evaluate_agent(agent: &LoadedAgent, env: Option<&str>, count: usize, seed: u64) -> Result<EvalResult, RunError> {
+    let env = env
+        .map(str::to_string)
+        .or_else(|| agent.sidecar.env.clone())
+        .ok_or_else(|| RunError::Config("the checkpoint names no environment; pass --env".to_string()))?;
+    let policy = agent.algorithm.policy();
+    evaluate(policy.as_ref(), agent.normalizer(), &env, count, seed)
+}
+
+/// The action the policy takes in every lineworld cell, cell 0 first.
+pub fn lineworld_actions(policy: &dyn Policy, normalizer: &Normalizer) -> Vec<f32> {
+    let mut normalized = [0.0];
+    let mut action = [0.0];
+    lineworld_cells()
+        .map(|cell| {
+            normalizer.normalize(&lineworld_observation(cell), &mut normalized);
+            policy.act(&normalized, 1, &mut action);
+            action[0]
+        })
+        .collect()
+}
+
+/// What Fig. 1 shows of a gridworld agent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridworldView {
+    /// Share of visits per cell over the evaluation episodes, row-major by y then x.
+    pub visitation: Vec<f64>,
+    /// min over critics of Q(s, move) per cell, in the order Up, Down, Left, Right.
+    pub q_values: Vec<[f32; 4]>,
+}
+
+/// Visitation over `count` episodes and Q of the four moves in every free cell.
+pub fn gridworld_view(agent: &LoadedAgent, layout: &GridLayout, count: usize) -> Result<GridworldView, RunError> {
+    let policy = agent.algorithm.policy();
+    let runs = episodes(policy.as_ref(), agent.normalizer(), "gridworld", count, agent.sidecar.seed)?;
+    let cells = layout.width() * layout.height();
+    let mut visitation = vec![0.0; cells];
+    let mut total = 0.0;
+    for run in &runs {
+        for position in run.observations.chunks_exact(2) {
+            let (x, y) = (position[0] as usize, position[1] as usize);
+            visitation[layout.cell_index(x, y)] += 1.0;
+            total += 1.0;
+        }
+    }
+    for v in &mut visitation {
+        *v /= f64::max(total, 1.0);
+    }
+
+    let mut q_values = vec![[0.0f32; 4]; cells];
+    let mut normalized = [0.0f32; 2];
+    for (x, y) in layout.cells() {
+        if layout.is_wall(x, y) {
+            continue;
+        }
+        agent
+            .normalizer()
+            .normalize(&[x as f32, y as f32], &mut normalized);
+        let mut observations = Vec::with_capacity(8);
+        let mut actions = Vec::with_capacity(8);
+        for m in Move::ALL {
+            observations.extend_from_slice(&normalized);
+            actions.extend_from_slice(&m.unit_vector());
+        }
+        let mut q = [0.0f32; 4];
+        agent.algorithm.min_q(&observations, &actions, 4, &mut q);
+        q_values[layout.cell_index(x, y)] = q;
+    }
+    Ok(GridworldView {
+        visitation,
+        q_values,
+    })
+}
+
+/// Draws the pictures of one run directory into `RUN_DIR/plots/` and returns their paths:
+/// training curves, and the environment's own picture for lineworld and gridworld runs.
+pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
+    let out = run_dir.join("plots");
+    std::fs::create_dir_all(&out).map_err(|e| RunError::io(&out, e))?;
+    let mut written = Vec::new();
+    let agent = load_agent(run_dir)?;
+
+    let eval_csv = run_dir.join("eval.csv");
+    if eval_csv.exists() {
+        let (columns, rows) = read_csv(&eval_csv)?;
+        let column = |name: &str| columns.iter().position(|c| c == name);
+        if let (Some(step), Some(ret), Some(std)) = (column("step"), column("mean_return"), column("std_return")) {
+            let curve = Curve {
+                label: agent.label(),
+                points: rows.iter().map(|r| (r[step], r[ret])).collect(),
+                band: Some(rows.iter().map(|r| (r[step], r[ret] - r[std], r[ret] + r[std])).collect()),
+            };
+            let path = out.join("eval_return.png");
+            plots::plot_curves(&path, "evaluation return", "step", "return", &[curve])?;
+            written.push(path);
+        }
+        if let (Some(step), Some(success)) = (column("step"), column("success_rate")) {
+            let curve = Curve {
+                label: agent.label(),
+                points: rows.iter().map(|r| (r[step], r[success])).collect(),
+                band: None,
+            };
+            let path = out.join("success_rate.png");
+            plots::plot_curves(&path, "success rate", "step", "success rate", &[curve])?;
+            written.push(path);
+        }
+    }
+
+    match agent.sidecar.env.as_deref() {
+        Some("lineworld") => {
+            let path = out.join("lineworld_policy.png");
+            plot_lineworld(&[agent], &path)?;
+            written.push(path);
+        }
+        Some("gridworld") => {
+            let layout = GridLayout::default_map();
+            let view = gridworld_view(&agent, &layout, 10)?;
+            let path = out.join("gridworld.png");
+            plots::plot_gridworld(
+                &path,
+                &agent.label(),
+                layout.width(),
+                layout.height(),
+                &layout.walls(),
+                layout.start(),
+                layout.goal(),
+                layout.doorway(),
+                &view.visitation,
+                &view.q_values,
+            )?;
+            written.push(path);
+        }
+        _ => {}
+    }
+    Ok(written)
+}
+
+/// Draws the lineworld action per cell of several agents, one row each (Fig. 12).
+pub fn plot_lineworld(agents: &[LoadedAgent], path: &Path) -> Result<(), RunError> {
+    let rows: Vec<(String, Vec<f32>)> = agents
+        .iter()
+        .map(|agent| {
+            let policy = agent.algorithm.policy();
+            (agent.label(), lineworld_actions(policy.as_ref(), agent.normalizer()))
+        })
+        .collect();
+    plots::plot_lineworld_policies(path, &rows)?;
+    Ok(())
+}

@@ -1,0 +1,175 @@
+//! `peerrl bench`: update steps per second of each algorithm on a synthetic dataset of the
+//! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions), and the peer-index build time.
+//!
+//! The data are random, so the numbers measure the code, not learning. Ratios between rows of
+//! one run are what to compare; absolute numbers depend on the machine and its load.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use rand::Rng as _;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::algos::AlgoName;
+use crate::data::{Batch, Dataset, DatasetParts};
+use crate::rng;
+
+use super::train::{TrainOptions, build_algorithm, build_candidates};
+use super::{RunError, TrainConfig};
+
+/// What to measure.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchConfig {
+    /// Transitions in the synthetic dataset.
+    pub transitions: usize,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// Timed update steps per algorithm.
+    pub steps: u64,
+    /// Untimed warm-up steps per algorithm.
+    pub warmup: u64,
+    /// The algorithms to time.
+    pub algos: Vec<AlgoName>,
+    /// Base configuration (batch size, hidden sizes, K, ...).
+    pub train: TrainConfig,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            transitions: 1_000_000,
+            obs_dim: 17,
+            act_dim: 6,
+            steps: 500,
+            warmup: 50,
+            algos: AlgoName::ALL.to_vec(),
+            train: TrainConfig::default(),
+        }
+    }
+}
+
+/// One algorithm's timing.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchRow {
+    /// The algorithm.
+    pub algo: String,
+    /// Median milliseconds per update step over the timed steps.
+    pub median_ms_per_step: f64,
+    /// Mean update steps per second over the timed steps.
+    pub steps_per_second: f64,
+}
+
+/// The whole measurement.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// What was measured.
+    pub config: BenchConfig,
+    /// Seconds to build the peer index over the synthetic states (when a PIC algorithm ran).
+    pub peer_index_seconds: Option<f64>,
+    /// Mean |A'| per state of that index.
+    pub mean_candidates: Option<f64>,
+    /// Rayon worker threads (the peer index build uses them all; updates use one).
+    pub threads: usize,
+    /// One row per algorithm.
+    pub rows: Vec<BenchRow>,
+}
+
+/// Random states ~ N(0, 1), actions ~ U(−1, 1), rewards ~ N(0, 1), 1% terminals.
+pub fn synthetic_dataset(transitions: usize, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Dataset, RunError> {
+    let mut rng = rng::seeded(seed);
+    let mut normal = |n: usize| -> Vec<f32> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
+    let observations = normal(transitions * obs_dim);
+    let next_observations = normal(transitions * obs_dim);
+    let rewards = normal(transitions);
+    let mut rng = rng::stream(seed, 1);
+    let actions = (0..transitions * act_dim).map(|_| rng.random_range(-1.0..=1.0)).collect();
+    let terminals = (0..transitions).map(|_| rng.random_bool(0.01)).collect();
+    Ok(Dataset::new(DatasetParts {
+        obs_dim,
+        act_dim,
+        observations,
+        actions,
+        rewards,
+        next_observations,
+        terminals,
+        timeouts: vec![false; transitions],
+    })?)
+}
+
+/// Runs the benchmark.
+pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport, RunError> {
+    let dataset = synthetic_dataset(config.transitions, config.obs_dim, config.act_dim, config.train.seed)?;
+    let mut peer_index_seconds = None;
+    let mut mean_candidates = None;
+    let mut candidates = None;
+    if config.algos.iter().any(|a| a.uses_peers()) {
+        let started = Instant::now();
+        let built = build_candidates(&dataset, &config.train, options)?;
+        peer_index_seconds = Some(started.elapsed().as_secs_f64());
+        mean_candidates = Some(built.index().mean_candidates_per_state());
+        candidates = Some(Arc::new(built));
+    }
+
+    let mut rows = Vec::new();
+    for &algo in &config.algos {
+        let mut train = config.train.clone();
+        train.algo = algo;
+        train.sync_constraint();
+        let mut algorithm = build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
+        let mut batch_rng = rng::stream(train.seed, 1);
+        let mut noise_rng = rng::stream(train.seed, 2);
+        let mut batch = Batch::new(train.batch_size, config.obs_dim, config.act_dim);
+        for _ in 0..config.warmup {
+            dataset.sample_into(&mut batch_rng, &mut batch);
+            algorithm.update(&batch, &mut noise_rng)?;
+        }
+        let mut times = Vec::with_capacity(config.steps as usize);
+        for _ in 0..config.steps {
+            dataset.sample_into(&mut batch_rng, &mut batch);
+            let started = Instant::now();
+            algorithm.update(&batch, &mut noise_rng)?;
+            times.push(started.elapsed().as_secs_f64());
+        }
+        let total: f64 = times.iter().sum();
+        times.sort_by(f64::total_cmp);
+        let median = times.get(times.len() / 2).copied().unwrap_or(0.0);
+        rows.push(BenchRow {
+            algo: algo.as_str().to_string(),
+            median_ms_per_step: 1e3 * median,
+            steps_per_second: times.len() as f64 / total.max(1e-12),
+        });
+    }
+    Ok(BenchReport {
+        config: config.clone(),
+        peer_index_seconds,
+        mean_candidates,
+        threads: rayon::current_num_threads(),
+        rows,
+    })
+}
+
+impl BenchReport {
+    /// The report as a markdown table.
+    pub fn to_markdown(&self) -> String {
+        let c = &self.config;
+        let mut out = format!(
+            "synthetic dataset: {} transitions, obs {}, act {}; batch {}, hidden {:?}, K {}; {} timed steps after {} warm-up\n\n",
+            c.transitions, c.obs_dim, c.act_dim, c.train.batch_size, c.train.td3.hidden, c.train.td3.pic.k, c.steps, c.warmup
+        );
+        if let Some(seconds) = self.peer_index_seconds {
+            out += &format!(
+                "peer index build: {seconds:.2} s on {} threads, mean |A'| {:.2}\n\n",
+                self.threads,
+                self.mean_candidates.unwrap_or(0.0)
+            );
+        }
+        out += "| algorithm | median ms/step | steps/s |\n|---|---:|---:|\n";
+        for row in &self.rows {
+            out += &format!("| {} | {:.3} | {:.1} |\n", row.algo, row.median_ms_per_step, row.steps_per_second);
+        }
+        out
+    }
+}

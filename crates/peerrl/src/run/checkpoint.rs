@@ -1,0 +1,211 @@
+//! Checkpoints: an algorithm's tensors in safetensors, beside a JSON sidecar holding what is
+//! needed to rebuild it (algorithm, resolved configuration, normaliser, step, seed, counters).
+//!
+//! Both files are written to a temporary name in the same directory and renamed into place, so a
+//! run killed mid-write never leaves a half-written checkpoint under the final name.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+
+use crate::algos::Algorithm;
+use crate::data::Normalizer;
+
+use super::{RunError, TrainConfig};
+
+/// The version tag of the sidecar format.
+pub const FORMAT: &str = "peerrl-checkpoint-1";
+
+/// The JSON sidecar of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// The algorithm's name.
+    pub algorithm: String,
+    /// Gradient steps done when it was written.
+    pub step: u64,
+    /// The run's seed.
+    pub seed: u64,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// The environment evaluations ran in.
+    pub env: Option<String>,
+    /// The state normaliser, applied to observations before the policy sees them.
+    pub normalizer: Normalizer,
+    /// The resolved configuration.
+    pub config: TrainConfig,
+    /// Integer counters of the training state.
+    pub counters: BTreeMap<String, u64>,
+    /// The safetensors file beside this sidecar.
+    pub tensors: String,
+}
+
+/// A checkpoint read back from disk.
+#[derive(Clone, Debug)]
+pub struct Checkpoint {
+    /// Its sidecar.
+    pub sidecar: Sidecar,
+    /// Its tensors by name.
+    pub tensors: BTreeMap<String, Vec<f32>>,
+}
+
+impl Checkpoint {
+    /// Restores `algorithm` from these tensors and counters.
+    pub fn restore_into(&self, algorithm: &mut dyn Algorithm, path: &Path) -> Result<(), RunError> {
+        algorithm
+            .load(&|name| self.tensors.get(name).cloned(), &|name| {
+                self.sidecar.counters.get(name).copied()
+            })
+            .map_err(|e| RunError::Checkpoint {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })
+    }
+}
+
+/// What a run knows about itself besides the algorithm's state.
+pub struct RunInfo<'a> {
+    /// The resolved configuration.
+    pub config: &'a TrainConfig,
+    /// The normaliser.
+    pub normalizer: &'a Normalizer,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// The evaluation environment.
+    pub env: Option<&'a str>,
+}
+
+/// Writes `algorithm` at `step` into `dir` as `step_<step>.safetensors` + `step_<step>.json` and
+/// returns the sidecar's path.
+pub fn save(dir: &Path, step: u64, algorithm: &dyn Algorithm, info: &RunInfo) -> Result<PathBuf, RunError> {
+    fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
+    let stem = format!("step_{step:09}");
+    let tensors_name = format!("{stem}.safetensors");
+    let tensors = algorithm.tensors();
+    let bytes: Vec<(String, Vec<u8>, usize)> = tensors
+        .iter()
+        .map(|t| {
+            let raw = t.values.iter().flat_map(|v| v.to_le_bytes()).collect();
+            (t.name.clone(), raw, t.values.len())
+        })
+        .collect();
+    let views = bytes
+        .iter()
+        .map(|(name, raw, len)| {
+            TensorView::new(Dtype::F32, vec![*len], raw)
+                .map(|view| (name.clone(), view))
+                .map_err(|e| RunError::Checkpoint {
+                    path: dir.join(&tensors_name),
+                    reason: e.to_string(),
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let encoded = safetensors::tensor::serialize(views, None).map_err(|e| RunError::Checkpoint {
+        path: dir.join(&tensors_name),
+        reason: e.to_string(),
+    })?;
+    write_atomically(&dir.join(&tensors_name), &encoded)?;
+
+    let sidecar = Sidecar {
+        format: FORMAT.to_string(),
+        algorithm: algorithm.name().to_string(),
+        step,
+        seed: info.config.seed,
+        obs_dim: info.obs_dim,
+        act_dim: info.act_dim,
+        env: info.env.map(str::to_string),
+        normalizer: info.normalizer.clone(),
+        config: info.config.clone(),
+        counters: algorithm.counters().into_iter().collect(),
+        tensors: tensors_name,
+    };
+    let sidecar_path = dir.join(format!("{stem}.json"));
+    let json = serde_json::to_vec_pretty(&sidecar).map_err(|e| RunError::Checkpoint {
+        path: sidecar_path.clone(),
+        reason: e.to_string(),
+    })?;
+    write_atomically(&sidecar_path, &json)?;
+    Ok(sidecar_path)
+}
+
+/// Reads a checkpoint from its sidecar path, or from a run directory (its newest checkpoint).
+pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
+    let sidecar_path = if path.is_dir() {
+        newest(path)?
+    } else {
+        path.to_path_buf()
+    };
+    let bad = |reason: String| RunError::Checkpoint {
+        path: sidecar_path.clone(),
+        reason,
+    };
+    let text = fs::read(&sidecar_path).map_err(|e| RunError::io(&sidecar_path, e))?;
+    let sidecar: Sidecar =
+        serde_json::from_slice(&text).map_err(|e| bad(format!("not a peerrl checkpoint sidecar: {e}")))?;
+    if sidecar.format != FORMAT {
+        return Err(bad(format!("format `{}`, expected `{FORMAT}`", sidecar.format)));
+    }
+    let tensors_path = sidecar_path.with_file_name(&sidecar.tensors);
+    let raw = fs::read(&tensors_path).map_err(|e| RunError::io(&tensors_path, e))?;
+    let file = SafeTensors::deserialize(&raw).map_err(|e| RunError::Checkpoint {
+        path: tensors_path.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut tensors = BTreeMap::new();
+    for (name, view) in file.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(RunError::Checkpoint {
+                path: tensors_path,
+                reason: format!("tensor `{name}` is {:?}, expected F32", view.dtype()),
+            });
+        }
+        let values = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        tensors.insert(name, values);
+    }
+    Ok((sidecar_path, Checkpoint { sidecar, tensors }))
+}
+
+/// The newest checkpoint sidecar in a run directory (or its `checkpoints/` folder).
+pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
+    let folder = if dir.join("checkpoints").is_dir() {
+        dir.join("checkpoints")
+    } else {
+        dir.to_path_buf()
+    };
+    let entries = fs::read_dir(&folder).map_err(|e| RunError::io(&folder, e))?;
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "json")
+                && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_"))
+        })
+        .max()
+        .ok_or_else(|| RunError::Checkpoint {
+            path: folder,
+            reason: "no checkpoint (step_*.json) in this directory".to_string(),
+        })
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
+    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
+    let mut file = fs::File::create(&tmp).map_err(|e| RunError::io(&tmp, e))?;
+    file.write_all(bytes).map_err(|e| RunError::io(&tmp, e))?;
+    file.sync_all().map_err(|e| RunError::io(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| RunError::io(path, e))
+}

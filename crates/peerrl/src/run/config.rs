@@ -1,0 +1,232 @@
+//! The resolved configuration of a training run, and how presets and overrides build it.
+//!
+//! A run's configuration is built in three layers: the defaults of [`TrainConfig`] (the paper's
+//! Table 4), then a preset TOML file, then `key=value` overrides with dotted keys
+//! (`td3.pic.delta=2`). Unknown keys are errors at every layer, so a typo never silently falls
+//! back to a default.
+
+use serde::{Deserialize, Serialize};
+
+use super::RunError;
+use crate::algos::AlgoName;
+use crate::algos::td3_bc::{Constraint, Td3Config};
+
+/// Everything a training run needs to be reproduced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// The algorithm (`td3-bc`, `pic-td3`).
+    pub algo: AlgoName,
+    /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
+    pub dataset: String,
+    /// The environment for evaluation; by default the one the dataset names.
+    pub env: Option<String>,
+    /// Seed of every random draw of the run (initialisation, batches, noise, evaluation).
+    pub seed: u64,
+    /// Gradient steps (T in Algorithm 1 and 2; 1M in the paper's D4RL runs).
+    pub steps: u64,
+    /// |B|, the mini-batch size (Table 4: 256).
+    pub batch_size: usize,
+    /// Evaluate every this many steps (and after the last step).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Average and log the training metrics every this many steps.
+    pub log_every: u64,
+    /// Write a checkpoint every this many steps (and after the last step).
+    pub checkpoint_every: u64,
+    /// Standardise states with the dataset's mean and std, as TD3+BC does.
+    pub normalize_states: bool,
+    /// The ε added to the state std (TD3+BC: 1e-3).
+    pub normalizer_eps: f32,
+    /// TD3+BC and PIC-TD3 settings.
+    pub td3: Td3Config,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: AlgoName::PicTd3,
+            dataset: "lineworld-hard".to_string(),
+            env: None,
+            seed: 0,
+            steps: 1_000_000,
+            batch_size: 256,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            log_every: 1_000,
+            checkpoint_every: 50_000,
+            normalize_states: true,
+            normalizer_eps: 1e-3,
+            td3: Td3Config::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Builds a configuration from the defaults, an optional preset (TOML text) and overrides.
+    pub fn resolve(preset: Option<&str>, overrides: &[String]) -> Result<Self, RunError> {
+        let mut value = toml::Value::try_from(TrainConfig::default())
+            .map_err(|e| RunError::Config(e.to_string()))?;
+        if let Some(text) = preset {
+            let preset: toml::Value =
+                toml::from_str(text).map_err(|e| RunError::Config(format!("preset: {e}")))?;
+            merge(&mut value, preset);
+        }
+        for assignment in overrides {
+            apply_override(&mut value, assignment)?;
+        }
+        let mut config: TrainConfig = value
+            .try_into()
+            .map_err(|e: toml::de::Error| RunError::Config(e.to_string()))?;
+        config.sync_constraint();
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Sets the algorithm-specific switches that follow from `algo`.
+    pub fn sync_constraint(&mut self) {
+        self.td3.constraint = match self.algo {
+            AlgoName::Td3Bc => Constraint::Bc,
+            AlgoName::PicTd3 => Constraint::Pic,
+        };
+    }
+
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), RunError> {
+        let positive = [
+            ("steps", self.steps),
+            ("batch_size", self.batch_size as u64),
+            ("eval_every", self.eval_every),
+            ("eval_episodes", self.eval_episodes as u64),
+            ("log_every", self.log_every),
+            ("checkpoint_every", self.checkpoint_every),
+        ];
+        for (field, value) in positive {
+            if value == 0 {
+                return Err(RunError::Config(format!("`{field}` must be at least 1")));
+            }
+        }
+        if !(self.normalizer_eps >= 0.0 && self.normalizer_eps.is_finite()) {
+            return Err(RunError::Config(format!(
+                "`normalizer_eps` must be >= 0, got {}",
+                self.normalizer_eps
+            )));
+        }
+        self.td3.validate()?;
+        Ok(())
+    }
+
+    /// The configuration as TOML, as written next to every run.
+    pub fn to_toml(&self) -> Result<String, RunError> {
+        toml::to_string_pretty(self).map_err(|e| RunError::Config(e.to_string()))
+    }
+}
+
+/// Overlays `overlay` on `base`, table by table.
+fn merge(base: &mut toml::Value, overlay: toml::Value) {
+    match (base, overlay) {
+        (toml::Value::Table(base), toml::Value::Table(overlay)) => {
+            for (key, value) in overlay {
+                match base.get_mut(&key) {
+                    Some(existing) if existing.is_table() && value.is_table() => {
+                        merge(existing, value)
+                    }
+                    _ => {
+                        base.insert(key, value);
+                    }
+                }
+            }
+        }
+        (base, overlay) => *base = overlay,
+    }
+}
+
+/// Applies one `dotted.key=value` override; the value is read as TOML, else as a string.
+fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunError> {
+    let (key, raw) = assignment.split_once('=').ok_or_else(|| {
+        RunError::Config(format!("override `{assignment}` is not of the form key=value"))
+    })?;
+    let key = key.trim();
+    let raw = raw.trim();
+    let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts
+        .pop()
+        .filter(|k| !k.is_empty())
+        .ok_or_else(|| RunError::Config(format!("override `{assignment}` has an empty key")))?;
+    let mut table = config;
+    for part in parts {
+        table = table
+            .get_mut(part)
+            .filter(|t| t.is_table())
+            .ok_or_else(|| RunError::Config(format!("unknown setting `{key}`")))?;
+    }
+    let table = table
+        .as_table_mut()
+        .ok_or_else(|| RunError::Config(format!("unknown setting `{key}`")))?;
+    // `env` is optional and absent from the serialised defaults; every other key must exist.
+    if !table.contains_key(last) && !(last == "env") {
+        return Err(RunError::Config(format!("unknown setting `{key}`")));
+    }
+    table.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_table_4() {
+        let config = TrainConfig::default();
+        assert_eq!(config.batch_size, 256);
+        assert_eq!(config.td3.actor_lr, 3e-4);
+        assert_eq!(config.td3.discount, 0.99);
+        assert_eq!(config.td3.tau, 5e-3);
+        assert_eq!(config.td3.policy_delay, 2);
+        assert_eq!(config.td3.alpha, 2.5);
+        assert_eq!(config.td3.num_critics, 2);
+        assert_eq!(config.td3.hidden, vec![256, 256]);
+    }
+
+    #[test]
+    fn overrides_beat_presets_and_presets_beat_defaults() {
+        let preset = "steps = 100\n[td3.pic]\ndelta = 3.0\nk = 5\n";
+        let config = TrainConfig::resolve(
+            Some(preset),
+            &["td3.pic.delta=2".to_string(), "algo=\"td3-bc\"".to_string()],
+        )
+        .expect("resolves");
+        assert_eq!(config.steps, 100);
+        assert_eq!(config.td3.pic.k, 5);
+        assert_eq!(config.td3.pic.delta, 2.0);
+        assert_eq!(config.algo, AlgoName::Td3Bc);
+        assert_eq!(config.td3.constraint, Constraint::Bc);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected() {
+        assert!(TrainConfig::resolve(None, &["td3.pic.detla=2".to_string()]).is_err());
+        assert!(TrainConfig::resolve(Some("stpes = 3"), &[]).is_err());
+        assert!(TrainConfig::resolve(None, &["nonsense".to_string()]).is_err());
+    }
+
+    #[test]
+    fn bad_values_are_rejected() {
+        let err = TrainConfig::resolve(None, &["td3.tau=0".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("tau"), "{err}");
+        let err = TrainConfig::resolve(None, &["td3.pic.k=0".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("pic.k"), "{err}");
+    }
+
+    #[test]
+    fn string_overrides_need_no_quotes() {
+        let config =
+            TrainConfig::resolve(None, &["dataset=gridworld".to_string()]).expect("resolves");
+        assert_eq!(config.dataset, "gridworld");
+    }
+}

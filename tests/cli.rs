@@ -1,0 +1,240 @@
+//! End-to-end tests of the `peerrl` binary: training, evaluation, datasets, plots and the
+//! messages bad input gets. Networks are small and runs short; these check the plumbing, the
+//! long runs that measure learning write to docs/results.md.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn peerrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_peerrl"))
+        .args(args)
+        .output()
+        .expect("the peerrl binary runs")
+}
+
+fn stdout(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn assert_success(output: &Output) {
+    assert!(
+        output.status.success(),
+        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        output.status,
+        stdout(output),
+        stderr(output)
+    );
+}
+
+fn assert_fails_with(output: &Output, message: &str) {
+    assert!(!output.status.success(), "expected failure, got success:\n{}", stdout(output));
+    assert_eq!(output.status.code(), Some(1), "a clean error exit, not a panic");
+    let err = stderr(output);
+    assert!(err.contains(message), "stderr lacks `{message}`:\n{err}");
+    assert!(!err.contains("panicked"), "panicked:\n{err}");
+}
+
+/// Small networks and few steps: what the end-to-end tests train with.
+const SMALL: &[&str] = &[
+    "--set",
+    "td3.hidden=[32, 32]",
+    "--set",
+    "batch_size=64",
+    "--set",
+    "eval_every=200",
+    "--set",
+    "log_every=100",
+    "--set",
+    "eval_episodes=2",
+    "--quiet",
+];
+
+fn train_small(algo: &str, dataset: &str, out: &Path, steps: u32) -> Output {
+    let steps = steps.to_string();
+    let out = out.to_string_lossy().into_owned();
+    let mut args = vec![
+        "train", "--algo", algo, "--dataset", dataset, "--steps", &steps, "--out", &out,
+    ];
+    args.extend_from_slice(SMALL);
+    peerrl(&args)
+}
+
+fn summary(run: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(run.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+#[test]
+fn td3_bc_and_pic_td3_train_on_lineworld_medium_and_hard() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for dataset in ["lineworld-medium", "lineworld-hard"] {
+        for algo in ["td3-bc", "pic-td3"] {
+            let run = dir.path().join(format!("{algo}-{dataset}"));
+            let output = train_small(algo, dataset, &run, 600);
+            assert_success(&output);
+            assert!(stdout(&output).contains("final evaluation"), "{}", stdout(&output));
+
+            let summary = summary(&run);
+            assert_eq!(summary["algo"], algo);
+            assert_eq!(summary["steps"], 600);
+            let eval = &summary["final_eval"];
+            let success = eval["success_rate"].as_f64().expect("success rate");
+            assert!((0.0..=1.0).contains(&success));
+            assert_eq!(summary["peer_index_seconds"].is_null(), algo == "td3-bc");
+
+            let train_csv = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+            let header = train_csv.lines().next().expect("header");
+            assert!(header.starts_with("step,steps_per_second,critic_loss"), "{header}");
+            let constraint = if algo == "td3-bc" { "bc_loss" } else { "pic_loss" };
+            assert!(header.contains(constraint), "{header}");
+            assert_eq!(train_csv.lines().count(), 1 + 6, "one row per 100 steps");
+            let eval_csv = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+            assert_eq!(eval_csv.lines().count(), 1 + 3, "evaluations at 200, 400, 600");
+        }
+    }
+}
+
+#[test]
+fn eval_of_the_checkpoint_reproduces_the_final_evaluation() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    assert_success(&train_small("pic-td3", "lineworld-hard", &run, 300));
+    let trained = summary(&run)["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+
+    let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 300"), "{text}");
+    assert!(
+        text.contains(&format!("return {trained:.2}")),
+        "lineworld is deterministic, so the reloaded policy must score {trained:.2}: {text}"
+    );
+}
+
+#[test]
+fn dataset_file_round_trips_through_make_and_train() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("lineworld-random.hdf5");
+    let file_arg = file.to_str().expect("utf-8");
+    let output = peerrl(&["datasets", "make", "lineworld-random", "--out", file_arg]);
+    assert_success(&output);
+    assert!(stdout(&output).contains("wrote 9900 transitions"), "{}", stdout(&output));
+
+    let info = peerrl(&["datasets", "info", file_arg]);
+    assert_success(&info);
+    assert!(stdout(&info).contains("env lineworld"), "{}", stdout(&info));
+
+    let run = dir.path().join("from-file");
+    let output = train_small("pic-td3", file_arg, &run, 200);
+    assert_success(&output);
+    assert_eq!(summary(&run)["env"], "lineworld", "the file's metadata names its env");
+}
+
+#[test]
+fn plot_writes_lineworld_and_gridworld_pictures() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let lineworld = dir.path().join("lineworld");
+    let gridworld = dir.path().join("gridworld");
+    assert_success(&train_small("td3-bc", "lineworld-easy", &lineworld, 200));
+    assert_success(&train_small("pic-td3", "gridworld", &gridworld, 200));
+    let compare = dir.path().join("compare.png");
+    let output = peerrl(&[
+        "plot",
+        lineworld.to_str().expect("utf-8"),
+        "--compare",
+        compare.to_str().expect("utf-8"),
+    ]);
+    assert_success(&output);
+    let output = peerrl(&["plot", gridworld.to_str().expect("utf-8")]);
+    assert_success(&output);
+    let pictures: Vec<PathBuf> = vec![
+        lineworld.join("plots/lineworld_policy.png"),
+        lineworld.join("plots/eval_return.png"),
+        gridworld.join("plots/gridworld.png"),
+        compare,
+    ];
+    for picture in pictures {
+        let bytes = std::fs::read(&picture).unwrap_or_else(|_| panic!("{} exists", picture.display()));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is a PNG", picture.display());
+    }
+}
+
+#[test]
+fn train_without_a_dataset_uses_the_embedded_lineworld_hard_preset() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("default");
+    let output = peerrl(&[
+        "train",
+        "--steps",
+        "50",
+        "--set",
+        "td3.hidden=[16]",
+        "--quiet",
+        "--out",
+        run.to_str().expect("utf-8"),
+    ]);
+    assert_success(&output);
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], "pic-td3");
+    assert_eq!(summary["dataset"], "lineworld-hard");
+}
+
+#[test]
+fn bench_reports_every_algorithm() {
+    let output = peerrl(&[
+        "bench",
+        "--transitions",
+        "5000",
+        "--steps",
+        "5",
+        "--warmup",
+        "1",
+        "--set",
+        "td3.hidden=[32, 32]",
+    ]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("| td3-bc |") && text.contains("| pic-td3 |"), "{text}");
+    assert!(text.contains("peer index build"), "{text}");
+}
+
+#[test]
+fn unknown_algorithm_is_a_clear_error() {
+    let output = peerrl(&["train", "--algo", "td4", "--dataset", "lineworld-hard", "--quiet"]);
+    assert_fails_with(&output, "unknown algorithm `td4`");
+}
+
+#[test]
+fn missing_dataset_file_is_a_clear_error() {
+    let output = peerrl(&["train", "--dataset", "/nonexistent/data.hdf5", "--quiet"]);
+    assert_fails_with(&output, "/nonexistent/data.hdf5");
+}
+
+#[test]
+fn unknown_setting_is_a_clear_error() {
+    let output = peerrl(&["train", "--dataset", "lineworld-hard", "--set", "td3.detla=1", "--quiet"]);
+    assert_fails_with(&output, "td3.detla");
+}
+
+#[test]
+fn k_not_below_the_number_of_distinct_states_is_a_clear_error() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("run");
+    let output = peerrl(&[
+        "train",
+        "--dataset",
+        "lineworld-medium",
+        "--set",
+        "td3.pic.k=99",
+        "--quiet",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert_fails_with(&output, "99");
+}
