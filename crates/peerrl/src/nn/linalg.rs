@@ -1,0 +1,274 @@
+//! Strided f32 matrix views and the one safe entry point to `gemm`.
+//!
+//! Everything else in `nn` hands this module plain slices plus shapes; only here do slices become
+//! raw pointers with row and column strides. A view checks once, when it is made, that every
+//! element it can address lies inside its slice, which is what makes the `unsafe` call to
+//! `gemm::gemm` sound. Views may have any strides (a transpose is a stride swap, a column block is
+//! an offset plus the parent's row stride, one member of a stacked ensemble is an offset), so a
+//! batched call over equally strided members is a loop of [`matmul`] calls on offset views.
+
+/// A read-only `rows × cols` matrix inside a slice: element `(i, j)` is
+/// `data[i * row_stride + j * col_stride]`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct MatRef<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+/// A writable row-major `rows × cols` matrix inside a slice: element `(i, j)` is
+/// `data[i * row_stride + j]`, with `row_stride >= cols` so no two elements share memory.
+#[derive(Debug)]
+pub(crate) struct MatMut<'a> {
+    data: &'a mut [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+}
+
+/// The largest index a `rows × cols` view with these strides touches, or `None` if it is empty.
+///
+/// # Panics
+/// Panics if the index overflows `usize` or a stride cannot be passed to `gemm` as `isize`.
+fn last_index(rows: usize, cols: usize, row_stride: usize, col_stride: usize) -> Option<usize> {
+    assert!(
+        isize::try_from(row_stride).is_ok() && isize::try_from(col_stride).is_ok(),
+        "matrix strides ({row_stride}, {col_stride}) exceed isize::MAX"
+    );
+    if rows == 0 || cols == 0 {
+        return None;
+    }
+    let index = (rows - 1).checked_mul(row_stride).and_then(|r| {
+        (cols - 1)
+            .checked_mul(col_stride)
+            .and_then(|c| r.checked_add(c))
+    });
+    assert!(index.is_some(), "matrix view {rows}x{cols} overflows usize");
+    index
+}
+
+impl<'a> MatRef<'a> {
+    /// A view with explicit strides.
+    ///
+    /// # Panics
+    /// Panics if the view addresses an element outside `data`.
+    pub(crate) fn strided(
+        data: &'a [f32],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+        col_stride: usize,
+    ) -> Self {
+        if let Some(last) = last_index(rows, cols, row_stride, col_stride) {
+            assert!(
+                last < data.len(),
+                "matrix view {rows}x{cols} with strides ({row_stride}, {col_stride}) needs {} \
+                 elements, slice has {}",
+                last + 1,
+                data.len()
+            );
+        }
+        Self {
+            data,
+            rows,
+            cols,
+            row_stride,
+            col_stride,
+        }
+    }
+
+    /// A dense row-major `rows × cols` view of the start of `data`.
+    ///
+    /// # Panics
+    /// Panics if `data` holds fewer than `rows * cols` elements.
+    pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        Self::strided(data, rows, cols, cols, 1)
+    }
+
+    /// The transpose, sharing the same memory.
+    pub(crate) fn t(self) -> Self {
+        Self {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+        }
+    }
+}
+
+impl<'a> MatMut<'a> {
+    /// A row-major view whose rows start `row_stride` elements apart (a column block of a wider
+    /// matrix when `row_stride > cols`).
+    ///
+    /// # Panics
+    /// Panics if `row_stride < cols` or the view addresses an element outside `data`.
+    pub(crate) fn strided(
+        data: &'a mut [f32],
+        rows: usize,
+        cols: usize,
+        row_stride: usize,
+    ) -> Self {
+        assert!(
+            row_stride >= cols || rows <= 1,
+            "writable matrix row stride {row_stride} is below its {cols} columns"
+        );
+        if let Some(last) = last_index(rows, cols, row_stride, 1) {
+            assert!(
+                last < data.len(),
+                "matrix view {rows}x{cols} with row stride {row_stride} needs {} elements, \
+                 slice has {}",
+                last + 1,
+                data.len()
+            );
+        }
+        Self {
+            data,
+            rows,
+            cols,
+            row_stride,
+        }
+    }
+
+    /// A dense row-major `rows × cols` view of the start of `data`.
+    ///
+    /// # Panics
+    /// Panics if `data` holds fewer than `rows * cols` elements.
+    pub(crate) fn row_major(data: &'a mut [f32], rows: usize, cols: usize) -> Self {
+        Self::strided(data, rows, cols, cols)
+    }
+}
+
+/// `dst = beta_dst * dst + alpha * a · b`, single-threaded.
+///
+/// With `beta_dst == 0` the old contents of `dst` are never read, so they may be anything
+/// (NaN included).
+///
+/// # Panics
+/// Panics if the shapes do not agree: `a` is `m × k`, `b` is `k × n`, `dst` is `m × n`.
+pub(crate) fn matmul(dst: MatMut<'_>, beta_dst: f32, alpha: f32, a: MatRef<'_>, b: MatRef<'_>) {
+    assert!(
+        a.rows == dst.rows && b.cols == dst.cols && a.cols == b.rows,
+        "matmul shapes disagree: dst {}x{}, a {}x{}, b {}x{}",
+        dst.rows,
+        dst.cols,
+        a.rows,
+        a.cols,
+        b.rows,
+        b.cols
+    );
+    let (m, n, k) = (dst.rows, dst.cols, a.cols);
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: each view checked at construction that every element it addresses is inside its
+    // slice and that its strides fit in isize; `dst` is borrowed mutably, so it aliases neither
+    // input, and its row stride is at least its width, so gemm never writes one element twice.
+    // gemm reads `dst` only when `read_dst` is true.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.data.as_mut_ptr(),
+            1,
+            dst.row_stride as isize,
+            beta_dst != 0.0,
+            a.data.as_ptr(),
+            a.col_stride as isize,
+            a.row_stride as isize,
+            b.data.as_ptr(),
+            b.col_stride as isize,
+            b.row_stride as isize,
+            beta_dst,
+            alpha,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(a: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                out[i * n + j] = (0..k).map(|p| a[i * k + p] * b[p * n + j]).sum();
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn matmul_matches_naive_product_with_transposes_and_accumulate() {
+        let (m, k, n) = (5, 7, 3);
+        let a: Vec<f32> = (0..m * k).map(|x| (x as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|x| (x as f32 * 0.91).cos()).collect();
+        let expected = naive(&a, &b, m, k, n);
+
+        let mut dst = vec![f32::NAN; m * n];
+        matmul(
+            MatMut::row_major(&mut dst, m, n),
+            0.0,
+            1.0,
+            MatRef::row_major(&a, m, k),
+            MatRef::row_major(&b, k, n),
+        );
+        for (x, y) in dst.iter().zip(&expected) {
+            assert!((x - y).abs() < 1e-5);
+        }
+
+        // aᵀ stored as k × m, bᵀ stored as n × k; accumulate onto dst: 2·dst + 0.5·a·b.
+        let mut a_t = vec![0.0; k * m];
+        let mut b_t = vec![0.0; n * k];
+        for i in 0..m {
+            for p in 0..k {
+                a_t[p * m + i] = a[i * k + p];
+            }
+        }
+        for p in 0..k {
+            for j in 0..n {
+                b_t[j * k + p] = b[p * n + j];
+            }
+        }
+        matmul(
+            MatMut::row_major(&mut dst, m, n),
+            2.0,
+            0.5,
+            MatRef::row_major(&a_t, k, m).t(),
+            MatRef::row_major(&b_t, n, k).t(),
+        );
+        for (x, y) in dst.iter().zip(&expected) {
+            assert!((x - 2.5 * y).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn matmul_writes_a_column_block_only() {
+        let a = [1.0, 2.0, 3.0, 4.0];
+        let b = [1.0, 0.0, 0.0, 1.0];
+        let mut dst = vec![9.0; 2 * 3];
+        matmul(
+            MatMut::strided(&mut dst[1..], 2, 2, 3),
+            0.0,
+            1.0,
+            MatRef::row_major(&a, 2, 2),
+            MatRef::row_major(&b, 2, 2),
+        );
+        assert_eq!(dst, [9.0, 1.0, 2.0, 9.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "needs 7 elements")]
+    fn view_rejects_a_slice_that_is_too_short() {
+        let data = [0.0; 6];
+        let _ = MatRef::strided(&data, 2, 2, 5, 1);
+    }
+}
