@@ -1,1 +1,173 @@
-//! data (placeholder)
+//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling and
+//! the D4RL HDF5 file layout.
+//!
+//! A [`Dataset`] is a structure of arrays (`f32` rows, `bool` flags) that is validated once, when it
+//! is built, so every later consumer (normalisation, peer search, sampling) may rely on equal
+//! lengths, finite values and actions in `[-1, 1]`. Files enter and leave through [`read_d4rl`] and
+//! [`write_d4rl`]; nothing else in the library opens data files.
+
+mod d4rl;
+mod dataset;
+mod normalize;
+mod sampler;
+
+use std::path::PathBuf;
+
+pub use d4rl::{D4rlMetadata, read_d4rl, read_d4rl_metadata, write_d4rl};
+pub use dataset::{Dataset, DatasetParts};
+pub use normalize::Normalizer;
+pub use sampler::Batch;
+
+/// Everything that can go wrong while building, reading or writing a dataset.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// A dataset with no transitions.
+    #[error("dataset is empty: it holds no transitions")]
+    Empty,
+    /// `obs_dim` or `act_dim` is zero.
+    #[error("{field} is 0; every transition needs at least one {field} component")]
+    ZeroDimension {
+        /// `"obs_dim"` or `"act_dim"`.
+        field: &'static str,
+    },
+    /// A field's length does not match the number of transitions times its row width.
+    #[error("{field} has {found} values, expected {expected} ({rows} rows x {width})")]
+    LengthMismatch {
+        /// The field whose length is wrong.
+        field: &'static str,
+        /// Number of transitions (the length of `rewards`).
+        rows: usize,
+        /// Values per row of this field.
+        width: usize,
+        /// `rows * width`.
+        expected: usize,
+        /// The length found.
+        found: usize,
+    },
+    /// A NaN or infinite value.
+    #[error("{field}[{row}][{column}] is {value}, not a finite number")]
+    NonFinite {
+        /// The field holding the value.
+        field: &'static str,
+        /// Transition index.
+        row: usize,
+        /// Component within the row (0 for scalar fields).
+        column: usize,
+        /// The offending value.
+        value: f32,
+    },
+    /// An action component outside `[-1, 1]`.
+    #[error("actions[{row}][{column}] is {value}, outside the action bounds [-1, 1]")]
+    ActionOutOfBounds {
+        /// Transition index.
+        row: usize,
+        /// Action component.
+        column: usize,
+        /// The offending value.
+        value: f32,
+    },
+    /// The file does not exist.
+    #[error("{}: no such file", path.display())]
+    FileNotFound {
+        /// The path asked for.
+        path: PathBuf,
+    },
+    /// The operating system refused to open, create or rename the file.
+    #[error("{}: {reason}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's message.
+        reason: String,
+    },
+    /// The file exists but is not an HDF5 file this reader can open.
+    #[error("{}: not an HDF5 file ({reason})", path.display())]
+    NotHdf5 {
+        /// The file.
+        path: PathBuf,
+        /// What the HDF5 decoder reported.
+        reason: String,
+    },
+    /// A required dataset is absent.
+    #[error("{}: required key '{key}' is missing", path.display())]
+    MissingKey {
+        /// The file.
+        path: PathBuf,
+        /// The missing key.
+        key: String,
+    },
+    /// A dataset is stored with a type the field cannot hold.
+    #[error("{}: key '{key}' has datatype {found}, expected {expected}", path.display())]
+    WrongDtype {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        key: String,
+        /// The stored datatype.
+        found: String,
+        /// What the field accepts.
+        expected: &'static str,
+    },
+    /// A dataset has the wrong number of dimensions.
+    #[error("{}: key '{key}' has shape {shape:?}, expected {expected}", path.display())]
+    WrongRank {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        key: String,
+        /// The stored shape.
+        shape: Vec<usize>,
+        /// The shape the field needs.
+        expected: &'static str,
+    },
+    /// Two datasets of one file disagree in their number of rows or row width.
+    #[error(
+        "{}: key '{key}' has {found} {what}, but '{reference}' has {expected}",
+        path.display()
+    )]
+    KeyShapeMismatch {
+        /// The file.
+        path: PathBuf,
+        /// The key that disagrees.
+        key: String,
+        /// The key it is compared with.
+        reference: String,
+        /// `"rows"` or `"columns"`.
+        what: &'static str,
+        /// The length found in `key`.
+        found: usize,
+        /// The length in `reference`.
+        expected: usize,
+    },
+    /// A flag dataset (`terminals`, `timeouts`) holds a value other than 0 or 1.
+    #[error("{}: {key}[{row}] is {value}, expected 0 or 1", path.display())]
+    InvalidFlag {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        key: String,
+        /// Row index.
+        row: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// The HDF5 decoder or encoder failed on one key (corrupt data, unsupported filter, ...).
+    #[error("{}: key '{key}': {reason}", path.display())]
+    Hdf5 {
+        /// The file.
+        path: PathBuf,
+        /// The key being read or written.
+        key: String,
+        /// What the HDF5 library reported.
+        reason: String,
+    },
+    /// The file's contents read fine but do not form a valid dataset.
+    #[error("{}: {source}", path.display())]
+    InvalidFile {
+        /// The file.
+        path: PathBuf,
+        /// The validation rule that failed.
+        #[source]
+        source: Box<DataError>,
+    },
+}

@@ -1,0 +1,450 @@
+//! The validated transition dataset: a structure of arrays with one row per transition.
+
+use super::DataError;
+use super::normalize::Normalizer;
+
+/// The raw arrays of a dataset, before validation or after [`Dataset::into_parts`].
+///
+/// Row `i` of every field describes transition `i`: `observations[i*obs_dim..(i+1)*obs_dim]`,
+/// `actions[i*act_dim..(i+1)*act_dim]`, `rewards[i]`, and so on.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct DatasetParts {
+    /// Components per observation.
+    pub obs_dim: usize,
+    /// Components per action.
+    pub act_dim: usize,
+    /// Row-major `[n, obs_dim]` states.
+    pub observations: Vec<f32>,
+    /// Row-major `[n, act_dim]` actions, each component in `[-1, 1]`.
+    pub actions: Vec<f32>,
+    /// `[n]` rewards.
+    pub rewards: Vec<f32>,
+    /// Row-major `[n, obs_dim]` successor states.
+    pub next_observations: Vec<f32>,
+    /// `[n]`: the episode terminated (a true end, no bootstrapping) after this transition.
+    pub terminals: Vec<bool>,
+    /// `[n]`: the episode was truncated (time limit) after this transition; not a terminal.
+    pub timeouts: Vec<bool>,
+}
+
+/// A validated set of transitions `(s, a, r, s', terminal, timeout)`.
+///
+/// Built only through [`Dataset::new`], so every instance has at least one transition, non-zero
+/// dimensions, agreeing lengths, finite values and actions in `[-1, 1]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    obs_dim: usize,
+    act_dim: usize,
+    observations: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    next_observations: Vec<f32>,
+    terminals: Vec<bool>,
+    timeouts: Vec<bool>,
+}
+
+impl Dataset {
+    /// Validates `parts` and wraps them.
+    ///
+    /// # Errors
+    /// [`DataError::Empty`] for no rewards, [`DataError::ZeroDimension`] for a zero `obs_dim` or
+    /// `act_dim`, [`DataError::LengthMismatch`] when a field's length is not `rewards.len()` times
+    /// its row width, [`DataError::NonFinite`] for the first NaN or infinity (field, row, column),
+    /// [`DataError::ActionOutOfBounds`] for the first action component outside `[-1, 1]`.
+    ///
+    /// ```
+    /// use peerrl::data::{Dataset, DatasetParts};
+    /// let dataset = Dataset::new(DatasetParts {
+    ///     obs_dim: 1,
+    ///     act_dim: 1,
+    ///     observations: vec![0.0, 1.0],
+    ///     actions: vec![1.0, -1.0],
+    ///     rewards: vec![0.0, 5.0],
+    ///     next_observations: vec![1.0, 0.0],
+    ///     terminals: vec![false, true],
+    ///     timeouts: vec![false, false],
+    /// })?;
+    /// assert_eq!(dataset.len(), 2);
+    /// assert_eq!(dataset.episode_returns(), vec![5.0]);
+    /// # Ok::<(), peerrl::data::DataError>(())
+    /// ```
+    pub fn new(parts: DatasetParts) -> Result<Dataset, DataError> {
+        let rows = parts.rewards.len();
+        if rows == 0 {
+            return Err(DataError::Empty);
+        }
+        if parts.obs_dim == 0 {
+            return Err(DataError::ZeroDimension { field: "obs_dim" });
+        }
+        if parts.act_dim == 0 {
+            return Err(DataError::ZeroDimension { field: "act_dim" });
+        }
+        check_length(
+            "observations",
+            parts.observations.len(),
+            rows,
+            parts.obs_dim,
+        )?;
+        check_length("actions", parts.actions.len(), rows, parts.act_dim)?;
+        check_length(
+            "next_observations",
+            parts.next_observations.len(),
+            rows,
+            parts.obs_dim,
+        )?;
+        check_length("terminals", parts.terminals.len(), rows, 1)?;
+        check_length("timeouts", parts.timeouts.len(), rows, 1)?;
+        check_finite("observations", &parts.observations, parts.obs_dim)?;
+        check_finite("actions", &parts.actions, parts.act_dim)?;
+        check_finite("rewards", &parts.rewards, 1)?;
+        check_finite("next_observations", &parts.next_observations, parts.obs_dim)?;
+        if let Some(position) = parts.actions.iter().position(|a| !(-1.0..=1.0).contains(a)) {
+            return Err(DataError::ActionOutOfBounds {
+                row: position / parts.act_dim,
+                column: position % parts.act_dim,
+                value: parts.actions[position],
+            });
+        }
+        Ok(Dataset {
+            obs_dim: parts.obs_dim,
+            act_dim: parts.act_dim,
+            observations: parts.observations,
+            actions: parts.actions,
+            rewards: parts.rewards,
+            next_observations: parts.next_observations,
+            terminals: parts.terminals,
+            timeouts: parts.timeouts,
+        })
+    }
+
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Always `false`: a dataset holds at least one transition.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Components per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Components per action.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// All states, row-major `[len, obs_dim]`.
+    pub fn observations(&self) -> &[f32] {
+        &self.observations
+    }
+
+    /// All actions, row-major `[len, act_dim]`.
+    pub fn actions(&self) -> &[f32] {
+        &self.actions
+    }
+
+    /// All rewards, `[len]`.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// All successor states, row-major `[len, obs_dim]`.
+    pub fn next_observations(&self) -> &[f32] {
+        &self.next_observations
+    }
+
+    /// Terminal flags, `[len]`.
+    pub fn terminals(&self) -> &[bool] {
+        &self.terminals
+    }
+
+    /// Time-limit truncation flags, `[len]`.
+    pub fn timeouts(&self) -> &[bool] {
+        &self.timeouts
+    }
+
+    /// State of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn observation(&self, i: usize) -> &[f32] {
+        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Action of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn action(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+    }
+
+    /// Successor state of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn next_observation(&self, i: usize) -> &[f32] {
+        &self.next_observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Gives the arrays back, e.g. to edit them and validate again with [`Dataset::new`].
+    pub fn into_parts(self) -> DatasetParts {
+        DatasetParts {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            observations: self.observations,
+            actions: self.actions,
+            rewards: self.rewards,
+            next_observations: self.next_observations,
+            terminals: self.terminals,
+            timeouts: self.timeouts,
+        }
+    }
+
+    /// A copy whose observations and next observations are standardised by `normalizer`.
+    ///
+    /// # Panics
+    /// If `normalizer.dim() != self.obs_dim()`.
+    pub fn with_normalized_observations(&self, normalizer: &Normalizer) -> Dataset {
+        assert_eq!(
+            normalizer.dim(),
+            self.obs_dim,
+            "normalizer dimension must equal the dataset's obs_dim"
+        );
+        let mut normalized = self.clone();
+        normalizer.normalize_in_place(&mut normalized.observations);
+        normalizer.normalize_in_place(&mut normalized.next_observations);
+        normalized
+    }
+
+    /// The undiscounted return of every episode, in dataset order.
+    ///
+    /// An episode ends after a transition flagged terminal or timeout; rows after the last such
+    /// flag form a final, unfinished episode that is counted too.
+    pub fn episode_returns(&self) -> Vec<f32> {
+        let mut returns = Vec::new();
+        let mut current = 0.0f64;
+        let mut open = false;
+        for i in 0..self.len() {
+            current += f64::from(self.rewards[i]);
+            open = true;
+            if self.terminals[i] || self.timeouts[i] {
+                returns.push(current as f32);
+                current = 0.0;
+                open = false;
+            }
+        }
+        if open {
+            returns.push(current as f32);
+        }
+        returns
+    }
+}
+
+fn check_length(
+    field: &'static str,
+    found: usize,
+    rows: usize,
+    width: usize,
+) -> Result<(), DataError> {
+    let expected = rows * width;
+    if found == expected {
+        Ok(())
+    } else {
+        Err(DataError::LengthMismatch {
+            field,
+            rows,
+            width,
+            expected,
+            found,
+        })
+    }
+}
+
+fn check_finite(field: &'static str, values: &[f32], width: usize) -> Result<(), DataError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(position) => Err(DataError::NonFinite {
+            field,
+            row: position / width,
+            column: position % width,
+            value: values[position],
+        }),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Three transitions, obs_dim 2, act_dim 1: one terminated episode of two steps and one
+    /// unfinished episode.
+    pub(crate) fn small_parts() -> DatasetParts {
+        DatasetParts {
+            obs_dim: 2,
+            act_dim: 1,
+            observations: vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0],
+            actions: vec![-1.0, 0.5, 1.0],
+            rewards: vec![1.0, 2.0, 4.0],
+            next_observations: vec![2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+            terminals: vec![false, true, false],
+            timeouts: vec![false, false, false],
+        }
+    }
+
+    #[test]
+    fn dataset_accepts_valid_parts_and_gives_them_back() {
+        let dataset = Dataset::new(small_parts()).unwrap();
+        assert_eq!(dataset.len(), 3);
+        assert!(!dataset.is_empty());
+        assert_eq!(dataset.observation(1), &[2.0, 3.0]);
+        assert_eq!(dataset.next_observation(2), &[6.0, 7.0]);
+        assert_eq!(dataset.action(1), &[0.5]);
+        assert_eq!(dataset.into_parts(), small_parts());
+    }
+
+    #[test]
+    fn dataset_rejects_empty() {
+        let parts = DatasetParts {
+            obs_dim: 2,
+            act_dim: 1,
+            ..DatasetParts::default()
+        };
+        assert!(matches!(Dataset::new(parts), Err(DataError::Empty)));
+    }
+
+    #[test]
+    fn dataset_rejects_zero_obs_dim() {
+        let parts = DatasetParts {
+            obs_dim: 0,
+            observations: vec![],
+            next_observations: vec![],
+            ..small_parts()
+        };
+        let error = Dataset::new(parts).unwrap_err();
+        assert!(matches!(
+            error,
+            DataError::ZeroDimension { field: "obs_dim" }
+        ));
+        assert!(error.to_string().contains("obs_dim"));
+    }
+
+    #[test]
+    fn dataset_rejects_zero_act_dim() {
+        let parts = DatasetParts {
+            act_dim: 0,
+            actions: vec![],
+            ..small_parts()
+        };
+        assert!(matches!(
+            Dataset::new(parts),
+            Err(DataError::ZeroDimension { field: "act_dim" })
+        ));
+    }
+
+    #[test]
+    fn dataset_rejects_lengths_that_disagree() {
+        let mut parts = small_parts();
+        parts.next_observations.pop();
+        let error = Dataset::new(parts).unwrap_err();
+        assert!(matches!(
+            error,
+            DataError::LengthMismatch {
+                field: "next_observations",
+                expected: 6,
+                found: 5,
+                ..
+            }
+        ));
+        assert!(error.to_string().contains("next_observations has 5 values"));
+
+        let mut parts = small_parts();
+        parts.timeouts.push(true);
+        assert!(matches!(
+            Dataset::new(parts),
+            Err(DataError::LengthMismatch {
+                field: "timeouts",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn dataset_rejects_non_finite_values_naming_field_and_row() {
+        let mut parts = small_parts();
+        parts.next_observations[3] = f32::NAN;
+        let error = Dataset::new(parts).unwrap_err();
+        assert!(matches!(
+            error,
+            DataError::NonFinite {
+                field: "next_observations",
+                row: 1,
+                column: 1,
+                ..
+            }
+        ));
+        assert_eq!(
+            error.to_string(),
+            "next_observations[1][1] is NaN, not a finite number"
+        );
+
+        let mut parts = small_parts();
+        parts.rewards[2] = f32::INFINITY;
+        assert!(matches!(
+            Dataset::new(parts),
+            Err(DataError::NonFinite {
+                field: "rewards",
+                row: 2,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn dataset_rejects_actions_outside_unit_bounds() {
+        let mut parts = small_parts();
+        parts.actions[2] = 1.5;
+        let error = Dataset::new(parts).unwrap_err();
+        assert!(matches!(
+            error,
+            DataError::ActionOutOfBounds {
+                row: 2,
+                column: 0,
+                value
+            } if value == 1.5
+        ));
+        assert!(error.to_string().contains("actions[2][0] is 1.5"));
+    }
+
+    #[test]
+    fn episode_returns_split_at_terminals_and_timeouts_and_count_the_trailing_episode() {
+        let mut parts = small_parts();
+        assert_eq!(
+            Dataset::new(parts.clone()).unwrap().episode_returns(),
+            vec![3.0, 4.0]
+        );
+        parts.timeouts[0] = true;
+        parts.terminals[1] = false;
+        parts.terminals[2] = true;
+        assert_eq!(
+            Dataset::new(parts).unwrap().episode_returns(),
+            vec![1.0, 6.0]
+        );
+    }
+
+    #[test]
+    fn normalized_dataset_standardises_both_observation_fields() {
+        let dataset = Dataset::new(small_parts()).unwrap();
+        let normalizer = Normalizer::from_observations(dataset.observations(), 2, 0.0);
+        let normalized = dataset.with_normalized_observations(&normalizer);
+        let std = (8.0f32 / 3.0).sqrt();
+        assert!((normalized.observation(0)[0] - (-2.0 / std)).abs() < 1e-6);
+        assert!((normalized.next_observation(2)[1] - (4.0 / std)).abs() < 1e-6);
+        assert_eq!(normalized.actions(), dataset.actions());
+        assert_eq!(normalized.rewards(), dataset.rewards());
+    }
+}
