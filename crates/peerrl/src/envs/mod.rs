@@ -1,1 +1,385 @@
-//! envs (placeholder)
+//! Environments and the built-in datasets made from them.
+//!
+//! Every environment implements [`Env`] with Gymnasium semantics: `reset` starts an episode and
+//! returns the first observation, `step` returns a [`Step`] whose `terminated` flag marks a true
+//! end of the task (no bootstrapping past it) and whose `truncated` flag marks the time limit.
+//! The environment counts its own steps, as Gymnasium's `TimeLimit` wrapper does: `truncated` is
+//! set on the step that reaches [`Env::max_episode_steps`], whether or not it also terminates.
+//! After either flag the caller resets before stepping again.
+//!
+//! The built-in tasks are the two toy problems of the paper's Appendix E, defined precisely in
+//! [`lineworld`] and [`gridworld`]. Their datasets are returned as plain [`Transitions`], which
+//! the data layer turns into its own dataset type.
+
+pub mod gridworld;
+pub mod lineworld;
+
+use gridworld::{DEFAULT_KEEP_LAST, DEFAULT_TOTAL_STEPS, GridLayout, Gridworld, gridworld_dataset};
+use lineworld::{Lineworld, LineworldVariant, lineworld_dataset};
+
+/// Errors from making environments, parsing grid maps and building datasets.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EnvError {
+    /// The environment name is not one peerrl knows.
+    #[error("unknown environment `{name}`; known environments: {known}")]
+    UnknownEnv {
+        /// The name asked for.
+        name: String,
+        /// The known names, comma-separated.
+        known: String,
+    },
+    /// The dataset name is not a built-in dataset.
+    #[error("unknown built-in dataset `{name}`; built-in datasets: {known}")]
+    UnknownDataset {
+        /// The name asked for.
+        name: String,
+        /// The built-in names, comma-separated.
+        known: String,
+    },
+    /// A grid map has no rows.
+    #[error("grid map is empty: it needs at least one row of cells")]
+    EmptyMap,
+    /// A grid map row differs in length from the first row.
+    #[error("grid map line {line} has {len} cells but the first row has {expected}")]
+    RaggedRow {
+        /// The 1-based line number in the map text.
+        line: usize,
+        /// The number of cells in that row.
+        len: usize,
+        /// The number of cells in the first row.
+        expected: usize,
+    },
+    /// A grid map holds a character that is not a cell kind.
+    #[error(
+        "grid map line {line}, column {column}: unknown cell `{found}` \
+         (use `.` free, `#` wall, `S` start, `G` goal, `D` doorway)"
+    )]
+    UnknownCell {
+        /// The 1-based line number in the map text.
+        line: usize,
+        /// The 1-based column number in the row.
+        column: usize,
+        /// The character found.
+        found: char,
+    },
+    /// A grid map has no cell of a required kind.
+    #[error("grid map has no `{cell}` cell; it needs exactly one")]
+    MissingCell {
+        /// The missing cell character (`S` or `G`).
+        cell: char,
+    },
+    /// A grid map has more than one cell of a kind that must be unique.
+    #[error("grid map has more than one `{cell}` cell: at (x, y) = {first:?} and {second:?}")]
+    DuplicateCell {
+        /// The repeated cell character (`S`, `G` or `D`).
+        cell: char,
+        /// The (x, y) of the first occurrence.
+        first: (usize, usize),
+        /// The (x, y) of the second occurrence.
+        second: (usize, usize),
+    },
+    /// An action has the wrong number of components for the environment.
+    #[error("{env}: action has {got} components but the action space has {expected}")]
+    ActionLength {
+        /// The environment name.
+        env: &'static str,
+        /// The environment's action dimension.
+        expected: usize,
+        /// The length of the action given.
+        got: usize,
+    },
+    /// An action component is NaN or infinite.
+    #[error("{env}: action component {index} is {value}, not a finite number")]
+    NonFiniteAction {
+        /// The environment name.
+        env: &'static str,
+        /// The index of the bad component.
+        index: usize,
+        /// The bad value.
+        value: f32,
+    },
+}
+
+/// The outcome of one environment step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The observation after the step.
+    pub observation: Vec<f32>,
+    /// The reward for the step.
+    pub reward: f32,
+    /// The task ended (goal reached); values do not bootstrap past this step.
+    pub terminated: bool,
+    /// The episode hit its time limit.
+    pub truncated: bool,
+    /// The task's own success criterion held on this step (false for tasks without one).
+    pub success: bool,
+}
+
+/// An environment with Gymnasium semantics (see the module documentation).
+pub trait Env: Send {
+    /// Length of an observation vector.
+    fn obs_dim(&self) -> usize;
+    /// Length of an action vector; every component lies in [-1, 1].
+    fn act_dim(&self) -> usize;
+    /// The time limit: the step with this index (1-based) is truncated.
+    fn max_episode_steps(&self) -> usize;
+    /// Start a new episode and return its first observation; `seed` drives any randomness of
+    /// the initial state.
+    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// Apply `action` and advance one step.
+    ///
+    /// # Panics
+    ///
+    /// Implementations may panic when `action.len() != self.act_dim()`; callers holding actions
+    /// of unknown origin check them first with [`check_action`].
+    fn step(&mut self, action: &[f32]) -> Step;
+}
+
+/// One-step transitions in structure-of-arrays form, row-major: observation `i` is
+/// `observations[i * obs_dim..(i + 1) * obs_dim]`, and likewise for actions and next
+/// observations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transitions {
+    /// Length of one observation.
+    pub obs_dim: usize,
+    /// Length of one action.
+    pub act_dim: usize,
+    /// Observations, `len() * obs_dim` values.
+    pub observations: Vec<f32>,
+    /// Actions, `len() * act_dim` values.
+    pub actions: Vec<f32>,
+    /// Rewards, one per transition.
+    pub rewards: Vec<f32>,
+    /// Observations after each transition, `len() * obs_dim` values.
+    pub next_observations: Vec<f32>,
+    /// The transition ended the task (no bootstrapping past it).
+    pub terminals: Vec<bool>,
+    /// The transition ended its episode without ending the task (time limit or data boundary).
+    pub timeouts: Vec<bool>,
+}
+
+impl Transitions {
+    /// An empty set of transitions with the given dimensions.
+    pub fn new(obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            observations: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            next_observations: Vec::new(),
+            terminals: Vec::new(),
+            timeouts: Vec::new(),
+        }
+    }
+
+    /// The number of transitions.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether there are no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Append one transition.
+    ///
+    /// # Panics
+    ///
+    /// Panics if a slice length differs from `obs_dim` or `act_dim`: generators build each
+    /// transition from the environment's own dimensions, so a mismatch is a bug.
+    pub fn push(
+        &mut self,
+        observation: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_observation: &[f32],
+        terminal: bool,
+        timeout: bool,
+    ) {
+        assert_eq!(observation.len(), self.obs_dim, "observation length");
+        assert_eq!(action.len(), self.act_dim, "action length");
+        assert_eq!(
+            next_observation.len(),
+            self.obs_dim,
+            "next observation length"
+        );
+        self.observations.extend_from_slice(observation);
+        self.actions.extend_from_slice(action);
+        self.rewards.push(reward);
+        self.next_observations.extend_from_slice(next_observation);
+        self.terminals.push(terminal);
+        self.timeouts.push(timeout);
+    }
+
+    /// Observation `i`.
+    ///
+    /// # Panics
+    ///
+    /// Panics if `i >= self.len()`.
+    pub fn observation(&self, i: usize) -> &[f32] {
+        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Action `i`.
+    ///
+    /// # Panics
+    ///
+    /// Panics if `i >= self.len()`.
+    pub fn action(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+    }
+
+    /// Next observation `i`.
+    ///
+    /// # Panics
+    ///
+    /// Panics if `i >= self.len()`.
+    pub fn next_observation(&self, i: usize) -> &[f32] {
+        &self.next_observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+}
+
+/// The environment names [`make_env`] accepts.
+pub const KNOWN_ENVS: &[&str] = &["lineworld", "gridworld"];
+
+/// The dataset names [`make_builtin_dataset`] accepts.
+pub const BUILTIN_DATASETS: &[&str] = &[
+    "lineworld-easy",
+    "lineworld-random",
+    "lineworld-medium",
+    "lineworld-hard",
+    "gridworld",
+];
+
+/// Make the environment called `name` (one of [`KNOWN_ENVS`]); gridworld uses its default map.
+pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    match name {
+        "lineworld" => Ok(Box::new(Lineworld::new())),
+        "gridworld" => Ok(Box::new(Gridworld::new(GridLayout::default_map()))),
+        _ => Err(EnvError::UnknownEnv {
+            name: name.to_owned(),
+            known: KNOWN_ENVS.join(", "),
+        }),
+    }
+}
+
+/// The environment in which a built-in dataset was collected and its policies are evaluated.
+///
+/// ```
+/// assert_eq!(peerrl::envs::env_for_dataset("lineworld-hard"), Ok("lineworld"));
+/// ```
+pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
+    match dataset_name {
+        "lineworld-easy" | "lineworld-random" | "lineworld-medium" | "lineworld-hard" => {
+            Ok("lineworld")
+        }
+        "gridworld" => Ok("gridworld"),
+        _ => Err(unknown_dataset(dataset_name)),
+    }
+}
+
+/// Build the built-in dataset `name` (one of [`BUILTIN_DATASETS`]).
+///
+/// Lineworld datasets are fixed and ignore `seed`; the gridworld dataset is collected by a
+/// random policy seeded with `seed`, at the paper's sizes (3·10^5 steps, last 2·10^5 kept).
+pub fn make_builtin_dataset(name: &str, seed: u64) -> Result<Transitions, EnvError> {
+    let variant = match name {
+        "gridworld" => {
+            return Ok(gridworld_dataset(
+                &GridLayout::default_map(),
+                seed,
+                DEFAULT_TOTAL_STEPS,
+                DEFAULT_KEEP_LAST,
+            ));
+        }
+        "lineworld-easy" => LineworldVariant::Easy,
+        "lineworld-random" => LineworldVariant::Random,
+        "lineworld-medium" => LineworldVariant::Medium,
+        "lineworld-hard" => LineworldVariant::Hard,
+        _ => return Err(unknown_dataset(name)),
+    };
+    Ok(lineworld_dataset(variant))
+}
+
+/// Check that `action` fits an environment called `env` with `act_dim` components: right
+/// length, every component finite.
+pub fn check_action(env: &'static str, act_dim: usize, action: &[f32]) -> Result<(), EnvError> {
+    if action.len() != act_dim {
+        return Err(EnvError::ActionLength {
+            env,
+            expected: act_dim,
+            got: action.len(),
+        });
+    }
+    match action.iter().position(|a| !a.is_finite()) {
+        Some(index) => Err(EnvError::NonFiniteAction {
+            env,
+            index,
+            value: action[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+fn unknown_dataset(name: &str) -> EnvError {
+    EnvError::UnknownDataset {
+        name: name.to_owned(),
+        known: BUILTIN_DATASETS.join(", "),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_env_is_a_clear_error() {
+        let err = make_env("hopper-medium").err().map(|e| e.to_string());
+        assert_eq!(
+            err.as_deref(),
+            Some("unknown environment `hopper-medium`; known environments: lineworld, gridworld")
+        );
+    }
+
+    #[test]
+    fn unknown_dataset_is_a_clear_error() {
+        let err = make_builtin_dataset("lineworld-expert", 0).unwrap_err();
+        let message = err.to_string();
+        assert!(message.contains("`lineworld-expert`"), "{message}");
+        assert!(message.contains("lineworld-hard, gridworld"), "{message}");
+        assert_eq!(env_for_dataset("lineworld-expert"), Err(err));
+    }
+
+    #[test]
+    fn every_builtin_dataset_has_an_env_whose_dimensions_match() {
+        for &name in BUILTIN_DATASETS {
+            let env = make_env(env_for_dataset(name).unwrap()).unwrap();
+            let data = make_builtin_dataset(name, 0).unwrap();
+            assert_eq!(
+                (data.obs_dim, data.act_dim),
+                (env.obs_dim(), env.act_dim()),
+                "{name}"
+            );
+            assert!(!data.is_empty(), "{name}");
+        }
+    }
+
+    #[test]
+    fn check_action_rejects_wrong_length_and_nan() {
+        assert_eq!(check_action("gridworld", 2, &[0.5, -1.0]), Ok(()));
+        assert_eq!(
+            check_action("gridworld", 2, &[0.5])
+                .unwrap_err()
+                .to_string(),
+            "gridworld: action has 1 components but the action space has 2"
+        );
+        assert_eq!(
+            check_action("lineworld", 1, &[f32::NAN])
+                .unwrap_err()
+                .to_string(),
+            "lineworld: action component 0 is NaN, not a finite number"
+        );
+    }
+}

@@ -1,1 +1,3 @@
 //! run (placeholder)
+
+pub mod plots;
