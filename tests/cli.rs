@@ -31,8 +31,16 @@ fn assert_success(output: &Output) {
 }
 
 fn assert_fails_with(output: &Output, message: &str) {
-    assert!(!output.status.success(), "expected failure, got success:\n{}", stdout(output));
-    assert_eq!(output.status.code(), Some(1), "a clean error exit, not a panic");
+    assert!(
+        !output.status.success(),
+        "expected failure, got success:\n{}",
+        stdout(output)
+    );
+    assert_eq!(
+        output.status.code(),
+        Some(1),
+        "a clean error exit, not a panic"
+    );
     let err = stderr(output);
     assert!(err.contains(message), "stderr lacks `{message}`:\n{err}");
     assert!(!err.contains("panicked"), "panicked:\n{err}");
@@ -57,7 +65,15 @@ fn train_small(algo: &str, dataset: &str, out: &Path, steps: u32) -> Output {
     let steps = steps.to_string();
     let out = out.to_string_lossy().into_owned();
     let mut args = vec![
-        "train", "--algo", algo, "--dataset", dataset, "--steps", &steps, "--out", &out,
+        "train",
+        "--algo",
+        algo,
+        "--dataset",
+        dataset,
+        "--steps",
+        &steps,
+        "--out",
+        &out,
     ];
     args.extend_from_slice(SMALL);
     peerrl(&args)
@@ -76,7 +92,11 @@ fn td3_bc_and_pic_td3_train_on_lineworld_medium_and_hard() {
             let run = dir.path().join(format!("{algo}-{dataset}"));
             let output = train_small(algo, dataset, &run, 600);
             assert_success(&output);
-            assert!(stdout(&output).contains("final evaluation"), "{}", stdout(&output));
+            assert!(
+                stdout(&output).contains("final evaluation"),
+                "{}",
+                stdout(&output)
+            );
 
             let summary = summary(&run);
             assert_eq!(summary["algo"], algo);
@@ -88,12 +108,23 @@ fn td3_bc_and_pic_td3_train_on_lineworld_medium_and_hard() {
 
             let train_csv = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
             let header = train_csv.lines().next().expect("header");
-            assert!(header.starts_with("step,steps_per_second,critic_loss"), "{header}");
-            let constraint = if algo == "td3-bc" { "bc_loss" } else { "pic_loss" };
+            assert!(
+                header.starts_with("step,steps_per_second,critic_loss"),
+                "{header}"
+            );
+            let constraint = if algo == "td3-bc" {
+                "bc_loss"
+            } else {
+                "pic_loss"
+            };
             assert!(header.contains(constraint), "{header}");
             assert_eq!(train_csv.lines().count(), 1 + 6, "one row per 100 steps");
             let eval_csv = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
-            assert_eq!(eval_csv.lines().count(), 1 + 3, "evaluations at 200, 400, 600");
+            assert_eq!(
+                eval_csv.lines().count(),
+                1 + 3,
+                "evaluations at 200, 400, 600"
+            );
         }
     }
 }
@@ -124,7 +155,11 @@ fn dataset_file_round_trips_through_make_and_train() {
     let file_arg = file.to_str().expect("utf-8");
     let output = peerrl(&["datasets", "make", "lineworld-random", "--out", file_arg]);
     assert_success(&output);
-    assert!(stdout(&output).contains("wrote 9900 transitions"), "{}", stdout(&output));
+    assert!(
+        stdout(&output).contains("wrote 9900 transitions"),
+        "{}",
+        stdout(&output)
+    );
 
     let info = peerrl(&["datasets", "info", file_arg]);
     assert_success(&info);
@@ -133,7 +168,11 @@ fn dataset_file_round_trips_through_make_and_train() {
     let run = dir.path().join("from-file");
     let output = train_small("pic-td3", file_arg, &run, 200);
     assert_success(&output);
-    assert_eq!(summary(&run)["env"], "lineworld", "the file's metadata names its env");
+    assert_eq!(
+        summary(&run)["env"],
+        "lineworld",
+        "the file's metadata names its env"
+    );
 }
 
 #[test]
@@ -160,8 +199,14 @@ fn plot_writes_lineworld_and_gridworld_pictures() {
         compare,
     ];
     for picture in pictures {
-        let bytes = std::fs::read(&picture).unwrap_or_else(|_| panic!("{} exists", picture.display()));
-        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is a PNG", picture.display());
+        let bytes =
+            std::fs::read(&picture).unwrap_or_else(|_| panic!("{} exists", picture.display()));
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is a PNG",
+            picture.display()
+        );
     }
 }
 
@@ -200,13 +245,23 @@ fn bench_reports_every_algorithm() {
     ]);
     assert_success(&output);
     let text = stdout(&output);
-    assert!(text.contains("| td3-bc |") && text.contains("| pic-td3 |"), "{text}");
+    assert!(
+        text.contains("| td3-bc |") && text.contains("| pic-td3 |"),
+        "{text}"
+    );
     assert!(text.contains("peer index build"), "{text}");
 }
 
 #[test]
 fn unknown_algorithm_is_a_clear_error() {
-    let output = peerrl(&["train", "--algo", "td4", "--dataset", "lineworld-hard", "--quiet"]);
+    let output = peerrl(&[
+        "train",
+        "--algo",
+        "td4",
+        "--dataset",
+        "lineworld-hard",
+        "--quiet",
+    ]);
     assert_fails_with(&output, "unknown algorithm `td4`");
 }
 
@@ -218,7 +273,14 @@ fn missing_dataset_file_is_a_clear_error() {
 
 #[test]
 fn unknown_setting_is_a_clear_error() {
-    let output = peerrl(&["train", "--dataset", "lineworld-hard", "--set", "td3.detla=1", "--quiet"]);
+    let output = peerrl(&[
+        "train",
+        "--dataset",
+        "lineworld-hard",
+        "--set",
+        "td3.detla=1",
+        "--quiet",
+    ]);
     assert_fails_with(&output, "td3.detla");
 }
 

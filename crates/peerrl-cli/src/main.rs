@@ -221,7 +221,8 @@ fn print_summary(summary: &TrainSummary) {
         "{} on {}: {} steps in {:.1} s ({:.0} steps/s)",
         summary.algo, summary.dataset, summary.steps, summary.seconds, summary.steps_per_second
     );
-    if let (Some(seconds), Some(candidates)) = (summary.peer_index_seconds, summary.mean_candidates) {
+    if let (Some(seconds), Some(candidates)) = (summary.peer_index_seconds, summary.mean_candidates)
+    {
         println!("peer index: {seconds:.2} s, mean |A'| {candidates:.2}");
     }
     match &summary.final_eval {
@@ -273,7 +274,8 @@ fn datasets_command(command: DatasetsCommand) -> Result<()> {
             }
         }
         DatasetsCommand::Info { dataset } => {
-            let loaded = datasets::load(&dataset, 0).with_context(|| format!("loading {dataset}"))?;
+            let loaded =
+                datasets::load(&dataset, 0).with_context(|| format!("loading {dataset}"))?;
             let d = &loaded.dataset;
             let terminals = d.terminals().iter().filter(|&&t| t).count();
             let timeouts = d.timeouts().iter().filter(|&&t| t).count();
@@ -320,7 +322,8 @@ fn bench_command(args: BenchArgs) -> Result<()> {
 
 fn plot_command(args: PlotArgs) -> Result<()> {
     for run in &args.runs {
-        let written = analysis::plot_run(run).with_context(|| format!("plotting {}", run.display()))?;
+        let written =
+            analysis::plot_run(run).with_context(|| format!("plotting {}", run.display()))?;
         for path in written {
             println!("{}", path.display());
         }
@@ -331,7 +334,10 @@ fn plot_command(args: PlotArgs) -> Result<()> {
             .iter()
             .map(|run| analysis::load_agent(run))
             .collect::<Result<Vec<_>, _>>()?;
-        if agents.iter().any(|a| a.sidecar.env.as_deref() != Some("lineworld")) {
+        if agents
+            .iter()
+            .any(|a| a.sidecar.env.as_deref() != Some("lineworld"))
+        {
             bail!("--compare draws lineworld policies; every run must be a lineworld run");
         }
         analysis::plot_lineworld(&agents, out)?;

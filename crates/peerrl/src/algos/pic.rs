@@ -21,6 +21,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::peers::PeerIndex;
 
+/// Writes min over the critics of Q for `n` rows `[s, a]` (`inputs`) into `out[..n]`.
+pub type MinQ<'a> = dyn FnMut(&[f32], usize, &mut [f32]) + 'a;
+
 /// Which distance the PIC term measures between π(s) and a*.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -153,7 +156,7 @@ pub fn best_candidates(
     obs_dim: usize,
     rows: &[usize],
     candidates: &CandidateActions,
-    min_q: &mut dyn FnMut(&[f32], usize, &mut [f32]),
+    min_q: &mut MinQ,
     ws: &mut PicWorkspace,
 ) {
     let batch = rows.len();
@@ -283,7 +286,9 @@ mod tests {
             &mut hand_made_min_q,
             &mut ws,
         );
-        let peers_of_1 = candidates.index().peer_groups(candidates.index().group_of(1));
+        let peers_of_1 = candidates
+            .index()
+            .peer_groups(candidates.index().group_of(1));
         let expected_1 = if peers_of_1.contains(&(candidates.index().group_of(2) as u32)) {
             0.5
         } else {
@@ -304,7 +309,7 @@ mod tests {
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
             for i in 0..n {
                 let a = inputs[2 * i + 1];
-                let q1 = if a == -1.0 { 10.0 } else { 0.0 };
+                let q1: f32 = if a == -1.0 { 10.0 } else { 0.0 };
                 let q2 = if a == -1.0 { -10.0 } else { a };
                 out[i] = q1.min(q2);
             }

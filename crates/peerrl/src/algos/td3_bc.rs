@@ -98,7 +98,11 @@ impl Td3Config {
             Err(AlgoError::InvalidConfig { field, value, rule })
         };
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad("hidden", format!("{:?}", self.hidden), "non-empty, no zero size");
+            return bad(
+                "hidden",
+                format!("{:?}", self.hidden),
+                "non-empty, no zero size",
+            );
         }
         if !(self.actor_lr > 0.0 && self.actor_lr.is_finite()) {
             return bad("actor_lr", self.actor_lr.to_string(), "> 0");
@@ -156,8 +160,6 @@ struct Scratch {
     state_actions: Vec<f32>,
     /// y, the TD target, `[batch]`.
     q_target: Vec<f32>,
-    /// Per-critic Q values, `[batch]`.
-    q: Vec<f32>,
     /// dL/dQ, `[batch]`.
     d_q: Vec<f32>,
     /// dL/d[s, a], `[batch, obs_dim + act_dim]`.
@@ -227,7 +229,6 @@ impl Td3 {
             actions: Vec::new(),
             state_actions: Vec::new(),
             q_target: Vec::new(),
-            q: Vec::new(),
             d_q: Vec::new(),
             d_state_actions: Vec::new(),
             d_actions: Vec::new(),
@@ -261,9 +262,9 @@ impl Td3 {
     fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
         let b = batch.size;
         let s = &mut self.scratch;
-        let next_actions = self
-            .actor_target
-            .forward(&batch.next_observations, b, &mut s.actor_target);
+        let next_actions =
+            self.actor_target
+                .forward(&batch.next_observations, b, &mut s.actor_target);
         s.actions.clear();
         s.actions.extend_from_slice(next_actions);
         let clip = self.config.target_noise_clip;
@@ -271,7 +272,14 @@ impl Td3 {
             let noise: f32 = StandardNormal.sample(rng);
             *a = (*a + (noise * self.config.target_noise).clamp(-clip, clip)).clamp(-1.0, 1.0);
         }
-        fill_state_actions(&batch.next_observations, self.obs_dim, &s.actions, self.act_dim, b, &mut s.state_actions);
+        fill_state_actions(
+            &batch.next_observations,
+            self.obs_dim,
+            &s.actions,
+            self.act_dim,
+            b,
+            &mut s.state_actions,
+        );
         s.q_target.clear();
         s.q_target.resize(b, f32::INFINITY);
         for (target, ws) in self.critic_targets.iter().zip(s.critic_targets.iter_mut()) {
@@ -290,7 +298,14 @@ impl Td3 {
     fn update_critics(&mut self, batch: &Batch) -> (f32, f32) {
         let b = batch.size;
         let s = &mut self.scratch;
-        fill_state_actions(&batch.observations, self.obs_dim, &batch.actions, self.act_dim, b, &mut s.state_actions);
+        fill_state_actions(
+            &batch.observations,
+            self.obs_dim,
+            &batch.actions,
+            self.act_dim,
+            b,
+            &mut s.state_actions,
+        );
         let mut loss = 0.0f64;
         let mut q_sum = 0.0f64;
         s.d_q.resize(b, 0.0);
@@ -301,11 +316,11 @@ impl Td3 {
             .zip(self.critic_optimizers.iter_mut())
         {
             let q = critic.forward(&s.state_actions, b, ws);
-            for i in 0..b {
-                let error = q[i] - s.q_target[i];
+            for ((d_q, &qi), &y) in s.d_q.iter_mut().zip(q).zip(&s.q_target) {
+                let error = qi - y;
                 loss += f64::from(error * error) / b as f64;
-                q_sum += f64::from(q[i]);
-                s.d_q[i] = 2.0 * error / b as f32;
+                q_sum += f64::from(qi);
+                *d_q = 2.0 * error / b as f32;
             }
             critic.backward(ws, &s.d_q, &mut s.critic_grads, None);
             optimizer.step(critic.params_mut(), &s.critic_grads);
@@ -346,7 +361,14 @@ impl Td3 {
         let pi = self.actor.forward(&batch.observations, b, &mut s.actor);
         s.actions.clear();
         s.actions.extend_from_slice(pi);
-        fill_state_actions(&batch.observations, obs_dim, &s.actions, act_dim, b, &mut s.state_actions);
+        fill_state_actions(
+            &batch.observations,
+            obs_dim,
+            &s.actions,
+            act_dim,
+            b,
+            &mut s.state_actions,
+        );
         let q1 = self.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
@@ -358,7 +380,12 @@ impl Td3 {
             Constraint::Bc => {
                 let n = (b * act_dim) as f32;
                 let mut total = 0.0f64;
-                for ((g, p), a) in s.d_constraint.iter_mut().zip(&s.actions).zip(&batch.actions) {
+                for ((g, p), a) in s
+                    .d_constraint
+                    .iter_mut()
+                    .zip(&s.actions)
+                    .zip(&batch.actions)
+                {
                     total += f64::from((p - a) * (p - a));
                     *g = 2.0 * (p - a) / n;
                 }
@@ -390,11 +417,18 @@ impl Td3 {
         s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
         self.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
         s.d_actions.resize(b * act_dim, 0.0);
-        right_columns(&s.d_state_actions, obs_dim + act_dim, obs_dim, b, &mut s.d_actions);
+        right_columns(
+            &s.d_state_actions,
+            obs_dim + act_dim,
+            obs_dim,
+            b,
+            &mut s.d_actions,
+        );
         for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
             *d += c;
         }
-        self.actor.backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
+        self.actor
+            .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
         self.actor_optimizer
             .step(self.actor.params_mut(), &s.actor_grads);
 
@@ -426,7 +460,7 @@ impl Algorithm for Td3 {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
         self.iterations += 1;
         let mut metrics = Metrics::default();
-        let actor_step = self.iterations % self.config.policy_delay == 0;
+        let actor_step = self.iterations.is_multiple_of(self.config.policy_delay);
 
         // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
         if actor_step && self.config.constraint == Constraint::Pic {
@@ -456,7 +490,14 @@ impl Algorithm for Td3 {
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
         let mut inputs = Vec::new();
-        fill_state_actions(observations, self.obs_dim, actions, self.act_dim, rows, &mut inputs);
+        fill_state_actions(
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            &mut inputs,
+        );
         out[..rows].fill(f32::INFINITY);
         for critic in &self.critics {
             let mut ws = critic.workspace(rows);
@@ -482,9 +523,18 @@ impl Algorithm for Td3 {
             .enumerate()
         {
             tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
-            tensors.push(NamedTensor::new(format!("critic_target_{i}"), target.params()));
-            tensors.push(NamedTensor::new(format!("critic_{i}_adam_m"), optimizer.first_moment()));
-            tensors.push(NamedTensor::new(format!("critic_{i}_adam_v"), optimizer.second_moment()));
+            tensors.push(NamedTensor::new(
+                format!("critic_target_{i}"),
+                target.params(),
+            ));
+            tensors.push(NamedTensor::new(
+                format!("critic_{i}_adam_m"),
+                optimizer.first_moment(),
+            ));
+            tensors.push(NamedTensor::new(
+                format!("critic_{i}_adam_v"),
+                optimizer.second_moment(),
+            ));
         }
         tensors
     }
@@ -492,7 +542,10 @@ impl Algorithm for Td3 {
     fn counters(&self) -> Vec<(String, u64)> {
         let mut counters = vec![
             ("iterations".to_string(), self.iterations),
-            ("actor_adam_t".to_string(), self.actor_optimizer.step_count()),
+            (
+                "actor_adam_t".to_string(),
+                self.actor_optimizer.step_count(),
+            ),
         ];
         for (i, optimizer) in self.critic_optimizers.iter().enumerate() {
             counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
@@ -505,12 +558,17 @@ impl Algorithm for Td3 {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get = |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count = |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
+        let get =
+            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
+        let count =
+            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
         self.actor.set_params(&get("actor")?)?;
         self.actor_target.set_params(&get("actor_target")?)?;
-        self.actor_optimizer
-            .restore(&get("actor_adam_m")?, &get("actor_adam_v")?, count("actor_adam_t")?)?;
+        self.actor_optimizer.restore(
+            &get("actor_adam_m")?,
+            &get("actor_adam_v")?,
+            count("actor_adam_t")?,
+        )?;
         for i in 0..self.critics.len() {
             self.critics[i].set_params(&get(&format!("critic_{i}"))?)?;
             self.critic_targets[i].set_params(&get(&format!("critic_target_{i}"))?)?;
@@ -600,11 +658,20 @@ mod tests {
         let (obs, act) = random_rows(n, 1);
         let mut batch = Batch::new(rows.len(), OBS, ACT);
         batch.indices = rows.to_vec();
-        batch.observations = rows.iter().flat_map(|&r| obs[r * OBS..(r + 1) * OBS].to_vec()).collect();
-        batch.actions = rows.iter().flat_map(|&r| act[r * ACT..(r + 1) * ACT].to_vec()).collect();
+        batch.observations = rows
+            .iter()
+            .flat_map(|&r| obs[r * OBS..(r + 1) * OBS].to_vec())
+            .collect();
+        batch.actions = rows
+            .iter()
+            .flat_map(|&r| act[r * ACT..(r + 1) * ACT].to_vec())
+            .collect();
         batch.next_observations = batch.observations.iter().map(|x| -x).collect();
         batch.rewards = rows.iter().map(|&r| (r % 3) as f32).collect();
-        batch.not_done = rows.iter().map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 }).collect();
+        batch.not_done = rows
+            .iter()
+            .map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 })
+            .collect();
         batch
     }
 
@@ -644,7 +711,11 @@ mod tests {
         let rows: Vec<usize> = (0..8).collect();
         let mut rng = crate::rng::seeded(0);
         let first = td3.update(&batch(&rows, 40), &mut rng).expect("update");
-        assert_eq!(td3.actor.params(), &before[..], "step 1 updates only the critics");
+        assert_eq!(
+            td3.actor.params(),
+            &before[..],
+            "step 1 updates only the critics"
+        );
         assert_eq!(td3.critic_targets[0].params(), &target_before[..]);
         assert!(first.get("actor_loss").is_none());
         let second = td3.update(&batch(&rows, 40), &mut rng).expect("update");
@@ -655,11 +726,18 @@ mod tests {
 
     #[test]
     fn pic_td3_needs_its_peer_index_to_train() {
-        let mut td3 = Td3::new(small_config(Constraint::Pic), OBS, ACT, None, &mut crate::rng::seeded(0))
-            .expect("builds without peers");
+        let mut td3 = Td3::new(
+            small_config(Constraint::Pic),
+            OBS,
+            ACT,
+            None,
+            &mut crate::rng::seeded(0),
+        )
+        .expect("builds without peers");
         let rows: Vec<usize> = (0..4).collect();
         let mut rng = crate::rng::seeded(0);
-        td3.update(&batch(&rows, 40), &mut rng).expect("a critic-only step needs no peers");
+        td3.update(&batch(&rows, 40), &mut rng)
+            .expect("a critic-only step needs no peers");
         let err = td3.update(&batch(&rows, 40), &mut rng).unwrap_err();
         assert!(matches!(err, AlgoError::MissingPeerIndex));
     }
@@ -676,7 +754,10 @@ mod tests {
         let q_term = -f64::from(lambda) * q.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
         let constraint = match td3.config.constraint {
             Constraint::Bc => {
-                pi.iter().zip(&batch.actions).map(|(p, a)| f64::from((p - a) * (p - a))).sum::<f64>()
+                pi.iter()
+                    .zip(&batch.actions)
+                    .map(|(p, a)| f64::from((p - a) * (p - a)))
+                    .sum::<f64>()
                     / (b * ACT) as f64
             }
             Constraint::Pic => {
@@ -730,22 +811,22 @@ mod tests {
 
     #[test]
     fn critics_learn_a_one_step_reward() {
-        // Terminal transitions with reward 1 where a[0] > 0, else 0: Q must separate them.
+        // Terminal transitions whose reward is a smooth function of the action: Q must fit it.
         let mut td3 = agent(Constraint::Bc, 2);
         let mut rng = crate::rng::seeded(4);
         let rows: Vec<usize> = (0..40).collect();
         let mut b = batch(&rows, 40);
         b.not_done.fill(0.0);
         for i in 0..b.size {
-            b.rewards[i] = if b.actions[i * ACT] > 0.0 { 1.0 } else { 0.0 };
+            b.rewards[i] = 0.5 + 0.5 * b.actions[i * ACT];
         }
         for _ in 0..1500 {
             td3.update(&b, &mut rng).expect("update");
         }
         let mut q = vec![0.0; b.size];
         td3.min_q(&b.observations, &b.actions, b.size, &mut q);
-        for i in 0..b.size {
-            assert!((q[i] - b.rewards[i]).abs() < 0.2, "row {i}: Q {} vs reward {}", q[i], b.rewards[i]);
+        for (i, (q, r)) in q.iter().zip(&b.rewards).enumerate() {
+            assert!((q - r).abs() < 0.1, "row {i}: Q {q} vs reward {r}");
         }
     }
 }

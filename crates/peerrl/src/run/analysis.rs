@@ -8,12 +8,12 @@ use crate::data::Normalizer;
 use crate::envs::gridworld::{GridLayout, Move};
 use crate::envs::lineworld::{lineworld_cells, lineworld_observation};
 
+use super::RunError;
 use super::checkpoint::{self, Sidecar};
 use super::evaluate::{EvalResult, episodes, evaluate};
 use super::metrics_log::read_csv;
 use super::plots::{self, Curve};
 use super::train::build_algorithm;
-use super::RunError;
 
 /// A trained agent read back from a checkpoint.
 pub struct LoadedAgent {
@@ -51,11 +51,18 @@ pub fn load_agent(path: &Path) -> Result<LoadedAgent, RunError> {
 }
 
 /// Evaluates a loaded agent in `env` (default: the environment it was trained for).
-pub fn evaluate_agent(agent: &LoadedAgent, env: Option<&str>, count: usize, seed: u64) -> Result<EvalResult, RunError> {
+pub fn evaluate_agent(
+    agent: &LoadedAgent,
+    env: Option<&str>,
+    count: usize,
+    seed: u64,
+) -> Result<EvalResult, RunError> {
     let env = env
         .map(str::to_string)
         .or_else(|| agent.sidecar.env.clone())
-        .ok_or_else(|| RunError::Config("the checkpoint names no environment; pass --env".to_string()))?;
+        .ok_or_else(|| {
+            RunError::Config("the checkpoint names no environment; pass --env".to_string())
+        })?;
     let policy = agent.algorithm.policy();
     evaluate(policy.as_ref(), agent.normalizer(), &env, count, seed)
 }
@@ -83,9 +90,19 @@ pub struct GridworldView {
 }
 
 /// Visitation over `count` episodes and Q of the four moves in every free cell.
-pub fn gridworld_view(agent: &LoadedAgent, layout: &GridLayout, count: usize) -> Result<GridworldView, RunError> {
+pub fn gridworld_view(
+    agent: &LoadedAgent,
+    layout: &GridLayout,
+    count: usize,
+) -> Result<GridworldView, RunError> {
     let policy = agent.algorithm.policy();
-    let runs = episodes(policy.as_ref(), agent.normalizer(), "gridworld", count, agent.sidecar.seed)?;
+    let runs = episodes(
+        policy.as_ref(),
+        agent.normalizer(),
+        "gridworld",
+        count,
+        agent.sidecar.seed,
+    )?;
     let cells = layout.width() * layout.height();
     let mut visitation = vec![0.0; cells];
     let mut total = 0.0;
@@ -137,11 +154,17 @@ pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
     if eval_csv.exists() {
         let (columns, rows) = read_csv(&eval_csv)?;
         let column = |name: &str| columns.iter().position(|c| c == name);
-        if let (Some(step), Some(ret), Some(std)) = (column("step"), column("mean_return"), column("std_return")) {
+        if let (Some(step), Some(ret), Some(std)) =
+            (column("step"), column("mean_return"), column("std_return"))
+        {
             let curve = Curve {
                 label: agent.label(),
                 points: rows.iter().map(|r| (r[step], r[ret])).collect(),
-                band: Some(rows.iter().map(|r| (r[step], r[ret] - r[std], r[ret] + r[std])).collect()),
+                band: Some(
+                    rows.iter()
+                        .map(|r| (r[step], r[ret] - r[std], r[ret] + r[std]))
+                        .collect(),
+                ),
             };
             let path = out.join("eval_return.png");
             plots::plot_curves(&path, "evaluation return", "step", "return", &[curve])?;
@@ -169,18 +192,18 @@ pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
             let layout = GridLayout::default_map();
             let view = gridworld_view(&agent, &layout, 10)?;
             let path = out.join("gridworld.png");
-            plots::plot_gridworld(
-                &path,
-                &agent.label(),
-                layout.width(),
-                layout.height(),
-                &layout.walls(),
-                layout.start(),
-                layout.goal(),
-                layout.doorway(),
-                &view.visitation,
-                &view.q_values,
-            )?;
+            let walls = layout.walls();
+            let grid = plots::GridworldPlot {
+                width: layout.width(),
+                height: layout.height(),
+                walls: &walls,
+                start: layout.start(),
+                goal: layout.goal(),
+                doorway: layout.doorway(),
+                visitation: &view.visitation,
+                q_values: &view.q_values,
+            };
+            plots::plot_gridworld(&path, &agent.label(), &grid)?;
             written.push(path);
         }
         _ => {}
@@ -194,7 +217,10 @@ pub fn plot_lineworld(agents: &[LoadedAgent], path: &Path) -> Result<(), RunErro
         .iter()
         .map(|agent| {
             let policy = agent.algorithm.policy();
-            (agent.label(), lineworld_actions(policy.as_ref(), agent.normalizer()))
+            (
+                agent.label(),
+                lineworld_actions(policy.as_ref(), agent.normalizer()),
+            )
         })
         .collect();
     plots::plot_lineworld_policies(path, &rows)?;

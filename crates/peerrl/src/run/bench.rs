@@ -78,14 +78,22 @@ pub struct BenchReport {
 }
 
 /// Random states ~ N(0, 1), actions ~ U(−1, 1), rewards ~ N(0, 1), 1% terminals.
-pub fn synthetic_dataset(transitions: usize, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Dataset, RunError> {
+pub fn synthetic_dataset(
+    transitions: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+) -> Result<Dataset, RunError> {
     let mut rng = rng::seeded(seed);
-    let mut normal = |n: usize| -> Vec<f32> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
+    let mut normal =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
     let observations = normal(transitions * obs_dim);
     let next_observations = normal(transitions * obs_dim);
     let rewards = normal(transitions);
     let mut rng = rng::stream(seed, 1);
-    let actions = (0..transitions * act_dim).map(|_| rng.random_range(-1.0..=1.0)).collect();
+    let actions = (0..transitions * act_dim)
+        .map(|_| rng.random_range(-1.0..=1.0))
+        .collect();
     let terminals = (0..transitions).map(|_| rng.random_bool(0.01)).collect();
     Ok(Dataset::new(DatasetParts {
         obs_dim,
@@ -101,7 +109,12 @@ pub fn synthetic_dataset(transitions: usize, obs_dim: usize, act_dim: usize, see
 
 /// Runs the benchmark.
 pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport, RunError> {
-    let dataset = synthetic_dataset(config.transitions, config.obs_dim, config.act_dim, config.train.seed)?;
+    let dataset = synthetic_dataset(
+        config.transitions,
+        config.obs_dim,
+        config.act_dim,
+        config.train.seed,
+    )?;
     let mut peer_index_seconds = None;
     let mut mean_candidates = None;
     let mut candidates = None;
@@ -118,7 +131,8 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         let mut train = config.train.clone();
         train.algo = algo;
         train.sync_constraint();
-        let mut algorithm = build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
+        let mut algorithm =
+            build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
         let mut batch_rng = rng::stream(train.seed, 1);
         let mut noise_rng = rng::stream(train.seed, 2);
         let mut batch = Batch::new(train.batch_size, config.obs_dim, config.act_dim);
@@ -157,7 +171,14 @@ impl BenchReport {
         let c = &self.config;
         let mut out = format!(
             "synthetic dataset: {} transitions, obs {}, act {}; batch {}, hidden {:?}, K {}; {} timed steps after {} warm-up\n\n",
-            c.transitions, c.obs_dim, c.act_dim, c.train.batch_size, c.train.td3.hidden, c.train.td3.pic.k, c.steps, c.warmup
+            c.transitions,
+            c.obs_dim,
+            c.act_dim,
+            c.train.batch_size,
+            c.train.td3.hidden,
+            c.train.td3.pic.k,
+            c.steps,
+            c.warmup
         );
         if let Some(seconds) = self.peer_index_seconds {
             out += &format!(
@@ -168,7 +189,10 @@ impl BenchReport {
         }
         out += "| algorithm | median ms/step | steps/s |\n|---|---:|---:|\n";
         for row in &self.rows {
-            out += &format!("| {} | {:.3} | {:.1} |\n", row.algo, row.median_ms_per_step, row.steps_per_second);
+            out += &format!(
+                "| {} | {:.3} | {:.1} |\n",
+                row.algo, row.median_ms_per_step, row.steps_per_second
+            );
         }
         out
     }

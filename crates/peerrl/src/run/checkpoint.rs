@@ -86,7 +86,12 @@ pub struct RunInfo<'a> {
 
 /// Writes `algorithm` at `step` into `dir` as `step_<step>.safetensors` + `step_<step>.json` and
 /// returns the sidecar's path.
-pub fn save(dir: &Path, step: u64, algorithm: &dyn Algorithm, info: &RunInfo) -> Result<PathBuf, RunError> {
+pub fn save(
+    dir: &Path,
+    step: u64,
+    algorithm: &dyn Algorithm,
+    info: &RunInfo,
+) -> Result<PathBuf, RunError> {
     fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
     let stem = format!("step_{step:09}");
     let tensors_name = format!("{stem}.safetensors");
@@ -109,10 +114,11 @@ pub fn save(dir: &Path, step: u64, algorithm: &dyn Algorithm, info: &RunInfo) ->
                 })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let encoded = safetensors::tensor::serialize(views, None).map_err(|e| RunError::Checkpoint {
-        path: dir.join(&tensors_name),
-        reason: e.to_string(),
-    })?;
+    let encoded =
+        safetensors::tensor::serialize(views, None).map_err(|e| RunError::Checkpoint {
+            path: dir.join(&tensors_name),
+            reason: e.to_string(),
+        })?;
     write_atomically(&dir.join(&tensors_name), &encoded)?;
 
     let sidecar = Sidecar {
@@ -149,10 +155,13 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
         reason,
     };
     let text = fs::read(&sidecar_path).map_err(|e| RunError::io(&sidecar_path, e))?;
-    let sidecar: Sidecar =
-        serde_json::from_slice(&text).map_err(|e| bad(format!("not a peerrl checkpoint sidecar: {e}")))?;
+    let sidecar: Sidecar = serde_json::from_slice(&text)
+        .map_err(|e| bad(format!("not a peerrl checkpoint sidecar: {e}")))?;
     if sidecar.format != FORMAT {
-        return Err(bad(format!("format `{}`, expected `{FORMAT}`", sidecar.format)));
+        return Err(bad(format!(
+            "format `{}`, expected `{FORMAT}`",
+            sidecar.format
+        )));
     }
     let tensors_path = sidecar_path.with_file_name(&sidecar.tensors);
     let raw = fs::read(&tensors_path).map_err(|e| RunError::io(&tensors_path, e))?;
@@ -190,7 +199,8 @@ pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.extension().is_some_and(|x| x == "json")
-                && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_"))
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("step_"))
         })
         .max()
         .ok_or_else(|| RunError::Checkpoint {

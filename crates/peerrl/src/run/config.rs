@@ -145,7 +145,9 @@ fn merge(base: &mut toml::Value, overlay: toml::Value) {
 /// Applies one `dotted.key=value` override; the value is read as TOML, else as a string.
 fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunError> {
     let (key, raw) = assignment.split_once('=').ok_or_else(|| {
-        RunError::Config(format!("override `{assignment}` is not of the form key=value"))
+        RunError::Config(format!(
+            "override `{assignment}` is not of the form key=value"
+        ))
     })?;
     let key = key.trim();
     let raw = raw.trim();
@@ -169,7 +171,7 @@ fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunE
         .as_table_mut()
         .ok_or_else(|| RunError::Config(format!("unknown setting `{key}`")))?;
     // `env` is optional and absent from the serialised defaults; every other key must exist.
-    if !table.contains_key(last) && !(last == "env") {
+    if !table.contains_key(last) && last != "env" {
         return Err(RunError::Config(format!("unknown setting `{key}`")));
     }
     table.insert(last.to_string(), value);

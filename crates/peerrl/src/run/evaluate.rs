@@ -38,7 +38,12 @@ pub struct Episode {
 }
 
 /// Runs one episode of `policy` in `env` from `reset(seed)`.
-pub fn run_episode(policy: &dyn Policy, normalizer: &Normalizer, env: &mut dyn Env, seed: u64) -> Episode {
+pub fn run_episode(
+    policy: &dyn Policy,
+    normalizer: &Normalizer,
+    env: &mut dyn Env,
+    seed: u64,
+) -> Episode {
     let obs_dim = env.obs_dim();
     let mut observation = env.reset(seed);
     let mut observations = observation.clone();
@@ -83,7 +88,12 @@ pub fn episodes(
         .into_par_iter()
         .map(|i| {
             let mut env = envs::make_env(env_name)?;
-            Ok(run_episode(policy, normalizer, env.as_mut(), seed + i as u64))
+            Ok(run_episode(
+                policy,
+                normalizer,
+                env.as_mut(),
+                seed + i as u64,
+            ))
         })
         .collect()
 }
@@ -100,7 +110,11 @@ pub fn evaluate(
     let n = runs.len().max(1) as f64;
     let returns: Vec<f64> = runs.iter().map(|e| e.episode_return).collect();
     let mean_return = returns.iter().sum::<f64>() / n;
-    let variance = returns.iter().map(|r| (r - mean_return).powi(2)).sum::<f64>() / n;
+    let variance = returns
+        .iter()
+        .map(|r| (r - mean_return).powi(2))
+        .sum::<f64>()
+        / n;
     Ok(EvalResult {
         mean_return,
         std_return: variance.sqrt(),

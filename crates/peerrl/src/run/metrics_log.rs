@@ -87,7 +87,9 @@ impl MetricsLog {
         }
         let line = serde_json::Value::Object(object).to_string();
         writeln!(self.jsonl, "{line}").map_err(|e| RunError::io(&self.jsonl_path, e))?;
-        self.jsonl.flush().map_err(|e| RunError::io(&self.jsonl_path, e))
+        self.jsonl
+            .flush()
+            .map_err(|e| RunError::io(&self.jsonl_path, e))
     }
 }
 
@@ -100,7 +102,11 @@ pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), RunError> {
         .map(|h| h.split(',').map(str::to_string).collect())
         .unwrap_or_default();
     let rows = lines
-        .map(|l| l.split(',').map(|c| c.parse().unwrap_or(f64::NAN)).collect())
+        .map(|l| {
+            l.split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
         .collect();
     Ok((columns, rows))
 }

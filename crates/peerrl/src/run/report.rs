@@ -43,11 +43,19 @@ pub fn summarize(run_dirs: &[PathBuf]) -> Result<Vec<ReportRow>, RunError> {
         runs.sort_by_key(|r| r.seed);
         let finals: Vec<(f64, f64)> = runs
             .iter()
-            .filter_map(|r| r.final_eval.as_ref().map(|e| (e.success_rate, e.mean_return)))
+            .filter_map(|r| {
+                r.final_eval
+                    .as_ref()
+                    .map(|e| (e.success_rate, e.mean_return))
+            })
             .collect();
         let n = finals.len().max(1) as f64;
         let return_mean = finals.iter().map(|f| f.1).sum::<f64>() / n;
-        let return_var = finals.iter().map(|f| (f.1 - return_mean).powi(2)).sum::<f64>() / n;
+        let return_var = finals
+            .iter()
+            .map(|f| (f.1 - return_mean).powi(2))
+            .sum::<f64>()
+            / n;
         rows.push(ReportRow {
             dataset,
             algo,

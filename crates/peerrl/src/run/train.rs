@@ -75,7 +75,9 @@ pub fn build_algorithm(
         AlgoName::Td3Bc => crate::algos::td3_bc::Constraint::Bc,
         AlgoName::PicTd3 => crate::algos::td3_bc::Constraint::Pic,
     };
-    Ok(Box::new(Td3::new(td3, obs_dim, act_dim, candidates, &mut init)?))
+    Ok(Box::new(Td3::new(
+        td3, obs_dim, act_dim, candidates, &mut init,
+    )?))
 }
 
 /// Builds the PIC peer index over the raw dataset states, with a progress bar.
@@ -107,7 +109,11 @@ pub fn build_candidates(
 }
 
 /// Trains `config` on its dataset, writing logs and checkpoints into `out_dir`.
-pub fn train(config: &TrainConfig, out_dir: &Path, options: &TrainOptions) -> Result<TrainSummary, RunError> {
+pub fn train(
+    config: &TrainConfig,
+    out_dir: &Path,
+    options: &TrainOptions,
+) -> Result<TrainSummary, RunError> {
     let loaded = datasets::load(&config.dataset, config.seed)?;
     train_on(config, loaded, out_dir, options)
 }
