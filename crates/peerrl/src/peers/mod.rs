@@ -1,1 +1,414 @@
-//! peers (placeholder)
+//! The peer index of the Peer-Influenced Constraint (§3.1 of the paper, Eq. 7).
+//!
+//! For every dataset state s, [`PeerIndex`] holds its K nearest *other* distinct states (its
+//! peers ŝ_1..ŝ_K, nearest first) and the candidate action set A' that PIC chooses a* from: the
+//! distinct dataset actions of s itself and of its K peers. It is built once before training
+//! (§3.1.1: precomputed, so training only reads it) and queried each step by batch row index.
+//!
+//! - **Distinct states.** Rows whose observations are exactly equal (f32 bit patterns, `-0.0`
+//!   taken as `+0.0`) form one group, one distinct state; a state may carry several dataset
+//!   actions, which is why |A'| may exceed K + 1. Groups are numbered by their first row.
+//! - **Peers.** The K nearest distinct states by squared Euclidean distance on the raw
+//!   observation values. The state itself is excluded by identity, never by distance, so exact
+//!   duplicates can never be peers while a different state at distance 0 still can. When states
+//!   tie at the K-th distance, the smaller group numbers win, so a build is a function of its
+//!   input alone. Search: kiddo KD-trees, zero-padded to a compiled dimension, for observations
+//!   of up to 64 values, an exact brute-force scan above (see `search.rs` for the dimension plan).
+//! - **Candidates.** Distinct actions (exact equality, same `-0.0` rule) of the own group first,
+//!   then of the peers, nearest first, each stored as the dataset row of its first occurrence.
+//!   At most [`PeerConfig::max_candidates`] are kept: own-group actions first and a sample,
+//!   seeded by [`PeerConfig::seed`] and the group number, of the peer actions.
+//! - **Storage.** Flat arrays (CSR for group rows and candidates), no per-state allocation.
+//! - **Build.** Queries and candidate lists are computed in parallel with rayon; a progress
+//!   callback receives the number of dataset rows just finished.
+//!
+//! ```
+//! use peerrl::peers::{PeerConfig, PeerIndex};
+//!
+//! // lineworld-like: cells 0..=9 as one-float states, each with action +1.
+//! let observations: Vec<f32> = (0..10).map(|cell| cell as f32).collect();
+//! let actions = vec![1.0f32; 10];
+//! let config = PeerConfig { k: 2, ..PeerConfig::default() };
+//! let index = PeerIndex::build(&observations, 1, &actions, 1, &config, &|_| {}).unwrap();
+//! let mut peers = index.peer_groups(index.group_of(5)).to_vec();
+//! peers.sort();
+//! assert_eq!(peers, vec![4, 6]);
+//! assert_eq!(index.candidates(5), &[5]); // all three states share one action
+//! ```
+
+mod candidates;
+mod grouping;
+mod search;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use candidates::{CandidateRule, CandidateScratch};
+use grouping::group_equal_rows;
+use search::{DistinctStates, nearest_peers, search_for};
+
+/// Settings of the peer index.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PeerConfig {
+    /// K, the number of peer states per state (Eq. 7; Table 5: 10 for Gym-MuJoCo and Adroit,
+    /// 20 for AntMaze). Must be at least 1; "no peers" is plain behaviour cloning.
+    pub k: usize,
+    /// Most candidate actions kept in A' per state (ours; the paper keeps all). Above it, the
+    /// own state's actions are kept first and the rest is a seeded sample of the peers' actions.
+    pub max_candidates: usize,
+    /// Seed of that sampling.
+    pub seed: u64,
+}
+
+impl Default for PeerConfig {
+    fn default() -> Self {
+        Self {
+            k: 10,
+            max_candidates: 64,
+            seed: 0,
+        }
+    }
+}
+
+impl PeerConfig {
+    /// Checks the settings that do not depend on the data.
+    pub fn validate(&self) -> Result<(), PeerError> {
+        if self.k == 0 {
+            return Err(PeerError::ZeroK);
+        }
+        if self.max_candidates == 0 {
+            return Err(PeerError::ZeroMaxCandidates);
+        }
+        Ok(())
+    }
+}
+
+/// Why a peer index cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PeerError {
+    /// K = 0.
+    #[error("peers.k is 0, but PIC needs at least one peer state; use BC for no peers")]
+    ZeroK,
+    /// `max_candidates` = 0.
+    #[error("peers.max_candidates is 0; A' must hold at least the state's own action")]
+    ZeroMaxCandidates,
+    /// An observation or action dimension of 0.
+    #[error("{field} is 0; states and actions need at least one value")]
+    ZeroDimension {
+        /// `"obs_dim"` or `"act_dim"`.
+        field: &'static str,
+    },
+    /// No dataset rows.
+    #[error("the dataset has no rows, so there are no states to find peers for")]
+    EmptyDataset,
+    /// Observations that do not split into rows of `obs_dim` values.
+    #[error("observations hold {len} values, not a multiple of obs_dim {obs_dim}")]
+    ObservationLength {
+        /// Number of observation values.
+        len: usize,
+        /// Values per observation.
+        obs_dim: usize,
+    },
+    /// Actions that do not give one action per observation row.
+    #[error(
+        "actions hold {len} values, but {rows} rows of act_dim {act_dim} need {}",
+        rows * act_dim
+    )]
+    ActionLength {
+        /// Number of action values.
+        len: usize,
+        /// Number of observation rows.
+        rows: usize,
+        /// Values per action.
+        act_dim: usize,
+    },
+    /// More rows than 32-bit row numbers can hold.
+    #[error("the dataset has {rows} rows; the peer index supports fewer than 2^32 - 1")]
+    TooManyRows {
+        /// Number of rows.
+        rows: usize,
+    },
+    /// An observation value that a distance cannot be taken of.
+    #[error(
+        "observation row {row}, column {column} is {value}; peer search needs finite values \
+         of magnitude below f32::MAX"
+    )]
+    UnusableObservation {
+        /// Dataset row.
+        row: usize,
+        /// Index within the observation.
+        column: usize,
+        /// The value.
+        value: f32,
+    },
+    /// K is not below the number of distinct states.
+    #[error(
+        "peers.k = {k} needs at least {} distinct states, but the dataset has only {distinct}; \
+         lower peers.k to at most {}",
+        k + 1,
+        distinct.saturating_sub(1)
+    )]
+    TooFewDistinctStates {
+        /// K asked for.
+        k: usize,
+        /// Distinct states in the dataset.
+        distinct: usize,
+    },
+    /// kiddo refused to build the tree.
+    #[error("building the KD-tree over the distinct states failed: {reason}")]
+    KdTree {
+        /// kiddo's message.
+        reason: String,
+    },
+}
+
+/// Distinct states processed per parallel task and per progress report.
+const STATES_PER_CHUNK: usize = 1024;
+
+/// Peers and candidate actions of every dataset state (see the module documentation).
+#[derive(Clone, PartialEq)]
+pub struct PeerIndex {
+    k: usize,
+    /// Distinct-state group of each dataset row.
+    group_of_row: Vec<u32>,
+    /// CSR offsets of `group_rows`, one more than there are groups.
+    group_offsets: Vec<usize>,
+    /// Dataset rows of each group, ascending.
+    group_rows: Vec<u32>,
+    /// K peer groups of each group, nearest first: `[groups * k]`.
+    peers: Vec<u32>,
+    /// CSR offsets of `candidate_rows`, one more than there are groups.
+    candidate_offsets: Vec<usize>,
+    /// Candidate rows (A') of each group, own actions first.
+    candidate_rows: Vec<u32>,
+    max_candidates_per_state: usize,
+}
+
+impl std::fmt::Debug for PeerIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PeerIndex")
+            .field("rows", &self.len())
+            .field("distinct_states", &self.num_distinct_states())
+            .field("k", &self.k)
+            .field("max_candidates_per_state", &self.max_candidates_per_state)
+            .field(
+                "mean_candidates_per_state",
+                &self.mean_candidates_per_state(),
+            )
+            .finish()
+    }
+}
+
+impl PeerIndex {
+    /// Builds the index over a dataset of `observations` (row-major, `obs_dim` values a row) and
+    /// the `actions` taken there (`act_dim` values a row).
+    ///
+    /// `progress` is called from the worker threads with the number of dataset rows whose
+    /// peers and candidates were just finished, in chunks; the calls add up to the row count.
+    pub fn build(
+        observations: &[f32],
+        obs_dim: usize,
+        actions: &[f32],
+        act_dim: usize,
+        config: &PeerConfig,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> Result<PeerIndex, PeerError> {
+        config.validate()?;
+        check_shapes(observations, obs_dim, actions, act_dim)?;
+        check_observation_values(observations, obs_dim)?;
+
+        let states = group_equal_rows(observations, obs_dim);
+        let distinct = states.len();
+        if distinct <= config.k {
+            return Err(PeerError::TooFewDistinctStates {
+                k: config.k,
+                distinct,
+            });
+        }
+        let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
+        let representatives: Vec<u32> = (0..distinct).map(|g| states.representative(g)).collect();
+        let search = search_for(DistinctStates {
+            observations,
+            obs_dim,
+            representatives: &representatives,
+        })?;
+        let rule = CandidateRule {
+            states: &states,
+            action_of_row: &action_of_row,
+            max_candidates: config.max_candidates,
+            seed: config.seed,
+        };
+
+        let k = config.k;
+        let chunks: Vec<(Vec<u32>, Vec<usize>, Vec<u32>)> = (0..distinct
+            .div_ceil(STATES_PER_CHUNK))
+            .into_par_iter()
+            .map(|chunk| {
+                let groups =
+                    chunk * STATES_PER_CHUNK..((chunk + 1) * STATES_PER_CHUNK).min(distinct);
+                let mut peers = Vec::with_capacity(groups.len() * k);
+                let mut lengths = Vec::with_capacity(groups.len());
+                let mut candidate_rows = Vec::new();
+                let mut group_peers = Vec::with_capacity(k);
+                let mut scratch = CandidateScratch::default();
+                let mut rows_done = 0;
+                for group in groups {
+                    nearest_peers(search.as_ref(), distinct, group as u32, k, &mut group_peers);
+                    peers.extend_from_slice(&group_peers);
+                    let before = candidate_rows.len();
+                    rule.push_candidates(group, &group_peers, &mut scratch, &mut candidate_rows);
+                    lengths.push(candidate_rows.len() - before);
+                    rows_done += states.rows_of(group).len();
+                }
+                progress(rows_done);
+                (peers, lengths, candidate_rows)
+            })
+            .collect();
+
+        let mut peers = Vec::with_capacity(distinct * k);
+        let mut candidate_offsets = Vec::with_capacity(distinct + 1);
+        let mut candidate_rows = Vec::new();
+        candidate_offsets.push(0);
+        for (chunk_peers, lengths, chunk_candidates) in chunks {
+            peers.extend_from_slice(&chunk_peers);
+            for length in lengths {
+                candidate_offsets.push(candidate_offsets[candidate_offsets.len() - 1] + length);
+            }
+            candidate_rows.extend_from_slice(&chunk_candidates);
+        }
+        let max_candidates_per_state = candidate_offsets
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .max()
+            .unwrap_or(0);
+        Ok(PeerIndex {
+            k,
+            group_of_row: states.group_of_row,
+            group_offsets: states.offsets,
+            group_rows: states.rows,
+            peers,
+            candidate_offsets,
+            candidate_rows,
+            max_candidates_per_state,
+        })
+    }
+
+    /// Number of dataset rows.
+    pub fn len(&self) -> usize {
+        self.group_of_row.len()
+    }
+
+    /// Whether the index has no rows (never true for a built index).
+    pub fn is_empty(&self) -> bool {
+        self.group_of_row.is_empty()
+    }
+
+    /// Number of distinct states (groups).
+    pub fn num_distinct_states(&self) -> usize {
+        self.group_offsets.len() - 1
+    }
+
+    /// K, the number of peers of every state.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// The distinct-state group of dataset row `row`.
+    ///
+    /// # Panics
+    /// If `row >= self.len()`.
+    pub fn group_of(&self, row: usize) -> usize {
+        self.group_of_row[row] as usize
+    }
+
+    /// The K peer groups of `group`, nearest first.
+    ///
+    /// # Panics
+    /// If `group >= self.num_distinct_states()`.
+    pub fn peer_groups(&self, group: usize) -> &[u32] {
+        &self.peers[group * self.k..(group + 1) * self.k]
+    }
+
+    /// The dataset rows of `group`, ascending.
+    ///
+    /// # Panics
+    /// If `group >= self.num_distinct_states()`.
+    pub fn group_rows(&self, group: usize) -> &[u32] {
+        &self.group_rows[self.group_offsets[group]..self.group_offsets[group + 1]]
+    }
+
+    /// Dataset rows whose actions form A' for the state of dataset row `row`: one row per
+    /// distinct action, the state's own actions first, then its peers' (nearest first).
+    ///
+    /// # Panics
+    /// If `row >= self.len()`.
+    pub fn candidates(&self, row: usize) -> &[u32] {
+        let group = self.group_of(row);
+        &self.candidate_rows[self.candidate_offsets[group]..self.candidate_offsets[group + 1]]
+    }
+
+    /// Length of the longest candidate list, for sizing workspaces.
+    pub fn max_candidates_per_state(&self) -> usize {
+        self.max_candidates_per_state
+    }
+
+    /// Mean candidate-list length over the distinct states.
+    pub fn mean_candidates_per_state(&self) -> f64 {
+        self.candidate_rows.len() as f64 / self.num_distinct_states() as f64
+    }
+}
+
+/// Checks that observations and actions split into the same, representable number of rows.
+fn check_shapes(
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+) -> Result<(), PeerError> {
+    if obs_dim == 0 {
+        return Err(PeerError::ZeroDimension { field: "obs_dim" });
+    }
+    if act_dim == 0 {
+        return Err(PeerError::ZeroDimension { field: "act_dim" });
+    }
+    if observations.is_empty() {
+        return Err(PeerError::EmptyDataset);
+    }
+    if !observations.len().is_multiple_of(obs_dim) {
+        return Err(PeerError::ObservationLength {
+            len: observations.len(),
+            obs_dim,
+        });
+    }
+    let rows = observations.len() / obs_dim;
+    if actions.len() != rows * act_dim {
+        return Err(PeerError::ActionLength {
+            len: actions.len(),
+            rows,
+            act_dim,
+        });
+    }
+    if rows >= u32::MAX as usize {
+        return Err(PeerError::TooManyRows { rows });
+    }
+    Ok(())
+}
+
+/// Rejects NaN, infinities and ±f32::MAX (kiddo reserves the largest value as a sentinel).
+fn check_observation_values(observations: &[f32], obs_dim: usize) -> Result<(), PeerError> {
+    match observations
+        .par_iter()
+        .position_first(|v| !v.is_finite() || v.abs() == f32::MAX)
+    {
+        Some(at) => Err(PeerError::UnusableObservation {
+            row: at / obs_dim,
+            column: at % obs_dim,
+            value: observations[at],
+        }),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests;
