@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 
 use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
-use peerrl::run::bench::{BenchConfig, bench};
+use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::train::{TrainOptions, TrainSummary, train};
 use peerrl::run::{TrainConfig, analysis, datasets, report};
 
@@ -125,6 +125,10 @@ struct BenchArgs {
     /// Untimed warm-up steps per algorithm [default: 50].
     #[arg(long, default_value_t = 50)]
     warmup: u64,
+    /// Lay the synthetic states out as random-walk episodes (`trajectories`, like a D4RL
+    /// dataset) or as independent uniform points (`uniform`, a KD-tree's worst case).
+    #[arg(long, default_value = "trajectories")]
+    states: String,
     /// Algorithms to time (repeatable) [default: all].
     #[arg(long = "algo")]
     algos: Vec<String>,
@@ -303,8 +307,14 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     if args.steps == 0 {
         bail!("--steps must be at least 1");
     }
+    let states = match args.states.as_str() {
+        "trajectories" => SyntheticStates::Trajectories,
+        "uniform" => SyntheticStates::Uniform,
+        other => bail!("--states must be trajectories or uniform, not `{other}`"),
+    };
     let config = BenchConfig {
         transitions: args.transitions,
+        states,
         steps: args.steps,
         warmup: args.warmup,
         algos,

@@ -10,7 +10,7 @@
 //! worst case for a KD-tree: in 17 dimensions it prunes almost nothing).
 
 use peerrl::peers::{PeerConfig, PeerIndex};
-use rand::Rng as _;
+use peerrl::run::bench::{SyntheticStates, synthetic_dataset};
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -21,37 +21,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let data = args.next().unwrap_or_else(|| "trajectories".to_owned());
     let act_dim = 6;
 
-    let mut rng = peerrl::rng::seeded(0);
-    let mut observations = Vec::with_capacity(rows * obs_dim);
-    match data.as_str() {
-        "uniform" => {
-            observations.extend((0..rows * obs_dim).map(|_| rng.random_range(-1.0f32..1.0)))
-        }
-        "trajectories" => {
-            let mut state = vec![0.0f32; obs_dim];
-            for row in 0..rows {
-                for value in &mut state {
-                    *value = if row % 1000 == 0 {
-                        rng.random_range(-1.0..1.0)
-                    } else {
-                        *value + rng.random_range(-0.05..0.05)
-                    };
-                }
-                observations.extend_from_slice(&state);
-            }
-        }
+    let layout = match data.as_str() {
+        "uniform" => SyntheticStates::Uniform,
+        "trajectories" => SyntheticStates::Trajectories,
         other => return Err(format!("data must be trajectories or uniform, not {other}").into()),
-    }
-    let actions: Vec<f32> = (0..rows * act_dim)
-        .map(|_| rng.random_range(-1.0f32..1.0))
-        .collect();
+    };
+    let dataset = synthetic_dataset(rows, obs_dim, act_dim, layout, 0)?;
+    let (observations, actions) = (dataset.observations(), dataset.actions());
     let config = PeerConfig {
         k,
         ..PeerConfig::default()
     };
 
     let start = Instant::now();
-    let index = PeerIndex::build(&observations, obs_dim, &actions, act_dim, &config, &|_| {})?;
+    let index = PeerIndex::build(observations, obs_dim, actions, act_dim, &config, &|_| {})?;
     let seconds = start.elapsed().as_secs_f64();
     println!(
         "{} rows, {} distinct states, K = {} peers, {} candidates per state (mean {:.2}); \

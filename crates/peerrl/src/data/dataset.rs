@@ -27,20 +27,97 @@ pub struct DatasetParts {
     pub timeouts: Vec<bool>,
 }
 
+impl DatasetParts {
+    /// No transitions yet, with the given dimensions; fill with [`DatasetParts::push`].
+    pub fn empty(obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            ..Self::default()
+        }
+    }
+
+    /// Number of transitions (the length of `rewards`).
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether there are no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Appends one transition.
+    ///
+    /// # Panics
+    /// If a slice's length differs from `obs_dim` or `act_dim`: generators build each transition
+    /// from their environment's own dimensions, so a mismatch is a bug.
+    pub fn push(
+        &mut self,
+        observation: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_observation: &[f32],
+        terminal: bool,
+        timeout: bool,
+    ) {
+        assert_eq!(observation.len(), self.obs_dim, "observation length");
+        assert_eq!(action.len(), self.act_dim, "action length");
+        assert_eq!(
+            next_observation.len(),
+            self.obs_dim,
+            "next observation length"
+        );
+        self.observations.extend_from_slice(observation);
+        self.actions.extend_from_slice(action);
+        self.rewards.push(reward);
+        self.next_observations.extend_from_slice(next_observation);
+        self.terminals.push(terminal);
+        self.timeouts.push(timeout);
+    }
+
+    /// State of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn observation(&self, i: usize) -> &[f32] {
+        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Action of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn action(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+    }
+
+    /// Successor state of transition `i`.
+    ///
+    /// # Panics
+    /// If `i >= self.len()`.
+    pub fn next_observation(&self, i: usize) -> &[f32] {
+        &self.next_observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+}
+
 /// A validated set of transitions `(s, a, r, s', terminal, timeout)`.
 ///
 /// Built only through [`Dataset::new`], so every instance has at least one transition, non-zero
 /// dimensions, agreeing lengths, finite values and actions in `[-1, 1]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
-    obs_dim: usize,
-    act_dim: usize,
-    observations: Vec<f32>,
-    actions: Vec<f32>,
-    rewards: Vec<f32>,
-    next_observations: Vec<f32>,
-    terminals: Vec<bool>,
-    timeouts: Vec<bool>,
+    parts: DatasetParts,
+}
+
+/// A dataset reads as its validated parts (`len`, `observation(i)`, ... and the fields), but only
+/// [`Dataset::new`] makes one, so the parts cannot be changed without validating again.
+impl std::ops::Deref for Dataset {
+    type Target = DatasetParts;
+
+    fn deref(&self) -> &DatasetParts {
+        &self.parts
+    }
 }
 
 impl Dataset {
@@ -105,104 +182,52 @@ impl Dataset {
                 value: parts.actions[position],
             });
         }
-        Ok(Dataset {
-            obs_dim: parts.obs_dim,
-            act_dim: parts.act_dim,
-            observations: parts.observations,
-            actions: parts.actions,
-            rewards: parts.rewards,
-            next_observations: parts.next_observations,
-            terminals: parts.terminals,
-            timeouts: parts.timeouts,
-        })
-    }
-
-    /// Number of transitions.
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Always `false`: a dataset holds at least one transition.
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
+        Ok(Dataset { parts })
     }
 
     /// Components per observation.
     pub fn obs_dim(&self) -> usize {
-        self.obs_dim
+        self.parts.obs_dim
     }
 
     /// Components per action.
     pub fn act_dim(&self) -> usize {
-        self.act_dim
+        self.parts.act_dim
     }
 
     /// All states, row-major `[len, obs_dim]`.
     pub fn observations(&self) -> &[f32] {
-        &self.observations
+        &self.parts.observations
     }
 
     /// All actions, row-major `[len, act_dim]`.
     pub fn actions(&self) -> &[f32] {
-        &self.actions
+        &self.parts.actions
     }
 
     /// All rewards, `[len]`.
     pub fn rewards(&self) -> &[f32] {
-        &self.rewards
+        &self.parts.rewards
     }
 
     /// All successor states, row-major `[len, obs_dim]`.
     pub fn next_observations(&self) -> &[f32] {
-        &self.next_observations
+        &self.parts.next_observations
     }
 
     /// Terminal flags, `[len]`.
     pub fn terminals(&self) -> &[bool] {
-        &self.terminals
+        &self.parts.terminals
     }
 
     /// Time-limit truncation flags, `[len]`.
     pub fn timeouts(&self) -> &[bool] {
-        &self.timeouts
-    }
-
-    /// State of transition `i`.
-    ///
-    /// # Panics
-    /// If `i >= self.len()`.
-    pub fn observation(&self, i: usize) -> &[f32] {
-        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
-    }
-
-    /// Action of transition `i`.
-    ///
-    /// # Panics
-    /// If `i >= self.len()`.
-    pub fn action(&self, i: usize) -> &[f32] {
-        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
-    }
-
-    /// Successor state of transition `i`.
-    ///
-    /// # Panics
-    /// If `i >= self.len()`.
-    pub fn next_observation(&self, i: usize) -> &[f32] {
-        &self.next_observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+        &self.parts.timeouts
     }
 
     /// Gives the arrays back, e.g. to edit them and validate again with [`Dataset::new`].
     pub fn into_parts(self) -> DatasetParts {
-        DatasetParts {
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            observations: self.observations,
-            actions: self.actions,
-            rewards: self.rewards,
-            next_observations: self.next_observations,
-            terminals: self.terminals,
-            timeouts: self.timeouts,
-        }
+        self.parts
     }
 
     /// A copy whose observations and next observations are standardised by `normalizer`.
@@ -212,12 +237,12 @@ impl Dataset {
     pub fn with_normalized_observations(&self, normalizer: &Normalizer) -> Dataset {
         assert_eq!(
             normalizer.dim(),
-            self.obs_dim,
+            self.parts.obs_dim,
             "normalizer dimension must equal the dataset's obs_dim"
         );
         let mut normalized = self.clone();
-        normalizer.normalize_in_place(&mut normalized.observations);
-        normalizer.normalize_in_place(&mut normalized.next_observations);
+        normalizer.normalize_in_place(&mut normalized.parts.observations);
+        normalizer.normalize_in_place(&mut normalized.parts.next_observations);
         normalized
     }
 

@@ -21,7 +21,8 @@
 
 use rand::Rng as _;
 
-use super::{Env, EnvError, Step, Transitions};
+use super::{Env, EnvError, Step};
+use crate::data::DatasetParts;
 use crate::rng;
 
 /// The default map: 9 × 9, wall at x = 4 with the doorway D = (4, 4), start (0, 0), goal (8, 8).
@@ -336,11 +337,11 @@ pub fn gridworld_dataset(
     seed: u64,
     total_steps: usize,
     keep_last: usize,
-) -> Transitions {
+) -> DatasetParts {
     let mut rng = rng::seeded(seed);
     let mut env = Gridworld::new(layout.clone());
     let mut observation = env.reset(seed);
-    let mut data = Transitions::new(2, 2);
+    let mut data = DatasetParts::empty(2, 2);
     let first_kept = total_steps.saturating_sub(keep_last);
     for t in 0..total_steps {
         let chosen = Move::ALL[rng.random_range(0..Move::ALL.len())];
@@ -384,7 +385,7 @@ mod tests {
         env
     }
 
-    fn count_right_moves_at(data: &Transitions, cell: (usize, usize)) -> usize {
+    fn count_right_moves_at(data: &DatasetParts, cell: (usize, usize)) -> usize {
         (0..data.len())
             .filter(|&i| observed_cell(data.observation(i)) == cell && data.action(i) == [1.0, 0.0])
             .count()

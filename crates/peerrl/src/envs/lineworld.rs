@@ -21,7 +21,8 @@
 
 use std::ops::RangeInclusive;
 
-use super::{Env, Step, Transitions};
+use super::{Env, Step};
+use crate::data::DatasetParts;
 
 /// Number of cells in the corridor.
 pub const LINEWORLD_CELLS: usize = 100;
@@ -143,8 +144,8 @@ impl LineworldVariant {
 
 /// The dataset of `variant` (see the module documentation for its exact contents and
 /// episode marking). Transitions are ordered by state, −1 actions before +1 actions.
-pub fn lineworld_dataset(variant: LineworldVariant) -> Transitions {
-    let mut data = Transitions::new(1, 1);
+pub fn lineworld_dataset(variant: LineworldVariant) -> DatasetParts {
+    let mut data = DatasetParts::empty(1, 1);
     let left_count = variant.left_actions_per_state();
     let mut push_from = |cell: usize, action: f32| {
         let next = move_from(cell, action);

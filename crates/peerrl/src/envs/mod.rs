@@ -8,12 +8,14 @@
 //! After either flag the caller resets before stepping again.
 //!
 //! The built-in tasks are the two toy problems of the paper's Appendix E, defined precisely in
-//! [`lineworld`] and [`gridworld`]. Their datasets are returned as plain [`Transitions`], which
-//! the data layer turns into its own dataset type.
+//! [`lineworld`] and [`gridworld`]. Their dataset generators return
+//! [`DatasetParts`](crate::data::DatasetParts), which [`Dataset::new`](crate::data::Dataset::new)
+//! validates.
 
 pub mod gridworld;
 pub mod lineworld;
 
+use crate::data::DatasetParts;
 use gridworld::{DEFAULT_KEEP_LAST, DEFAULT_TOTAL_STEPS, GridLayout, Gridworld, gridworld_dataset};
 use lineworld::{Lineworld, LineworldVariant, lineworld_dataset};
 
@@ -135,112 +137,6 @@ pub trait Env: Send {
     fn step(&mut self, action: &[f32]) -> Step;
 }
 
-/// One-step transitions in structure-of-arrays form, row-major: observation `i` is
-/// `observations[i * obs_dim..(i + 1) * obs_dim]`, and likewise for actions and next
-/// observations.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Transitions {
-    /// Length of one observation.
-    pub obs_dim: usize,
-    /// Length of one action.
-    pub act_dim: usize,
-    /// Observations, `len() * obs_dim` values.
-    pub observations: Vec<f32>,
-    /// Actions, `len() * act_dim` values.
-    pub actions: Vec<f32>,
-    /// Rewards, one per transition.
-    pub rewards: Vec<f32>,
-    /// Observations after each transition, `len() * obs_dim` values.
-    pub next_observations: Vec<f32>,
-    /// The transition ended the task (no bootstrapping past it).
-    pub terminals: Vec<bool>,
-    /// The transition ended its episode without ending the task (time limit or data boundary).
-    pub timeouts: Vec<bool>,
-}
-
-impl Transitions {
-    /// An empty set of transitions with the given dimensions.
-    pub fn new(obs_dim: usize, act_dim: usize) -> Self {
-        Self {
-            obs_dim,
-            act_dim,
-            observations: Vec::new(),
-            actions: Vec::new(),
-            rewards: Vec::new(),
-            next_observations: Vec::new(),
-            terminals: Vec::new(),
-            timeouts: Vec::new(),
-        }
-    }
-
-    /// The number of transitions.
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Whether there are no transitions.
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    /// Append one transition.
-    ///
-    /// # Panics
-    ///
-    /// Panics if a slice length differs from `obs_dim` or `act_dim`: generators build each
-    /// transition from the environment's own dimensions, so a mismatch is a bug.
-    pub fn push(
-        &mut self,
-        observation: &[f32],
-        action: &[f32],
-        reward: f32,
-        next_observation: &[f32],
-        terminal: bool,
-        timeout: bool,
-    ) {
-        assert_eq!(observation.len(), self.obs_dim, "observation length");
-        assert_eq!(action.len(), self.act_dim, "action length");
-        assert_eq!(
-            next_observation.len(),
-            self.obs_dim,
-            "next observation length"
-        );
-        self.observations.extend_from_slice(observation);
-        self.actions.extend_from_slice(action);
-        self.rewards.push(reward);
-        self.next_observations.extend_from_slice(next_observation);
-        self.terminals.push(terminal);
-        self.timeouts.push(timeout);
-    }
-
-    /// Observation `i`.
-    ///
-    /// # Panics
-    ///
-    /// Panics if `i >= self.len()`.
-    pub fn observation(&self, i: usize) -> &[f32] {
-        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
-    }
-
-    /// Action `i`.
-    ///
-    /// # Panics
-    ///
-    /// Panics if `i >= self.len()`.
-    pub fn action(&self, i: usize) -> &[f32] {
-        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
-    }
-
-    /// Next observation `i`.
-    ///
-    /// # Panics
-    ///
-    /// Panics if `i >= self.len()`.
-    pub fn next_observation(&self, i: usize) -> &[f32] {
-        &self.next_observations[i * self.obs_dim..(i + 1) * self.obs_dim]
-    }
-}
-
 /// The environment names [`make_env`] accepts.
 pub const KNOWN_ENVS: &[&str] = &["lineworld", "gridworld"];
 
@@ -284,7 +180,7 @@ pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
 ///
 /// Lineworld datasets are fixed and ignore `seed`; the gridworld dataset is collected by a
 /// random policy seeded with `seed`, at the paper's sizes (3·10^5 steps, last 2·10^5 kept).
-pub fn make_builtin_dataset(name: &str, seed: u64) -> Result<Transitions, EnvError> {
+pub fn make_builtin_dataset(name: &str, seed: u64) -> Result<DatasetParts, EnvError> {
     let variant = match name {
         "gridworld" => {
             return Ok(gridworld_dataset(

@@ -32,6 +32,18 @@ pub(crate) struct MatMut<'a> {
 ///
 /// # Panics
 /// Panics if the index overflows `usize` or a stride cannot be passed to `gemm` as `isize`.
+/// Panics unless a `rows × cols` view with these strides addresses only elements below `len`.
+fn assert_view_fits(len: usize, rows: usize, cols: usize, row_stride: usize, col_stride: usize) {
+    if let Some(last) = last_index(rows, cols, row_stride, col_stride) {
+        assert!(
+            last < len,
+            "matrix view {rows}x{cols} with strides ({row_stride}, {col_stride}) needs {} \
+             elements, slice has {len}",
+            last + 1
+        );
+    }
+}
+
 fn last_index(rows: usize, cols: usize, row_stride: usize, col_stride: usize) -> Option<usize> {
     assert!(
         isize::try_from(row_stride).is_ok() && isize::try_from(col_stride).is_ok(),
@@ -61,15 +73,7 @@ impl<'a> MatRef<'a> {
         row_stride: usize,
         col_stride: usize,
     ) -> Self {
-        if let Some(last) = last_index(rows, cols, row_stride, col_stride) {
-            assert!(
-                last < data.len(),
-                "matrix view {rows}x{cols} with strides ({row_stride}, {col_stride}) needs {} \
-                 elements, slice has {}",
-                last + 1,
-                data.len()
-            );
-        }
+        assert_view_fits(data.len(), rows, cols, row_stride, col_stride);
         Self {
             data,
             rows,
@@ -115,15 +119,7 @@ impl<'a> MatMut<'a> {
             row_stride >= cols || rows <= 1,
             "writable matrix row stride {row_stride} is below its {cols} columns"
         );
-        if let Some(last) = last_index(rows, cols, row_stride, 1) {
-            assert!(
-                last < data.len(),
-                "matrix view {rows}x{cols} with row stride {row_stride} needs {} elements, \
-                 slice has {}",
-                last + 1,
-                data.len()
-            );
-        }
+        assert_view_fits(data.len(), rows, cols, row_stride, 1);
         Self {
             data,
             rows,

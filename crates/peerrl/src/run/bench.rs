@@ -1,5 +1,6 @@
 //! `peerrl bench`: update steps per second of each algorithm on a synthetic dataset of the
 //! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions), and the peer-index build time.
+//! The synthetic datasets also serve the examples.
 //!
 //! The data are random, so the numbers measure the code, not learning. Ratios between rows of
 //! one run are what to compare; absolute numbers depend on the machine and its load.
@@ -8,7 +9,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use rand::Rng as _;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::algos::AlgoName;
@@ -27,6 +27,8 @@ pub struct BenchConfig {
     pub obs_dim: usize,
     /// Action dimension.
     pub act_dim: usize,
+    /// How the synthetic states are laid out.
+    pub states: SyntheticStates,
     /// Timed update steps per algorithm.
     pub steps: u64,
     /// Untimed warm-up steps per algorithm.
@@ -43,6 +45,7 @@ impl Default for BenchConfig {
             transitions: 1_000_000,
             obs_dim: 17,
             act_dim: 6,
+            states: SyntheticStates::Trajectories,
             steps: 500,
             warmup: 50,
             algos: AlgoName::ALL.to_vec(),
@@ -77,24 +80,57 @@ pub struct BenchReport {
     pub rows: Vec<BenchRow>,
 }
 
-/// Random states ~ N(0, 1), actions ~ U(−1, 1), rewards ~ N(0, 1), 1% terminals.
+/// How synthetic states are laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SyntheticStates {
+    /// Random walks of 1000 steps (uniform start in [−1, 1], steps uniform in ±0.05 per
+    /// dimension), so that, as in a D4RL dataset, a state's nearest neighbours are mostly its own
+    /// episode's neighbouring steps.
+    Trajectories,
+    /// Independent uniform states in [−1, 1]: the worst case for a KD-tree, which in 17
+    /// dimensions prunes almost nothing (the peer index build grows roughly quadratically).
+    Uniform,
+}
+
+/// Length of a synthetic episode.
+const SYNTHETIC_EPISODE: usize = 1000;
+
+/// A synthetic dataset: states as `layout` says, next states the following step of the walk,
+/// actions ~ U(−1, 1), rewards ~ U(−1, 1), a timeout at the end of every episode.
 pub fn synthetic_dataset(
     transitions: usize,
     obs_dim: usize,
     act_dim: usize,
+    layout: SyntheticStates,
     seed: u64,
 ) -> Result<Dataset, RunError> {
     let mut rng = rng::seeded(seed);
-    let mut normal =
-        |n: usize| -> Vec<f32> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
-    let observations = normal(transitions * obs_dim);
-    let next_observations = normal(transitions * obs_dim);
-    let rewards = normal(transitions);
-    let mut rng = rng::stream(seed, 1);
+    let mut observations = Vec::with_capacity(transitions * obs_dim);
+    let mut next_observations = Vec::with_capacity(transitions * obs_dim);
+    let mut state = vec![0.0f32; obs_dim];
+    for row in 0..transitions {
+        let episode_start = row % SYNTHETIC_EPISODE == 0;
+        if episode_start || layout == SyntheticStates::Uniform {
+            state
+                .iter_mut()
+                .for_each(|v| *v = rng.random_range(-1.0..=1.0));
+        }
+        observations.extend_from_slice(&state);
+        state
+            .iter_mut()
+            .for_each(|v| *v += rng.random_range(-0.05..=0.05));
+        next_observations.extend_from_slice(&state);
+    }
     let actions = (0..transitions * act_dim)
         .map(|_| rng.random_range(-1.0..=1.0))
         .collect();
-    let terminals = (0..transitions).map(|_| rng.random_bool(0.01)).collect();
+    let rewards = (0..transitions)
+        .map(|_| rng.random_range(-1.0..=1.0))
+        .collect();
+    let timeouts = (0..transitions)
+        .map(|row| (row + 1) % SYNTHETIC_EPISODE == 0 || row + 1 == transitions)
+        .collect();
     Ok(Dataset::new(DatasetParts {
         obs_dim,
         act_dim,
@@ -102,8 +138,8 @@ pub fn synthetic_dataset(
         actions,
         rewards,
         next_observations,
-        terminals,
-        timeouts: vec![false; transitions],
+        terminals: vec![false; transitions],
+        timeouts,
     })?)
 }
 
@@ -113,6 +149,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         config.transitions,
         config.obs_dim,
         config.act_dim,
+        config.states,
         config.train.seed,
     )?;
     let mut peer_index_seconds = None;
@@ -170,8 +207,9 @@ impl BenchReport {
     pub fn to_markdown(&self) -> String {
         let c = &self.config;
         let mut out = format!(
-            "synthetic dataset: {} transitions, obs {}, act {}; batch {}, hidden {:?}, K {}; {} timed steps after {} warm-up\n\n",
+            "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, hidden {:?}, K {}; {} timed steps after {} warm-up\n\n",
             c.transitions,
+            c.states,
             c.obs_dim,
             c.act_dim,
             c.train.batch_size,

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use crate::data::{D4rlMetadata, Dataset, DatasetParts, read_d4rl, read_d4rl_metadata, write_d4rl};
-use crate::envs::{self, BUILTIN_DATASETS, Transitions};
+use crate::data::{D4rlMetadata, Dataset, read_d4rl, read_d4rl_metadata, write_d4rl};
+use crate::envs::{self, BUILTIN_DATASETS};
 
 use super::RunError;
 
@@ -24,9 +24,9 @@ pub fn is_builtin(name: &str) -> bool {
 
 /// Makes the built-in dataset `name` with `seed`.
 pub fn make_builtin(name: &str, seed: u64) -> Result<LoadedDataset, RunError> {
-    let transitions = envs::make_builtin_dataset(name, seed)?;
+    let parts = envs::make_builtin_dataset(name, seed)?;
     Ok(LoadedDataset {
-        dataset: dataset_from_transitions(transitions)?,
+        dataset: Dataset::new(parts)?,
         env: Some(envs::env_for_dataset(name)?.to_string()),
     })
 }
@@ -52,17 +52,4 @@ pub fn write_builtin(name: &str, seed: u64, out: &Path) -> Result<Dataset, RunEr
     };
     write_d4rl(&loaded.dataset, out, &metadata)?;
     Ok(loaded.dataset)
-}
-
-fn dataset_from_transitions(t: Transitions) -> Result<Dataset, RunError> {
-    Ok(Dataset::new(DatasetParts {
-        obs_dim: t.obs_dim,
-        act_dim: t.act_dim,
-        observations: t.observations,
-        actions: t.actions,
-        rewards: t.rewards,
-        next_observations: t.next_observations,
-        terminals: t.terminals,
-        timeouts: t.timeouts,
-    })?)
 }
