@@ -138,6 +138,14 @@ fn eval_of_the_checkpoint_reproduces_the_final_evaluation() {
         .as_f64()
         .expect("return");
 
+    let inspect = peerrl(&["inspect", run.to_str().expect("utf-8")]);
+    assert_success(&inspect);
+    assert_eq!(
+        stdout(&inspect).lines().count(),
+        2 + 100,
+        "one line per lineworld cell"
+    );
+
     let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
     assert_success(&output);
     let text = stdout(&output);

@@ -40,6 +40,11 @@ enum Command {
     Bench(BenchArgs),
     /// Draw a run's training curves and what its agent learned into RUN_DIR/plots/.
     Plot(PlotArgs),
+    /// Print, for a lineworld run, min-over-critics Q of both moves and π(s) in every cell.
+    Inspect {
+        /// A run directory or checkpoint sidecar.
+        run: PathBuf,
+    },
     /// Tabulate the final evaluations of finished runs, mean over seeds per dataset and algorithm.
     Report {
         /// Run directories (each with a summary.json).
@@ -164,6 +169,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Datasets { command } => datasets_command(command),
         Command::Bench(args) => bench_command(args),
         Command::Plot(args) => plot_command(args),
+        Command::Inspect { run } => inspect_command(&run),
         Command::Report { runs } => {
             print!("{}", report::to_markdown(&report::summarize(&runs)?));
             Ok(())
@@ -352,6 +358,22 @@ fn plot_command(args: PlotArgs) -> Result<()> {
         }
         analysis::plot_lineworld(&agents, out)?;
         println!("{}", out.display());
+    }
+    Ok(())
+}
+
+fn inspect_command(run: &Path) -> Result<()> {
+    let agent = analysis::load_agent(run)?;
+    if agent.sidecar.env.as_deref() != Some("lineworld") {
+        bail!("inspect reads lineworld runs; {} is not one", run.display());
+    }
+    println!("{} at step {}", agent.label(), agent.sidecar.step);
+    println!("cell  Q(s,-1)   Q(s,+1)   pi(s)");
+    for c in analysis::lineworld_table(&agent) {
+        println!(
+            "{:4} {:9.3} {:9.3} {:7.3}",
+            c.cell, c.q_left, c.q_right, c.action
+        );
     }
     Ok(())
 }

@@ -80,6 +80,44 @@ pub fn lineworld_actions(policy: &dyn Policy, normalizer: &Normalizer) -> Vec<f3
         .collect()
 }
 
+/// One lineworld cell as a trained agent sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineworldCell {
+    /// The cell.
+    pub cell: usize,
+    /// min over critics of Q(s, −1).
+    pub q_left: f32,
+    /// min over critics of Q(s, +1).
+    pub q_right: f32,
+    /// π(s).
+    pub action: f32,
+}
+
+/// Q of both dataset actions and the policy's action in every lineworld cell.
+pub fn lineworld_table(agent: &LoadedAgent) -> Vec<LineworldCell> {
+    let policy = agent.algorithm.policy();
+    let actions = lineworld_actions(policy.as_ref(), agent.normalizer());
+    let mut normalized = [0.0];
+    lineworld_cells()
+        .zip(actions)
+        .map(|(cell, action)| {
+            agent
+                .normalizer()
+                .normalize(&lineworld_observation(cell), &mut normalized);
+            let mut q = [0.0; 2];
+            agent
+                .algorithm
+                .min_q(&[normalized[0], normalized[0]], &[-1.0, 1.0], 2, &mut q);
+            LineworldCell {
+                cell,
+                q_left: q[0],
+                q_right: q[1],
+                action,
+            }
+        })
+        .collect()
+}
+
 /// What Fig. 1 shows of a gridworld agent.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridworldView {
