@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The lineworld and gridworld results of docs/results.md: TD3+BC and PIC-TD3 on every toy
-# dataset over five seeds, with the presets in presets/, two runs at a time. Runs land in
+# dataset over five seeds, and PIC-TD3 with δ = 3 on gridworld, with the presets in presets/, two runs at a time. Runs land in
 # runs/toy/ (finished runs are skipped, so an interrupted sweep resumes); the table is printed
 # and the pictures go to docs/img/.
 set -euo pipefail
@@ -17,6 +17,11 @@ for d in $datasets; do
     done
   done
 done
+# The parameter-study rows: PIC strength δ = 3 on gridworld.
+for s in $seeds; do
+  out="runs/toy-delta3/gridworld/pic-td3-s$s"
+  [ -f "$out/summary.json" ] || jobs+=("$bin train --preset presets/gridworld.toml --seed $s --set td3.pic.delta=3 --out $out --quiet > /dev/null")
+done
 if [ ${#jobs[@]} -gt 0 ]; then
   printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c '{}'
 fi
@@ -31,4 +36,7 @@ for d in $datasets; do
       done ;;
   esac
 done
+$bin plot runs/toy-delta3/gridworld/pic-td3-s3 > /dev/null
+cp runs/toy-delta3/gridworld/pic-td3-s3/plots/gridworld.png docs/img/gridworld-pic-td3-delta3-s3.png
 $bin report runs/toy/*/*
+$bin report runs/toy-delta3/*/*
