@@ -167,7 +167,6 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
     for &algo in &config.algos {
         let mut train = config.train.clone();
         train.algo = algo;
-        train.sync_constraint();
         let mut algorithm =
             build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
         let mut batch_rng = rng::stream(train.seed, 1);

@@ -76,20 +76,23 @@ impl TrainConfig {
         for assignment in overrides {
             apply_override(&mut value, assignment)?;
         }
-        let mut config: TrainConfig = value
+        let config: TrainConfig = value
             .try_into()
             .map_err(|e: toml::de::Error| RunError::Config(e.to_string()))?;
-        config.sync_constraint();
         config.validate()?;
         Ok(config)
     }
 
-    /// Sets the algorithm-specific switches that follow from `algo`.
-    pub fn sync_constraint(&mut self) {
-        self.td3.constraint = match self.algo {
+    /// The TD3 settings with the actor constraint that `algo` names.
+    pub fn td3(&self) -> Td3Config {
+        let constraint = match self.algo {
             AlgoName::Td3Bc => Constraint::Bc,
             AlgoName::PicTd3 => Constraint::Pic,
         };
+        Td3Config {
+            constraint,
+            ..self.td3.clone()
+        }
     }
 
     /// Rejects values no run can use.
@@ -113,7 +116,7 @@ impl TrainConfig {
                 self.normalizer_eps
             )));
         }
-        self.td3.validate()?;
+        self.td3().validate()?;
         Ok(())
     }
 
@@ -207,7 +210,7 @@ mod tests {
         assert_eq!(config.td3.pic.k, 5);
         assert_eq!(config.td3.pic.delta, 2.0);
         assert_eq!(config.algo, AlgoName::Td3Bc);
-        assert_eq!(config.td3.constraint, Constraint::Bc);
+        assert_eq!(config.td3().constraint, Constraint::Bc);
     }
 
     #[test]

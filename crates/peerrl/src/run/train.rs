@@ -9,9 +9,9 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
+use crate::algos::Algorithm;
 use crate::algos::pic::CandidateActions;
 use crate::algos::td3_bc::Td3;
-use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex};
@@ -70,13 +70,12 @@ pub fn build_algorithm(
     candidates: Option<Arc<CandidateActions>>,
 ) -> Result<Box<dyn Algorithm>, RunError> {
     let mut init = rng::stream(config.seed, STREAM_INIT);
-    let mut td3 = config.td3.clone();
-    td3.constraint = match config.algo {
-        AlgoName::Td3Bc => crate::algos::td3_bc::Constraint::Bc,
-        AlgoName::PicTd3 => crate::algos::td3_bc::Constraint::Pic,
-    };
     Ok(Box::new(Td3::new(
-        td3, obs_dim, act_dim, candidates, &mut init,
+        config.td3(),
+        obs_dim,
+        act_dim,
+        candidates,
+        &mut init,
     )?))
 }
 
