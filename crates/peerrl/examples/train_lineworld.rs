@@ -1,0 +1,20 @@
+//! Should print "pic-td3 on lineworld-hard: success rate 1.00" after about ten seconds of training.
+//!
+//! Trains PIC-TD3 on the built-in lineworld-hard dataset (Appendix E.2) through the library, the
+//! way `peerrl train --preset presets/lineworld-hard.toml --steps 20000` does, and evaluates the
+//! last policy. The run directory goes to a temporary folder.
+//!
+//! `cargo run --release -p peerrl --example train_lineworld`
+
+use peerrl::run::TrainConfig;
+use peerrl::run::train::{TrainOptions, train};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let preset = include_str!("../../../presets/lineworld-hard.toml");
+    let config = TrainConfig::resolve(Some(preset), &["steps=20000".to_string()])?;
+    let out = std::env::temp_dir().join("peerrl-example-lineworld");
+    let summary = train(&config, &out, &TrainOptions { progress: true })?;
+    let success = summary.final_eval.map_or(0.0, |e| e.success_rate);
+    println!("{} on {}: success rate {success:.2}", summary.algo, summary.dataset);
+    Ok(())
+}
