@@ -15,6 +15,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::env::temp_dir().join("peerrl-example-lineworld");
     let summary = train(&config, &out, &TrainOptions { progress: true })?;
     let success = summary.final_eval.map_or(0.0, |e| e.success_rate);
-    println!("{} on {}: success rate {success:.2}", summary.algo, summary.dataset);
+    println!(
+        "{} on {}: success rate {success:.2}",
+        summary.algo, summary.dataset
+    );
     Ok(())
 }
