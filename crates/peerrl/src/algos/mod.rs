@@ -37,7 +37,7 @@ pub enum AlgoError {
         rule: &'static str,
     },
     /// An algorithm name nobody knows.
-    #[error("unknown algorithm `{0}`; known: {known}", known = AlgoName::ALL_NAMES.join(", "))]
+    #[error("unknown algorithm `{0}`; known: {known}", known = AlgoName::ALL.map(AlgoName::as_str).join(", "))]
     UnknownAlgorithm(String),
     /// A PIC algorithm was built without its peer index.
     #[error("this algorithm uses the Peer-Influenced Constraint and needs a peer index")]
@@ -64,8 +64,6 @@ pub enum AlgoName {
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
     pub const ALL: [AlgoName; 2] = [AlgoName::Td3Bc, AlgoName::PicTd3];
-    /// Their command-line names.
-    pub const ALL_NAMES: [&'static str; 2] = ["td3-bc", "pic-td3"];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {

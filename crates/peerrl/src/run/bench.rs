@@ -15,7 +15,7 @@ use crate::algos::AlgoName;
 use crate::data::{Batch, Dataset, DatasetParts};
 use crate::rng;
 
-use super::train::{TrainOptions, build_algorithm, build_candidates};
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates};
 use super::{RunError, TrainConfig};
 
 /// What to measure.
@@ -169,8 +169,8 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         train.algo = algo;
         let mut algorithm =
             build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
-        let mut batch_rng = rng::stream(train.seed, 1);
-        let mut noise_rng = rng::stream(train.seed, 2);
+        let mut batch_rng = rng::stream(train.seed, STREAM_BATCHES);
+        let mut noise_rng = rng::stream(train.seed, STREAM_NOISE);
         let mut batch = Batch::new(train.batch_size, config.obs_dim, config.act_dim);
         for _ in 0..config.warmup {
             dataset.sample_into(&mut batch_rng, &mut batch);

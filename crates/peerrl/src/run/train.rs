@@ -23,10 +23,11 @@ use super::evaluate::{EvalResult, evaluate};
 use super::metrics_log::MetricsLog;
 use super::{RunError, TrainConfig};
 
-/// Random streams of a run, all derived from its seed.
+/// Random streams of a run, all derived from its seed: network initialisation, batch sampling,
+/// and the noise updates draw.
 const STREAM_INIT: u64 = 0;
-const STREAM_BATCHES: u64 = 1;
-const STREAM_NOISE: u64 = 2;
+pub(crate) const STREAM_BATCHES: u64 = 1;
+pub(crate) const STREAM_NOISE: u64 = 2;
 
 /// How the loop reports while it runs.
 #[derive(Clone, Copy, Debug, Default)]
