@@ -20,7 +20,7 @@ done
 # The parameter-study rows: PIC strength δ = 3 on gridworld.
 for s in $seeds; do
   out="runs/toy-delta3/gridworld/pic-td3-s$s"
-  [ -f "$out/summary.json" ] || jobs+=("$bin train --preset presets/gridworld.toml --seed $s --set td3.pic.delta=3 --out $out --quiet > /dev/null")
+  [ -f "$out/summary.json" ] || jobs+=("$bin train --preset presets/gridworld.toml --seed $s --set pic.delta=3 --out $out --quiet > /dev/null")
 done
 if [ ${#jobs[@]} -gt 0 ]; then
   printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c '{}'

@@ -301,7 +301,7 @@ fn k_not_below_the_number_of_distinct_states_is_a_clear_error() {
         "--dataset",
         "lineworld-medium",
         "--set",
-        "td3.pic.k=99",
+        "pic.k=99",
         "--quiet",
         "--out",
         out.to_str().expect("utf-8"),

@@ -71,7 +71,7 @@ struct TrainArgs {
     /// lineworld-hard preset.
     #[arg(long)]
     preset: Option<PathBuf>,
-    /// Override any setting, e.g. --set td3.pic.delta=2 (repeatable; applied last).
+    /// Override any setting, e.g. --set pic.delta=2 (repeatable; applied last).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
     /// Run directory for logs, checkpoints and summary [default: runs/<algo>-<dataset>-s<seed>].

@@ -51,6 +51,25 @@ pub struct PicConfig {
     pub distance: PicDistance,
 }
 
+impl PicConfig {
+    /// Rejects values no run can use, before training starts.
+    pub fn validate(&self) -> Result<(), super::AlgoError> {
+        let bad = |field: &'static str, value: String, rule: &'static str| {
+            Err(super::AlgoError::InvalidConfig { field, value, rule })
+        };
+        if !(self.delta >= 0.0 && self.delta.is_finite()) {
+            return bad("pic.delta", self.delta.to_string(), ">= 0");
+        }
+        if self.k == 0 {
+            return bad("pic.k", "0".into(), ">= 1");
+        }
+        if self.max_candidates == 0 {
+            return bad("pic.max_candidates", "0".into(), ">= 1");
+        }
+        Ok(())
+    }
+}
+
 impl Default for PicConfig {
     fn default() -> Self {
         Self {

@@ -68,7 +68,9 @@ pub struct Td3Config {
     pub alpha: f32,
     /// M, the number of critics; the target takes their minimum (Table 4: 2).
     pub num_critics: usize,
-    /// The Peer-Influenced Constraint (δ, K), used when `constraint = "pic"`.
+    /// The Peer-Influenced Constraint (δ, K), used when `constraint = "pic"`; presets set it in
+    /// the run's shared `[pic]` section.
+    #[serde(skip)]
     pub pic: PicConfig,
 }
 
@@ -133,15 +135,7 @@ impl Td3Config {
             return bad("num_critics", "0".into(), ">= 1");
         }
         if self.constraint == Constraint::Pic {
-            if !(self.pic.delta >= 0.0 && self.pic.delta.is_finite()) {
-                return bad("pic.delta", self.pic.delta.to_string(), ">= 0");
-            }
-            if self.pic.k == 0 {
-                return bad("pic.k", "0".into(), ">= 1");
-            }
-            if self.pic.max_candidates == 0 {
-                return bad("pic.max_candidates", "0".into(), ">= 1");
-            }
+            self.pic.validate()?;
         }
         Ok(())
     }

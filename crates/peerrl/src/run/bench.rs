@@ -213,7 +213,7 @@ impl BenchReport {
             c.act_dim,
             c.train.batch_size,
             c.train.td3.hidden,
-            c.train.td3.pic.k,
+            c.train.pic.k,
             c.steps,
             c.warmup
         );

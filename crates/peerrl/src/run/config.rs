@@ -2,13 +2,14 @@
 //!
 //! A run's configuration is built in three layers: the defaults of [`TrainConfig`] (the paper's
 //! Table 4), then a preset TOML file, then `key=value` overrides with dotted keys
-//! (`td3.pic.delta=2`). Unknown keys are errors at every layer, so a typo never silently falls
+//! (`pic.delta=2`). Unknown keys are errors at every layer, so a typo never silently falls
 //! back to a default.
 
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
 use crate::algos::AlgoName;
+use crate::algos::pic::PicConfig;
 use crate::algos::td3_bc::{Constraint, Td3Config};
 
 /// Everything a training run needs to be reproduced.
@@ -41,6 +42,8 @@ pub struct TrainConfig {
     pub normalizer_eps: f32,
     /// TD3+BC and PIC-TD3 settings.
     pub td3: Td3Config,
+    /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
+    pub pic: PicConfig,
 }
 
 impl Default for TrainConfig {
@@ -59,6 +62,7 @@ impl Default for TrainConfig {
             normalize_states: true,
             normalizer_eps: 1e-3,
             td3: Td3Config::default(),
+            pic: PicConfig::default(),
         }
     }
 }
@@ -91,6 +95,7 @@ impl TrainConfig {
         };
         Td3Config {
             constraint,
+            pic: self.pic.clone(),
             ..self.td3.clone()
         }
     }
@@ -200,22 +205,22 @@ mod tests {
 
     #[test]
     fn overrides_beat_presets_and_presets_beat_defaults() {
-        let preset = "steps = 100\n[td3.pic]\ndelta = 3.0\nk = 5\n";
+        let preset = "steps = 100\n[pic]\ndelta = 3.0\nk = 5\n";
         let config = TrainConfig::resolve(
             Some(preset),
-            &["td3.pic.delta=2".to_string(), "algo=\"td3-bc\"".to_string()],
+            &["pic.delta=2".to_string(), "algo=\"td3-bc\"".to_string()],
         )
         .expect("resolves");
         assert_eq!(config.steps, 100);
-        assert_eq!(config.td3.pic.k, 5);
-        assert_eq!(config.td3.pic.delta, 2.0);
+        assert_eq!(config.pic.k, 5);
+        assert_eq!(config.pic.delta, 2.0);
         assert_eq!(config.algo, AlgoName::Td3Bc);
         assert_eq!(config.td3().constraint, Constraint::Bc);
     }
 
     #[test]
     fn unknown_keys_are_rejected() {
-        assert!(TrainConfig::resolve(None, &["td3.pic.detla=2".to_string()]).is_err());
+        assert!(TrainConfig::resolve(None, &["pic.detla=2".to_string()]).is_err());
         assert!(TrainConfig::resolve(Some("stpes = 3"), &[]).is_err());
         assert!(TrainConfig::resolve(None, &["nonsense".to_string()]).is_err());
     }
@@ -224,7 +229,7 @@ mod tests {
     fn bad_values_are_rejected() {
         let err = TrainConfig::resolve(None, &["td3.tau=0".to_string()]).unwrap_err();
         assert!(err.to_string().contains("tau"), "{err}");
-        let err = TrainConfig::resolve(None, &["td3.pic.k=0".to_string()]).unwrap_err();
+        let err = TrainConfig::resolve(None, &["pic.k=0".to_string()]).unwrap_err();
         assert!(err.to_string().contains("pic.k"), "{err}");
     }
 

@@ -87,8 +87,8 @@ pub fn build_candidates(
     options: &TrainOptions,
 ) -> Result<CandidateActions, RunError> {
     let peer_config = PeerConfig {
-        k: config.td3.pic.k,
-        max_candidates: config.td3.pic.max_candidates,
+        k: config.pic.k,
+        max_candidates: config.pic.max_candidates,
         seed: config.seed,
     };
     let bar = progress_bar(options, dataset.len() as u64, "peer index");
