@@ -12,7 +12,7 @@ use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::train::{TrainOptions, TrainSummary, train};
-use peerrl::run::{TrainConfig, analysis, datasets, report};
+use peerrl::run::{Preset, TrainConfig, analysis, datasets, report};
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
 const EMBEDDED_DEFAULT: &str = include_str!("../../../presets/lineworld-hard.toml");
@@ -179,11 +179,10 @@ fn run(cli: Cli) -> Result<()> {
 
 fn train_command(args: TrainArgs) -> Result<()> {
     let preset = match &args.preset {
-        Some(path) => Some(
-            std::fs::read_to_string(path)
-                .with_context(|| format!("reading preset {}", path.display()))?,
-        ),
-        None if args.dataset.is_none() => Some(EMBEDDED_DEFAULT.to_string()),
+        Some(path) => Some(Preset::read(path)?),
+        None if args.dataset.is_none() => {
+            Some(Preset::parse(EMBEDDED_DEFAULT, "embedded default")?)
+        }
         None => None,
     };
     let mut overrides = Vec::new();
@@ -201,7 +200,7 @@ fn train_command(args: TrainArgs) -> Result<()> {
         overrides.push(format!("seed={seed}"));
     }
     overrides.extend(args.overrides.iter().cloned());
-    let config = TrainConfig::resolve(preset.as_deref(), &overrides)?;
+    let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;
     let out = args.out.clone().unwrap_or_else(|| {
         let dataset = Path::new(&config.dataset)
             .file_stem()

@@ -5,6 +5,9 @@
 //! (`pic.delta=2`). Unknown keys are errors at every layer, so a typo never silently falls
 //! back to a default.
 
+use std::fs;
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
@@ -68,14 +71,12 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    /// Builds a configuration from the defaults, an optional preset (TOML text) and overrides.
-    pub fn resolve(preset: Option<&str>, overrides: &[String]) -> Result<Self, RunError> {
+    /// Builds a configuration from the defaults, an optional preset and overrides.
+    pub fn resolve(preset: Option<&Preset>, overrides: &[String]) -> Result<Self, RunError> {
         let mut value = toml::Value::try_from(TrainConfig::default())
             .map_err(|e| RunError::Config(e.to_string()))?;
-        if let Some(text) = preset {
-            let preset: toml::Value =
-                toml::from_str(text).map_err(|e| RunError::Config(format!("preset: {e}")))?;
-            merge(&mut value, preset);
+        if let Some(preset) = preset {
+            merge(&mut value, preset.settings.clone());
         }
         for assignment in overrides {
             apply_override(&mut value, assignment)?;
@@ -132,6 +133,73 @@ impl TrainConfig {
 }
 
 /// Overlays `overlay` on `base`, table by table.
+/// The key by which a preset names the preset it builds on, as a path relative to itself.
+const BASE_KEY: &str = "base";
+
+/// How many `base` links a preset chain may follow; deeper chains are almost surely cycles.
+const MAX_BASE_DEPTH: usize = 16;
+
+/// A preset: TOML settings over the defaults, possibly built on a base preset.
+///
+/// A preset file may start with `base = "../base.toml"`: the base (itself possibly based on
+/// another) is applied first and the file's own settings over it, so the paper's shared Table 4
+/// lives in one file and each Table 5 task states only what differs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preset {
+    settings: toml::Value,
+}
+
+impl Preset {
+    /// A preset from TOML text that stands alone (a `base` needs a file to be relative to).
+    pub fn parse(text: &str, origin: &str) -> Result<Self, RunError> {
+        let settings = parse_table(text, origin)?;
+        if settings.get(BASE_KEY).is_some() {
+            return Err(RunError::Config(format!(
+                "preset {origin}: `{BASE_KEY}` is only allowed in preset files"
+            )));
+        }
+        Ok(Self { settings })
+    }
+
+    /// Reads the preset file at `path`, applying its chain of `base` presets first.
+    pub fn read(path: &Path) -> Result<Self, RunError> {
+        let mut layers = Vec::new();
+        let mut next = Some(path.to_path_buf());
+        while let Some(path) = next.take() {
+            if layers.len() == MAX_BASE_DEPTH {
+                return Err(RunError::Config(format!(
+                    "preset {}: more than {MAX_BASE_DEPTH} `{BASE_KEY}` links (a cycle?)",
+                    path.display()
+                )));
+            }
+            let text = fs::read_to_string(&path).map_err(|e| RunError::io(&path, e))?;
+            let mut settings = parse_table(&text, &path.display().to_string())?;
+            if let Some(base) = settings.as_table_mut().and_then(|t| t.remove(BASE_KEY)) {
+                let base = base.as_str().ok_or_else(|| {
+                    RunError::Config(format!(
+                        "preset {}: `{BASE_KEY}` must be a path string",
+                        path.display()
+                    ))
+                })?;
+                let dir = path.parent().unwrap_or_else(|| Path::new("."));
+                next = Some(dir.join(base));
+            }
+            layers.push(settings);
+        }
+        let mut settings = toml::Value::Table(toml::Table::new());
+        for layer in layers.into_iter().rev() {
+            merge(&mut settings, layer);
+        }
+        Ok(Self { settings })
+    }
+}
+
+fn parse_table(text: &str, origin: &str) -> Result<toml::Value, RunError> {
+    toml::from_str::<toml::Table>(text)
+        .map(toml::Value::Table)
+        .map_err(|e| RunError::Config(format!("preset {origin}: {e}")))
+}
+
 fn merge(base: &mut toml::Value, overlay: toml::Value) {
     match (base, overlay) {
         (toml::Value::Table(base), toml::Value::Table(overlay)) => {
@@ -205,9 +273,9 @@ mod tests {
 
     #[test]
     fn overrides_beat_presets_and_presets_beat_defaults() {
-        let preset = "steps = 100\n[pic]\ndelta = 3.0\nk = 5\n";
+        let preset = Preset::parse("steps = 100\n[pic]\ndelta = 3.0\nk = 5\n", "test").unwrap();
         let config = TrainConfig::resolve(
-            Some(preset),
+            Some(&preset),
             &["pic.delta=2".to_string(), "algo=\"td3-bc\"".to_string()],
         )
         .expect("resolves");
@@ -221,7 +289,9 @@ mod tests {
     #[test]
     fn unknown_keys_are_rejected() {
         assert!(TrainConfig::resolve(None, &["pic.detla=2".to_string()]).is_err());
-        assert!(TrainConfig::resolve(Some("stpes = 3"), &[]).is_err());
+        assert!(
+            TrainConfig::resolve(Some(&Preset::parse("stpes = 3", "test").unwrap()), &[]).is_err()
+        );
         assert!(TrainConfig::resolve(None, &["nonsense".to_string()]).is_err());
     }
 
@@ -238,5 +308,35 @@ mod tests {
         let config =
             TrainConfig::resolve(None, &["dataset=gridworld".to_string()]).expect("resolves");
         assert_eq!(config.dataset, "gridworld");
+    }
+
+    #[test]
+    fn preset_files_apply_their_base_first() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("tasks")).unwrap();
+        std::fs::write(dir.path().join("base.toml"), "steps = 7\nbatch_size = 32\n").unwrap();
+        std::fs::write(
+            dir.path().join("tasks/task.toml"),
+            "base = \"../base.toml\"\nbatch_size = 64\n",
+        )
+        .unwrap();
+        let preset = Preset::read(&dir.path().join("tasks/task.toml")).unwrap();
+        let config = TrainConfig::resolve(Some(&preset), &[]).unwrap();
+        assert_eq!((config.steps, config.batch_size), (7, 64));
+    }
+
+    #[test]
+    fn a_base_cycle_is_an_error_not_a_hang() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("a.toml"), "base = \"b.toml\"\n").unwrap();
+        std::fs::write(dir.path().join("b.toml"), "base = \"a.toml\"\n").unwrap();
+        let err = Preset::read(&dir.path().join("a.toml")).unwrap_err();
+        assert!(err.to_string().contains("cycle"), "{err}");
+        assert!(Preset::read(&dir.path().join("missing.toml")).is_err());
+    }
+
+    #[test]
+    fn embedded_presets_cannot_name_a_base() {
+        assert!(Preset::parse("base = \"x.toml\"", "embedded").is_err());
     }
 }

@@ -19,7 +19,7 @@ use std::path::PathBuf;
 
 use thiserror::Error;
 
-pub use config::TrainConfig;
+pub use config::{Preset, TrainConfig};
 
 /// Errors of the run layer: configuration, I/O, and those of the layers below.
 #[derive(Debug, Error)]
