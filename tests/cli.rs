@@ -171,7 +171,23 @@ fn dataset_file_round_trips_through_make_and_train() {
 
     let info = peerrl(&["datasets", "info", file_arg]);
     assert_success(&info);
-    assert!(stdout(&info).contains("env lineworld"), "{}", stdout(&info));
+    let text = stdout(&info);
+    for line in ["format: D4RL", "env: lineworld", "transitions: 9900"] {
+        assert!(text.contains(line), "no `{line}` in {text}");
+    }
+
+    let info = peerrl(&["datasets", "info", file_arg, "--json"]);
+    assert_success(&info);
+    let json: serde_json::Value = serde_json::from_str(&stdout(&info)).expect("JSON");
+    assert_eq!(json["format"], "d4rl");
+    assert_eq!(json["env"], "lineworld");
+    assert_eq!(json["stats"]["transitions"], 9900);
+    let episodes = json["stats"]["episodes"].as_u64().expect("episodes");
+    assert!(episodes > 0, "{json}");
+    assert_eq!(
+        json["metadata"]["source"],
+        "peerrl datasets make lineworld-random --seed 0"
+    );
 
     let run = dir.path().join("from-file");
     let output = train_small("pic-td3", file_arg, &run, 200);

@@ -112,10 +112,14 @@ enum DatasetsCommand {
     },
     /// List the built-in datasets.
     List,
-    /// Print the size and shape of a dataset (file or built-in name).
+    /// Print a dataset's size, dimensions, episodes, return statistics and metadata.
     Info {
-        /// A D4RL-layout HDF5 file or a built-in dataset name.
+        /// A D4RL HDF5 file, a Minari dataset (its main_data.hdf5 or its directory) or a
+        /// built-in dataset name.
         dataset: String,
+        /// Print JSON instead of text [default: off].
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -283,19 +287,13 @@ fn datasets_command(command: DatasetsCommand) -> Result<()> {
                 println!("{name}");
             }
         }
-        DatasetsCommand::Info { dataset } => {
-            let loaded =
-                datasets::load(&dataset, 0).with_context(|| format!("loading {dataset}"))?;
-            let d = &loaded.dataset;
-            let terminals = d.terminals().iter().filter(|&&t| t).count();
-            let timeouts = d.timeouts().iter().filter(|&&t| t).count();
-            println!(
-                "{dataset}: {} transitions, obs {}, act {}, {terminals} terminals, {timeouts} timeouts, env {}",
-                d.len(),
-                d.obs_dim(),
-                d.act_dim(),
-                loaded.env.as_deref().unwrap_or("unknown")
-            );
+        DatasetsCommand::Info { dataset, json } => {
+            let info = datasets::info(&dataset).with_context(|| format!("loading {dataset}"))?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&info)?);
+            } else {
+                print!("{info}");
+            }
         }
     }
     Ok(())

@@ -2,90 +2,162 @@
 //!
 //! Layout (one row per transition, `N` rows):
 //! `observations` `[N, obs_dim]`, `actions` `[N, act_dim]`, `rewards` `[N]` (or `[N, 1]`),
-//! `terminals` `[N]`, `timeouts` `[N]`, `next_observations` `[N, obs_dim]`, a `metadata` group
-//! whose attributes describe the data, and, in D4RL's MuJoCo files, `infos/qpos` and
-//! `infos/qvel` (not read: the simulator state is not part of a [`Dataset`]).
+//! `terminals` `[N]`, `timeouts` `[N]`, `next_observations` `[N, obs_dim]`, in D4RL's MuJoCo
+//! files `infos/qpos` `[N, nq]` and `infos/qvel` `[N, nv]` (float64, the simulator state whose
+//! observation is `observations[i]`), and a `metadata` group of scalar datasets
+//! (`metadata/algorithm`, `metadata/iteration`, `metadata/policy/nonlinearity`, ...) and
+//! possibly array datasets (`metadata/policy/fc0/weight`, not read).
 //!
 //! Float arrays may be stored as float32 or float64 (cast to `f32`); flags as h5py booleans
-//! (an enum over int8), any integer type or floats holding 0 and 1.
+//! (an enum over int8), any integer type or floats holding 0 and 1. The reader checks the raw
+//! arrays before building transitions, so an error names the file's key and row: a missing
+//! required key, a wrong datatype or rank, keys whose row counts disagree, a NaN or infinite
+//! value, an action component outside `[-1, 1]` (strictly: D4RL's files hold actions already
+//! clipped to the action space, so no tolerance is allowed).
 //!
-//! `timeouts` is optional on read (then no row is a timeout). `next_observations` is optional
-//! too; without it the transitions are built as D4RL's `qlearning_dataset` builds them: row `i`
-//! takes `observations[i + 1]` as its successor, and rows that are timeouts, and the last row,
-//! are dropped because their successor is not in the file. The kept row just before a dropped
-//! timeout is flagged as a timeout, so episode boundaries survive (a timeout never stops
-//! bootstrapping, so learning sees exactly `qlearning_dataset`'s transitions).
+//! # Transitions (`qlearning_dataset` semantics)
+//! `terminals[i]` ends an episode with no bootstrapping (`not_done = 0`); `timeouts[i]` ends
+//! an episode at the time limit, and the target still bootstraps. `timeouts` is optional (a
+//! file without it has no timeouts; D4RL's own fallback, counting steps up to the env's
+//! `max_episode_steps`, needs the env and is not applied).
 //!
-//! The HDF5 decoder runs under [`std::panic::catch_unwind`]: a malformed file becomes a
-//! [`DataError`], never a panic in the caller (the default panic hook still reports it on
-//! stderr).
+//! - With `next_observations` in the file, every row is a transition, with the file's
+//!   successor and flags as stored (as the readers of CORL and d3rlpy that use the file's
+//!   `next_observations` do).
+//! - Without it, the rows are built as D4RL's `d4rl.qlearning_dataset(env, dataset)` builds
+//!   them (`terminate_on_end = False`): for `i` in `0..N-1`, row `i` takes
+//!   `observations[i + 1]` as its successor, and is skipped when `timeouts[i]` is set (its
+//!   successor is the next episode's first state), terminal or not; rows with `terminals[i]`
+//!   are kept, and the last row `N - 1` is dropped. D4RL's output has no timeouts; here the
+//!   kept row just before a skipped timeout row is flagged as a timeout (unless it is a
+//!   terminal), so episode boundaries survive for statistics. Learning sees exactly
+//!   `qlearning_dataset`'s transitions, since a timeout never stops bootstrapping.
 
-use std::collections::BTreeMap;
-use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
-use rust_hdf5::format::messages::datatype::{EnumMember, IeeeFormat};
-use rust_hdf5::{DatatypeMessage, H5Dataset, H5File, HBool, Hdf5Error};
+use rust_hdf5::format::messages::datatype::EnumMember;
+use rust_hdf5::{DatatypeMessage, H5File, H5Group, HBool, Hdf5Error};
 
 use super::DataError;
 use super::dataset::{Dataset, DatasetParts};
+use super::h5::{KeyReader, Matrix, Rank, guarded, open};
 
 const METADATA_GROUP: &str = "metadata";
-const ENV_NAME_ATTRIBUTE: &str = "env_name";
-const SOURCE_ATTRIBUTE: &str = "source";
+const ENV_NAME_KEY: &str = "env_name";
+const SOURCE_KEY: &str = "source";
+const QPOS_KEY: &str = "infos/qpos";
+const QVEL_KEY: &str = "infos/qvel";
 /// Bytes per compressed chunk written; large enough that chunk indexing costs nothing, small
 /// enough that reading one row range decompresses little.
 const CHUNK_BYTES: usize = 1 << 20;
 const DEFLATE_LEVEL: u32 = 4;
 
-/// Descriptive attributes stored in the `metadata` group of a D4RL file.
+/// Descriptive entries of the `metadata` group of a D4RL file.
+///
+/// Keys are paths below `metadata/`, e.g. `algorithm` or `policy/nonlinearity` (D4RL's own
+/// names). Peerrl's dataset collection adds `kind`, `seed`, `peerrl_version` and
+/// `policy/checkpoint` (see [`D4rlMetadata::collected`]).
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct D4rlMetadata {
-    /// The environment the data was collected in (attribute `env_name`), e.g. `hopper-v5`.
+    /// The environment the data was collected in (`metadata/env_name`), e.g. `Hopper-v5`.
     pub env_name: Option<String>,
-    /// How the data was made (attribute `source`), e.g. `sac medium, seed 0`.
+    /// How the data was made (`metadata/source`), e.g. `sac medium, seed 0`.
     pub source: String,
-    /// Any further attributes, by name. Numeric attributes read from other tools' files are
-    /// given in decimal.
+    /// Any further entries, by key. Numbers read from other tools' files are given in decimal.
     pub attributes: BTreeMap<String, String>,
 }
 
-/// Reads the D4RL file at `path` into a validated [`Dataset`].
+impl D4rlMetadata {
+    /// The metadata of a dataset made by `peerrl datasets collect`: `env_name`, a `source`
+    /// naming the command, and the entries `kind` (`random`, `medium`, ...), `seed`,
+    /// `peerrl_version` and, when a trained policy acted, `policy/checkpoint`.
+    ///
+    /// ```
+    /// let metadata = peerrl::data::D4rlMetadata::collected("Hopper-v5", "medium", 3, Some("runs/sac/step_100000"));
+    /// assert_eq!(metadata.env_name.as_deref(), Some("Hopper-v5"));
+    /// assert_eq!(metadata.attributes["seed"], "3");
+    /// assert_eq!(metadata.attributes["policy/checkpoint"], "runs/sac/step_100000");
+    /// ```
+    pub fn collected(
+        env_name: &str,
+        kind: &str,
+        seed: u64,
+        policy_checkpoint: Option<&str>,
+    ) -> D4rlMetadata {
+        let mut attributes = BTreeMap::from([
+            ("kind".to_string(), kind.to_string()),
+            ("seed".to_string(), seed.to_string()),
+            (
+                "peerrl_version".to_string(),
+                env!("CARGO_PKG_VERSION").to_string(),
+            ),
+        ]);
+        if let Some(checkpoint) = policy_checkpoint {
+            attributes.insert("policy/checkpoint".into(), checkpoint.to_string());
+        }
+        D4rlMetadata {
+            env_name: Some(env_name.to_string()),
+            source: format!("peerrl datasets collect --env {env_name} --kind {kind} --seed {seed}"),
+            attributes,
+        }
+    }
+}
+
+/// The simulator state behind each transition, as D4RL's `infos/qpos` and `infos/qvel`:
+/// row `i` is the MuJoCo state whose observation is `observations[i]`.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct SimulatorStates {
+    /// Generalised coordinates per row (MuJoCo's `nq`).
+    pub nq: usize,
+    /// Generalised velocities per row (MuJoCo's `nv`).
+    pub nv: usize,
+    /// Row-major `[n, nq]` positions.
+    pub qpos: Vec<f64>,
+    /// Row-major `[n, nv]` velocities.
+    pub qvel: Vec<f64>,
+}
+
+/// Reads the D4RL file at `path` into a validated [`Dataset`], with the transition rules of
+/// the module documentation.
 ///
 /// # Errors
 /// [`DataError::FileNotFound`], [`DataError::Io`], [`DataError::NotHdf5`] when the file cannot be
 /// opened; [`DataError::MissingKey`], [`DataError::WrongDtype`], [`DataError::WrongRank`],
-/// [`DataError::KeyShapeMismatch`], [`DataError::InvalidFlag`] or [`DataError::Hdf5`] naming the
-/// key at fault; [`DataError::InvalidFile`] when the arrays break a [`Dataset`] rule.
+/// [`DataError::KeyShapeMismatch`], [`DataError::InvalidFlag`],
+/// [`DataError::NonFiniteInFile`], [`DataError::ActionOutOfBoundsInFile`] or
+/// [`DataError::Hdf5`] naming the key at fault; [`DataError::InvalidFile`] when the arrays
+/// break another [`Dataset`] rule (e.g. no transitions left).
 pub fn read_d4rl(path: &Path) -> Result<Dataset, DataError> {
     let file = open(path)?;
     let reader = KeyReader { file: &file, path };
-    let observations = reader.matrix("observations")?;
-    let actions = reader.matrix("actions")?;
+    let observations = reader.matrix("observations", Rank::Two)?;
+    let actions = reader.matrix("actions", Rank::Two)?;
     let rewards = reader.column("rewards")?;
     let terminals = reader.flags("terminals")?;
     let timeouts = reader.optional_flags("timeouts")?;
-    let next_observations = reader.optional_matrix("next_observations")?;
+    let next_observations = reader.optional_matrix("next_observations", Rank::Two)?;
 
     let rows = observations.rows;
-    reader.check_rows("actions", actions.rows, rows)?;
-    reader.check_rows("rewards", rewards.len(), rows)?;
-    reader.check_rows("terminals", terminals.len(), rows)?;
+    reader.check_rows("actions", actions.rows, "observations", rows)?;
+    reader.check_rows("rewards", rewards.len(), "observations", rows)?;
+    reader.check_rows("terminals", terminals.len(), "observations", rows)?;
     if let Some(timeouts) = &timeouts {
-        reader.check_rows("timeouts", timeouts.len(), rows)?;
+        reader.check_rows("timeouts", timeouts.len(), "observations", rows)?;
     }
+    reader.check_action_bounds("actions", &actions)?;
+    let timeouts = timeouts.unwrap_or_else(|| vec![false; rows]);
     let parts = match next_observations {
         Some(next) => {
-            reader.check_rows("next_observations", next.rows, rows)?;
+            reader.check_rows("next_observations", next.rows, "observations", rows)?;
             if next.columns != observations.columns {
-                return Err(DataError::KeyShapeMismatch {
-                    path: path.to_path_buf(),
-                    key: "next_observations".into(),
-                    reference: "observations".into(),
-                    what: "columns",
-                    found: next.columns,
-                    expected: observations.columns,
-                });
+                return Err(reader.shape_mismatch(
+                    "next_observations",
+                    "observations",
+                    "columns",
+                    next.columns,
+                    observations.columns,
+                ));
             }
             DatasetParts {
                 obs_dim: observations.columns,
@@ -95,16 +167,10 @@ pub fn read_d4rl(path: &Path) -> Result<Dataset, DataError> {
                 rewards,
                 next_observations: next.values,
                 terminals,
-                timeouts: timeouts.unwrap_or_else(|| vec![false; rows]),
+                timeouts,
             }
         }
-        None => qlearning_transitions(
-            observations,
-            actions,
-            rewards,
-            terminals,
-            timeouts.unwrap_or_else(|| vec![false; rows]),
-        ),
+        None => qlearning_transitions(observations, actions, rewards, terminals, timeouts),
     };
     Dataset::new(parts).map_err(|source| DataError::InvalidFile {
         path: path.to_path_buf(),
@@ -112,79 +178,198 @@ pub fn read_d4rl(path: &Path) -> Result<Dataset, DataError> {
     })
 }
 
-/// Reads the attributes of the `metadata` group of the D4RL file at `path`; a file without
-/// that group has empty metadata. Scalar string datasets in the group (the form D4RL's own
-/// files use) are read as attributes too.
+/// Reads the `metadata` group of the D4RL file at `path`; a file without that group has
+/// empty metadata. Scalar datasets anywhere below the group (D4RL's form, e.g.
+/// `metadata/policy/nonlinearity`) and attributes of the group itself (the form of other
+/// tools) are read; array datasets such as policy weights are skipped.
 ///
 /// # Errors
-/// As [`read_d4rl`] when the file cannot be opened, [`DataError::Hdf5`] when an attribute
+/// As [`read_d4rl`] when the file cannot be opened, [`DataError::Hdf5`] when an entry
 /// cannot be decoded.
 pub fn read_d4rl_metadata(path: &Path) -> Result<D4rlMetadata, DataError> {
     let file = open(path)?;
-    guarded(path, METADATA_GROUP, || {
-        let mut attributes = BTreeMap::new();
-        let group = match file.root_group().group(METADATA_GROUP) {
-            Ok(group) => group,
-            Err(Hdf5Error::NotFound(_)) => return Ok(D4rlMetadata::default()),
-            Err(error) => return Err(error),
-        };
-        for name in group.attr_names()? {
-            let attribute = group.attr(&name)?;
-            let value = match attribute.datatype()? {
-                DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
-                    attribute.read_string()?
-                }
-                DatatypeMessage::FloatingPoint { .. } => {
-                    match attribute.read_numeric_as::<f64>()?.as_slice() {
-                        [value] => value.to_string(),
-                        _ => continue,
-                    }
-                }
-                DatatypeMessage::FixedPoint { .. } => {
-                    match attribute.read_numeric_as::<i64>()?.as_slice() {
-                        [value] => value.to_string(),
-                        _ => continue,
-                    }
-                }
-                _ => continue,
-            };
-            attributes.insert(name, value);
+    let mut attributes = BTreeMap::new();
+    let group = match guarded(path, METADATA_GROUP, || {
+        match file.root_group().group(METADATA_GROUP) {
+            Ok(group) => Ok(Some(group)),
+            Err(Hdf5Error::NotFound(_)) => Ok(None),
+            Err(error) => Err(error),
         }
-        for name in group.dataset_names()? {
-            let key = format!("{METADATA_GROUP}/{name}");
-            if let Ok(strings) = file.dataset(&key).and_then(|d| d.read_strings())
-                && let [value] = strings.as_slice()
-            {
-                attributes.entry(name).or_insert_with(|| value.clone());
+    })? {
+        Some(group) => group,
+        None => return Ok(D4rlMetadata::default()),
+    };
+    guarded(path, METADATA_GROUP, || {
+        for name in group.attr_names()? {
+            if let Some(value) = attribute_text(&group, &name)? {
+                attributes.insert(name, value);
             }
         }
-        Ok(D4rlMetadata {
-            env_name: attributes.remove(ENV_NAME_ATTRIBUTE),
-            source: attributes.remove(SOURCE_ATTRIBUTE).unwrap_or_default(),
-            attributes,
-        })
+        Ok(())
+    })?;
+    read_scalar_entries(&file, path, &group, "", &mut attributes)?;
+    Ok(D4rlMetadata {
+        env_name: attributes.remove(ENV_NAME_KEY),
+        source: attributes.remove(SOURCE_KEY).unwrap_or_default(),
+        attributes,
     })
 }
 
-/// Writes `dataset` to `path` in the D4RL layout, with `metadata` as string attributes of the
-/// `metadata` group.
-///
-/// Arrays are stored chunked and compressed (shuffle + deflate), floats as float32 and flags
-/// as h5py booleans. The file is written under a temporary name beside `path` and renamed
-/// into place, so a failed write never leaves a truncated file at `path`.
+/// The text of a scalar string or number attribute; `None` for other shapes and types.
+pub(super) fn attribute_text(group: &H5Group, name: &str) -> Result<Option<String>, Hdf5Error> {
+    let attribute = group.attr(name)?;
+    Ok(match attribute.datatype()? {
+        DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
+            Some(attribute.read_string()?)
+        }
+        DatatypeMessage::FloatingPoint { .. } => {
+            single(attribute.read_numeric_as::<f64>()?).map(|v| v.to_string())
+        }
+        DatatypeMessage::FixedPoint { .. } | DatatypeMessage::Enum { .. } => {
+            single(attribute.read_numeric_as::<i64>()?).map(|v| v.to_string())
+        }
+        _ => None,
+    })
+}
+
+fn single<T>(values: Vec<T>) -> Option<T> {
+    let mut values = values.into_iter();
+    match (values.next(), values.next()) {
+        (Some(value), None) => Some(value),
+        _ => None,
+    }
+}
+
+/// Collects the one-value datasets of `group` and its subgroups into `entries`, keyed by
+/// their path below `metadata/`.
+fn read_scalar_entries(
+    file: &H5File,
+    path: &Path,
+    group: &H5Group,
+    prefix: &str,
+    entries: &mut BTreeMap<String, String>,
+) -> Result<(), DataError> {
+    let group_key = format!("{METADATA_GROUP}/{prefix}");
+    let (datasets, subgroups) = guarded(path, &group_key, || {
+        Ok((group.dataset_names()?, group.group_names()?))
+    })?;
+    for name in datasets {
+        let key = format!("{METADATA_GROUP}/{prefix}{name}");
+        let value = guarded(path, &key, || {
+            let dataset = file.dataset(&key)?;
+            if dataset.shape().iter().product::<usize>() != 1 {
+                return Ok(None);
+            }
+            Ok(match dataset.datatype()? {
+                DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
+                    single(dataset.read_strings()?)
+                }
+                DatatypeMessage::FloatingPoint { .. } => {
+                    single(dataset.read_numeric_as::<f64>()?).map(|v| v.to_string())
+                }
+                DatatypeMessage::FixedPoint { .. } | DatatypeMessage::Enum { .. } => {
+                    single(dataset.read_numeric_as::<i64>()?).map(|v| v.to_string())
+                }
+                _ => None,
+            })
+        })?;
+        if let Some(value) = value {
+            entries.entry(format!("{prefix}{name}")).or_insert(value);
+        }
+    }
+    for name in subgroups {
+        let key = format!("{METADATA_GROUP}/{prefix}{name}");
+        let subgroup = guarded(path, &key, || group.group(&name))?;
+        read_scalar_entries(file, path, &subgroup, &format!("{prefix}{name}/"), entries)?;
+    }
+    Ok(())
+}
+
+/// Reads `infos/qpos` and `infos/qvel` of the D4RL file at `path`, `None` when the file has
+/// neither (a file with one of them only is a [`DataError::MissingKey`] for the other).
 ///
 /// # Errors
-/// [`DataError::Io`] when the file cannot be created or renamed, [`DataError::Hdf5`] naming
-/// the key whose write failed.
+/// As [`read_d4rl`] for the two keys.
+pub fn read_d4rl_states(path: &Path) -> Result<Option<SimulatorStates>, DataError> {
+    let file = open(path)?;
+    let reader = KeyReader { file: &file, path };
+    let (Some(qpos), Some(qvel)) = (reader.dataset(QPOS_KEY)?, reader.dataset(QVEL_KEY)?) else {
+        return match (reader.dataset(QPOS_KEY)?, reader.dataset(QVEL_KEY)?) {
+            (None, None) => Ok(None),
+            (None, Some(_)) => Err(reader.missing(QPOS_KEY)),
+            _ => Err(reader.missing(QVEL_KEY)),
+        };
+    };
+    let read = |key: &str, dataset: &rust_hdf5::H5Dataset| {
+        guarded(path, key, || {
+            Ok((dataset.shape(), dataset.read_numeric_as::<f64>()?))
+        })
+    };
+    let (qpos_shape, qpos) = read(QPOS_KEY, &qpos)?;
+    let (qvel_shape, qvel) = read(QVEL_KEY, &qvel)?;
+    let (&[rows, nq], &[qvel_rows, nv]) = (&qpos_shape[..], &qvel_shape[..]) else {
+        return Err(DataError::WrongRank {
+            path: path.to_path_buf(),
+            key: if qpos_shape.len() == 2 {
+                QVEL_KEY
+            } else {
+                QPOS_KEY
+            }
+            .into(),
+            shape: if qpos_shape.len() == 2 {
+                qvel_shape
+            } else {
+                qpos_shape
+            },
+            expected: "[rows, columns]",
+        });
+    };
+    reader.check_rows(QVEL_KEY, qvel_rows, QPOS_KEY, rows)?;
+    Ok(Some(SimulatorStates { nq, nv, qpos, qvel }))
+}
+
+/// Writes `dataset` to `path` in the D4RL layout, with `metadata` in the `metadata` group.
+/// Same as [`write_d4rl_with_states`] without simulator states.
+///
+/// # Errors
+/// As [`write_d4rl_with_states`].
 pub fn write_d4rl(
     dataset: &Dataset,
     path: &Path,
     metadata: &D4rlMetadata,
 ) -> Result<(), DataError> {
+    write_d4rl_with_states(dataset, None, path, metadata)
+}
+
+/// Writes `dataset` to `path` in the D4RL layout, with `states` as `infos/qpos` and
+/// `infos/qvel` (float64) when given, and `metadata` as scalar datasets below `metadata/`
+/// (D4RL's form: h5py reads `f["metadata/env_name"][()]`). An entry whose value is a
+/// canonical decimal integer (`"7"`, `"-3"`, not `"007"`) is stored as an int64 scalar, as
+/// D4RL stores `metadata/iteration`; every other value as a UTF-8 string. A key with `/`
+/// (`policy/checkpoint`) makes subgroups.
+///
+/// Arrays are stored chunked and compressed (shuffle + deflate), floats as float32 (the
+/// states as float64) and flags as h5py booleans. The file is written under a temporary name
+/// beside `path` and renamed into place, so a failed write never leaves a truncated file at
+/// `path`.
+///
+/// # Errors
+/// [`DataError::LengthMismatch`] when `states` does not hold one row per transition,
+/// [`DataError::Io`] when the file cannot be created or renamed, [`DataError::Hdf5`] naming
+/// the key whose write failed.
+pub fn write_d4rl_with_states(
+    dataset: &Dataset,
+    states: Option<&SimulatorStates>,
+    path: &Path,
+    metadata: &D4rlMetadata,
+) -> Result<(), DataError> {
+    if let Some(states) = states {
+        check_states(states, dataset.len())?;
+    }
     let mut partial_name = path.as_os_str().to_owned();
     partial_name.push(".partial");
     let partial = PathBuf::from(partial_name);
-    let written = write_file(dataset, &partial, metadata);
+    let written = write_file(dataset, states, &partial, metadata);
     let renamed = written.and_then(|()| {
         std::fs::rename(&partial, path).map_err(|error| DataError::Io {
             path: path.to_path_buf(),
@@ -198,7 +383,33 @@ pub fn write_d4rl(
     renamed
 }
 
-fn write_file(dataset: &Dataset, path: &Path, metadata: &D4rlMetadata) -> Result<(), DataError> {
+fn check_states(states: &SimulatorStates, rows: usize) -> Result<(), DataError> {
+    for (field, width, found) in [
+        (QPOS_KEY, states.nq, states.qpos.len()),
+        (QVEL_KEY, states.nv, states.qvel.len()),
+    ] {
+        if width == 0 {
+            return Err(DataError::ZeroDimension { field });
+        }
+        if found != rows * width {
+            return Err(DataError::LengthMismatch {
+                field,
+                rows,
+                width,
+                expected: rows * width,
+                found,
+            });
+        }
+    }
+    Ok(())
+}
+
+fn write_file(
+    dataset: &Dataset,
+    states: Option<&SimulatorStates>,
+    path: &Path,
+    metadata: &D4rlMetadata,
+) -> Result<(), DataError> {
     let file = guarded(path, "<file>", || H5File::create(path)).map_err(|error| match error {
         DataError::Hdf5 { path, reason, .. } => DataError::Io { path, reason },
         other => other,
@@ -231,18 +442,71 @@ fn write_file(dataset: &Dataset, path: &Path, metadata: &D4rlMetadata) -> Result
     )?;
     write_flags(&file, path, "terminals", dataset.terminals())?;
     write_flags(&file, path, "timeouts", dataset.timeouts())?;
-    guarded(path, METADATA_GROUP, || {
-        let group = file.create_group(METADATA_GROUP)?;
-        if let Some(env_name) = &metadata.env_name {
-            group.set_attr_string(ENV_NAME_ATTRIBUTE, env_name)?;
-        }
-        group.set_attr_string(SOURCE_ATTRIBUTE, &metadata.source)?;
-        for (name, value) in &metadata.attributes {
-            group.set_attr_string(name, value)?;
-        }
-        Ok(())
-    })?;
+    if let Some(states) = states {
+        let infos = guarded(path, "infos", || file.create_group("infos"))?;
+        write_f64_matrix(&infos, path, QPOS_KEY, &states.qpos, rows, states.nq)?;
+        write_f64_matrix(&infos, path, QVEL_KEY, &states.qvel, rows, states.nv)?;
+    }
+    write_metadata(&file, path, metadata)?;
     guarded(path, "<file>", || file.close())
+}
+
+fn write_metadata(file: &H5File, path: &Path, metadata: &D4rlMetadata) -> Result<(), DataError> {
+    let mut entries: BTreeMap<&str, &str> = metadata
+        .attributes
+        .iter()
+        .map(|(key, value)| (key.as_str(), value.as_str()))
+        .collect();
+    entries.insert(SOURCE_KEY, &metadata.source);
+    if let Some(env_name) = &metadata.env_name {
+        entries.insert(ENV_NAME_KEY, env_name);
+    }
+    guarded(path, METADATA_GROUP, || file.create_group(METADATA_GROUP))?;
+    let mut created: HashSet<String> = HashSet::from([METADATA_GROUP.to_string()]);
+    for (key, value) in entries {
+        let full_key = format!("{METADATA_GROUP}/{key}");
+        let (parent, name) = full_key.rsplit_once('/').unwrap_or((METADATA_GROUP, key));
+        guarded(path, &full_key, || {
+            let mut walked = METADATA_GROUP.to_string();
+            for part in parent.split('/').skip(1) {
+                let below = format!("{walked}/{part}");
+                if created.insert(below.clone()) {
+                    file.root_group().group(&walked)?.create_group(part)?;
+                }
+                walked = below;
+            }
+            write_scalar(&file.root_group().group(parent)?, name, value)
+        })?;
+    }
+    Ok(())
+}
+
+/// Writes `value` as a scalar dataset: int64 when it is a canonical decimal integer, else a
+/// null-padded UTF-8 string (h5py reads it as `bytes`, as D4RL's `np.string_` entries).
+fn write_scalar(group: &H5Group, name: &str, value: &str) -> Result<(), Hdf5Error> {
+    if let Ok(number) = value.parse::<i64>()
+        && number.to_string() == value
+    {
+        return group
+            .new_dataset::<i64>()
+            .scalar()
+            .create(name)?
+            .write_raw(&[number]);
+    }
+    let mut bytes = value.as_bytes().to_vec();
+    if bytes.is_empty() {
+        bytes.push(0);
+    }
+    group
+        .new_dataset::<u8>()
+        .datatype(DatatypeMessage::FixedString {
+            size: bytes.len() as u32,
+            padding: 1,
+            charset: 1,
+        })
+        .scalar()
+        .create(name)?
+        .write_raw_bytes(&bytes)
 }
 
 /// Writes `values` as `[rows, columns]`, or `[rows]` when `columns` is 0.
@@ -267,6 +531,28 @@ fn write_floats(
             .chunk(&chunk)
             .shuffle_deflate(DEFLATE_LEVEL)
             .create(key)?
+            .write_raw(values)
+    })
+}
+
+/// Writes `values` as `[rows, columns]` float64 into `group`, under the last part of `key`.
+fn write_f64_matrix(
+    group: &H5Group,
+    path: &Path,
+    key: &str,
+    values: &[f64],
+    rows: usize,
+    columns: usize,
+) -> Result<(), DataError> {
+    let chunk_rows = chunk_rows(rows, columns * size_of::<f64>());
+    let name = key.rsplit('/').next().unwrap_or(key);
+    guarded(path, key, || {
+        group
+            .new_dataset::<f64>()
+            .shape([rows, columns])
+            .chunk(&[chunk_rows, columns])
+            .shuffle_deflate(DEFLATE_LEVEL)
+            .create(name)?
             .write_raw(values)
     })
 }
@@ -305,253 +591,6 @@ fn h5py_bool() -> DatatypeMessage {
 
 fn chunk_rows(rows: usize, row_bytes: usize) -> usize {
     (CHUNK_BYTES / row_bytes).clamp(1, rows.max(1))
-}
-
-fn open(path: &Path) -> Result<H5File, DataError> {
-    match std::fs::metadata(path) {
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
-            return Err(DataError::FileNotFound {
-                path: path.to_path_buf(),
-            });
-        }
-        Err(error) => {
-            return Err(DataError::Io {
-                path: path.to_path_buf(),
-                reason: error.to_string(),
-            });
-        }
-        Ok(_) => {}
-    }
-    let opened = catch_unwind(|| H5File::options().best_effort_locking().open(path));
-    match opened {
-        Ok(Ok(file)) => Ok(file),
-        Ok(Err(Hdf5Error::Io(error))) => Err(DataError::Io {
-            path: path.to_path_buf(),
-            reason: error.to_string(),
-        }),
-        Ok(Err(error)) => Err(DataError::NotHdf5 {
-            path: path.to_path_buf(),
-            reason: error.to_string(),
-        }),
-        Err(panic) => Err(DataError::NotHdf5 {
-            path: path.to_path_buf(),
-            reason: panic_reason(panic.as_ref()),
-        }),
-    }
-}
-
-/// Runs one HDF5 operation on `key`, turning its errors and panics into [`DataError::Hdf5`].
-fn guarded<T>(
-    path: &Path,
-    key: &str,
-    operation: impl FnOnce() -> Result<T, Hdf5Error>,
-) -> Result<T, DataError> {
-    let hdf5_error = |reason: String| DataError::Hdf5 {
-        path: path.to_path_buf(),
-        key: key.to_string(),
-        reason,
-    };
-    match catch_unwind(AssertUnwindSafe(operation)) {
-        Ok(Ok(value)) => Ok(value),
-        Ok(Err(error)) => Err(hdf5_error(error.to_string())),
-        Err(panic) => Err(hdf5_error(panic_reason(panic.as_ref()))),
-    }
-}
-
-fn panic_reason(panic: &(dyn std::any::Any + Send)) -> String {
-    let message = panic
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| panic.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "unknown cause".into());
-    format!("the HDF5 decoder failed on malformed data: {message}")
-}
-
-/// A row-major `[rows, columns]` float array read from a file.
-struct Matrix {
-    rows: usize,
-    columns: usize,
-    values: Vec<f32>,
-}
-
-/// Reads the keys of one open file, naming the file and key in every error.
-struct KeyReader<'a> {
-    file: &'a H5File,
-    path: &'a Path,
-}
-
-impl KeyReader<'_> {
-    fn dataset(&self, key: &str) -> Result<Option<H5Dataset>, DataError> {
-        match catch_unwind(AssertUnwindSafe(|| self.file.dataset(key))) {
-            Ok(Ok(dataset)) => Ok(Some(dataset)),
-            Ok(Err(Hdf5Error::NotFound(_))) => Ok(None),
-            Ok(Err(error)) => Err(self.hdf5_error(key, error.to_string())),
-            Err(panic) => Err(self.hdf5_error(key, panic_reason(panic.as_ref()))),
-        }
-    }
-
-    fn required(&self, key: &str) -> Result<H5Dataset, DataError> {
-        self.dataset(key)?.ok_or_else(|| DataError::MissingKey {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-        })
-    }
-
-    fn matrix(&self, key: &str) -> Result<Matrix, DataError> {
-        let dataset = self.required(key)?;
-        self.read_matrix(key, &dataset)
-    }
-
-    fn optional_matrix(&self, key: &str) -> Result<Option<Matrix>, DataError> {
-        self.dataset(key)?
-            .map(|dataset| self.read_matrix(key, &dataset))
-            .transpose()
-    }
-
-    fn read_matrix(&self, key: &str, dataset: &H5Dataset) -> Result<Matrix, DataError> {
-        let shape = guarded(self.path, key, || Ok(dataset.shape()))?;
-        let [rows, columns] = shape[..] else {
-            return Err(self.wrong_rank(key, shape, "[rows, columns]"));
-        };
-        let values = self.floats(key, dataset)?;
-        if values.len() != rows * columns {
-            return Err(self.hdf5_error(
-                key,
-                format!(
-                    "decoded {} values for shape [{rows}, {columns}]",
-                    values.len()
-                ),
-            ));
-        }
-        Ok(Matrix {
-            rows,
-            columns,
-            values,
-        })
-    }
-
-    /// A `[N]` or `[N, 1]` float array.
-    fn column(&self, key: &str) -> Result<Vec<f32>, DataError> {
-        let dataset = self.required(key)?;
-        self.check_column_shape(key, &dataset)?;
-        self.floats(key, &dataset)
-    }
-
-    fn flags(&self, key: &str) -> Result<Vec<bool>, DataError> {
-        let dataset = self.required(key)?;
-        self.read_flags(key, &dataset)
-    }
-
-    fn optional_flags(&self, key: &str) -> Result<Option<Vec<bool>>, DataError> {
-        self.dataset(key)?
-            .map(|dataset| self.read_flags(key, &dataset))
-            .transpose()
-    }
-
-    fn read_flags(&self, key: &str, dataset: &H5Dataset) -> Result<Vec<bool>, DataError> {
-        self.check_column_shape(key, dataset)?;
-        let datatype = guarded(self.path, key, || dataset.datatype())?;
-        let values: Vec<f64> = match datatype {
-            DatatypeMessage::FloatingPoint { .. } => {
-                guarded(self.path, key, || dataset.read_numeric_as::<f64>())?
-            }
-            DatatypeMessage::FixedPoint { .. }
-            | DatatypeMessage::BitField { .. }
-            | DatatypeMessage::Enum { .. } => {
-                guarded(self.path, key, || dataset.read_numeric_as::<i64>())?
-                    .into_iter()
-                    .map(|v| v as f64)
-                    .collect()
-            }
-            other => return Err(self.wrong_dtype(key, &other, "a boolean, integer or float")),
-        };
-        values
-            .into_iter()
-            .enumerate()
-            .map(|(row, value)| match value {
-                0.0 => Ok(false),
-                1.0 => Ok(true),
-                _ => Err(DataError::InvalidFlag {
-                    path: self.path.to_path_buf(),
-                    key: key.to_string(),
-                    row,
-                    value,
-                }),
-            })
-            .collect()
-    }
-
-    fn floats(&self, key: &str, dataset: &H5Dataset) -> Result<Vec<f32>, DataError> {
-        const EXPECTED: &str = "float32 or float64";
-        let datatype = guarded(self.path, key, || dataset.datatype())?;
-        match datatype.ieee_format() {
-            Some(IeeeFormat::Binary64) => {
-                Ok(
-                    guarded(self.path, key, || dataset.read_numeric_as::<f64>())?
-                        .into_iter()
-                        .map(|v| v as f32)
-                        .collect(),
-                )
-            }
-            Some(IeeeFormat::Binary32 | IeeeFormat::Binary16) => {
-                guarded(self.path, key, || dataset.read_numeric_as::<f32>())
-            }
-            None => Err(self.wrong_dtype(key, &datatype, EXPECTED)),
-        }
-    }
-
-    fn check_column_shape(&self, key: &str, dataset: &H5Dataset) -> Result<(), DataError> {
-        let shape = guarded(self.path, key, || Ok(dataset.shape()))?;
-        match shape[..] {
-            [_] | [_, 1] => Ok(()),
-            _ => Err(self.wrong_rank(key, shape, "[rows] or [rows, 1]")),
-        }
-    }
-
-    fn check_rows(&self, key: &str, found: usize, expected: usize) -> Result<(), DataError> {
-        if found == expected {
-            return Ok(());
-        }
-        Err(DataError::KeyShapeMismatch {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-            reference: "observations".into(),
-            what: "rows",
-            found,
-            expected,
-        })
-    }
-
-    fn wrong_rank(&self, key: &str, shape: Vec<usize>, expected: &'static str) -> DataError {
-        DataError::WrongRank {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-            shape,
-            expected,
-        }
-    }
-
-    fn wrong_dtype(
-        &self,
-        key: &str,
-        datatype: &DatatypeMessage,
-        expected: &'static str,
-    ) -> DataError {
-        DataError::WrongDtype {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-            found: datatype.to_string(),
-            expected,
-        }
-    }
-
-    fn hdf5_error(&self, key: &str, reason: String) -> DataError {
-        DataError::Hdf5 {
-            path: self.path.to_path_buf(),
-            key: key.to_string(),
-            reason,
-        }
-    }
 }
 
 /// Builds `(s, a, r, s')` rows from consecutive observations, as D4RL's `qlearning_dataset`
@@ -608,13 +647,6 @@ fn qlearning_transitions(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn fixture(name: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests")
-            .join("data")
-            .join(name)
-    }
 
     /// Writes a file holding only what `fill` creates.
     fn write_raw_file(path: &Path, fill: impl FnOnce(&H5File) -> Result<(), Hdf5Error>) {
@@ -674,6 +706,91 @@ mod tests {
     }
 
     #[test]
+    fn states_and_collection_metadata_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("collected.hdf5");
+        let dataset = varied_dataset();
+        let rows = dataset.len();
+        let states = SimulatorStates {
+            nq: 6,
+            nv: 5,
+            qpos: (0..rows * 6)
+                .map(|v| (v as f64).sqrt() * 1e-9 + 0.1)
+                .collect(),
+            qvel: (0..rows * 5).map(|v| -(v as f64) / 7.0).collect(),
+        };
+        let mut metadata =
+            D4rlMetadata::collected("Hopper-v5", "medium", 11, Some("runs/sac/step_100000"));
+        metadata.attributes.insert("algorithm".into(), "SAC".into());
+        metadata.attributes.insert("padded".into(), "007".into());
+        write_d4rl_with_states(&dataset, Some(&states), &path, &metadata).unwrap();
+        assert_eq!(read_d4rl(&path).unwrap(), dataset);
+        assert_eq!(read_d4rl_states(&path).unwrap(), Some(states));
+        assert_eq!(read_d4rl_metadata(&path).unwrap(), metadata);
+        let file = H5File::open(&path).unwrap();
+        let seed = file.dataset("metadata/seed").unwrap();
+        assert!(seed.shape().is_empty(), "metadata entries are scalars");
+        assert_eq!(seed.read_numeric_as::<i64>().unwrap(), vec![11]);
+        let padded = file.dataset("metadata/padded").unwrap();
+        assert_eq!(padded.read_strings().unwrap(), vec!["007".to_string()]);
+    }
+
+    #[test]
+    fn a_file_without_infos_has_no_states() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plain.hdf5");
+        write_d4rl(&varied_dataset(), &path, &D4rlMetadata::default()).unwrap();
+        assert_eq!(read_d4rl_states(&path).unwrap(), None);
+    }
+
+    #[test]
+    fn states_of_the_wrong_length_are_rejected_before_writing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("short_states.hdf5");
+        let dataset = varied_dataset();
+        let states = SimulatorStates {
+            nq: 2,
+            nv: 1,
+            qpos: vec![0.0; 2 * dataset.len()],
+            qvel: vec![0.0; dataset.len() - 1],
+        };
+        let error =
+            write_d4rl_with_states(&dataset, Some(&states), &path, &D4rlMetadata::default())
+                .unwrap_err();
+        assert!(
+            matches!(
+                error,
+                DataError::LengthMismatch {
+                    field: "infos/qvel",
+                    found: 299,
+                    ..
+                }
+            ),
+            "{error:?}"
+        );
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn nan_in_a_file_names_the_key_and_the_file_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nan_reward.hdf5");
+        write_raw_file(&path, |file| {
+            write_f32(file, "observations", &[3, 1], &[0.0, 1.0, 2.0])?;
+            write_f32(file, "actions", &[3, 1], &[0.0, 1.0, -1.0])?;
+            write_f32(file, "rewards", &[3], &[0.0, f32::NAN, 1.0])?;
+            write_f32(file, "terminals", &[3], &[0.0, 0.0, 1.0])
+        });
+        let error = read_d4rl(&path).unwrap_err();
+        assert!(
+            matches!(&error, DataError::NonFiniteInFile { key, row: 1, column: 0, .. }
+                if key == "rewards"),
+            "{error:?}"
+        );
+        assert!(error.to_string().contains("rewards[1][0] is NaN"));
+    }
+
+    #[test]
     fn written_arrays_are_chunked_and_deflate_compressed() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("compressed.hdf5");
@@ -691,66 +808,6 @@ mod tests {
                 "{key} is deflate-compressed"
             );
         }
-    }
-
-    #[test]
-    fn reads_h5py_gzip_chunked_file_with_bool_terminals() {
-        let path = fixture("d4rl_gzip_chunked.hdf5");
-        let dataset = read_d4rl(&path).unwrap();
-        let rows = 50;
-        assert_eq!(
-            (dataset.len(), dataset.obs_dim(), dataset.act_dim()),
-            (rows, 3, 2)
-        );
-        for i in 0..rows {
-            for j in 0..3 {
-                let obs = 0.5 * (3 * i + j) as f32;
-                assert_eq!(dataset.observation(i)[j], obs, "observations[{i}][{j}]");
-                assert_eq!(dataset.next_observation(i)[j], obs + 1000.0);
-            }
-            for j in 0..2 {
-                let action = ((((2 * i + j) % 21) as f64 - 10.0) / 10.0) as f32;
-                assert_eq!(dataset.action(i)[j], action, "actions[{i}][{j}]");
-            }
-            assert_eq!(dataset.rewards()[i], 0.25 * i as f32);
-            let terminal = i % 17 == 16;
-            assert_eq!(dataset.terminals()[i], terminal, "terminals[{i}]");
-            assert_eq!(
-                dataset.timeouts()[i],
-                i % 10 == 9 && !terminal,
-                "timeouts[{i}]"
-            );
-        }
-        let metadata = read_d4rl_metadata(&path).unwrap();
-        assert_eq!(metadata.env_name.as_deref(), Some("fixture-v0"));
-        assert_eq!(metadata.attributes["algorithm"], "fixture");
-        assert_eq!(metadata.attributes["iteration"], "7");
-    }
-
-    #[test]
-    fn missing_next_observations_follow_qlearning_dataset() {
-        let dataset = read_d4rl(&fixture("d4rl_no_next_obs.hdf5")).unwrap();
-        // 50 rows; timeouts at 9 and 34 and the last row are dropped.
-        let kept: Vec<usize> = (0..49).filter(|&i| i != 9 && i != 34).collect();
-        assert_eq!(dataset.len(), kept.len());
-        let obs = |i: usize| [(0.1 * i as f64) as f32, (-0.1 * i as f64) as f32];
-        for (row, &i) in kept.iter().enumerate() {
-            assert_eq!(
-                dataset.observation(row),
-                obs(i),
-                "row {row} is file row {i}"
-            );
-            assert_eq!(dataset.next_observation(row), obs(i + 1));
-            assert_eq!(dataset.action(row), [((i % 5) as f32 - 2.0) / 2.0]);
-            assert_eq!(dataset.rewards()[row], i as f32);
-            assert_eq!(dataset.terminals()[row], i == 19);
-            assert_eq!(dataset.timeouts()[row], i == 8 || i == 33, "row {row}");
-        }
-        let returns: Vec<f32> = [0..=8, 10..=19, 20..=33, 35..=48]
-            .into_iter()
-            .map(|episode| episode.sum::<usize>() as f32)
-            .collect();
-        assert_eq!(dataset.episode_returns(), returns);
     }
 
     #[test]
@@ -877,12 +934,18 @@ mod tests {
             write_f32(file, "terminals", &[2], &[0.0, 1.0])
         });
         let error = read_d4rl(&path).unwrap_err();
-        assert!(matches!(
-            &error,
-            DataError::InvalidFile { source, .. }
-                if matches!(**source, DataError::ActionOutOfBounds { row: 0, .. })
-        ));
-        assert!(error.to_string().starts_with(&path.display().to_string()));
+        assert!(
+            matches!(&error, DataError::ActionOutOfBoundsInFile { key, row: 0, column: 0, .. }
+                if key == "actions"),
+            "{error:?}"
+        );
+        assert_eq!(
+            error.to_string(),
+            format!(
+                "{}: actions[0][0] is 2, outside the action bounds [-1, 1]",
+                path.display()
+            )
+        );
     }
 
     #[test]
@@ -908,18 +971,5 @@ mod tests {
             error.to_string(),
             format!("{}: no such file", path.display())
         );
-    }
-
-    #[test]
-    fn truncated_file_is_an_error_not_a_panic() {
-        let bytes = std::fs::read(fixture("d4rl_gzip_chunked.hdf5")).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        // Past about 64% this file holds only infos/qpos and infos/qvel, which read_d4rl does
-        // not read, so every cut here removes part of an array it needs.
-        for fraction in [0.05, 0.25, 0.5] {
-            let path = dir.path().join(format!("truncated_{fraction}.hdf5"));
-            std::fs::write(&path, &bytes[..(bytes.len() as f64 * fraction) as usize]).unwrap();
-            assert!(read_d4rl(&path).is_err(), "truncated at {fraction}");
-        }
     }
 }

@@ -1,22 +1,35 @@
-//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling and
-//! the D4RL HDF5 file layout.
+//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling,
+//! [`DatasetStats`], and the D4RL and Minari HDF5 file layouts.
 //!
 //! A [`Dataset`] is a structure of arrays (`f32` rows, `bool` flags) that is validated once, when it
 //! is built, so every later consumer (normalisation, peer search, sampling) may rely on equal
-//! lengths, finite values and actions in `[-1, 1]`. Files enter and leave through [`read_d4rl`] and
-//! [`write_d4rl`]; nothing else in the library opens data files.
+//! lengths, finite values and actions in `[-1, 1]`. Files enter through [`read_dataset`] (either
+//! layout, found by [`dataset_format`]), [`read_d4rl`] and [`read_minari`], and leave through
+//! [`write_d4rl`] and [`write_d4rl_with_states`]; nothing else in the library opens data files.
 
 mod d4rl;
 mod dataset;
+mod format;
+mod h5;
+mod minari;
 mod normalize;
 mod sampler;
+mod stats;
 
 use std::path::PathBuf;
 
-pub use d4rl::{D4rlMetadata, read_d4rl, read_d4rl_metadata, write_d4rl};
+pub use d4rl::{
+    D4rlMetadata, SimulatorStates, read_d4rl, read_d4rl_metadata, read_d4rl_states, write_d4rl,
+    write_d4rl_with_states,
+};
 pub use dataset::{Dataset, DatasetParts};
+pub use format::{
+    DatasetFormat, DatasetMetadata, dataset_format, read_dataset, read_dataset_metadata,
+};
+pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
 pub use sampler::Batch;
+pub use stats::{DatasetStats, Summary};
 
 /// Everything that can go wrong while building, reading or writing a dataset.
 #[derive(Debug, thiserror::Error)]
@@ -169,5 +182,68 @@ pub enum DataError {
         /// The validation rule that failed.
         #[source]
         source: Box<DataError>,
+    },
+    /// A NaN or infinite value in a file's array, at the file's row.
+    #[error("{}: {key}[{row}][{column}] is {value}, not a finite number", path.display())]
+    NonFiniteInFile {
+        /// The file.
+        path: PathBuf,
+        /// The key holding the value.
+        key: String,
+        /// Row in the file.
+        row: usize,
+        /// Component within the row (0 for a `[rows]` array).
+        column: usize,
+        /// The offending value.
+        value: f32,
+    },
+    /// An action component outside `[-1, 1]` in a file, at the file's row.
+    #[error(
+        "{}: {key}[{row}][{column}] is {value}, outside the action bounds [-1, 1]",
+        path.display()
+    )]
+    ActionOutOfBoundsInFile {
+        /// The file.
+        path: PathBuf,
+        /// The actions key.
+        key: String,
+        /// Row in the file.
+        row: usize,
+        /// Action component.
+        column: usize,
+        /// The offending value.
+        value: f32,
+    },
+    /// A Minari episode whose observations are not one more than its steps.
+    #[error(
+        "{}: key '{key}' has {found} rows, expected {} (one more than the {steps} steps in rewards)",
+        path.display(),
+        steps + 1
+    )]
+    ObservationCount {
+        /// The file.
+        path: PathBuf,
+        /// The observations key of the episode.
+        key: String,
+        /// Rows found.
+        found: usize,
+        /// Steps of the episode (the length of its rewards).
+        steps: usize,
+    },
+    /// The path is neither a D4RL nor a Minari dataset.
+    #[error("{}: not a dataset this reader knows: {reason}", path.display())]
+    UnknownLayout {
+        /// The file or directory.
+        path: PathBuf,
+        /// What was looked for and not found.
+        reason: String,
+    },
+    /// A metadata file that cannot be parsed.
+    #[error("{}: invalid metadata: {reason}", path.display())]
+    InvalidMetadata {
+        /// The metadata file.
+        path: PathBuf,
+        /// What the parser reported.
+        reason: String,
     },
 }

@@ -1,9 +1,15 @@
-//! Finding a run's dataset: a D4RL-layout HDF5 file, or one of peerrl's built-in datasets made
-//! on the fly; and writing built-in datasets to files.
+//! Finding a run's dataset: a D4RL or Minari HDF5 dataset, or one of peerrl's built-in datasets
+//! made on the fly; describing a dataset; and writing built-in datasets to files.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::data::{D4rlMetadata, Dataset, read_d4rl, read_d4rl_metadata, write_d4rl};
+use serde::Serialize;
+
+use crate::data::{
+    D4rlMetadata, Dataset, DatasetFormat, DatasetStats, read_dataset, read_dataset_metadata,
+    write_d4rl,
+};
 use crate::envs::{self, BUILTIN_DATASETS};
 
 use super::RunError;
@@ -31,15 +37,87 @@ pub fn make_builtin(name: &str, seed: u64) -> Result<LoadedDataset, RunError> {
     })
 }
 
-/// Loads `spec`: a built-in dataset name, or else a path to an HDF5 file in the D4RL layout.
+/// Loads `spec`: a built-in dataset name, or else a path to a D4RL HDF5 file or a Minari
+/// dataset (its `main_data.hdf5` or its directory), the layout found by
+/// [`crate::data::dataset_format`].
 pub fn load(spec: &str, seed: u64) -> Result<LoadedDataset, RunError> {
     if is_builtin(spec) {
         return make_builtin(spec, seed);
     }
     let path = Path::new(spec);
-    let dataset = read_d4rl(path)?;
-    let env = read_d4rl_metadata(path)?.env_name;
+    let dataset = read_dataset(path)?;
+    let env = read_dataset_metadata(path)?.env_name;
     Ok(LoadedDataset { dataset, env })
+}
+
+/// A description of a dataset, as `peerrl datasets info` prints it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DatasetInfo {
+    /// The name or path asked for.
+    pub dataset: String,
+    /// The file layout; `None` for a built-in dataset.
+    pub format: Option<DatasetFormat>,
+    /// The environment, when known.
+    pub env: Option<String>,
+    /// The file's other metadata entries (empty for a built-in dataset).
+    pub metadata: BTreeMap<String, String>,
+    /// Size, dimensions, episodes and returns.
+    pub stats: DatasetStats,
+}
+
+/// Describes `spec` (as [`load`] takes it; a built-in dataset is made with seed 0).
+pub fn info(spec: &str) -> Result<DatasetInfo, RunError> {
+    let (format, env, metadata, dataset) = if is_builtin(spec) {
+        let loaded = make_builtin(spec, 0)?;
+        (None, loaded.env, BTreeMap::new(), loaded.dataset)
+    } else {
+        let path = Path::new(spec);
+        let dataset = read_dataset(path)?;
+        let metadata = read_dataset_metadata(path)?;
+        (
+            Some(metadata.format),
+            metadata.env_name,
+            metadata.attributes,
+            dataset,
+        )
+    };
+    Ok(DatasetInfo {
+        dataset: spec.to_string(),
+        format,
+        env,
+        metadata,
+        stats: DatasetStats::of(&dataset),
+    })
+}
+
+/// Longest metadata value printed in full; longer ones (Minari's JSON-encoded spaces and env
+/// specs) are cut, since `--json` gives them whole.
+const SHOWN_VALUE_CHARS: usize = 100;
+
+/// Human-readable: one `name: value` line per item, the metadata indented below.
+impl std::fmt::Display for DatasetInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "dataset: {}", self.dataset)?;
+        match self.format {
+            Some(format) => writeln!(f, "format: {format}")?,
+            None => writeln!(f, "format: built-in")?,
+        }
+        writeln!(f, "env: {}", self.env.as_deref().unwrap_or("unknown"))?;
+        write!(f, "{}", self.stats)?;
+        if !self.metadata.is_empty() {
+            writeln!(f, "metadata:")?;
+            for (key, value) in &self.metadata {
+                let shown: String = value.chars().take(SHOWN_VALUE_CHARS).collect();
+                let cut = if shown.len() < value.len() {
+                    " ..."
+                } else {
+                    ""
+                };
+                writeln!(f, "  {key}: {shown}{cut}")?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Writes the built-in dataset `name` made with `seed` to `out` in the D4RL layout.
