@@ -308,3 +308,68 @@ fn k_not_below_the_number_of_distinct_states_is_a_clear_error() {
     ]);
     assert_fails_with(&output, "99");
 }
+
+/// Trains `algo` (IQL or PIC-IQL) briefly on lineworld-hard with tiny networks, then reloads
+/// the run with `peerrl eval`, which must reproduce the final evaluation.
+fn iql_trains_and_evaluates_on_lineworld(algo: &str) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join(algo);
+    let out = run.to_string_lossy().into_owned();
+    let mut args = vec![
+        "train",
+        "--algo",
+        algo,
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "300",
+        "--out",
+        &out,
+        "--set",
+        "iql.hidden=[16, 16]",
+    ];
+    args.extend_from_slice(SMALL);
+    assert_success(&peerrl(&args));
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], algo);
+    assert_eq!(summary["steps"], 300);
+    assert_eq!(summary["peer_index_seconds"].is_null(), algo == "iql");
+    let header = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    let header = header.lines().next().expect("header");
+    assert!(
+        header.starts_with("step,steps_per_second,value_loss"),
+        "{header}"
+    );
+    assert!(
+        header.contains("q_loss") && header.contains("log_std"),
+        "{header}"
+    );
+    assert_eq!(header.contains("pic_loss"), algo == "pic-iql", "{header}");
+    let config = std::fs::read_to_string(run.join("config.toml")).expect("config.toml");
+    assert!(
+        config.contains("[iql]") && config.contains("hidden = [\n    16,"),
+        "{config}"
+    );
+
+    let trained = summary["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+    let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 300"), "{text}");
+    assert!(
+        text.contains(&format!("return {trained:.2}")),
+        "lineworld is deterministic, so the reloaded policy must score {trained:.2}: {text}"
+    );
+}
+
+#[test]
+fn iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    iql_trains_and_evaluates_on_lineworld("iql");
+}
+
+#[test]
+fn pic_iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    iql_trains_and_evaluates_on_lineworld("pic-iql");
+}

@@ -9,7 +9,10 @@
 //! |-----------|---------------|-------|
 //! | `td3-bc`  | [`td3_bc`]    | Fujimoto & Gu 2021 |
 //! | `pic-td3` | [`td3_bc`] + [`pic`] | PIC paper, Algorithm 2 |
+//! | `iql`     | [`iql`]       | Kostrikov, Nair & Levine 2021 |
+//! | `pic-iql` | [`iql`] + [`pic`] | PIC paper, Appendix F.3 |
 
+pub mod iql;
 pub mod pic;
 pub mod td3_bc;
 
@@ -59,23 +62,36 @@ pub enum AlgoName {
     /// PIC-TD3 (Algorithm 2 of the PIC paper).
     #[serde(rename = "pic-td3")]
     PicTd3,
+    /// IQL (Kostrikov, Nair & Levine, 2021).
+    #[serde(rename = "iql")]
+    Iql,
+    /// PIC-IQL (Appendix F.3 of the PIC paper).
+    #[serde(rename = "pic-iql")]
+    PicIql,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 2] = [AlgoName::Td3Bc, AlgoName::PicTd3];
+    pub const ALL: [AlgoName; 4] = [
+        AlgoName::Td3Bc,
+        AlgoName::PicTd3,
+        AlgoName::Iql,
+        AlgoName::PicIql,
+    ];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
         match self {
             AlgoName::Td3Bc => "td3-bc",
             AlgoName::PicTd3 => "pic-td3",
+            AlgoName::Iql => "iql",
+            AlgoName::PicIql => "pic-iql",
         }
     }
 
     /// Whether training needs the peer index (the algorithm uses PIC).
     pub fn uses_peers(self) -> bool {
-        matches!(self, AlgoName::PicTd3)
+        matches!(self, AlgoName::PicTd3 | AlgoName::PicIql)
     }
 }
 

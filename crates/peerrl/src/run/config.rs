@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::RunError;
 use crate::algos::AlgoName;
+use crate::algos::iql::IqlConfig;
 use crate::algos::pic::PicConfig;
 use crate::algos::td3_bc::{Constraint, Td3Config};
 
@@ -16,7 +17,7 @@ use crate::algos::td3_bc::{Constraint, Td3Config};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// The algorithm (`td3-bc`, `pic-td3`).
+    /// The algorithm (`td3-bc`, `pic-td3`, `iql`, `pic-iql`).
     pub algo: AlgoName,
     /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
     pub dataset: String,
@@ -42,6 +43,8 @@ pub struct TrainConfig {
     pub normalizer_eps: f32,
     /// TD3+BC and PIC-TD3 settings.
     pub td3: Td3Config,
+    /// IQL and PIC-IQL settings.
+    pub iql: IqlConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -62,6 +65,7 @@ impl Default for TrainConfig {
             normalize_states: true,
             normalizer_eps: 1e-3,
             td3: Td3Config::default(),
+            iql: IqlConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -90,13 +94,23 @@ impl TrainConfig {
     /// The TD3 settings with the actor constraint that `algo` names.
     pub fn td3(&self) -> Td3Config {
         let constraint = match self.algo {
-            AlgoName::Td3Bc => Constraint::Bc,
             AlgoName::PicTd3 => Constraint::Pic,
+            _ => Constraint::Bc,
         };
         Td3Config {
             constraint,
             pic: self.pic.clone(),
             ..self.td3.clone()
+        }
+    }
+
+    /// The IQL settings with PIC on for `pic-iql` and the cosine schedule's length set to
+    /// `steps`.
+    pub fn iql(&self) -> IqlConfig {
+        IqlConfig {
+            pic: (self.algo == AlgoName::PicIql).then(|| self.pic.clone()),
+            total_steps: self.steps,
+            ..self.iql.clone()
         }
     }
 
@@ -122,6 +136,7 @@ impl TrainConfig {
             )));
         }
         self.td3().validate()?;
+        self.iql().validate()?;
         Ok(())
     }
 

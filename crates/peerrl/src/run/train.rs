@@ -9,9 +9,10 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::algos::Algorithm;
+use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
 use crate::algos::td3_bc::Td3;
+use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex};
@@ -71,13 +72,22 @@ pub fn build_algorithm(
     candidates: Option<Arc<CandidateActions>>,
 ) -> Result<Box<dyn Algorithm>, RunError> {
     let mut init = rng::stream(config.seed, STREAM_INIT);
-    Ok(Box::new(Td3::new(
-        config.td3(),
-        obs_dim,
-        act_dim,
-        candidates,
-        &mut init,
-    )?))
+    Ok(match config.algo {
+        AlgoName::Iql | AlgoName::PicIql => Box::new(Iql::new(
+            config.iql(),
+            obs_dim,
+            act_dim,
+            candidates,
+            &mut init,
+        )?),
+        AlgoName::Td3Bc | AlgoName::PicTd3 => Box::new(Td3::new(
+            config.td3(),
+            obs_dim,
+            act_dim,
+            candidates,
+            &mut init,
+        )?),
+    })
 }
 
 /// Builds the PIC peer index over the raw dataset states, with a progress bar.
