@@ -156,6 +156,65 @@ fn eval_of_the_checkpoint_reproduces_the_final_evaluation() {
     );
 }
 
+/// Trains `algo` for 300 steps on lineworld-hard with tiny networks, then reloads the run with
+/// `eval` and `inspect`; returns the run's train.csv header.
+fn train_and_reload(algo: &str, dir: &Path) -> String {
+    let run = dir.join(algo);
+    let hidden = format!("{algo}.hidden=[16, 16]");
+    let mut args = vec![
+        "train",
+        "--algo",
+        algo,
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "300",
+        "--out",
+        run.to_str().expect("utf-8"),
+        "--set",
+        &hidden,
+    ];
+    args.extend_from_slice(&SMALL[2..]);
+    assert_success(&peerrl(&args));
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], algo);
+    let trained = summary["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+
+    let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 300"), "{text}");
+    assert!(text.contains(&format!("return {trained:.2}")), "{text}");
+    let inspect = peerrl(&["inspect", run.to_str().expect("utf-8")]);
+    assert_success(&inspect);
+    assert_eq!(stdout(&inspect).lines().count(), 2 + 100);
+
+    let train_csv = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    train_csv.lines().next().expect("header").to_string()
+}
+
+#[test]
+fn bc_trains_on_lineworld_and_reloads_for_eval() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let header = train_and_reload("bc", dir.path());
+    assert!(header.contains("bc_loss"), "{header}");
+    assert!(
+        !header.contains("critic_loss"),
+        "BC has no critic: {header}"
+    );
+}
+
+#[test]
+fn prdc_trains_on_lineworld_and_reloads_for_eval() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let header = train_and_reload("prdc", dir.path());
+    for column in ["critic_loss", "dc_loss", "nn_distance"] {
+        assert!(header.contains(column), "{header}");
+    }
+}
+
 #[test]
 fn dataset_file_round_trips_through_make_and_train() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -254,7 +313,9 @@ fn bench_reports_every_algorithm() {
     assert_success(&output);
     let text = stdout(&output);
     assert!(
-        text.contains("| td3-bc |") && text.contains("| pic-td3 |"),
+        ["td3-bc", "pic-td3", "bc", "prdc"]
+            .iter()
+            .all(|algo| text.contains(&format!("| {algo} |"))),
         "{text}"
     );
     assert!(text.contains("peer index build"), "{text}");

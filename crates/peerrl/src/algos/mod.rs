@@ -9,8 +9,12 @@
 //! |-----------|---------------|-------|
 //! | `td3-bc`  | [`td3_bc`]    | Fujimoto & Gu 2021 |
 //! | `pic-td3` | [`td3_bc`] + [`pic`] | PIC paper, Algorithm 2 |
+//! | `bc`      | [`bc`]        | behaviour cloning (CORL's `any_percent_bc`) |
+//! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
 
+pub mod bc;
 pub mod pic;
+pub mod prdc;
 pub mod td3_bc;
 
 use std::fmt;
@@ -21,6 +25,7 @@ use thiserror::Error;
 
 use crate::data::Batch;
 use crate::nn::NnError;
+use crate::peers::PeerError;
 use crate::rng::Rng;
 
 /// Errors raised while configuring, building or restoring an algorithm.
@@ -48,6 +53,12 @@ pub enum AlgoError {
     /// A network rejected its parameters (wrong shape).
     #[error(transparent)]
     Network(#[from] NnError),
+    /// An algorithm that searches the dataset (PRDC) was trained without it.
+    #[error("this algorithm searches its training dataset and was built without it")]
+    MissingDataset,
+    /// The nearest-neighbour index over the dataset could not be built.
+    #[error(transparent)]
+    Search(#[from] PeerError),
 }
 
 /// The algorithms peerrl can train.
@@ -59,17 +70,30 @@ pub enum AlgoName {
     /// PIC-TD3 (Algorithm 2 of the PIC paper).
     #[serde(rename = "pic-td3")]
     PicTd3,
+    /// Behaviour cloning.
+    #[serde(rename = "bc")]
+    Bc,
+    /// PRDC (Ran et al., 2023).
+    #[serde(rename = "prdc")]
+    Prdc,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 2] = [AlgoName::Td3Bc, AlgoName::PicTd3];
+    pub const ALL: [AlgoName; 4] = [
+        AlgoName::Td3Bc,
+        AlgoName::PicTd3,
+        AlgoName::Bc,
+        AlgoName::Prdc,
+    ];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
         match self {
             AlgoName::Td3Bc => "td3-bc",
             AlgoName::PicTd3 => "pic-td3",
+            AlgoName::Bc => "bc",
+            AlgoName::Prdc => "prdc",
         }
     }
 
@@ -156,8 +180,13 @@ pub trait Algorithm: Send {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError>;
     /// A snapshot of the current policy.
     fn policy(&self) -> Box<dyn Policy>;
-    /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`.
+    /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`;
+    /// NaN for an algorithm without critics (see [`Algorithm::has_critic`]).
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
+    /// Whether the algorithm learns a critic, i.e. whether `min_q` means anything (BC: no).
+    fn has_critic(&self) -> bool {
+        true
+    }
     /// Every tensor of the training state: networks, targets, optimiser moments.
     fn tensors(&self) -> Vec<NamedTensor>;
     /// Every integer counter of the training state (update counts, optimiser steps).

@@ -38,7 +38,10 @@
 
 mod candidates;
 mod grouping;
+mod nearest;
 mod search;
+
+pub use nearest::{Nearest, NearestPoints};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -154,6 +157,27 @@ pub enum PeerError {
         k: usize,
         /// Distinct states in the dataset.
         distinct: usize,
+    },
+    /// Points that do not split into rows of `dim` values ([`NearestPoints`]).
+    #[error("points hold {len} values, not a multiple of dim {dim}")]
+    PointLength {
+        /// Number of point values.
+        len: usize,
+        /// Values per point.
+        dim: usize,
+    },
+    /// A point value that a distance cannot be taken of ([`NearestPoints`]).
+    #[error(
+        "point row {row}, column {column} is {value}; nearest-neighbour search needs finite \
+         values of magnitude below f32::MAX"
+    )]
+    UnusablePoint {
+        /// Row of the point.
+        row: usize,
+        /// Index within the point.
+        column: usize,
+        /// The value.
+        value: f32,
     },
     /// kiddo refused to build the tree.
     #[error("building the KD-tree over the distinct states failed: {reason}")]

@@ -56,7 +56,7 @@ impl DistinctStates<'_> {
 }
 
 /// Squared Euclidean distance accumulated in f64 in dimension order.
-fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
+pub(crate) fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(&x, &y)| {
@@ -83,8 +83,17 @@ macro_rules! kd_tree_dims {
     };
 }
 
-// The tree dimensions compiled in, ascending; an observation is zero-padded to the next one.
-kd_tree_dims!(1, 2, 3, 4, 6, 8, 11, 17, 24, 32, 48, 64);
+/// Invokes `$callback!` with the tree dimensions compiled in, ascending; a point is zero-padded
+/// to the next one. Every KD-tree search of the crate dispatches on this one list, so each
+/// dimension is monomorphised once.
+macro_rules! with_kd_tree_dims {
+    ($callback:ident) => {
+        $callback!(1, 2, 3, 4, 6, 8, 11, 17, 24, 32, 48, 64);
+    };
+}
+pub(crate) use with_kd_tree_dims;
+
+with_kd_tree_dims!(kd_tree_dims);
 
 /// The search used for `states`: a KD-tree up to 64, brute force above.
 pub(crate) fn search_for<'a>(

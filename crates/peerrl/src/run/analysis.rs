@@ -41,7 +41,13 @@ impl LoadedAgent {
 pub fn load_agent(path: &Path) -> Result<LoadedAgent, RunError> {
     let (path, checkpoint) = checkpoint::load(path)?;
     let sidecar = checkpoint.sidecar.clone();
-    let mut algorithm = build_algorithm(&sidecar.config, sidecar.obs_dim, sidecar.act_dim, None)?;
+    let mut algorithm = build_algorithm(
+        &sidecar.config,
+        sidecar.obs_dim,
+        sidecar.act_dim,
+        None,
+        None,
+    )?;
     checkpoint.restore_into(algorithm.as_mut(), &path)?;
     Ok(LoadedAgent {
         path,
@@ -85,9 +91,9 @@ pub fn lineworld_actions(policy: &dyn Policy, normalizer: &Normalizer) -> Vec<f3
 pub struct LineworldCell {
     /// The cell.
     pub cell: usize,
-    /// min over critics of Q(s, −1).
+    /// min over critics of Q(s, −1) (NaN for an agent without critics, e.g. BC).
     pub q_left: f32,
-    /// min over critics of Q(s, +1).
+    /// min over critics of Q(s, +1) (NaN without critics).
     pub q_right: f32,
     /// π(s).
     pub action: f32,
@@ -226,7 +232,8 @@ pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
             plot_lineworld(&[agent], &path)?;
             written.push(path);
         }
-        Some("gridworld") => {
+        // The picture shows Q arrows, which an agent without critics (BC) has none of.
+        Some("gridworld") if agent.algorithm.has_critic() => {
             let layout = GridLayout::default_map();
             let view = gridworld_view(&agent, &layout, 10)?;
             let path = out.join("gridworld.png");

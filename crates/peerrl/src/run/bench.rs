@@ -167,8 +167,13 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
     for &algo in &config.algos {
         let mut train = config.train.clone();
         train.algo = algo;
-        let mut algorithm =
-            build_algorithm(&train, config.obs_dim, config.act_dim, candidates.clone())?;
+        let mut algorithm = build_algorithm(
+            &train,
+            config.obs_dim,
+            config.act_dim,
+            candidates.clone(),
+            Some(&dataset),
+        )?;
         let mut batch_rng = rng::stream(train.seed, STREAM_BATCHES);
         let mut noise_rng = rng::stream(train.seed, STREAM_NOISE);
         let mut batch = Batch::new(train.batch_size, config.obs_dim, config.act_dim);

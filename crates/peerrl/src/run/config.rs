@@ -9,14 +9,16 @@ use serde::{Deserialize, Serialize};
 
 use super::RunError;
 use crate::algos::AlgoName;
+use crate::algos::bc::BcConfig;
 use crate::algos::pic::PicConfig;
+use crate::algos::prdc::PrdcConfig;
 use crate::algos::td3_bc::{Constraint, Td3Config};
 
 /// Everything a training run needs to be reproduced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// The algorithm (`td3-bc`, `pic-td3`).
+    /// The algorithm (`td3-bc`, `pic-td3`, `bc`, `prdc`).
     pub algo: AlgoName,
     /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
     pub dataset: String,
@@ -42,6 +44,10 @@ pub struct TrainConfig {
     pub normalizer_eps: f32,
     /// TD3+BC and PIC-TD3 settings.
     pub td3: Td3Config,
+    /// Behaviour cloning settings.
+    pub bc: BcConfig,
+    /// PRDC settings.
+    pub prdc: PrdcConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -62,6 +68,8 @@ impl Default for TrainConfig {
             normalize_states: true,
             normalizer_eps: 1e-3,
             td3: Td3Config::default(),
+            bc: BcConfig::default(),
+            prdc: PrdcConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -89,9 +97,10 @@ impl TrainConfig {
 
     /// The TD3 settings with the actor constraint that `algo` names.
     pub fn td3(&self) -> Td3Config {
+        // Only `td3-bc` and `pic-td3` read these; other algorithms get TD3+BC's constraint.
         let constraint = match self.algo {
-            AlgoName::Td3Bc => Constraint::Bc,
             AlgoName::PicTd3 => Constraint::Pic,
+            _ => Constraint::Bc,
         };
         Td3Config {
             constraint,
@@ -122,6 +131,8 @@ impl TrainConfig {
             )));
         }
         self.td3().validate()?;
+        self.bc.validate()?;
+        self.prdc.validate()?;
         Ok(())
     }
 
@@ -231,6 +242,26 @@ mod tests {
         assert!(err.to_string().contains("tau"), "{err}");
         let err = TrainConfig::resolve(None, &["pic.k=0".to_string()]).unwrap_err();
         assert!(err.to_string().contains("pic.k"), "{err}");
+    }
+
+    #[test]
+    fn bc_and_prdc_sections_take_overrides_and_are_validated() {
+        let config = TrainConfig::resolve(
+            None,
+            &[
+                "algo=prdc".to_string(),
+                "prdc.beta=0.5".to_string(),
+                "bc.hidden=[8]".to_string(),
+            ],
+        )
+        .expect("resolves");
+        assert_eq!(config.algo, AlgoName::Prdc);
+        assert_eq!(config.prdc.beta, 0.5);
+        assert_eq!(config.bc.hidden, vec![8]);
+        let err = TrainConfig::resolve(None, &["prdc.beta=-1".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("prdc.beta"), "{err}");
+        let err = TrainConfig::resolve(None, &["bc.lr=0".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("bc.lr"), "{err}");
     }
 
     #[test]

@@ -9,9 +9,11 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::algos::Algorithm;
+use crate::algos::bc::Bc;
 use crate::algos::pic::CandidateActions;
+use crate::algos::prdc::Prdc;
 use crate::algos::td3_bc::Td3;
+use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex};
@@ -63,21 +65,34 @@ pub struct TrainSummary {
     pub checkpoint: PathBuf,
 }
 
-/// Builds the algorithm `config.algo` for the given dimensions with fresh weights.
+/// Builds the algorithm `config.algo` for the given dimensions with fresh weights. PIC
+/// algorithms train with `candidates`, PRDC with the (normalised) training `dataset`; both are
+/// `None` when the algorithm is only restored to act.
 pub fn build_algorithm(
     config: &TrainConfig,
     obs_dim: usize,
     act_dim: usize,
     candidates: Option<Arc<CandidateActions>>,
+    dataset: Option<&Dataset>,
 ) -> Result<Box<dyn Algorithm>, RunError> {
     let mut init = rng::stream(config.seed, STREAM_INIT);
-    Ok(Box::new(Td3::new(
-        config.td3(),
-        obs_dim,
-        act_dim,
-        candidates,
-        &mut init,
-    )?))
+    Ok(match config.algo {
+        AlgoName::Td3Bc | AlgoName::PicTd3 => Box::new(Td3::new(
+            config.td3(),
+            obs_dim,
+            act_dim,
+            candidates,
+            &mut init,
+        )?),
+        AlgoName::Bc => Box::new(Bc::new(config.bc.clone(), obs_dim, act_dim, &mut init)?),
+        AlgoName::Prdc => Box::new(Prdc::new(
+            config.prdc.clone(),
+            obs_dim,
+            act_dim,
+            dataset,
+            &mut init,
+        )?),
+    })
 }
 
 /// Builds the PIC peer index over the raw dataset states, with a progress bar.
@@ -157,7 +172,7 @@ pub fn train_on(
     let train_data = dataset.with_normalized_observations(&normalizer);
     drop(dataset);
 
-    let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates)?;
+    let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
     let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
     let mut batch = Batch::new(config.batch_size, obs_dim, act_dim);
