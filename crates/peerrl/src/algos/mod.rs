@@ -11,9 +11,13 @@
 //! | `pic-td3` | [`td3_bc`] + [`pic`] | PIC paper, Algorithm 2 |
 //! | `iql`     | [`iql`]       | Kostrikov, Nair & Levine 2021 |
 //! | `pic-iql` | [`iql`] + [`pic`] | PIC paper, Appendix F.3 |
+//! | `bc`      | [`bc`]        | behaviour cloning (CORL's `any_percent_bc`) |
+//! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
 
+pub mod bc;
 pub mod iql;
 pub mod pic;
+pub mod prdc;
 pub mod td3_bc;
 
 use std::fmt;
@@ -24,6 +28,7 @@ use thiserror::Error;
 
 use crate::data::Batch;
 use crate::nn::NnError;
+use crate::peers::PeerError;
 use crate::rng::Rng;
 
 /// Errors raised while configuring, building or restoring an algorithm.
@@ -51,6 +56,12 @@ pub enum AlgoError {
     /// A network rejected its parameters (wrong shape).
     #[error(transparent)]
     Network(#[from] NnError),
+    /// An algorithm that searches the dataset (PRDC) was trained without it.
+    #[error("this algorithm searches its training dataset and was built without it")]
+    MissingDataset,
+    /// The nearest-neighbour index over the dataset could not be built.
+    #[error(transparent)]
+    Search(#[from] PeerError),
 }
 
 /// The algorithms peerrl can train.
@@ -68,15 +79,23 @@ pub enum AlgoName {
     /// PIC-IQL (Appendix F.3 of the PIC paper).
     #[serde(rename = "pic-iql")]
     PicIql,
+    /// Behaviour cloning.
+    #[serde(rename = "bc")]
+    Bc,
+    /// PRDC (Ran et al., 2023).
+    #[serde(rename = "prdc")]
+    Prdc,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 4] = [
+    pub const ALL: [AlgoName; 6] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
         AlgoName::PicIql,
+        AlgoName::Bc,
+        AlgoName::Prdc,
     ];
 
     /// The command-line name.
@@ -86,6 +105,8 @@ impl AlgoName {
             AlgoName::PicTd3 => "pic-td3",
             AlgoName::Iql => "iql",
             AlgoName::PicIql => "pic-iql",
+            AlgoName::Bc => "bc",
+            AlgoName::Prdc => "prdc",
         }
     }
 
@@ -172,8 +193,13 @@ pub trait Algorithm: Send {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError>;
     /// A snapshot of the current policy.
     fn policy(&self) -> Box<dyn Policy>;
-    /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`.
+    /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`;
+    /// NaN for an algorithm without critics (see [`Algorithm::has_critic`]).
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
+    /// Whether the algorithm learns a critic, i.e. whether `min_q` means anything (BC: no).
+    fn has_critic(&self) -> bool {
+        true
+    }
     /// Every tensor of the training state: networks, targets, optimiser moments.
     fn tensors(&self) -> Vec<NamedTensor>;
     /// Every integer counter of the training state (update counts, optimiser steps).

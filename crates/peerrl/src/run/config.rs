@@ -13,14 +13,16 @@ use serde::{Deserialize, Serialize};
 use super::RunError;
 use crate::algos::AlgoName;
 use crate::algos::iql::IqlConfig;
+use crate::algos::bc::BcConfig;
 use crate::algos::pic::PicConfig;
+use crate::algos::prdc::PrdcConfig;
 use crate::algos::td3_bc::{Constraint, Td3Config};
 
 /// Everything a training run needs to be reproduced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// The algorithm (`td3-bc`, `pic-td3`, `iql`, `pic-iql`).
+    /// The algorithm, by its command-line name (see [`AlgoName`]).
     pub algo: AlgoName,
     /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
     pub dataset: String,
@@ -48,6 +50,10 @@ pub struct TrainConfig {
     pub td3: Td3Config,
     /// IQL and PIC-IQL settings.
     pub iql: IqlConfig,
+    /// Behaviour cloning settings.
+    pub bc: BcConfig,
+    /// PRDC settings.
+    pub prdc: PrdcConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -69,6 +75,8 @@ impl Default for TrainConfig {
             normalizer_eps: 1e-3,
             td3: Td3Config::default(),
             iql: IqlConfig::default(),
+            bc: BcConfig::default(),
+            prdc: PrdcConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -94,6 +102,7 @@ impl TrainConfig {
 
     /// The TD3 settings with the actor constraint that `algo` names.
     pub fn td3(&self) -> Td3Config {
+        // Only `td3-bc` and `pic-td3` read these; other algorithms get TD3+BC's constraint.
         let constraint = match self.algo {
             AlgoName::PicTd3 => Constraint::Pic,
             _ => Constraint::Bc,
@@ -138,6 +147,8 @@ impl TrainConfig {
         }
         self.td3().validate()?;
         self.iql().validate()?;
+        self.bc.validate()?;
+        self.prdc.validate()?;
         Ok(())
     }
 
@@ -316,6 +327,26 @@ mod tests {
         assert!(err.to_string().contains("tau"), "{err}");
         let err = TrainConfig::resolve(None, &["pic.k=0".to_string()]).unwrap_err();
         assert!(err.to_string().contains("pic.k"), "{err}");
+    }
+
+    #[test]
+    fn bc_and_prdc_sections_take_overrides_and_are_validated() {
+        let config = TrainConfig::resolve(
+            None,
+            &[
+                "algo=prdc".to_string(),
+                "prdc.beta=0.5".to_string(),
+                "bc.hidden=[8]".to_string(),
+            ],
+        )
+        .expect("resolves");
+        assert_eq!(config.algo, AlgoName::Prdc);
+        assert_eq!(config.prdc.beta, 0.5);
+        assert_eq!(config.bc.hidden, vec![8]);
+        let err = TrainConfig::resolve(None, &["prdc.beta=-1".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("prdc.beta"), "{err}");
+        let err = TrainConfig::resolve(None, &["bc.lr=0".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("bc.lr"), "{err}");
     }
 
     #[test]
