@@ -1,14 +1,26 @@
 #!/usr/bin/env bash
 # Idempotent set-up for peerrl on a fresh Debian machine: the system packages the build and the
-# plots need, then the Rust build itself. Safe to run again: it installs only what is missing.
+# plots need, the Python environment `.venv` that holds MuJoCo and Gymnasium, then the Rust build
+# itself. Safe to run again: it installs only what is missing, and a second run takes seconds.
+#
+# `.venv` holds the pinned MuJoCo wheel, whose shared library the Rust build links to, and
+# Gymnasium, whose model files the MuJoCo environments load and whose environments the
+# bit-identity tests compare against. Two links inside it are what cargo reads (see
+# `.cargo/config.toml`): `.venv/mujoco-lib/` (the library, under the names the linker and the
+# loader look for) and `.venv/gymnasium-assets` (the model XML directory).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+MUJOCO_VERSION=3.17.0
+PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "h5py==3.16.0" "numpy==2.4.6")
 
 need_apt=()
 # plotters draws text through fontconfig + freetype and needs a font to draw with.
 for pkg in pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
+# Debian's python3 makes virtual environments only with python3-venv installed.
+python3 -c "import venv, ensurepip" >/dev/null 2>&1 || need_apt+=(python3 python3-venv)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]}"
   sudo_cmd=""
@@ -17,5 +29,31 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${need_apt[@]}"
 fi
 
+venv_is_current() {
+  [ -x .venv/bin/python ] && .venv/bin/python - "${PINNED_PYTHON_PACKAGES[@]}" <<'PY' >/dev/null 2>&1
+import sys
+from importlib.metadata import version
+for pin in sys.argv[1:]:
+    name, wanted = pin.split("==")
+    assert version(name.split("[")[0]) == wanted, pin
+PY
+}
+if ! venv_is_current; then
+  echo "setup: installing ${PINNED_PYTHON_PACKAGES[*]} into .venv"
+  [ -x .venv/bin/python ] || python3 -m venv .venv
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check "${PINNED_PYTHON_PACKAGES[@]}"
+fi
+
+site_packages="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
+mujoco_library="$site_packages/mujoco/libmujoco.so.$MUJOCO_VERSION"
+gymnasium_assets="$site_packages/gymnasium/envs/mujoco/assets"
+[ -f "$mujoco_library" ] || { echo "setup: $mujoco_library is missing from the mujoco wheel" >&2; exit 1; }
+[ -f "$gymnasium_assets/hopper.xml" ] || { echo "setup: $gymnasium_assets/hopper.xml is missing" >&2; exit 1; }
+# The linker looks for libmujoco.so; the loader looks for the library's soname.
+mkdir -p .venv/mujoco-lib
+ln -sfn "$mujoco_library" .venv/mujoco-lib/libmujoco.so
+ln -sfn "$mujoco_library" ".venv/mujoco-lib/libmujoco.so.$MUJOCO_VERSION"
+ln -sfn "$gymnasium_assets" .venv/gymnasium-assets
+
 command -v cargo >/dev/null || { echo "setup: cargo (Rust 1.95 or newer) is required" >&2; exit 1; }
-cargo build --release --locked -p peerrl-cli
+cargo build --release --locked -p peerrl-cli --features mujoco

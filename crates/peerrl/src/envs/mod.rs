@@ -11,9 +11,15 @@
 //! [`lineworld`] and [`gridworld`]. Their dataset generators return
 //! [`DatasetParts`](crate::data::DatasetParts), which [`Dataset::new`](crate::data::Dataset::new)
 //! validates.
+//!
+//! With the `mujoco` feature, the `mujoco` module adds Gymnasium's v5 locomotion tasks
+//! ([`LOCOMOTION_ENVS`]); [`scores`] holds the D4RL reference returns used to normalise scores.
 
 pub mod gridworld;
 pub mod lineworld;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
+pub mod scores;
 
 use crate::data::DatasetParts;
 use gridworld::{DEFAULT_KEEP_LAST, DEFAULT_TOTAL_STEPS, GridLayout, Gridworld, gridworld_dataset};
@@ -100,6 +106,19 @@ pub enum EnvError {
         /// The bad value.
         value: f32,
     },
+    /// A MuJoCo environment was asked for in a build without the `mujoco` feature.
+    #[error(
+        "environment `{name}` needs MuJoCo, but peerrl was built without MuJoCo support; \
+         rebuild with --features mujoco (after `bash scripts/setup.sh`)"
+    )]
+    MujocoNotBuilt {
+        /// The name asked for.
+        name: String,
+    },
+    /// A MuJoCo environment could not be made.
+    #[cfg(feature = "mujoco")]
+    #[error(transparent)]
+    Mujoco(#[from] mujoco::MujocoError),
 }
 
 /// The outcome of one environment step.
@@ -137,7 +156,23 @@ pub trait Env: Send {
     fn step(&mut self, action: &[f32]) -> Step;
 }
 
+/// Gymnasium's MuJoCo locomotion tasks, which [`make_env`] makes when built with the `mujoco`
+/// feature.
+pub const LOCOMOTION_ENVS: &[&str] = &["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"];
+
 /// The environment names [`make_env`] accepts.
+#[cfg(feature = "mujoco")]
+pub const KNOWN_ENVS: &[&str] = &[
+    "lineworld",
+    "gridworld",
+    "Hopper-v5",
+    "HalfCheetah-v5",
+    "Walker2d-v5",
+    "Ant-v5",
+];
+
+/// The environment names [`make_env`] accepts.
+#[cfg(not(feature = "mujoco"))]
 pub const KNOWN_ENVS: &[&str] = &["lineworld", "gridworld"];
 
 /// The dataset names [`make_builtin_dataset`] accepts.
@@ -149,11 +184,18 @@ pub const BUILTIN_DATASETS: &[&str] = &[
     "gridworld",
 ];
 
-/// Make the environment called `name` (one of [`KNOWN_ENVS`]); gridworld uses its default map.
+/// Make the environment called `name` (one of [`KNOWN_ENVS`]); gridworld uses its default map,
+/// the MuJoCo tasks Gymnasium's default parameters.
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
     match name {
         "lineworld" => Ok(Box::new(Lineworld::new())),
         "gridworld" => Ok(Box::new(Gridworld::new(GridLayout::default_map()))),
+        #[cfg(feature = "mujoco")]
+        _ if LOCOMOTION_ENVS.contains(&name) => Ok(Box::new(mujoco::Locomotion::by_name(name)?)),
+        #[cfg(not(feature = "mujoco"))]
+        _ if LOCOMOTION_ENVS.contains(&name) => Err(EnvError::MujocoNotBuilt {
+            name: name.to_owned(),
+        }),
         _ => Err(EnvError::UnknownEnv {
             name: name.to_owned(),
             known: KNOWN_ENVS.join(", "),
@@ -161,10 +203,14 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
     }
 }
 
-/// The environment in which a built-in dataset was collected and its policies are evaluated.
+/// The environment in which a dataset was collected and its policies are evaluated: the
+/// built-in datasets' own, or for a D4RL- or Minari-style name of a locomotion dataset
+/// (`hopper-medium-v2`, `halfcheetah_expert.hdf5`, `mujoco/walker2d/simple-v0`) the matching v5
+/// task.
 ///
 /// ```
 /// assert_eq!(peerrl::envs::env_for_dataset("lineworld-hard"), Ok("lineworld"));
+/// assert_eq!(peerrl::envs::env_for_dataset("data/hopper-medium-v2.hdf5"), Ok("Hopper-v5"));
 /// ```
 pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
     match dataset_name {
@@ -172,7 +218,25 @@ pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
             Ok("lineworld")
         }
         "gridworld" => Ok("gridworld"),
-        _ => Err(unknown_dataset(dataset_name)),
+        _ => locomotion_env_for_dataset(dataset_name).ok_or_else(|| unknown_dataset(dataset_name)),
+    }
+}
+
+/// The v5 task of a locomotion dataset, from the robot named first in the dataset's file name
+/// (or, for Minari's `mujoco/<robot>/<kind>` ids, after `mujoco/`).
+fn locomotion_env_for_dataset(dataset_name: &str) -> Option<&'static str> {
+    let lower = dataset_name.to_ascii_lowercase();
+    let name = match lower.strip_prefix("mujoco/") {
+        Some(minari_id) => minari_id,
+        None => lower.rsplit('/').next().unwrap_or(&lower),
+    };
+    let robot = name.split(['-', '_', '/', '.']).next().unwrap_or(name);
+    match robot {
+        "hopper" => Some("Hopper-v5"),
+        "halfcheetah" => Some("HalfCheetah-v5"),
+        "walker2d" => Some("Walker2d-v5"),
+        "ant" => Some("Ant-v5"),
+        _ => None,
     }
 }
 
@@ -234,9 +298,49 @@ mod tests {
     fn unknown_env_is_a_clear_error() {
         let err = make_env("hopper-medium").err().map(|e| e.to_string());
         assert_eq!(
-            err.as_deref(),
-            Some("unknown environment `hopper-medium`; known environments: lineworld, gridworld")
+            err,
+            Some(format!(
+                "unknown environment `hopper-medium`; known environments: {}",
+                KNOWN_ENVS.join(", ")
+            ))
         );
+        assert!(KNOWN_ENVS.starts_with(&["lineworld", "gridworld"]));
+    }
+
+    #[cfg(not(feature = "mujoco"))]
+    #[test]
+    fn locomotion_env_without_the_feature_says_how_to_rebuild() {
+        let message = make_env("Hopper-v5").err().map(|e| e.to_string()).unwrap();
+        assert!(
+            message.contains("rebuild with --features mujoco"),
+            "{message}"
+        );
+    }
+
+    #[cfg(feature = "mujoco")]
+    #[test]
+    fn every_locomotion_env_is_known_and_made() {
+        for &name in LOCOMOTION_ENVS {
+            assert!(KNOWN_ENVS.contains(&name), "{name}");
+            assert_eq!(make_env(name).unwrap().max_episode_steps(), 1000, "{name}");
+        }
+    }
+
+    #[test]
+    fn locomotion_dataset_names_map_to_v5_tasks() {
+        let cases = [
+            ("hopper-medium-v2", "Hopper-v5"),
+            ("halfcheetah-medium-expert-v2", "HalfCheetah-v5"),
+            ("runs/data/Walker2d_medium_replay.hdf5", "Walker2d-v5"),
+            ("ant-random-v2", "Ant-v5"),
+            ("mujoco/hopper/expert-v0", "Hopper-v5"),
+        ];
+        for (dataset, env) in cases {
+            assert_eq!(env_for_dataset(dataset), Ok(env), "{dataset}");
+        }
+        for dataset in ["antmaze-umaze-v2", "pen-human-v1", "hoppers"] {
+            assert!(env_for_dataset(dataset).is_err(), "{dataset}");
+        }
     }
 
     #[test]

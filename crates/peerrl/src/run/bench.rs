@@ -234,3 +234,52 @@ impl BenchReport {
         out
     }
 }
+
+/// Environment steps per second of `name` (see [`crate::envs::make_env`]) on one thread:
+/// `steps` timed steps of uniform random actions in [-1, 1] (drawn from `seed` before the
+/// clock starts), resetting after every termination or truncation, resets included in the time.
+/// `scripts/bench_envs.py` times Gymnasium the same way.
+///
+/// ```
+/// let steps_per_second = peerrl::run::bench::env_speed("lineworld", 1000, 0).unwrap();
+/// assert!(steps_per_second > 0.0);
+/// ```
+pub fn env_speed(name: &str, steps: usize, seed: u64) -> Result<f64, RunError> {
+    if steps == 0 {
+        return Err(RunError::Config(format!(
+            "env speed of {name}: steps must be at least 1, got 0"
+        )));
+    }
+    let mut env = crate::envs::make_env(name)?;
+    let act_dim = env.act_dim();
+    let mut action_rng = rng::seeded(seed);
+    let actions: Vec<f32> = (0..steps * act_dim)
+        .map(|_| action_rng.random_range(-1.0..=1.0))
+        .collect();
+    let mut episode = 0;
+    let start = Instant::now();
+    env.reset(seed);
+    for action in actions.chunks_exact(act_dim) {
+        let step = env.step(action);
+        if step.terminated || step.truncated {
+            episode += 1;
+            env.reset(seed + episode);
+        }
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
+#[cfg(test)]
+mod env_speed_tests {
+    use super::*;
+
+    #[test]
+    fn env_speed_rejects_zero_steps_and_unknown_envs() {
+        let zero = env_speed("lineworld", 0, 0).unwrap_err().to_string();
+        assert!(zero.contains("steps must be at least 1"), "{zero}");
+        assert!(matches!(
+            env_speed("no-such-env", 10, 0),
+            Err(RunError::Env(crate::envs::EnvError::UnknownEnv { .. }))
+        ));
+    }
+}

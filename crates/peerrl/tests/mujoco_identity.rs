@@ -1,0 +1,225 @@
+//! peerrl's MuJoCo locomotion environments against Gymnasium 1.4.0, bit for bit.
+//!
+//! For each task, `scripts/gym_reference.py` (run with the `.venv` python that
+//! `scripts/setup.sh` makes, or `$PEERRL_PYTHON`) records a Gymnasium trajectory under seeded
+//! random f32 actions, resetting after every termination or truncation. The Rust environment
+//! starts each episode from Gymnasium's recorded initial state, takes the same actions, and must
+//! reproduce every f64 value Gymnasium returns — the observation (before peerrl's cast to f32),
+//! the reward, `qpos` and `qvel` — to the bit, and the same terminated and truncated flags.
+//! A missing python environment fails the tests rather than skipping them.
+#![cfg(feature = "mujoco")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use peerrl::envs::mujoco::Locomotion;
+
+/// Steps recorded per task: past one 1000-step time limit, so HalfCheetah truncates once.
+const STEPS: usize = 1500;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn python() -> PathBuf {
+    let python = std::env::var_os("PEERRL_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
+    assert!(
+        python.is_file(),
+        "{} not found: run `bash scripts/setup.sh` to make .venv (or set PEERRL_PYTHON to a \
+         python with gymnasium[mujoco]==1.4.0 and mujoco==3.17.0)",
+        python.display()
+    );
+    python
+}
+
+/// One recorded Gymnasium trajectory.
+struct Reference {
+    act_dim: usize,
+    obs_dim: usize,
+    nq: usize,
+    nv: usize,
+    actions: Vec<f32>,
+    observations: Vec<f64>,
+    rewards: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    qpos: Vec<f64>,
+    qvel: Vec<f64>,
+    reset_qpos: Vec<f64>,
+    reset_qvel: Vec<f64>,
+    reset_observations: Vec<f64>,
+}
+
+fn read_f64(dir: &Path, name: &str) -> Vec<f64> {
+    let bytes = std::fs::read(dir.join(name)).unwrap();
+    bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+        .collect()
+}
+
+fn read_flags(dir: &Path, name: &str) -> Vec<bool> {
+    std::fs::read(dir.join(name))
+        .unwrap()
+        .iter()
+        .map(|&b| b != 0)
+        .collect()
+}
+
+fn record(env_id: &str, seed: u64) -> Reference {
+    let dir = tempfile::tempdir().unwrap();
+    let script = workspace_root().join("scripts/gym_reference.py");
+    let output = Command::new(python())
+        .arg(&script)
+        .args([env_id, &seed.to_string(), &STEPS.to_string()])
+        .arg(dir.path())
+        // MuJoCo's Python bindings write their warnings to MUJOCO_LOG.TXT in the working directory.
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{} failed: {}",
+        script.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let dir = dir.path();
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
+    let dim = |key: &str| meta[key].as_u64().unwrap() as usize;
+    let actions = std::fs::read(dir.join("actions.f32"))
+        .unwrap()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    Reference {
+        act_dim: dim("act_dim"),
+        obs_dim: dim("obs_dim"),
+        nq: dim("nq"),
+        nv: dim("nv"),
+        actions,
+        observations: read_f64(dir, "observations.f64"),
+        rewards: read_f64(dir, "rewards.f64"),
+        terminated: read_flags(dir, "terminated.u8"),
+        truncated: read_flags(dir, "truncated.u8"),
+        qpos: read_f64(dir, "qpos.f64"),
+        qvel: read_f64(dir, "qvel.f64"),
+        reset_qpos: read_f64(dir, "reset_qpos.f64"),
+        reset_qvel: read_f64(dir, "reset_qvel.f64"),
+        reset_observations: read_f64(dir, "reset_observations.f64"),
+    }
+}
+
+fn bits(values: &[f64]) -> Vec<u64> {
+    values.iter().map(|x| x.to_bits()).collect()
+}
+
+fn row(values: &[f64], width: usize, index: usize) -> &[f64] {
+    &values[index * width..(index + 1) * width]
+}
+
+/// What the trajectory went through, so a test can require termination or truncation.
+#[derive(Debug, Default)]
+struct Episodes {
+    terminations: usize,
+    truncations: usize,
+}
+
+/// Replays `reference` in the Rust environment and requires it to match bit for bit.
+fn replay(env_id: &str, reference: &Reference) -> Episodes {
+    use peerrl::envs::Env;
+    let mut env = Locomotion::by_name(env_id).unwrap();
+    assert_eq!(
+        (env.act_dim(), env.obs_dim()),
+        (reference.act_dim, reference.obs_dim),
+        "{env_id}: dimensions"
+    );
+    let mut episodes = Episodes::default();
+    let mut episode = 0;
+    let start_episode = |env: &mut Locomotion, episode: usize| {
+        let observation = env
+            .set_state(
+                row(&reference.reset_qpos, reference.nq, episode),
+                row(&reference.reset_qvel, reference.nv, episode),
+            )
+            .unwrap();
+        assert_eq!(
+            bits(&observation),
+            bits(row(
+                &reference.reset_observations,
+                reference.obs_dim,
+                episode
+            )),
+            "{env_id}: first observation of episode {episode}"
+        );
+    };
+    start_episode(&mut env, episode);
+    for t in 0..STEPS {
+        let action = &reference.actions[t * reference.act_dim..(t + 1) * reference.act_dim];
+        let step = env.step_exact(action);
+        let at = format!("{env_id}: step {t} (episode {episode})");
+        assert_eq!(
+            bits(env.qpos()),
+            bits(row(&reference.qpos, reference.nq, t)),
+            "{at}: qpos"
+        );
+        assert_eq!(
+            bits(env.qvel()),
+            bits(row(&reference.qvel, reference.nv, t)),
+            "{at}: qvel"
+        );
+        assert_eq!(
+            bits(&step.observation),
+            bits(row(&reference.observations, reference.obs_dim, t)),
+            "{at}: observation"
+        );
+        assert_eq!(
+            step.reward.to_bits(),
+            reference.rewards[t].to_bits(),
+            "{at}: reward {} vs gymnasium {}",
+            step.reward,
+            reference.rewards[t]
+        );
+        assert_eq!(
+            (step.terminated, step.truncated),
+            (reference.terminated[t], reference.truncated[t]),
+            "{at}: (terminated, truncated)"
+        );
+        if step.terminated || step.truncated {
+            episodes.terminations += usize::from(step.terminated);
+            episodes.truncations += usize::from(step.truncated);
+            episode += 1;
+            start_episode(&mut env, episode);
+        }
+    }
+    episodes
+}
+
+#[test]
+fn hopper_matches_gymnasium_bit_for_bit() {
+    let episodes = replay("Hopper-v5", &record("Hopper-v5", 1));
+    assert!(episodes.terminations >= 10, "{episodes:?}");
+}
+
+#[test]
+fn walker2d_matches_gymnasium_bit_for_bit() {
+    let episodes = replay("Walker2d-v5", &record("Walker2d-v5", 2));
+    assert!(episodes.terminations >= 10, "{episodes:?}");
+}
+
+#[test]
+fn half_cheetah_matches_gymnasium_bit_for_bit() {
+    let episodes = replay("HalfCheetah-v5", &record("HalfCheetah-v5", 3));
+    assert_eq!((episodes.terminations, episodes.truncations), (0, 1));
+}
+
+#[test]
+fn ant_matches_gymnasium_bit_for_bit() {
+    let episodes = replay("Ant-v5", &record("Ant-v5", 4));
+    assert!(
+        episodes.terminations + episodes.truncations >= 1,
+        "{episodes:?}"
+    );
+}
