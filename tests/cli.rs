@@ -308,3 +308,348 @@ fn k_not_below_the_number_of_distinct_states_is_a_clear_error() {
     ]);
     assert_fails_with(&output, "99");
 }
+
+/// Tiny networks and short phases for online runs on lineworld.
+const ONLINE_SMALL: &[&str] = &[
+    "--set",
+    "td3.hidden=[16, 16]",
+    "--set",
+    "batch_size=64",
+    "--set",
+    "warmup_steps=500",
+    "--set",
+    "eval_every=500",
+    "--set",
+    "eval_episodes=2",
+    "--set",
+    "log_every=250",
+    "--quiet",
+];
+
+fn online_small(out: &Path, steps: u32, extra: &[&str]) -> Output {
+    let steps = steps.to_string();
+    let out = out.to_string_lossy().into_owned();
+    let mut args = vec![
+        "online",
+        "--env",
+        "lineworld",
+        "--algo",
+        "td3",
+        "--steps",
+        &steps,
+        "--out",
+        &out,
+    ];
+    args.extend_from_slice(ONLINE_SMALL);
+    args.extend_from_slice(extra);
+    peerrl(&args)
+}
+
+fn read_dataset(path: &Path) -> peerrl::data::Dataset {
+    peerrl::data::read_d4rl(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Every episode of a lineworld file ends with a flag, where the environment ends it: a
+/// terminal on entering the goal (+100), a timeout at the 200-step limit, on the last row, or
+/// on the rows in `cuts` (where a concatenated part ended). Returns the number of episodes.
+fn assert_lineworld_episodes(dataset: &peerrl::data::Dataset, cuts: &[usize]) -> usize {
+    let mut length = 0;
+    let mut episodes = 0;
+    let last = dataset.len() - 1;
+    for i in 0..dataset.len() {
+        length += 1;
+        let (terminal, timeout) = (dataset.terminals()[i], dataset.timeouts()[i]);
+        assert!(
+            !(terminal && timeout),
+            "row {i} is both terminal and timeout"
+        );
+        assert_eq!(terminal, dataset.rewards()[i] == 100.0, "row {i}");
+        if timeout {
+            assert!(
+                length == 200 || i == last || cuts.contains(&i),
+                "timeout after {length} steps at row {i}"
+            );
+        }
+        assert!(
+            length <= 200,
+            "episode longer than the time limit at row {i}"
+        );
+        if terminal || timeout {
+            episodes += 1;
+            length = 0;
+        }
+    }
+    assert!(
+        dataset.terminals()[last] || dataset.timeouts()[last],
+        "the last episode is closed"
+    );
+    episodes
+}
+
+#[test]
+fn online_td3_writes_logs_checkpoints_at_steps_and_returns_and_its_replay() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("online");
+    let output = online_small(
+        &run,
+        3000,
+        &[
+            "--set",
+            "checkpoint_steps=[1500]",
+            "--set",
+            "checkpoint_returns=[0, 50, 1e9]",
+            "--set",
+            "save_replay=checkpoints",
+        ],
+    );
+    assert_success(&output);
+    for file in [
+        "config.toml",
+        "train.csv",
+        "eval.csv",
+        "metrics.jsonl",
+        "summary.json",
+        "replay.hdf5",
+        "checkpoints/step_000001500.json",
+        "checkpoints/step_000001500.replay.hdf5",
+        "checkpoints/step_000003000.json",
+        "checkpoints/return-0/step_000000500.json",
+    ] {
+        assert!(run.join(file).is_file(), "{file} missing");
+    }
+    let summary = summary(&run);
+    assert_eq!(summary["steps"], 3000);
+    assert_eq!(
+        summary["updates"], 2500,
+        "no updates during the 500 warm-up steps"
+    );
+
+    // A threshold's checkpoint exists exactly when, and where, an evaluation first reached it.
+    let eval = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+    let evals: Vec<(u64, f64)> = eval
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            (cells[0].parse().unwrap(), cells[1].parse().unwrap())
+        })
+        .collect();
+    assert_eq!(evals.len(), 6);
+    let reached = summary["return_checkpoints"].as_array().expect("a list");
+    for threshold in [0.0, 50.0, 1e9] {
+        let dir = run.join(format!("checkpoints/return-{threshold}"));
+        let first = evals.iter().find(|(_, r)| *r >= threshold);
+        match first {
+            Some((step, _)) => {
+                assert!(
+                    dir.join(format!("step_{step:09}.json")).is_file(),
+                    "{threshold}"
+                );
+                assert!(
+                    reached
+                        .iter()
+                        .any(|r| r["threshold"] == threshold && r["step"] == *step)
+                );
+            }
+            None => assert!(!dir.exists(), "return-{threshold} was never reached"),
+        }
+    }
+    assert!(reached.iter().all(|r| r["threshold"] != 1e9));
+
+    let output = peerrl(&[
+        "eval",
+        run.join("checkpoints/return-0").to_str().expect("utf-8"),
+        "--episodes",
+        "2",
+    ]);
+    assert_success(&output);
+    assert!(
+        stdout(&output).contains("td3 at step 500"),
+        "{}",
+        stdout(&output)
+    );
+
+    let replay = read_dataset(&run.join("replay.hdf5"));
+    assert_eq!(replay.len(), 3000, "every environment step");
+    assert_lineworld_episodes(&replay, &[]);
+    let at_checkpoint = read_dataset(&run.join("checkpoints/step_000001500.replay.hdf5"));
+    assert_eq!(at_checkpoint.len(), 1500);
+    assert_eq!(
+        at_checkpoint.observations(),
+        &replay.observations()[..1500],
+        "the buffer until the checkpoint"
+    );
+}
+
+#[test]
+fn collect_makes_every_kind_of_lineworld_dataset() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("online");
+    assert_success(&online_small(
+        &run,
+        1000,
+        &[
+            "--set",
+            "checkpoint_returns=[0]",
+            "--set",
+            "save_replay=checkpoints",
+        ],
+    ));
+    let file = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    let medium_policy = run
+        .join("checkpoints/return-0")
+        .to_string_lossy()
+        .into_owned();
+    let run_dir = run.to_string_lossy().into_owned();
+    let medium_replay = run
+        .join("checkpoints/return-0/step_000000500.replay.hdf5")
+        .to_string_lossy()
+        .into_owned();
+    let full_replay = run.join("replay.hdf5").to_string_lossy().into_owned();
+    let collect = |args: &[&str]| {
+        let mut all = vec!["datasets", "collect", "--env", "lineworld"];
+        all.extend_from_slice(args);
+        let output = peerrl(&all);
+        assert_success(&output);
+        assert!(stdout(&output).contains("wrote"), "{}", stdout(&output));
+    };
+    collect(&[
+        "--kind",
+        "random",
+        "--transitions",
+        "700",
+        "--out",
+        &file("random.hdf5"),
+    ]);
+    collect(&[
+        "--kind",
+        "medium",
+        "--policy",
+        &medium_policy,
+        "--transitions",
+        "450",
+        "--out",
+        &file("medium.hdf5"),
+    ]);
+    collect(&[
+        "--kind",
+        "expert",
+        "--policy",
+        &run_dir,
+        "--transitions",
+        "300",
+        "--out",
+        &file("expert.hdf5"),
+    ]);
+    collect(&[
+        "--kind",
+        "medium-replay",
+        "--replay",
+        &medium_replay,
+        "--out",
+        &file("mr.hdf5"),
+    ]);
+    collect(&[
+        "--kind",
+        "full-replay",
+        "--replay",
+        &full_replay,
+        "--out",
+        &file("fr.hdf5"),
+    ]);
+    collect(&[
+        "--kind",
+        "medium-expert",
+        "--from",
+        &file("medium.hdf5"),
+        "--from",
+        &file("expert.hdf5"),
+        "--out",
+        &file("me.hdf5"),
+    ]);
+
+    let sizes = [
+        ("random.hdf5", 700),
+        ("medium.hdf5", 450),
+        ("expert.hdf5", 300),
+        ("mr.hdf5", 500),
+        ("fr.hdf5", 1000),
+        ("me.hdf5", 750),
+    ];
+    let mut episodes = std::collections::BTreeMap::new();
+    for (name, size) in sizes {
+        let dataset = read_dataset(Path::new(&file(name)));
+        assert_eq!(dataset.len(), size, "{name}");
+        let cuts: &[usize] = if name == "me.hdf5" { &[449] } else { &[] };
+        episodes.insert(name, assert_lineworld_episodes(&dataset, cuts));
+        let metadata = peerrl::data::read_d4rl_metadata(Path::new(&file(name))).expect("metadata");
+        assert_eq!(metadata.env_name.as_deref(), Some("lineworld"), "{name}");
+        assert_eq!(
+            metadata
+                .attributes
+                .get("peerrl_version")
+                .map(String::as_str),
+            Some(env!("CARGO_PKG_VERSION"))
+        );
+    }
+    assert_eq!(
+        episodes["me.hdf5"],
+        episodes["medium.hdf5"] + episodes["expert.hdf5"],
+        "concatenation keeps every episode apart"
+    );
+    let medium_expert = read_dataset(Path::new(&file("me.hdf5")));
+    let medium = read_dataset(Path::new(&file("medium.hdf5")));
+    let expert = read_dataset(Path::new(&file("expert.hdf5")));
+    assert_eq!(&medium_expert.actions()[..450], medium.actions());
+    assert_eq!(&medium_expert.actions()[450..], expert.actions());
+    let metadata = peerrl::data::read_d4rl_metadata(Path::new(&file("medium.hdf5"))).unwrap();
+    assert_eq!(metadata.attributes["kind"], "medium");
+    assert!(
+        metadata.attributes["policy"].contains("return-0"),
+        "{metadata:?}"
+    );
+}
+
+#[test]
+fn online_and_collect_errors_name_the_problem() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("x.hdf5").to_string_lossy().into_owned();
+    let output = peerrl(&["online", "--env", "hopper", "--steps", "10", "--quiet"]);
+    assert_fails_with(&output, "unknown environment `hopper`");
+    let output = peerrl(&[
+        "online",
+        "--env",
+        "lineworld",
+        "--algo",
+        "pic-td3",
+        "--quiet",
+    ]);
+    assert_fails_with(&output, "peer index");
+    let collect = |args: &[&str]| {
+        let mut all = vec!["datasets", "collect", "--out", &out];
+        all.extend_from_slice(args);
+        peerrl(&all)
+    };
+    let output = collect(&["--env", "lineworld", "--kind", "medium_replay"]);
+    assert_fails_with(&output, "unknown dataset kind `medium_replay`");
+    let output = collect(&["--env", "lineworld", "--kind", "medium"]);
+    assert_fails_with(&output, "--kind medium needs --policy");
+    let output = collect(&["--env", "mujoco", "--kind", "random"]);
+    assert_fails_with(&output, "unknown environment `mujoco`");
+
+    let run = dir.path().join("online");
+    assert_success(&online_small(&run, 600, &["--set", "save_replay=none"]));
+    let output = collect(&[
+        "--env",
+        "gridworld",
+        "--kind",
+        "expert",
+        "--policy",
+        run.to_str().expect("utf-8"),
+    ]);
+    assert_fails_with(
+        &output,
+        "environment `gridworld` has obs_dim 2 and act_dim 2",
+    );
+    assert!(!Path::new(&out).exists(), "nothing written on error");
+}

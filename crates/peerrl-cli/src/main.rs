@@ -1,4 +1,5 @@
-//! The `peerrl` command-line tool: train, evaluate, make datasets, benchmark and plot.
+//! The `peerrl` command-line tool: train (offline or online), evaluate, make and collect
+//! datasets, benchmark and plot.
 //!
 //! Each subcommand parses its flags and calls one function of `peerrl::run`; the numbers it
 //! prints come from there.
@@ -11,8 +12,10 @@ use clap::{Args, Parser, Subcommand};
 use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
+use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
+use peerrl::run::online::train_online;
 use peerrl::run::train::{TrainOptions, TrainSummary, train};
-use peerrl::run::{Preset, TrainConfig, analysis, datasets, report};
+use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
 const EMBEDDED_DEFAULT: &str = include_str!("../../../presets/lineworld-hard.toml");
@@ -29,6 +32,8 @@ struct Cli {
 enum Command {
     /// Train an agent offline; with no flags, PIC-TD3 on lineworld-hard (about a minute).
     Train(TrainArgs),
+    /// Train an agent online in an environment, with a replay buffer.
+    Online(OnlineArgs),
     /// Evaluate a checkpoint (a step_*.json sidecar or a run directory) in its environment.
     Eval(EvalArgs),
     /// Make, list or inspect datasets.
@@ -83,6 +88,62 @@ struct TrainArgs {
 }
 
 #[derive(Args)]
+struct OnlineArgs {
+    /// The environment to act in (lineworld, gridworld).
+    #[arg(long)]
+    env: String,
+    /// Algorithm [default: td3].
+    #[arg(long)]
+    algo: Option<String>,
+    /// Environment steps [default: 1000000].
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of every random draw [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override any setting, e.g. --set checkpoint_returns=[1000] (repeatable; applied last).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Run directory [default: runs/online-<algo>-<env>-s<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct CollectArgs {
+    /// The environment to collect in.
+    #[arg(long)]
+    env: String,
+    /// random, medium, expert, medium-replay, medium-expert or full-replay.
+    #[arg(long)]
+    kind: String,
+    /// Output file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Transitions to collect (random, medium, expert) [default: 1000000].
+    #[arg(long)]
+    transitions: Option<usize>,
+    /// The checkpoint whose policy acts (medium, expert): a sidecar or run directory.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// The replay file an online run saved (medium-replay, full-replay).
+    #[arg(long)]
+    replay: Option<PathBuf>,
+    /// The medium file, then the expert file (medium-expert; give it twice).
+    #[arg(long)]
+    from: Vec<PathBuf>,
+    /// Seed of the random policy, the resets and the action noise [default: 0].
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The algorithm whose freshly initialised policy acts (random) [default: td3].
+    #[arg(long)]
+    algo: Option<String>,
+}
+
+#[derive(Args)]
 struct EvalArgs {
     /// A checkpoint sidecar (step_*.json) or a run directory (its newest checkpoint).
     checkpoint: PathBuf,
@@ -110,6 +171,8 @@ enum DatasetsCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Collect a D4RL-style dataset in an environment, or convert an online run's replay buffer.
+    Collect(CollectArgs),
     /// List the built-in datasets.
     List,
     /// Print the size and shape of a dataset (file or built-in name).
@@ -165,6 +228,7 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(args) => train_command(args),
+        Command::Online(args) => online_command(args),
         Command::Eval(args) => eval_command(args),
         Command::Datasets { command } => datasets_command(command),
         Command::Bench(args) => bench_command(args),
@@ -248,6 +312,100 @@ fn print_summary(summary: &TrainSummary) {
     println!("checkpoint: {}", summary.checkpoint.display());
 }
 
+fn online_command(args: OnlineArgs) -> Result<()> {
+    let mut overrides = vec![format!("env={}", toml_string(&args.env))];
+    if let Some(algo) = &args.algo {
+        algo.parse::<AlgoName>()?;
+        overrides.push(format!("algo=\"{algo}\""));
+    }
+    if let Some(steps) = args.steps {
+        overrides.push(format!("steps={steps}"));
+    }
+    if let Some(seed) = args.seed {
+        overrides.push(format!("seed={seed}"));
+    }
+    overrides.extend(args.overrides.iter().cloned());
+    let config = OnlineConfig::resolve(&overrides)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "online-{}-{}-s{}",
+            config.algo, config.env, config.seed
+        ))
+    });
+    eprintln!(
+        "training {} online in {} for {} steps (seed {}) into {}",
+        config.algo,
+        config.env,
+        config.steps,
+        config.seed,
+        out.display()
+    );
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
+    let summary = train_online(&config, &out, &options)
+        .with_context(|| format!("training online into {}", out.display()))?;
+    println!(
+        "{} in {}: {} env steps, {} updates, {} episodes in {:.1} s ({:.0} steps/s)",
+        summary.algo,
+        summary.env,
+        summary.steps,
+        summary.updates,
+        summary.episodes,
+        summary.seconds,
+        summary.steps_per_second
+    );
+    if let Some(eval) = &summary.final_eval {
+        println!(
+            "final evaluation over {} episodes: return {:.2} ± {:.2}, success rate {:.2}, length {:.1}",
+            eval.returns.len(),
+            eval.mean_return,
+            eval.std_return,
+            eval.success_rate,
+            eval.mean_length
+        );
+    }
+    for reached in &summary.return_checkpoints {
+        println!(
+            "return {} reached at step {} (mean {:.2}): {}",
+            reached.threshold,
+            reached.step,
+            reached.mean_return,
+            reached.checkpoint.display()
+        );
+    }
+    println!("checkpoint: {}", summary.checkpoint.display());
+    if let Some(replay) = &summary.replay {
+        println!("replay buffer: {}", replay.display());
+    }
+    Ok(())
+}
+
+fn collect_command(args: CollectArgs) -> Result<()> {
+    let kind: DatasetKind = args.kind.parse()?;
+    let mut config = CollectConfig::new(args.env, kind);
+    config.transitions = args.transitions;
+    config.policy = args.policy;
+    config.replay = args.replay;
+    config.from = args.from;
+    config.seed = args.seed;
+    if let Some(algo) = &args.algo {
+        config.algo = algo.parse()?;
+    }
+    let summary = collect(&config, &args.out)
+        .with_context(|| format!("collecting {kind} into {}", args.out.display()))?;
+    println!(
+        "wrote {} transitions ({} episodes, mean return {:.2}) of {} {} to {}",
+        summary.transitions,
+        summary.episodes,
+        summary.mean_return,
+        summary.env,
+        summary.kind,
+        summary.out.display()
+    );
+    Ok(())
+}
+
 fn eval_command(args: EvalArgs) -> Result<()> {
     let agent = analysis::load_agent(&args.checkpoint)?;
     let result = analysis::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
@@ -277,6 +435,7 @@ fn datasets_command(command: DatasetsCommand) -> Result<()> {
                 out.display()
             );
         }
+        DatasetsCommand::Collect(args) => collect_command(args)?,
         DatasetsCommand::List => {
             for name in BUILTIN_DATASETS {
                 println!("{name}");

@@ -1,7 +1,8 @@
 //! Offline RL algorithms, one file each, and the Peer-Influenced Constraint they share.
 //!
 //! Every algorithm implements [`Algorithm`]: `update` takes a sampled batch and returns its
-//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `tensors`,
+//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `explore`
+//! gives the behaviour policy that online runs and dataset collection act with; `tensors`,
 //! `counters` and `load` carry its whole training state for checkpoints. Algorithms never open
 //! files, print or know about the CLI; the training loop in [`crate::run`] drives them all.
 //!
@@ -9,6 +10,7 @@
 //! |-----------|---------------|-------|
 //! | `td3-bc`  | [`td3_bc`]    | Fujimoto & Gu 2021 |
 //! | `pic-td3` | [`td3_bc`] + [`pic`] | PIC paper, Algorithm 2 |
+//! | `td3`     | [`td3_bc`], no constraint | Fujimoto et al. 2018 (online runs) |
 
 pub mod pic;
 pub mod td3_bc;
@@ -59,17 +61,21 @@ pub enum AlgoName {
     /// PIC-TD3 (Algorithm 2 of the PIC paper).
     #[serde(rename = "pic-td3")]
     PicTd3,
+    /// TD3 without an actor constraint (Fujimoto et al., 2018), for online runs.
+    #[serde(rename = "td3")]
+    Td3,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 2] = [AlgoName::Td3Bc, AlgoName::PicTd3];
+    pub const ALL: [AlgoName; 3] = [AlgoName::Td3Bc, AlgoName::PicTd3, AlgoName::Td3];
 
     /// The command-line name.
     pub fn as_str(self) -> &'static str {
         match self {
             AlgoName::Td3Bc => "td3-bc",
             AlgoName::PicTd3 => "pic-td3",
+            AlgoName::Td3 => "td3",
         }
     }
 
@@ -156,6 +162,13 @@ pub trait Algorithm: Send {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError>;
     /// A snapshot of the current policy.
     fn policy(&self) -> Box<dyn Policy>;
+    /// Writes the behaviour action for each of `rows` observations (`[rows, obs_dim]`, as the
+    /// policy sees them) into `actions` (`[rows, act_dim]`, every component in `[-1, 1]`): the
+    /// exploring policy of online training and of dataset collection, drawing its noise from
+    /// `rng`. Each algorithm says what it does (TD3: π(s) plus clipped Gaussian noise; a
+    /// stochastic actor: a sample); there is no default, because a silent fallback to the
+    /// deterministic policy would collect data that never explores.
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]);
     /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`.
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
     /// Every tensor of the training state: networks, targets, optimiser moments.

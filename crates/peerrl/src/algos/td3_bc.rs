@@ -1,4 +1,5 @@
-//! TD3+BC and PIC-TD3: one TD3 core whose actor constraint is either behaviour cloning or PIC.
+//! TD3+BC, PIC-TD3 and plain TD3: one TD3 core whose actor constraint is behaviour cloning, PIC
+//! or nothing (online runs).
 //!
 //! TD3+BC: Fujimoto & Gu, "A Minimalist Approach to Offline Reinforcement Learning", NeurIPS
 //! 2021, arXiv:2106.06860 (reference code: github.com/sfujim/TD3_BC). Actor loss
@@ -15,6 +16,9 @@
 //! over critics of per-critic batch means. a* is chosen on the steps that update the actor,
 //! from the critics as they stand before that step's critic update (Algorithm 2 selects a* before
 //! updating θ).
+//!
+//! TD3 itself (Fujimoto et al., 2018) is the same core with no constraint and the actor loss
+//! −E[Q1(s, π(s))] (λ = 1); it explores with clip(π(s) + N(0, σ²), −1, 1), σ = 0.1.
 
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -39,6 +43,8 @@ pub enum Constraint {
     Bc,
     /// The Peer-Influenced Constraint toward a* (PIC-TD3, Eq. 9).
     Pic,
+    /// No constraint: the actor maximises Q1 alone (TD3, Fujimoto et al. 2018), for online runs.
+    None,
 }
 
 /// Every knob of TD3+BC and PIC-TD3, with the paper's defaults (Table 4, Table 5).
@@ -68,6 +74,9 @@ pub struct Td3Config {
     pub alpha: f32,
     /// M, the number of critics; the target takes their minimum (Table 4: 2).
     pub num_critics: usize,
+    /// σ of the Gaussian noise added to π(s) when acting online (Table 4: action noise
+    /// N(0, 0.1), as in TD3); offline training never acts, so never uses it.
+    pub exploration_noise: f32,
     /// The Peer-Influenced Constraint (δ, K), used when `constraint = "pic"`; presets set it in
     /// the run's shared `[pic]` section.
     #[serde(skip)]
@@ -88,6 +97,7 @@ impl Default for Td3Config {
             target_noise_clip: 0.5,
             alpha: 2.5,
             num_critics: 2,
+            exploration_noise: 0.1,
             pic: PicConfig::default(),
         }
     }
@@ -134,6 +144,13 @@ impl Td3Config {
         if self.num_critics == 0 {
             return bad("num_critics", "0".into(), ">= 1");
         }
+        if !(self.exploration_noise >= 0.0 && self.exploration_noise.is_finite()) {
+            return bad(
+                "exploration_noise",
+                self.exploration_noise.to_string(),
+                ">= 0",
+            );
+        }
         if self.constraint == Constraint::Pic {
             self.pic.validate()?;
         }
@@ -144,6 +161,8 @@ impl Td3Config {
 /// Buffers reused by every update, sized for one batch.
 struct Scratch {
     actor: MlpWorkspace,
+    /// The actor's forward pass when acting online, apart from the update's.
+    explore: MlpWorkspace,
     actor_target: MlpWorkspace,
     critics: Vec<MlpWorkspace>,
     critic_targets: Vec<MlpWorkspace>,
@@ -216,6 +235,7 @@ impl Td3 {
             .collect();
         let scratch = Scratch {
             actor: actor.workspace(1),
+            explore: actor.workspace(1),
             actor_target: actor.workspace(1),
             critics: critics.iter().map(|c| c.workspace(1)).collect(),
             critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
@@ -366,8 +386,14 @@ impl Td3 {
         let q1 = self.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
-        // λ (β in Eq. 9) is detached: a plain number computed from this batch's Q.
-        let lambda = (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32;
+        // λ (β in Eq. 9) is detached: a plain number computed from this batch's Q. TD3 without a
+        // constraint has no term to balance, so its actor loss is −E[Q1] itself.
+        let lambda = match self.config.constraint {
+            Constraint::None => 1.0,
+            Constraint::Bc | Constraint::Pic => {
+                (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32
+            }
+        };
 
         s.d_constraint.resize(b * act_dim, 0.0);
         let constraint_loss = match self.config.constraint {
@@ -402,6 +428,10 @@ impl Td3 {
                     q_star.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64,
                 );
                 distance
+            }
+            Constraint::None => {
+                s.d_constraint.fill(0.0);
+                0.0
             }
         };
 
@@ -447,6 +477,7 @@ impl Algorithm for Td3 {
         match self.config.constraint {
             Constraint::Bc => "td3-bc",
             Constraint::Pic => "pic-td3",
+            Constraint::None => "td3",
         }
     }
 
@@ -480,6 +511,19 @@ impl Algorithm for Td3 {
         Box::new(DeterministicPolicy {
             actor: self.actor.clone(),
         })
+    }
+
+    /// clip(π(s) + ε, −1, 1), ε ~ N(0, σ²) per component, σ = `exploration_noise` (TD3's
+    /// exploration; also how TD3+BC and PIC-TD3 agents act when collecting data).
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
+        let pi = self
+            .actor
+            .forward(observations, rows, &mut self.scratch.explore);
+        let sigma = self.config.exploration_noise;
+        for (a, &p) in actions.iter_mut().zip(pi) {
+            let noise: f32 = StandardNormal.sample(rng);
+            *a = (p + sigma * noise).clamp(-1.0, 1.0);
+        }
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
@@ -758,6 +802,7 @@ mod tests {
                 let mut scratch = vec![0.0; b * ACT];
                 f64::from(pic_term(&pi, a_star, ACT, &td3.config.pic, &mut scratch))
             }
+            Constraint::None => 0.0,
         };
         q_term + constraint
     }
@@ -822,5 +867,78 @@ mod tests {
         for (i, (q, r)) in q.iter().zip(&b.rewards).enumerate() {
             assert!((q - r).abs() < 0.1, "row {i}: Q {q} vs reward {r}");
         }
+    }
+
+    #[test]
+    fn unconstrained_actor_gradient_is_that_of_minus_mean_q1() {
+        let mut td3 = agent(Constraint::None, 6);
+        let rows: Vec<usize> = (0..12).collect();
+        let batch = batch(&rows, 40);
+        let params = td3.actor.params().to_vec();
+        let mut metrics = Metrics::default();
+        td3.update_actor(&batch, &mut metrics);
+        assert_eq!(metrics.get("lambda"), Some(1.0));
+        let q_policy = metrics.get("q_policy").expect("q_policy");
+        let loss = metrics.get("actor_loss").expect("actor_loss");
+        assert!((loss + q_policy).abs() < 1e-6, "{loss} vs -{q_policy}");
+        let grads = td3.scratch.actor_grads.clone();
+
+        let eps = 1e-3;
+        for i in (0..params.len()).step_by(11) {
+            let mut plus = params.clone();
+            let mut minus = params.clone();
+            plus[i] += eps;
+            minus[i] -= eps;
+            td3.actor.set_params(&plus).expect("set");
+            let up = actor_loss(&td3, &batch, 1.0, &[]);
+            td3.actor.set_params(&minus).expect("set");
+            let down = actor_loss(&td3, &batch, 1.0, &[]);
+            let numeric = (up - down) / (2.0 * f64::from(eps));
+            let analytic = f64::from(grads[i]);
+            assert!(
+                (numeric - analytic).abs() <= 2e-3 + 5e-2 * analytic.abs(),
+                "parameter {i}: numeric {numeric}, analytic {analytic}"
+            );
+        }
+    }
+
+    #[test]
+    fn explore_is_pi_plus_clipped_gaussian_noise() {
+        let mut td3 = agent(Constraint::None, 1);
+        let (obs, _) = random_rows(500, 8);
+        let mut pi = vec![0.0; 500 * ACT];
+        td3.policy().act(&obs, 500, &mut pi);
+
+        td3.config.exploration_noise = 0.0;
+        let mut actions = vec![0.0; 500 * ACT];
+        td3.explore(&obs, 500, &mut crate::rng::seeded(2), &mut actions);
+        assert_eq!(
+            actions, pi,
+            "without noise explore is the deterministic policy"
+        );
+
+        td3.config.exploration_noise = 0.1;
+        td3.explore(&obs, 500, &mut crate::rng::seeded(2), &mut actions);
+        let mut again = vec![0.0; 500 * ACT];
+        td3.explore(&obs, 500, &mut crate::rng::seeded(2), &mut again);
+        assert_eq!(actions, again, "the noise comes from the rng alone");
+        assert!(actions.iter().all(|a| (-1.0..=1.0).contains(a)));
+        let unclipped: Vec<f64> = actions
+            .iter()
+            .zip(&pi)
+            .filter(|(a, _)| a.abs() < 1.0)
+            .map(|(a, p)| f64::from(a - p))
+            .collect();
+        let n = unclipped.len() as f64;
+        let mean = unclipped.iter().sum::<f64>() / n;
+        let std = (unclipped.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!(
+            n > 500.0,
+            "most of the 1000 components stay inside the bounds"
+        );
+        assert!(
+            mean.abs() < 0.02 && (std - 0.1).abs() < 0.02,
+            "mean {mean}, std {std}"
+        );
     }
 }

@@ -1,5 +1,5 @@
-//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling and
-//! the D4RL HDF5 file layout.
+//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling, the
+//! online [`ReplayBuffer`] and the D4RL HDF5 file layout.
 //!
 //! A [`Dataset`] is a structure of arrays (`f32` rows, `bool` flags) that is validated once, when it
 //! is built, so every later consumer (normalisation, peer search, sampling) may rely on equal
@@ -9,6 +9,7 @@
 mod d4rl;
 mod dataset;
 mod normalize;
+mod replay;
 mod sampler;
 
 use std::path::PathBuf;
@@ -16,6 +17,7 @@ use std::path::PathBuf;
 pub use d4rl::{D4rlMetadata, read_d4rl, read_d4rl_metadata, write_d4rl};
 pub use dataset::{Dataset, DatasetParts};
 pub use normalize::Normalizer;
+pub use replay::{PhysicsColumns, ReplayBuffer, Transition};
 pub use sampler::Batch;
 
 /// Everything that can go wrong while building, reading or writing a dataset.
@@ -24,6 +26,9 @@ pub enum DataError {
     /// A dataset with no transitions.
     #[error("dataset is empty: it holds no transitions")]
     Empty,
+    /// A replay buffer asked to hold no transitions.
+    #[error("replay buffer capacity is 0; it must hold at least one transition")]
+    ZeroCapacity,
     /// `obs_dim` or `act_dim` is zero.
     #[error("{field} is 0; every transition needs at least one {field} component")]
     ZeroDimension {

@@ -1,7 +1,9 @@
 //! Minibatches of transitions, drawn into reusable buffers.
 //!
-//! Training draws one batch per step, so [`Dataset::sample_into`] fills a [`Batch`] allocated
-//! once before the loop. Sampling is uniform with replacement, as in the TD3+BC reference code.
+//! Training draws one batch per step, so [`Dataset::sample_into`] (and
+//! [`ReplayBuffer::sample_into`](super::ReplayBuffer::sample_into), through the same code) fills
+//! a [`Batch`] allocated once before the loop. Sampling is uniform with replacement, as in the
+//! TD3+BC reference code.
 
 use rand::Rng as _;
 
@@ -58,6 +60,91 @@ impl Batch {
     }
 }
 
+/// Row access that batch sampling needs, so [`Dataset`] and the replay buffer share one sampler.
+pub(super) trait TransitionRows {
+    /// Rows available to sample.
+    fn row_count(&self) -> usize;
+    /// `(obs_dim, act_dim)`.
+    fn dims(&self) -> (usize, usize);
+    /// State of row `i`.
+    fn observation_row(&self, i: usize) -> &[f32];
+    /// Action of row `i`.
+    fn action_row(&self, i: usize) -> &[f32];
+    /// Successor state of row `i`.
+    fn next_observation_row(&self, i: usize) -> &[f32];
+    /// Reward of row `i`.
+    fn reward_at(&self, i: usize) -> f32;
+    /// Whether row `i` ends its episode in a terminal state.
+    fn terminal_at(&self, i: usize) -> bool;
+}
+
+/// Fills `batch` with `batch.size` rows of `source` drawn uniformly with replacement.
+///
+/// # Panics
+/// As [`Dataset::sample_into`]; also if `source` has no rows.
+pub(super) fn sample_rows_into(source: &impl TransitionRows, rng: &mut Rng, batch: &mut Batch) {
+    assert_eq!(
+        batch.indices.len(),
+        batch.size,
+        "batch buffers do not match its size"
+    );
+    for index in batch.indices.iter_mut() {
+        *index = rng.random_range(0..source.row_count());
+    }
+    copy_rows(source, batch);
+}
+
+fn copy_rows(source: &impl TransitionRows, batch: &mut Batch) {
+    let (obs_dim, act_dim) = source.dims();
+    assert_eq!(
+        batch.obs_dim, obs_dim,
+        "batch obs_dim differs from the dataset's"
+    );
+    assert_eq!(
+        batch.act_dim, act_dim,
+        "batch act_dim differs from the dataset's"
+    );
+    for (slot, &row) in batch.indices.iter().enumerate() {
+        batch.observations[slot * obs_dim..(slot + 1) * obs_dim]
+            .copy_from_slice(source.observation_row(row));
+        batch.next_observations[slot * obs_dim..(slot + 1) * obs_dim]
+            .copy_from_slice(source.next_observation_row(row));
+        batch.actions[slot * act_dim..(slot + 1) * act_dim].copy_from_slice(source.action_row(row));
+        batch.rewards[slot] = source.reward_at(row);
+        batch.not_done[slot] = if source.terminal_at(row) { 0.0 } else { 1.0 };
+    }
+}
+
+impl TransitionRows for Dataset {
+    fn row_count(&self) -> usize {
+        self.len()
+    }
+
+    fn dims(&self) -> (usize, usize) {
+        (self.obs_dim(), self.act_dim())
+    }
+
+    fn observation_row(&self, i: usize) -> &[f32] {
+        self.observation(i)
+    }
+
+    fn action_row(&self, i: usize) -> &[f32] {
+        self.action(i)
+    }
+
+    fn next_observation_row(&self, i: usize) -> &[f32] {
+        self.next_observation(i)
+    }
+
+    fn reward_at(&self, i: usize) -> f32 {
+        self.rewards()[i]
+    }
+
+    fn terminal_at(&self, i: usize) -> bool {
+        self.terminals()[i]
+    }
+}
+
 impl Dataset {
     /// Fills `batch` with `batch.size` rows drawn uniformly with replacement; allocates nothing.
     ///
@@ -65,15 +152,7 @@ impl Dataset {
     /// If the batch's `obs_dim`/`act_dim` differ from the dataset's, or its buffers are not
     /// sized for `batch.size` (as [`Batch::new`] sizes them).
     pub fn sample_into(&self, rng: &mut Rng, batch: &mut Batch) {
-        assert_eq!(
-            batch.indices.len(),
-            batch.size,
-            "batch buffers do not match its size"
-        );
-        for index in batch.indices.iter_mut() {
-            *index = rng.random_range(0..self.len());
-        }
-        self.copy_rows(batch);
+        sample_rows_into(self, rng, batch);
     }
 
     /// Fills `batch` with the given rows, in order; the batch takes `indices.len()` as its size
@@ -84,28 +163,7 @@ impl Dataset {
     pub fn gather_into(&self, indices: &[usize], batch: &mut Batch) {
         batch.resize(indices.len());
         batch.indices.copy_from_slice(indices);
-        self.copy_rows(batch);
-    }
-
-    fn copy_rows(&self, batch: &mut Batch) {
-        let (obs_dim, act_dim) = (self.obs_dim(), self.act_dim());
-        assert_eq!(
-            batch.obs_dim, obs_dim,
-            "batch obs_dim differs from the dataset's"
-        );
-        assert_eq!(
-            batch.act_dim, act_dim,
-            "batch act_dim differs from the dataset's"
-        );
-        for (slot, &row) in batch.indices.iter().enumerate() {
-            batch.observations[slot * obs_dim..(slot + 1) * obs_dim]
-                .copy_from_slice(self.observation(row));
-            batch.next_observations[slot * obs_dim..(slot + 1) * obs_dim]
-                .copy_from_slice(self.next_observation(row));
-            batch.actions[slot * act_dim..(slot + 1) * act_dim].copy_from_slice(self.action(row));
-            batch.rewards[slot] = self.rewards()[row];
-            batch.not_done[slot] = if self.terminals()[row] { 0.0 } else { 1.0 };
-        }
+        copy_rows(self, batch);
     }
 }
 

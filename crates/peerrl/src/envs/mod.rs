@@ -135,6 +135,22 @@ pub trait Env: Send {
     /// Implementations may panic when `action.len() != self.act_dim()`; callers holding actions
     /// of unknown origin check them first with [`check_action`].
     fn step(&mut self, action: &[f32]) -> Step;
+    /// The simulator state behind the current observation, for environments that have one
+    /// (MuJoCo); dataset collection stores it as D4RL's `infos/qpos` and `infos/qvel`.
+    /// Environments without a simulator return `None`.
+    fn physics_state(&self) -> Option<PhysicsState> {
+        None
+    }
+}
+
+/// A physics simulator's full state: generalised positions and velocities (MuJoCo's `qpos`
+/// and `qvel`), from which the observation can be recomputed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhysicsState {
+    /// Generalised positions, `[nq]`.
+    pub qpos: Vec<f64>,
+    /// Generalised velocities, `[nv]`.
+    pub qvel: Vec<f64>,
 }
 
 /// The environment names [`make_env`] accepts.

@@ -1,4 +1,5 @@
-//! The resolved configuration of a training run, and how presets and overrides build it.
+//! The resolved configuration of a training run, and how presets and overrides build it; and
+//! the configuration of an online run ([`OnlineConfig`]), built the same way.
 //!
 //! A run's configuration is built in three layers: the defaults of [`TrainConfig`] (the paper's
 //! Table 4), then a preset TOML file, then `key=value` overrides with dotted keys
@@ -19,7 +20,7 @@ use crate::algos::td3_bc::{Constraint, Td3Config};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// The algorithm (`td3-bc`, `pic-td3`).
+    /// The algorithm (`td3-bc`, `pic-td3`, `td3`).
     pub algo: AlgoName,
     /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
     pub dataset: String,
@@ -93,6 +94,7 @@ impl TrainConfig {
         let constraint = match self.algo {
             AlgoName::Td3Bc => Constraint::Bc,
             AlgoName::PicTd3 => Constraint::Pic,
+            AlgoName::Td3 => Constraint::None,
         };
         Td3Config {
             constraint,
@@ -124,6 +126,172 @@ impl TrainConfig {
         }
         self.td3().validate()?;
         Ok(())
+    }
+
+    /// The configuration as TOML, as written next to every run.
+    pub fn to_toml(&self) -> Result<String, RunError> {
+        toml::to_string_pretty(self).map_err(|e| RunError::Config(e.to_string()))
+    }
+}
+
+/// How an online run keeps its replay buffer on disk (D4RL layout, oldest transition first).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SaveReplay {
+    /// Never written.
+    None,
+    /// `replay.hdf5` in the run directory after the last step (a full-replay dataset).
+    #[default]
+    End,
+    /// At the end and beside every checkpoint, so the buffer "until medium" (a
+    /// medium-replay dataset) is kept with the checkpoint that reached medium.
+    Checkpoints,
+}
+
+/// Everything an online run (act in the environment, store, update) needs to be reproduced.
+///
+/// Separate from [`TrainConfig`] because the loop is different (environment steps, a replay
+/// buffer, warm-up, no dataset, no state normalisation); the algorithm sections (`td3`, …) are
+/// the same types as [`TrainConfig`]'s and reach the algorithm through
+/// [`OnlineConfig::train_config`], so the algorithm is built, checkpointed and reloaded exactly
+/// as an offline one. Steps count environment steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnlineConfig {
+    /// The algorithm. Any that needs no dataset: `td3` now (the default until online SAC
+    /// lands), `td3-bc` (cloning its own replay buffer).
+    pub algo: AlgoName,
+    /// The environment to act in.
+    pub env: String,
+    /// Seed of every random draw (initialisation, resets, warm-up and exploration actions,
+    /// batches, update noise, evaluation).
+    pub seed: u64,
+    /// Environment steps.
+    pub steps: u64,
+    /// Environment steps at the start with uniform random actions in [-1, 1] and no updates
+    /// (5000, as SAC and TD3 on Gym-MuJoCo).
+    pub warmup_steps: u64,
+    /// |B|, the mini-batch size (256).
+    pub batch_size: usize,
+    /// Gradient updates per environment step after warm-up (1).
+    pub updates_per_step: u64,
+    /// Transitions the replay buffer holds before overwriting the oldest (10^6).
+    pub replay_capacity: usize,
+    /// Evaluate the deterministic policy every this many environment steps (and after the last).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Average and log the training metrics every this many environment steps.
+    pub log_every: u64,
+    /// Environment steps at which to write a checkpoint (one is always written after the last).
+    pub checkpoint_steps: Vec<u64>,
+    /// Evaluation returns: the first evaluation whose mean return reaches each writes a
+    /// checkpoint into `checkpoints/return-<threshold>/` (e.g. the "medium" policy).
+    pub checkpoint_returns: Vec<f64>,
+    /// When to write the replay buffer as a D4RL-layout file.
+    pub save_replay: SaveReplay,
+    /// TD3 settings (TD3, TD3+BC).
+    pub td3: Td3Config,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            algo: AlgoName::Td3,
+            env: "lineworld".to_string(),
+            seed: 0,
+            steps: 1_000_000,
+            warmup_steps: 5_000,
+            batch_size: 256,
+            updates_per_step: 1,
+            replay_capacity: 1_000_000,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            log_every: 1_000,
+            checkpoint_steps: Vec::new(),
+            checkpoint_returns: Vec::new(),
+            save_replay: SaveReplay::End,
+            td3: Td3Config::default(),
+        }
+    }
+}
+
+impl OnlineConfig {
+    /// Builds a configuration from the defaults and `key=value` overrides (dotted keys).
+    pub fn resolve(overrides: &[String]) -> Result<Self, RunError> {
+        let mut value = toml::Value::try_from(OnlineConfig::default())
+            .map_err(|e| RunError::Config(e.to_string()))?;
+        for assignment in overrides {
+            apply_override(&mut value, assignment)?;
+        }
+        let config: OnlineConfig = value
+            .try_into()
+            .map_err(|e: toml::de::Error| RunError::Config(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The offline configuration that builds, checkpoints and reloads this run's algorithm:
+    /// its algorithm sections, seed and evaluation settings, no state normalisation, and
+    /// `dataset = "online:<env>"`. An algorithm section added to [`OnlineConfig`] is copied
+    /// here.
+    pub fn train_config(&self) -> TrainConfig {
+        TrainConfig {
+            algo: self.algo,
+            dataset: format!("online:{}", self.env),
+            env: Some(self.env.clone()),
+            seed: self.seed,
+            steps: self.steps,
+            batch_size: self.batch_size,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            log_every: self.log_every,
+            checkpoint_every: self.steps,
+            normalize_states: false,
+            td3: self.td3.clone(),
+            ..TrainConfig::default()
+        }
+    }
+
+    /// Rejects values no run can use.
+    pub fn validate(&self) -> Result<(), RunError> {
+        let positive = [
+            ("steps", self.steps),
+            ("batch_size", self.batch_size as u64),
+            ("updates_per_step", self.updates_per_step),
+            ("replay_capacity", self.replay_capacity as u64),
+            ("eval_every", self.eval_every),
+            ("eval_episodes", self.eval_episodes as u64),
+            ("log_every", self.log_every),
+        ];
+        for (field, value) in positive {
+            if value == 0 {
+                return Err(RunError::Config(format!("`{field}` must be at least 1")));
+            }
+        }
+        if self.algo.uses_peers() {
+            return Err(RunError::Config(format!(
+                "`algo` {} needs a dataset's peer index and cannot run online",
+                self.algo
+            )));
+        }
+        if let Some(step) = self
+            .checkpoint_steps
+            .iter()
+            .find(|&&s| s == 0 || s > self.steps)
+        {
+            return Err(RunError::Config(format!(
+                "`checkpoint_steps` holds {step}, outside 1..={} (the run's steps)",
+                self.steps
+            )));
+        }
+        if let Some(threshold) = self.checkpoint_returns.iter().find(|r| !r.is_finite()) {
+            return Err(RunError::Config(format!(
+                "`checkpoint_returns` holds {threshold}, not a finite return"
+            )));
+        }
+        crate::envs::make_env(&self.env)?;
+        self.train_config().validate()
     }
 
     /// The configuration as TOML, as written next to every run.
@@ -338,5 +506,53 @@ mod tests {
     #[test]
     fn embedded_presets_cannot_name_a_base() {
         assert!(Preset::parse("base = \"x.toml\"", "embedded").is_err());
+    }
+
+    #[test]
+    fn online_defaults_follow_the_sac_and_td3_recipes() {
+        let config = OnlineConfig::default();
+        assert_eq!(config.warmup_steps, 5_000);
+        assert_eq!(config.batch_size, 256);
+        assert_eq!(config.updates_per_step, 1);
+        assert_eq!(config.replay_capacity, 1_000_000);
+        assert_eq!((config.eval_every, config.eval_episodes), (5_000, 10));
+        assert_eq!(config.td3.exploration_noise, 0.1);
+        let train = config.train_config();
+        assert!(!train.normalize_states);
+        assert_eq!(train.td3().constraint, Constraint::None);
+        assert_eq!(train.env.as_deref(), Some("lineworld"));
+    }
+
+    #[test]
+    fn online_overrides_reach_lists_and_sections() {
+        let config = OnlineConfig::resolve(&[
+            "env=gridworld".to_string(),
+            "steps=300".to_string(),
+            "checkpoint_steps=[100, 200]".to_string(),
+            "checkpoint_returns=[50, 0.5]".to_string(),
+            "save_replay=checkpoints".to_string(),
+            "td3.hidden=[8]".to_string(),
+        ])
+        .expect("resolves");
+        assert_eq!(config.env, "gridworld");
+        assert_eq!(config.checkpoint_steps, vec![100, 200]);
+        assert_eq!(config.checkpoint_returns, vec![50.0, 0.5]);
+        assert_eq!(config.save_replay, SaveReplay::Checkpoints);
+        assert_eq!(config.train_config().td3.hidden, vec![8]);
+    }
+
+    #[test]
+    fn online_config_rejects_what_cannot_run() {
+        let reject = |overrides: &[&str], needle: &str| {
+            let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+            let err = OnlineConfig::resolve(&overrides).unwrap_err().to_string();
+            assert!(err.contains(needle), "{err}");
+        };
+        reject(&["algo=\"pic-td3\""], "peer index");
+        reject(&["env=hopper"], "unknown environment `hopper`");
+        reject(&["steps=10", "checkpoint_steps=[20]"], "checkpoint_steps");
+        reject(&["replay_capacity=0"], "replay_capacity");
+        reject(&["td3.exploration_noise=-1"], "exploration_noise");
+        reject(&["warmup=3"], "unknown setting `warmup`");
     }
 }

@@ -1,5 +1,5 @@
-//! Running algorithms: the offline training loop, evaluation, datasets, checkpoints, logs,
-//! benchmarks and plots. Written once here and shared by every algorithm.
+//! Running algorithms: the offline and online training loops, evaluation, datasets and their
+//! collection, checkpoints, logs, benchmarks and plots. Written once here and shared by every algorithm.
 //!
 //! This is the layer that touches files: algorithms below it only compute, the CLI above it only
 //! parses arguments and prints what these functions return.
@@ -7,10 +7,12 @@
 pub mod analysis;
 pub mod bench;
 pub mod checkpoint;
+pub mod collect;
 pub mod config;
 pub mod datasets;
 pub mod evaluate;
 pub mod metrics_log;
+pub mod online;
 pub mod plots;
 pub mod report;
 pub mod train;
@@ -19,7 +21,7 @@ use std::path::PathBuf;
 
 use thiserror::Error;
 
-pub use config::{Preset, TrainConfig};
+pub use config::{OnlineConfig, Preset, SaveReplay, TrainConfig};
 
 /// Errors of the run layer: configuration, I/O, and those of the layers below.
 #[derive(Debug, Error)]

@@ -1,0 +1,384 @@
+//! The replay buffer of online training: transitions appended as they happen, the oldest
+//! overwritten once the buffer is full, sampled into a [`Batch`] by the same code as a
+//! [`Dataset`](super::Dataset).
+//!
+//! Storage grows with the data up to the capacity (a 1M-transition buffer of a short run
+//! allocates only what it holds) and is then reused as a ring. Rows are kept in slot order;
+//! [`ReplayBuffer::to_parts`] gives them oldest first, the order a D4RL replay file lists them.
+
+use super::DataError;
+use super::dataset::DatasetParts;
+use super::sampler::{Batch, TransitionRows, sample_rows_into};
+use crate::rng::Rng;
+
+/// One transition as it is stored.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition<'a> {
+    /// s, `[obs_dim]`.
+    pub observation: &'a [f32],
+    /// a, `[act_dim]`.
+    pub action: &'a [f32],
+    /// r.
+    pub reward: f32,
+    /// s′, `[obs_dim]`.
+    pub next_observation: &'a [f32],
+    /// The episode terminated after this step (no bootstrapping past it).
+    pub terminal: bool,
+    /// The episode was truncated by its time limit after this step (bootstrapping continues).
+    pub timeout: bool,
+    /// The simulator state behind `observation` as (qpos, qvel), for buffers that keep it.
+    pub physics: Option<(&'a [f64], &'a [f64])>,
+}
+
+/// Simulator states beside transitions (D4RL's `infos/qpos` and `infos/qvel`): row `i` is the
+/// state behind observation `i`.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct PhysicsColumns {
+    /// Generalised positions per row.
+    pub nq: usize,
+    /// Generalised velocities per row.
+    pub nv: usize,
+    /// Row-major `[n, nq]`.
+    pub qpos: Vec<f64>,
+    /// Row-major `[n, nv]`.
+    pub qvel: Vec<f64>,
+}
+
+impl PhysicsColumns {
+    /// No rows yet, with the given widths.
+    pub fn empty(nq: usize, nv: usize) -> Self {
+        Self {
+            nq,
+            nv,
+            ..Self::default()
+        }
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.qpos.len().checked_div(self.nq).unwrap_or(0)
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A bounded store of transitions (see the module documentation).
+#[derive(Clone, Debug)]
+pub struct ReplayBuffer {
+    capacity: usize,
+    /// The slot the next transition goes to once the buffer is full.
+    next: usize,
+    pushed: u64,
+    rows: DatasetParts,
+    physics: Option<PhysicsColumns>,
+}
+
+impl ReplayBuffer {
+    /// An empty buffer holding at most `capacity` transitions of the given dimensions.
+    ///
+    /// # Errors
+    /// [`DataError::ZeroDimension`] for a zero `obs_dim` or `act_dim`,
+    /// [`DataError::ZeroCapacity`] for a zero `capacity`.
+    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Result<Self, DataError> {
+        if obs_dim == 0 {
+            return Err(DataError::ZeroDimension { field: "obs_dim" });
+        }
+        if act_dim == 0 {
+            return Err(DataError::ZeroDimension { field: "act_dim" });
+        }
+        if capacity == 0 {
+            return Err(DataError::ZeroCapacity);
+        }
+        Ok(Self {
+            capacity,
+            next: 0,
+            pushed: 0,
+            rows: DatasetParts::empty(obs_dim, act_dim),
+            physics: None,
+        })
+    }
+
+    /// The same buffer keeping the simulator state (`nq` positions, `nv` velocities) of every
+    /// transition too.
+    pub fn with_physics(mut self, nq: usize, nv: usize) -> Self {
+        self.physics = Some(PhysicsColumns::empty(nq, nv));
+        self
+    }
+
+    /// The most transitions it holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Transitions held now (at most the capacity).
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// Whether it holds nothing.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// Transitions pushed since it was made, overwritten ones included.
+    pub fn total_pushed(&self) -> u64 {
+        self.pushed
+    }
+
+    /// Components per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.rows.obs_dim
+    }
+
+    /// Components per action.
+    pub fn act_dim(&self) -> usize {
+        self.rows.act_dim
+    }
+
+    /// Appends `transition`, overwriting the oldest one when full.
+    ///
+    /// # Panics
+    /// If a slice's length differs from the buffer's dimensions, or the transition carries a
+    /// simulator state exactly when the buffer does not (or of other widths): one buffer
+    /// serves one environment, so a mismatch is a bug of the caller.
+    pub fn push(&mut self, transition: &Transition<'_>) {
+        let (obs_dim, act_dim) = (self.rows.obs_dim, self.rows.act_dim);
+        assert_eq!(transition.observation.len(), obs_dim, "observation length");
+        assert_eq!(transition.action.len(), act_dim, "action length");
+        assert_eq!(
+            transition.next_observation.len(),
+            obs_dim,
+            "next observation length"
+        );
+        match (&mut self.physics, transition.physics) {
+            (Some(columns), Some((qpos, qvel))) => {
+                assert_eq!(
+                    (qpos.len(), qvel.len()),
+                    (columns.nq, columns.nv),
+                    "qpos/qvel"
+                );
+            }
+            (None, None) => {}
+            _ => panic!("the transition's simulator state does not match the buffer's"),
+        }
+        self.pushed += 1;
+        if self.rows.len() < self.capacity {
+            self.rows.push(
+                transition.observation,
+                transition.action,
+                transition.reward,
+                transition.next_observation,
+                transition.terminal,
+                transition.timeout,
+            );
+            if let (Some(columns), Some((qpos, qvel))) = (&mut self.physics, transition.physics) {
+                columns.qpos.extend_from_slice(qpos);
+                columns.qvel.extend_from_slice(qvel);
+            }
+            return;
+        }
+        let slot = self.next;
+        self.next = (self.next + 1) % self.capacity;
+        let rows = &mut self.rows;
+        rows.observations[slot * obs_dim..(slot + 1) * obs_dim]
+            .copy_from_slice(transition.observation);
+        rows.actions[slot * act_dim..(slot + 1) * act_dim].copy_from_slice(transition.action);
+        rows.rewards[slot] = transition.reward;
+        rows.next_observations[slot * obs_dim..(slot + 1) * obs_dim]
+            .copy_from_slice(transition.next_observation);
+        rows.terminals[slot] = transition.terminal;
+        rows.timeouts[slot] = transition.timeout;
+        if let (Some(columns), Some((qpos, qvel))) = (&mut self.physics, transition.physics) {
+            let (nq, nv) = (columns.nq, columns.nv);
+            columns.qpos[slot * nq..(slot + 1) * nq].copy_from_slice(qpos);
+            columns.qvel[slot * nv..(slot + 1) * nv].copy_from_slice(qvel);
+        }
+    }
+
+    /// Fills `batch` with `batch.size` transitions drawn uniformly with replacement, exactly as
+    /// [`Dataset::sample_into`](super::Dataset::sample_into) draws them; `batch.indices` holds
+    /// buffer slots. Allocates nothing.
+    ///
+    /// # Panics
+    /// If the buffer is empty, or as [`Dataset::sample_into`](super::Dataset::sample_into).
+    pub fn sample_into(&self, rng: &mut Rng, batch: &mut Batch) {
+        sample_rows_into(self, rng, batch);
+    }
+
+    /// A copy of the held transitions, oldest first, and their simulator states if kept.
+    pub fn to_parts(&self) -> (DatasetParts, Option<PhysicsColumns>) {
+        let split = if self.rows.len() < self.capacity {
+            0
+        } else {
+            self.next
+        };
+        let (obs_dim, act_dim) = (self.rows.obs_dim, self.rows.act_dim);
+        let rotate_f32 = |values: &[f32], width: usize| {
+            let (newer, older) = values.split_at(split * width);
+            [older, newer].concat()
+        };
+        let rotate_bool = |values: &[bool]| {
+            let (newer, older) = values.split_at(split);
+            [older, newer].concat()
+        };
+        let parts = DatasetParts {
+            obs_dim,
+            act_dim,
+            observations: rotate_f32(&self.rows.observations, obs_dim),
+            actions: rotate_f32(&self.rows.actions, act_dim),
+            rewards: rotate_f32(&self.rows.rewards, 1),
+            next_observations: rotate_f32(&self.rows.next_observations, obs_dim),
+            terminals: rotate_bool(&self.rows.terminals),
+            timeouts: rotate_bool(&self.rows.timeouts),
+        };
+        let physics = self.physics.as_ref().map(|columns| {
+            let rotate = |values: &[f64], width: usize| {
+                let (newer, older) = values.split_at(split * width);
+                [older, newer].concat()
+            };
+            PhysicsColumns {
+                nq: columns.nq,
+                nv: columns.nv,
+                qpos: rotate(&columns.qpos, columns.nq),
+                qvel: rotate(&columns.qvel, columns.nv),
+            }
+        });
+        (parts, physics)
+    }
+}
+
+impl TransitionRows for ReplayBuffer {
+    fn row_count(&self) -> usize {
+        self.rows.len()
+    }
+
+    fn dims(&self) -> (usize, usize) {
+        (self.rows.obs_dim, self.rows.act_dim)
+    }
+
+    fn observation_row(&self, i: usize) -> &[f32] {
+        self.rows.observation(i)
+    }
+
+    fn action_row(&self, i: usize) -> &[f32] {
+        self.rows.action(i)
+    }
+
+    fn next_observation_row(&self, i: usize) -> &[f32] {
+        self.rows.next_observation(i)
+    }
+
+    fn reward_at(&self, i: usize) -> f32 {
+        self.rows.rewards[i]
+    }
+
+    fn terminal_at(&self, i: usize) -> bool {
+        self.rows.terminals[i]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Dataset;
+    use crate::rng::seeded;
+
+    /// Transition `i` of a made-up stream: s = (i, −i), a = ±1 by parity, r = i, s′ = s + 0.5,
+    /// terminal every 7th, timeout every 5th.
+    fn push_rows(buffer: &mut ReplayBuffer, range: std::ops::Range<usize>) {
+        for i in range {
+            let v = i as f32;
+            let action = [if i % 2 == 0 { -1.0 } else { 1.0 }];
+            let qpos = [v as f64; 2];
+            let qvel = [-(v as f64)];
+            buffer.push(&Transition {
+                observation: &[v, -v],
+                action: &action,
+                reward: v,
+                next_observation: &[v + 0.5, -v + 0.5],
+                terminal: i % 7 == 6,
+                timeout: i % 5 == 4,
+                physics: buffer.physics.as_ref().map(|_| (&qpos[..], &qvel[..])),
+            });
+        }
+    }
+
+    #[test]
+    fn ring_overwrites_the_oldest_transition_once_full() {
+        let mut buffer = ReplayBuffer::new(2, 1, 4).unwrap();
+        push_rows(&mut buffer, 0..3);
+        assert_eq!((buffer.len(), buffer.total_pushed()), (3, 3));
+        push_rows(&mut buffer, 3..10);
+        assert_eq!((buffer.len(), buffer.total_pushed()), (4, 10));
+        let (parts, physics) = buffer.to_parts();
+        assert!(physics.is_none());
+        assert_eq!(parts.rewards, vec![6.0, 7.0, 8.0, 9.0], "oldest first");
+        assert_eq!(
+            parts.observations,
+            vec![6.0, -6.0, 7.0, -7.0, 8.0, -8.0, 9.0, -9.0]
+        );
+        assert_eq!(parts.next_observation(0), &[6.5, -5.5]);
+        assert_eq!(parts.actions, vec![-1.0, 1.0, -1.0, 1.0]);
+        assert_eq!(parts.terminals, vec![true, false, false, false]);
+        assert_eq!(parts.timeouts, vec![false, false, false, true]);
+        assert_eq!(parts.len(), 4);
+    }
+
+    #[test]
+    fn sampling_draws_what_the_dataset_of_the_same_rows_draws() {
+        let mut buffer = ReplayBuffer::new(2, 1, 100).unwrap();
+        push_rows(&mut buffer, 0..60);
+        let dataset = Dataset::new(buffer.to_parts().0).unwrap();
+        let (mut from_buffer, mut from_dataset) = (Batch::new(32, 2, 1), Batch::new(32, 2, 1));
+        let (mut rng_buffer, mut rng_dataset) = (seeded(5), seeded(5));
+        for _ in 0..3 {
+            buffer.sample_into(&mut rng_buffer, &mut from_buffer);
+            dataset.sample_into(&mut rng_dataset, &mut from_dataset);
+            assert_eq!(from_buffer, from_dataset);
+        }
+        assert!(from_buffer.not_done.contains(&0.0) && from_buffer.not_done.contains(&1.0));
+    }
+
+    #[test]
+    fn a_full_ring_samples_only_held_rows_with_their_own_fields() {
+        let mut buffer = ReplayBuffer::new(2, 1, 8).unwrap();
+        push_rows(&mut buffer, 0..21);
+        let mut batch = Batch::new(256, 2, 1);
+        buffer.sample_into(&mut seeded(1), &mut batch);
+        for slot in 0..batch.size {
+            let r = batch.rewards[slot];
+            assert!((13.0..=20.0).contains(&r), "row {r} was overwritten");
+            assert_eq!(batch.observations[2 * slot], r);
+            assert_eq!(batch.next_observations[2 * slot + 1], -r + 0.5);
+            let terminal = (r as usize) % 7 == 6;
+            assert_eq!(batch.not_done[slot], if terminal { 0.0 } else { 1.0 });
+        }
+    }
+
+    #[test]
+    fn physics_columns_stay_with_their_rows() {
+        let mut buffer = ReplayBuffer::new(2, 1, 3).unwrap().with_physics(2, 1);
+        push_rows(&mut buffer, 0..5);
+        let (parts, physics) = buffer.to_parts();
+        let physics = physics.expect("kept");
+        assert_eq!(parts.rewards, vec![2.0, 3.0, 4.0]);
+        assert_eq!(physics.len(), 3);
+        assert_eq!(physics.qpos, vec![2.0, 2.0, 3.0, 3.0, 4.0, 4.0]);
+        assert_eq!(physics.qvel, vec![-2.0, -3.0, -4.0]);
+    }
+
+    #[test]
+    fn zero_sizes_are_errors() {
+        assert!(matches!(
+            ReplayBuffer::new(2, 1, 0),
+            Err(DataError::ZeroCapacity)
+        ));
+        assert!(matches!(
+            ReplayBuffer::new(0, 1, 5),
+            Err(DataError::ZeroDimension { field: "obs_dim" })
+        ));
+    }
+}

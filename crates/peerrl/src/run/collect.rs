@@ -1,0 +1,754 @@
+//! Making D4RL-style datasets: acting in an environment with a policy's behaviour
+//! ([`Algorithm::explore`]), or converting the replay buffers and files that online runs wrote.
+//!
+//! The kinds follow D4RL's recipe (Fu et al., 2020, arXiv:2004.07219, §5):
+//! - `random`: a randomly initialised policy (fresh weights from the seed) acting as its
+//!   `explore` says — D4RL sampled a randomly initialised SAC policy;
+//! - `medium`, `expert`: a trained policy's behaviour (`explore`: D4RL sampled its SAC
+//!   policies, it did not take their means), from a checkpoint — the online run's
+//!   `return-<threshold>` checkpoint at about a third of expert return for medium, the final one
+//!   for expert;
+//! - `medium-replay`, `full-replay`: an online run's replay buffer, saved beside the medium
+//!   checkpoint or at the end of the run;
+//! - `medium-expert`: a medium file followed by an expert file.
+//!
+//! Every episode in a written file ends with a flag: `terminals` where the task ended,
+//! `timeouts` where the time limit cut it, and `timeouts` on the last row when collection
+//! stopped mid-episode (a cut, not an end, so bootstrapping is unaffected). A step that both
+//! terminates and truncates is a terminal only. Files go through [`write_collected`] alone.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+
+use crate::algos::{AlgoName, Algorithm};
+use crate::data::{
+    D4rlMetadata, Dataset, DatasetParts, Normalizer, PhysicsColumns, ReplayBuffer, Transition,
+    read_d4rl, read_d4rl_metadata, write_d4rl,
+};
+use crate::envs::{self, Env, PhysicsState};
+use crate::rng::{self, Rng};
+
+use super::RunError;
+use super::analysis::load_agent;
+use super::config::OnlineConfig;
+use super::train::build_algorithm;
+
+/// The random stream of the actions taken: warm-up draws and `explore` noise.
+pub(crate) const STREAM_ACTIONS: u64 = 3;
+/// The random stream of the seeds episodes reset with.
+pub(crate) const STREAM_RESETS: u64 = 4;
+
+/// Transitions a `random`, `medium` or `expert` dataset holds unless told otherwise (D4RL: 10^6).
+pub const DEFAULT_TRANSITIONS: usize = 1_000_000;
+
+/// The D4RL dataset kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DatasetKind {
+    /// A randomly initialised policy.
+    Random,
+    /// A policy at about a third of expert return.
+    Medium,
+    /// A fully trained policy.
+    Expert,
+    /// The replay buffer of an online run until it reached medium.
+    MediumReplay,
+    /// A medium dataset followed by an expert one.
+    MediumExpert,
+    /// The replay buffer of an online run until it reached expert.
+    FullReplay,
+}
+
+impl DatasetKind {
+    /// Every kind, in the order help texts list them.
+    pub const ALL: [DatasetKind; 6] = [
+        DatasetKind::Random,
+        DatasetKind::Medium,
+        DatasetKind::Expert,
+        DatasetKind::MediumReplay,
+        DatasetKind::MediumExpert,
+        DatasetKind::FullReplay,
+    ];
+
+    /// The command-line name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DatasetKind::Random => "random",
+            DatasetKind::Medium => "medium",
+            DatasetKind::Expert => "expert",
+            DatasetKind::MediumReplay => "medium-replay",
+            DatasetKind::MediumExpert => "medium-expert",
+            DatasetKind::FullReplay => "full-replay",
+        }
+    }
+}
+
+impl fmt::Display for DatasetKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for DatasetKind {
+    type Err = RunError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| {
+                RunError::Config(format!(
+                    "unknown dataset kind `{s}`; known: {}",
+                    Self::ALL.map(DatasetKind::as_str).join(", ")
+                ))
+            })
+    }
+}
+
+/// What `peerrl datasets collect` was asked for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectConfig {
+    /// The environment.
+    pub env: String,
+    /// The kind of dataset.
+    pub kind: DatasetKind,
+    /// Transitions to collect (`random`, `medium`, `expert`); [`DEFAULT_TRANSITIONS`] if unset.
+    pub transitions: Option<usize>,
+    /// The checkpoint whose policy acts (`medium`, `expert`).
+    pub policy: Option<PathBuf>,
+    /// The replay file an online run saved (`medium-replay`, `full-replay`).
+    pub replay: Option<PathBuf>,
+    /// The medium file and the expert file, in that order (`medium-expert`).
+    pub from: Vec<PathBuf>,
+    /// Seed of the random policy's weights, the resets and the action noise.
+    pub seed: u64,
+    /// The algorithm whose fresh policy acts (`random`).
+    pub algo: AlgoName,
+}
+
+impl CollectConfig {
+    /// A request for `kind` in `env` with every optional input unset, seed 0, and the online
+    /// default algorithm.
+    pub fn new(env: impl Into<String>, kind: DatasetKind) -> Self {
+        Self {
+            env: env.into(),
+            kind,
+            transitions: None,
+            policy: None,
+            replay: None,
+            from: Vec::new(),
+            seed: 0,
+            algo: OnlineConfig::default().algo,
+        }
+    }
+
+    /// Rejects inputs the kind does not take and demands those it needs.
+    pub fn validate(&self) -> Result<(), RunError> {
+        let kind = self.kind;
+        let refuse = |given: bool, flag: &str| {
+            if given {
+                Err(RunError::Config(format!("--kind {kind} takes no {flag}")))
+            } else {
+                Ok(())
+            }
+        };
+        let rolls_out = matches!(
+            kind,
+            DatasetKind::Random | DatasetKind::Medium | DatasetKind::Expert
+        );
+        refuse(!rolls_out && self.transitions.is_some(), "--transitions")?;
+        if self.transitions == Some(0) {
+            return Err(RunError::Config("--transitions must be at least 1".into()));
+        }
+        let wants_policy = matches!(kind, DatasetKind::Medium | DatasetKind::Expert);
+        let wants_replay = matches!(kind, DatasetKind::MediumReplay | DatasetKind::FullReplay);
+        let wants_from = kind == DatasetKind::MediumExpert;
+        refuse(!wants_policy && self.policy.is_some(), "--policy")?;
+        refuse(!wants_replay && self.replay.is_some(), "--replay")?;
+        refuse(!wants_from && !self.from.is_empty(), "--from")?;
+        if wants_policy && self.policy.is_none() {
+            return Err(RunError::Config(format!(
+                "--kind {kind} needs --policy CHECKPOINT (a checkpoint sidecar or run directory)"
+            )));
+        }
+        if wants_replay && self.replay.is_none() {
+            return Err(RunError::Config(format!(
+                "--kind {kind} needs --replay FILE (the replay.hdf5 an online run saved)"
+            )));
+        }
+        if wants_from && self.from.len() != 2 {
+            return Err(RunError::Config(format!(
+                "--kind medium-expert needs exactly two --from files (medium, then expert), got {}",
+                self.from.len()
+            )));
+        }
+        envs::make_env(&self.env)?;
+        Ok(())
+    }
+}
+
+/// A dataset ready to be written: transitions, simulator states when the environment has
+/// them, and the file's metadata.
+#[derive(Clone, Debug)]
+pub struct CollectedDataset {
+    /// The transitions.
+    pub dataset: Dataset,
+    /// `infos/qpos` and `infos/qvel`, one row per transition.
+    pub physics: Option<PhysicsColumns>,
+    /// Environment, kind, policy, seed and peerrl version.
+    pub metadata: D4rlMetadata,
+}
+
+/// What a collection wrote.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CollectSummary {
+    /// The kind.
+    pub kind: DatasetKind,
+    /// The environment.
+    pub env: String,
+    /// Transitions written.
+    pub transitions: usize,
+    /// Episodes (finished or cut) in the file.
+    pub episodes: usize,
+    /// Mean undiscounted return of those episodes.
+    pub mean_return: f64,
+    /// Whether simulator states were collected (see [`write_collected`]).
+    pub physics: bool,
+    /// The file.
+    pub out: PathBuf,
+}
+
+/// Makes the dataset `config` asks for and writes it to `out`.
+pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, RunError> {
+    config.validate()?;
+    let collected = match config.kind {
+        DatasetKind::Random => collect_random(config)?,
+        DatasetKind::Medium | DatasetKind::Expert => collect_with_policy(config)?,
+        DatasetKind::MediumReplay | DatasetKind::FullReplay => convert_replay(config)?,
+        DatasetKind::MediumExpert => concatenate(config)?,
+    };
+    write_collected(&collected, out)?;
+    let returns = collected.dataset.episode_returns();
+    Ok(CollectSummary {
+        kind: config.kind,
+        env: config.env.clone(),
+        transitions: collected.dataset.len(),
+        episodes: returns.len(),
+        mean_return: returns.iter().map(|&r| f64::from(r)).sum::<f64>()
+            / returns.len().max(1) as f64,
+        physics: collected.physics.is_some(),
+        out: out.to_path_buf(),
+    })
+}
+
+/// Writes `collected` to `path` in the D4RL layout, with its metadata as attributes of the
+/// `metadata` group.
+///
+/// The D4RL writer stores no `infos/` group yet, so `collected.physics` is not written; it is
+/// collected and kept in memory so that writing it is one change here.
+pub fn write_collected(collected: &CollectedDataset, path: &Path) -> Result<(), RunError> {
+    write_d4rl(&collected.dataset, path, &collected.metadata)?;
+    Ok(())
+}
+
+/// The replay buffer's transitions, oldest first, with its last episode closed, as a dataset
+/// with `metadata`.
+pub fn replay_dataset(
+    buffer: &ReplayBuffer,
+    metadata: D4rlMetadata,
+) -> Result<CollectedDataset, RunError> {
+    let (mut parts, physics) = buffer.to_parts();
+    close_last_episode(&mut parts);
+    Ok(CollectedDataset {
+        dataset: Dataset::new(parts)?,
+        physics,
+        metadata,
+    })
+}
+
+/// Flags the last row as a timeout when it ends no episode, so the episode cut by the end of
+/// collection is not joined to whatever follows it.
+pub fn close_last_episode(parts: &mut DatasetParts) {
+    let last = parts.len().checked_sub(1);
+    if let Some(last) = last
+        && !parts.terminals[last]
+    {
+        parts.timeouts[last] = true;
+    }
+}
+
+/// How an episode that just ended went.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeEnd {
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Steps.
+    pub length: usize,
+    /// Whether the task's success criterion held on some step.
+    pub success: bool,
+}
+
+/// An environment being acted in: its current observation and simulator state, and the
+/// episode in progress. Resets itself (seeded from its own stream) after every episode end.
+pub struct EnvRunner {
+    env: Box<dyn Env>,
+    resets: Rng,
+    observation: Vec<f32>,
+    physics: Option<PhysicsState>,
+    episode_return: f64,
+    episode_length: usize,
+    episode_success: bool,
+    steps: u64,
+}
+
+impl EnvRunner {
+    /// Starts the first episode of `env`, its reset seeds drawn from `seed`'s reset stream.
+    pub fn new(mut env: Box<dyn Env>, seed: u64) -> Self {
+        let mut resets = rng::stream(seed, STREAM_RESETS);
+        let observation = env.reset(resets.random());
+        let physics = env.physics_state();
+        Self {
+            env,
+            resets,
+            observation,
+            physics,
+            episode_return: 0.0,
+            episode_length: 0,
+            episode_success: false,
+            steps: 0,
+        }
+    }
+
+    /// Components per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+
+    /// Components per action.
+    pub fn act_dim(&self) -> usize {
+        self.env.act_dim()
+    }
+
+    /// The observation the next action answers.
+    pub fn observation(&self) -> &[f32] {
+        &self.observation
+    }
+
+    /// An empty replay buffer for this environment's transitions, keeping simulator states
+    /// when the environment has them.
+    pub fn new_buffer(&self, capacity: usize) -> Result<ReplayBuffer, RunError> {
+        let buffer = ReplayBuffer::new(self.obs_dim(), self.act_dim(), capacity)?;
+        Ok(match &self.physics {
+            Some(state) => buffer.with_physics(state.qpos.len(), state.qvel.len()),
+            None => buffer,
+        })
+    }
+
+    /// Takes `action`, stores the transition in `buffer`, and resets after an episode end,
+    /// which it returns.
+    ///
+    /// # Errors
+    /// [`RunError::Diverged`] for a non-finite action (the policy produced NaN).
+    ///
+    /// # Panics
+    /// If `buffer` was not made by [`EnvRunner::new_buffer`] of an environment like this one.
+    pub fn step(
+        &mut self,
+        action: &[f32],
+        buffer: &mut ReplayBuffer,
+    ) -> Result<Option<EpisodeEnd>, RunError> {
+        self.steps += 1;
+        if let Some(&bad) = action.iter().find(|a| !a.is_finite()) {
+            return Err(RunError::Diverged {
+                step: self.steps,
+                metric: "action".to_string(),
+                value: f64::from(bad),
+            });
+        }
+        let step = self.env.step(action);
+        buffer.push(&Transition {
+            observation: &self.observation,
+            action,
+            reward: step.reward,
+            next_observation: &step.observation,
+            terminal: step.terminated,
+            timeout: step.truncated && !step.terminated,
+            physics: self
+                .physics
+                .as_ref()
+                .map(|s| (s.qpos.as_slice(), s.qvel.as_slice())),
+        });
+        self.episode_return += f64::from(step.reward);
+        self.episode_length += 1;
+        self.episode_success |= step.success;
+        if !(step.terminated || step.truncated) {
+            self.observation = step.observation;
+            self.physics = self.env.physics_state();
+            return Ok(None);
+        }
+        let end = EpisodeEnd {
+            episode_return: self.episode_return,
+            length: self.episode_length,
+            success: self.episode_success,
+        };
+        self.observation = self.env.reset(self.resets.random());
+        self.physics = self.env.physics_state();
+        self.episode_return = 0.0;
+        self.episode_length = 0;
+        self.episode_success = false;
+        Ok(Some(end))
+    }
+}
+
+/// `transitions` steps of `act` (observation → action) in `env`, the last episode closed.
+pub fn roll_out(
+    env: Box<dyn Env>,
+    seed: u64,
+    transitions: usize,
+    act: &mut dyn FnMut(&[f32], &mut [f32]),
+) -> Result<(DatasetParts, Option<PhysicsColumns>), RunError> {
+    let mut runner = EnvRunner::new(env, seed);
+    let mut buffer = runner.new_buffer(transitions)?;
+    let mut action = vec![0.0; runner.act_dim()];
+    for _ in 0..transitions {
+        act(runner.observation(), &mut action);
+        runner.step(&action, &mut buffer)?;
+    }
+    let (mut parts, physics) = buffer.to_parts();
+    close_last_episode(&mut parts);
+    Ok((parts, physics))
+}
+
+/// Rolls `algorithm`'s `explore` out for the configured number of transitions, observations
+/// normalised by `normalizer` before the policy sees them (stored raw).
+fn roll_out_policy(
+    config: &CollectConfig,
+    algorithm: &mut dyn Algorithm,
+    normalizer: &Normalizer,
+    attributes: Vec<(&str, String)>,
+) -> Result<CollectedDataset, RunError> {
+    let env = envs::make_env(&config.env)?;
+    let mut noise = rng::stream(config.seed, STREAM_ACTIONS);
+    let mut normalized = vec![0.0; env.obs_dim()];
+    let transitions = config.transitions.unwrap_or(DEFAULT_TRANSITIONS);
+    let (parts, physics) = roll_out(env, config.seed, transitions, &mut |observation, action| {
+        normalizer.normalize(observation, &mut normalized);
+        algorithm.explore(&normalized, 1, &mut noise, action);
+    })?;
+    Ok(CollectedDataset {
+        dataset: Dataset::new(parts)?,
+        physics,
+        metadata: metadata(config, attributes),
+    })
+}
+
+fn collect_random(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    let env = envs::make_env(&config.env)?;
+    let online = OnlineConfig {
+        algo: config.algo,
+        env: config.env.clone(),
+        seed: config.seed,
+        ..OnlineConfig::default()
+    };
+    let mut algorithm =
+        build_algorithm(&online.train_config(), env.obs_dim(), env.act_dim(), None)?;
+    roll_out_policy(
+        config,
+        algorithm.as_mut(),
+        &Normalizer::identity(env.obs_dim()),
+        vec![("algorithm", config.algo.to_string())],
+    )
+}
+
+fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    let path = config
+        .policy
+        .as_deref()
+        .ok_or_else(|| RunError::Config("no --policy".into()))?;
+    let mut agent = load_agent(path)?;
+    let env = envs::make_env(&config.env)?;
+    let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
+    if (obs_dim, act_dim) != (env.obs_dim(), env.act_dim()) {
+        return Err(RunError::Checkpoint {
+            path: agent.path.clone(),
+            reason: format!(
+                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{}` has obs_dim {} and act_dim {}",
+                config.env,
+                env.obs_dim(),
+                env.act_dim()
+            ),
+        });
+    }
+    let attributes = vec![
+        ("policy", agent.path.display().to_string()),
+        ("algorithm", agent.sidecar.algorithm.clone()),
+        ("policy_step", agent.sidecar.step.to_string()),
+    ];
+    let normalizer = agent.sidecar.normalizer.clone();
+    roll_out_policy(config, agent.algorithm.as_mut(), &normalizer, attributes)
+}
+
+fn convert_replay(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    let path = config
+        .replay
+        .as_deref()
+        .ok_or_else(|| RunError::Config("no --replay".into()))?;
+    let parts = read_source(config, path)?;
+    Ok(CollectedDataset {
+        dataset: Dataset::new(parts)?,
+        physics: None,
+        metadata: metadata(config, vec![("replay", path.display().to_string())]),
+    })
+}
+
+fn concatenate(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    let mut joined: Option<DatasetParts> = None;
+    for path in &config.from {
+        let parts = read_source(config, path)?;
+        match &mut joined {
+            None => joined = Some(parts),
+            Some(all) => {
+                all.observations.extend(parts.observations);
+                all.actions.extend(parts.actions);
+                all.rewards.extend(parts.rewards);
+                all.next_observations.extend(parts.next_observations);
+                all.terminals.extend(parts.terminals);
+                all.timeouts.extend(parts.timeouts);
+            }
+        }
+    }
+    let parts = joined.ok_or_else(|| RunError::Config("no --from files".into()))?;
+    let sources = config
+        .from
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
+    Ok(CollectedDataset {
+        dataset: Dataset::new(parts)?,
+        physics: None,
+        metadata: metadata(config, vec![("from", sources)]),
+    })
+}
+
+/// Reads a D4RL file made in `config.env` (by its metadata and dimensions), last episode
+/// closed.
+fn read_source(config: &CollectConfig, path: &Path) -> Result<DatasetParts, RunError> {
+    let dataset = read_d4rl(path)?;
+    let file_env = read_d4rl_metadata(path)?.env_name;
+    let env = envs::make_env(&config.env)?;
+    let mismatch = |reason: String| {
+        Err(RunError::Config(format!(
+            "{}: {reason}, not for environment `{}`",
+            path.display(),
+            config.env
+        )))
+    };
+    if let Some(file_env) = file_env.filter(|e| *e != config.env) {
+        return mismatch(format!("collected in `{file_env}`"));
+    }
+    if (dataset.obs_dim(), dataset.act_dim()) != (env.obs_dim(), env.act_dim()) {
+        return mismatch(format!(
+            "obs_dim {} and act_dim {}",
+            dataset.obs_dim(),
+            dataset.act_dim()
+        ));
+    }
+    let mut parts = dataset.into_parts();
+    close_last_episode(&mut parts);
+    Ok(parts)
+}
+
+fn metadata(config: &CollectConfig, extra: Vec<(&str, String)>) -> D4rlMetadata {
+    let mut attributes = std::collections::BTreeMap::new();
+    attributes.insert("kind".to_string(), config.kind.to_string());
+    attributes.insert("seed".to_string(), config.seed.to_string());
+    attributes.insert(
+        "peerrl_version".to_string(),
+        env!("CARGO_PKG_VERSION").to_string(),
+    );
+    let mut source = format!(
+        "peerrl datasets collect --env {} --kind {} --seed {}",
+        config.env, config.kind, config.seed
+    );
+    for (name, value) in extra {
+        source.push_str(&format!(", {name} {value}"));
+        attributes.insert(name.to_string(), value);
+    }
+    D4rlMetadata {
+        env_name: Some(config.env.clone()),
+        source,
+        attributes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::envs::Step;
+    use crate::envs::lineworld::{LINEWORLD_GOAL_REWARD, LINEWORLD_MAX_EPISODE_STEPS};
+
+    #[test]
+    fn rollouts_flag_time_limits_as_timeouts_and_close_the_last_episode() {
+        let env = envs::make_env("lineworld").unwrap();
+        let (parts, physics) = roll_out(env, 0, 450, &mut |_, action| action[0] = -1.0).unwrap();
+        assert!(physics.is_none(), "lineworld has no simulator state");
+        assert_eq!(parts.len(), 450);
+        let limit = LINEWORLD_MAX_EPISODE_STEPS;
+        let timeouts: Vec<usize> = (0..450).filter(|&i| parts.timeouts[i]).collect();
+        assert_eq!(timeouts, vec![limit - 1, 2 * limit - 1, 449]);
+        assert!(parts.terminals.iter().all(|&t| !t));
+        assert_eq!(
+            parts.observation(limit),
+            &[0.0],
+            "a reset follows the timeout"
+        );
+    }
+
+    #[test]
+    fn reaching_the_goal_is_a_terminal_and_the_next_row_starts_over() {
+        let env = envs::make_env("lineworld").unwrap();
+        let (parts, _) = roll_out(env, 0, 150, &mut |_, action| action[0] = 1.0).unwrap();
+        assert!(parts.terminals[98] && !parts.timeouts[98]);
+        assert_eq!(parts.rewards[98], LINEWORLD_GOAL_REWARD);
+        assert_eq!(parts.observation(99), &[0.0]);
+        assert!(parts.timeouts[149], "cut mid-episode");
+        assert_eq!(parts.terminals.iter().filter(|&&t| t).count(), 1);
+    }
+
+    /// A one-dimensional world with a simulator state: qpos = position, qvel = last move.
+    struct Slider {
+        position: f64,
+        velocity: f64,
+        steps: usize,
+    }
+
+    impl Env for Slider {
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn act_dim(&self) -> usize {
+            1
+        }
+        fn max_episode_steps(&self) -> usize {
+            3
+        }
+        fn reset(&mut self, _seed: u64) -> Vec<f32> {
+            (self.position, self.velocity, self.steps) = (0.0, 0.0, 0);
+            vec![0.0]
+        }
+        fn step(&mut self, action: &[f32]) -> Step {
+            self.velocity = f64::from(action[0]);
+            self.position += self.velocity;
+            self.steps += 1;
+            Step {
+                observation: vec![self.position as f32],
+                reward: 1.0,
+                terminated: false,
+                truncated: self.steps >= 3,
+                success: false,
+            }
+        }
+        fn physics_state(&self) -> Option<PhysicsState> {
+            Some(PhysicsState {
+                qpos: vec![self.position, -self.position],
+                qvel: vec![self.velocity],
+            })
+        }
+    }
+
+    #[test]
+    fn simulator_states_are_those_behind_each_observation() {
+        let env = Box::new(Slider {
+            position: 0.0,
+            velocity: 0.0,
+            steps: 0,
+        });
+        let (parts, physics) = roll_out(env, 0, 5, &mut |_, action| action[0] = 0.5).unwrap();
+        let physics = physics.expect("the slider has a simulator state");
+        assert_eq!((physics.nq, physics.nv, physics.len()), (2, 1, 5));
+        for i in 0..5 {
+            assert_eq!(
+                physics.qpos[2 * i],
+                f64::from(parts.observation(i)[0]),
+                "row {i}"
+            );
+        }
+        assert_eq!(physics.qvel, vec![0.0, 0.5, 0.5, 0.0, 0.5]);
+        assert_eq!(parts.timeouts, vec![false, false, true, false, true]);
+    }
+
+    #[test]
+    fn kinds_parse_by_name_and_bad_ones_are_named() {
+        for kind in DatasetKind::ALL {
+            assert_eq!(kind.as_str().parse::<DatasetKind>().unwrap(), kind);
+        }
+        let err = "medium_expert"
+            .parse::<DatasetKind>()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`medium_expert`") && err.contains("full-replay"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn each_kind_demands_its_own_inputs() {
+        let check = |config: CollectConfig, needle: &str| {
+            let err = config.validate().unwrap_err().to_string();
+            assert!(err.contains(needle), "{err}");
+        };
+        check(
+            CollectConfig::new("lineworld", DatasetKind::Medium),
+            "needs --policy",
+        );
+        check(
+            CollectConfig::new("lineworld", DatasetKind::FullReplay),
+            "needs --replay",
+        );
+        let mut one_file = CollectConfig::new("lineworld", DatasetKind::MediumExpert);
+        one_file.from = vec!["a.hdf5".into()];
+        check(one_file, "exactly two --from");
+        let mut replay_with_count = CollectConfig::new("lineworld", DatasetKind::MediumReplay);
+        replay_with_count.replay = Some("r.hdf5".into());
+        replay_with_count.transitions = Some(10);
+        check(replay_with_count, "takes no --transitions");
+        check(
+            CollectConfig::new("halfcheetah", DatasetKind::Random),
+            "unknown environment",
+        );
+        assert!(
+            CollectConfig::new("gridworld", DatasetKind::Random)
+                .validate()
+                .is_ok()
+        );
+    }
+
+    #[test]
+    fn random_collection_is_reproducible_and_written_with_metadata() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = CollectConfig::new("gridworld", DatasetKind::Random);
+        config.transitions = Some(300);
+        config.seed = 3;
+        let first = dir.path().join("a.hdf5");
+        let second = dir.path().join("b.hdf5");
+        let summary = collect(&config, &first).unwrap();
+        collect(&config, &second).unwrap();
+        assert_eq!(summary.transitions, 300);
+        assert_eq!(read_d4rl(&first).unwrap(), read_d4rl(&second).unwrap());
+        let metadata = read_d4rl_metadata(&first).unwrap();
+        assert_eq!(metadata.env_name.as_deref(), Some("gridworld"));
+        assert_eq!(metadata.attributes["kind"], "random");
+        assert_eq!(metadata.attributes["seed"], "3");
+        assert_eq!(metadata.attributes["algorithm"], "td3");
+        assert_eq!(
+            metadata.attributes["peerrl_version"],
+            env!("CARGO_PKG_VERSION")
+        );
+    }
+}

@@ -1,0 +1,438 @@
+//! The online training loop: act in the environment, store the transition, update from the
+//! replay buffer, evaluate, checkpoint. Any [`Algorithm`] runs in it through `explore` (the
+//! behaviour policy), `update` and `policy` (the deterministic policy evaluations use).
+//!
+//! Per environment step t = 1..=steps: the action is uniform in [-1, 1] while t ≤
+//! `warmup_steps`, else the algorithm's `explore`; the transition (s, a, r, s′, terminated) is
+//! stored with `not_done = !terminated`, so values bootstrap through time-limit truncations
+//! (the truncation is kept as the row's timeout for the dataset layout); after warm-up,
+//! `updates_per_step` updates each sample a batch from the replay buffer. Observations are not
+//! normalised (the checkpoints carry the identity normaliser), and checkpoint steps are
+//! environment steps.
+//!
+//! Run directory: `config.toml`, `train.csv` (one row per `log_every` steps once updates have
+//! begun: the window's mean update metrics, the mean return of the last
+//! [`RETURN_WINDOW`] training episodes, NaN before the first ends), `eval.csv`,
+//! `metrics.jsonl`, `checkpoints/step_*.json` (at `checkpoint_steps` and the last step),
+//! `checkpoints/return-<threshold>/step_*.json` (the first evaluation reaching each threshold),
+//! `replay.hdf5` and, with `save_replay = "checkpoints"`, `<checkpoint>.replay.hdf5` beside
+//! each checkpoint; and `summary.json`. No wall-clock value enters the CSV files, so a seed
+//! reproduces them byte for byte.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+
+use crate::algos::Algorithm;
+use crate::data::{Batch, D4rlMetadata, Normalizer, ReplayBuffer};
+use crate::envs;
+use crate::rng;
+
+use super::checkpoint::{self, RunInfo};
+use super::collect::{self, EnvRunner, STREAM_ACTIONS};
+use super::config::{OnlineConfig, SaveReplay};
+use super::evaluate::{EvalResult, evaluate};
+use super::metrics_log::MetricsLog;
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm};
+use super::{RunError, TrainConfig};
+
+/// Training episodes whose mean return `train.csv` reports.
+pub const RETURN_WINDOW: usize = 10;
+
+/// A checkpoint written because an evaluation reached a return threshold.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReturnCheckpoint {
+    /// The threshold.
+    pub threshold: f64,
+    /// The environment step of the evaluation that reached it.
+    pub step: u64,
+    /// That evaluation's mean return.
+    pub mean_return: f64,
+    /// The checkpoint's sidecar.
+    pub checkpoint: PathBuf,
+}
+
+/// What a finished online run returns (also written to `summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OnlineSummary {
+    /// The algorithm.
+    pub algo: String,
+    /// The environment.
+    pub env: String,
+    /// The seed.
+    pub seed: u64,
+    /// Environment steps taken.
+    pub steps: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Training episodes finished.
+    pub episodes: u64,
+    /// Wall-clock seconds of the whole run.
+    pub seconds: f64,
+    /// Environment steps per second, updates included, evaluation excluded.
+    pub steps_per_second: f64,
+    /// The last evaluation.
+    pub final_eval: Option<EvalResult>,
+    /// The checkpoint written after the last step.
+    pub checkpoint: PathBuf,
+    /// The checkpoints of the return thresholds reached, in the order they were reached.
+    pub return_checkpoints: Vec<ReturnCheckpoint>,
+    /// The replay buffer file written at the end, if any.
+    pub replay: Option<PathBuf>,
+}
+
+/// Runs `config` online, writing logs, checkpoints and the replay buffer into `out_dir`.
+pub fn train_online(
+    config: &OnlineConfig,
+    out_dir: &Path,
+    options: &TrainOptions,
+) -> Result<OnlineSummary, RunError> {
+    config.validate()?;
+    let started = Instant::now();
+    fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+    checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
+
+    let mut runner = EnvRunner::new(envs::make_env(&config.env)?, config.seed);
+    let (obs_dim, act_dim) = (runner.obs_dim(), runner.act_dim());
+    let mut buffer = runner.new_buffer(config.replay_capacity)?;
+    let train_config = config.train_config();
+    let mut algorithm = build_algorithm(&train_config, obs_dim, act_dim, None)?;
+    let normalizer = Normalizer::identity(obs_dim);
+    let mut action_rng = rng::stream(config.seed, STREAM_ACTIONS);
+    let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
+    let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
+    let mut batch = Batch::new(config.batch_size, obs_dim, act_dim);
+    let mut action = vec![0.0; act_dim];
+    let mut log = MetricsLog::create(out_dir)?;
+    let saver = Saver {
+        config,
+        train_config: &train_config,
+        normalizer: &normalizer,
+        checkpoints: out_dir.join("checkpoints"),
+        obs_dim,
+        act_dim,
+    };
+
+    let bar = progress_bar(options, config.steps, config.algo.as_str());
+    let mut window = MetricWindow::default();
+    let mut recent_returns = VecDeque::with_capacity(RETURN_WINDOW);
+    let mut episodes = 0u64;
+    let mut updates = 0u64;
+    let mut eval_seconds = 0.0;
+    let mut final_eval = None;
+    let mut pending_returns = config.checkpoint_returns.clone();
+    let mut return_checkpoints = Vec::new();
+    let mut last_checkpoint = PathBuf::new();
+
+    for step in 1..=config.steps {
+        if step <= config.warmup_steps {
+            action.fill_with(|| action_rng.random_range(-1.0..=1.0));
+        } else {
+            algorithm.explore(runner.observation(), 1, &mut action_rng, &mut action);
+        }
+        if let Some(end) = runner.step(&action, &mut buffer)? {
+            episodes += 1;
+            if recent_returns.len() == RETURN_WINDOW {
+                recent_returns.pop_front();
+            }
+            recent_returns.push_back(end.episode_return);
+        }
+
+        if step > config.warmup_steps {
+            for _ in 0..config.updates_per_step {
+                buffer.sample_into(&mut batch_rng, &mut batch);
+                window.add(&algorithm.update(&batch, &mut noise_rng)?);
+                updates += 1;
+            }
+        }
+        bar.inc(1);
+
+        if (step % config.log_every == 0 || step == config.steps) && !window.is_empty() {
+            let mean_return = if recent_returns.is_empty() {
+                f64::NAN
+            } else {
+                recent_returns.iter().sum::<f64>() / recent_returns.len() as f64
+            };
+            let mut row = vec![
+                ("step".to_string(), step as f64),
+                ("updates".to_string(), updates as f64),
+                ("episodes".to_string(), episodes as f64),
+                ("train_return".to_string(), mean_return),
+            ];
+            row.extend(window.take_means(step)?);
+            log.train(&row)?;
+        }
+
+        let mut evaluation = None;
+        if step % config.eval_every == 0 || step == config.steps {
+            let eval_started = Instant::now();
+            let policy = algorithm.policy();
+            let result = evaluate(
+                policy.as_ref(),
+                &normalizer,
+                &config.env,
+                config.eval_episodes,
+                config.seed.wrapping_mul(1_000_003).wrapping_add(step),
+            )?;
+            eval_seconds += eval_started.elapsed().as_secs_f64();
+            log.eval(&[
+                ("step".to_string(), step as f64),
+                ("mean_return".to_string(), result.mean_return),
+                ("std_return".to_string(), result.std_return),
+                ("success_rate".to_string(), result.success_rate),
+                ("mean_length".to_string(), result.mean_length),
+            ])?;
+            bar.set_message(format!("return {:.2}", result.mean_return));
+            evaluation = Some(result.mean_return);
+            final_eval = Some(result);
+        }
+
+        if let Some(mean_return) = evaluation {
+            let (reached, pending): (Vec<f64>, Vec<f64>) = pending_returns
+                .iter()
+                .partition(|&&threshold| mean_return >= threshold);
+            pending_returns = pending;
+            for threshold in reached {
+                let dir = saver.checkpoints.join(format!("return-{threshold}"));
+                let path = saver.save(&dir, step, algorithm.as_ref(), &buffer)?;
+                return_checkpoints.push(ReturnCheckpoint {
+                    threshold,
+                    step,
+                    mean_return,
+                    checkpoint: path,
+                });
+            }
+        }
+        if config.checkpoint_steps.contains(&step) || step == config.steps {
+            last_checkpoint = saver.save(&saver.checkpoints, step, algorithm.as_ref(), &buffer)?;
+        }
+    }
+    bar.finish_and_clear();
+
+    let replay = match config.save_replay {
+        SaveReplay::None => None,
+        SaveReplay::End | SaveReplay::Checkpoints => {
+            let path = out_dir.join("replay.hdf5");
+            saver.write_replay(&buffer, &path)?;
+            Some(path)
+        }
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let summary = OnlineSummary {
+        algo: config.algo.as_str().to_string(),
+        env: config.env.clone(),
+        seed: config.seed,
+        steps: config.steps,
+        updates,
+        episodes,
+        seconds,
+        steps_per_second: config.steps as f64 / (seconds - eval_seconds).max(1e-12),
+        final_eval,
+        checkpoint: last_checkpoint,
+        return_checkpoints,
+        replay,
+    };
+    let json = serde_json::to_vec_pretty(&summary).map_err(|e| RunError::Config(e.to_string()))?;
+    checkpoint::write_atomically(&out_dir.join("summary.json"), &json)?;
+    Ok(summary)
+}
+
+/// Writes checkpoints (and replay files beside them) in the run's format.
+struct Saver<'a> {
+    config: &'a OnlineConfig,
+    train_config: &'a TrainConfig,
+    normalizer: &'a Normalizer,
+    checkpoints: PathBuf,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl Saver<'_> {
+    /// Saves `algorithm` at `step` into `dir`, and the replay buffer beside it when asked to.
+    fn save(
+        &self,
+        dir: &Path,
+        step: u64,
+        algorithm: &dyn Algorithm,
+        buffer: &ReplayBuffer,
+    ) -> Result<PathBuf, RunError> {
+        let info = RunInfo {
+            config: self.train_config,
+            normalizer: self.normalizer,
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            env: Some(&self.config.env),
+        };
+        let sidecar = checkpoint::save(dir, step, algorithm, &info)?;
+        if self.config.save_replay == SaveReplay::Checkpoints {
+            self.write_replay(buffer, &sidecar.with_extension("replay.hdf5"))?;
+        }
+        Ok(sidecar)
+    }
+
+    fn write_replay(&self, buffer: &ReplayBuffer, path: &Path) -> Result<(), RunError> {
+        let config = self.config;
+        let mut attributes = BTreeMap::new();
+        attributes.insert("kind".to_string(), "replay".to_string());
+        attributes.insert("algorithm".to_string(), config.algo.to_string());
+        attributes.insert("seed".to_string(), config.seed.to_string());
+        attributes.insert("env_steps".to_string(), buffer.total_pushed().to_string());
+        attributes.insert(
+            "peerrl_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        );
+        let metadata = D4rlMetadata {
+            env_name: Some(config.env.clone()),
+            source: format!(
+                "peerrl online replay buffer: {} on {}, seed {}, after {} environment steps",
+                config.algo,
+                config.env,
+                config.seed,
+                buffer.total_pushed()
+            ),
+            attributes,
+        };
+        collect::write_collected(&collect::replay_dataset(buffer, metadata)?, path)
+    }
+}
+
+fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
+    if !options.progress {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len);
+    if let Ok(style) = ProgressStyle::with_template(
+        "{prefix:>10} {bar:30} {pos}/{len} env steps {per_sec:>12} eta {eta} {msg}",
+    ) {
+        bar.set_style(style);
+    }
+    bar.set_prefix(label.to_string());
+    bar
+}
+
+/// Sums of the update metrics over one logging window.
+#[derive(Default)]
+struct MetricWindow {
+    sums: Vec<(&'static str, f64, u64)>,
+}
+
+impl MetricWindow {
+    fn add(&mut self, metrics: &crate::algos::Metrics) {
+        for &(name, value) in metrics.values() {
+            match self.sums.iter_mut().find(|(n, _, _)| *n == name) {
+                Some(entry) => {
+                    entry.1 += value;
+                    entry.2 += 1;
+                }
+                None => self.sums.push((name, value, 1)),
+            }
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.sums.is_empty()
+    }
+
+    /// The window's means, which it then forgets; a non-finite mean is a divergence at `step`.
+    fn take_means(&mut self, step: u64) -> Result<Vec<(String, f64)>, RunError> {
+        self.sums
+            .drain(..)
+            .map(|(name, sum, count)| {
+                let mean = sum / count as f64;
+                if mean.is_finite() {
+                    Ok((name.to_string(), mean))
+                } else {
+                    Err(RunError::Diverged {
+                        step,
+                        metric: name.to_string(),
+                        value: mean,
+                    })
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(seed: u64) -> OnlineConfig {
+        OnlineConfig::resolve(&[
+            "env=lineworld".to_string(),
+            format!("seed={seed}"),
+            "steps=700".to_string(),
+            "warmup_steps=200".to_string(),
+            "batch_size=32".to_string(),
+            "eval_every=350".to_string(),
+            "eval_episodes=2".to_string(),
+            "log_every=100".to_string(),
+            "td3.hidden=[8, 8]".to_string(),
+        ])
+        .expect("resolves")
+    }
+
+    #[test]
+    fn same_seed_gives_the_same_run_and_another_seed_another() {
+        let dir = tempfile::tempdir().unwrap();
+        let quiet = TrainOptions { progress: false };
+        let runs = [(0, "a"), (0, "b"), (1, "c")].map(|(seed, name)| {
+            let out = dir.path().join(name);
+            let summary = train_online(&small(seed), &out, &quiet).expect("runs");
+            let read = |file: &str| fs::read_to_string(out.join(file)).unwrap();
+            (summary, read("train.csv"), read("eval.csv"))
+        });
+        assert_eq!(runs[0].1, runs[1].1, "train.csv");
+        assert_eq!(runs[0].2, runs[1].2, "eval.csv");
+        assert_eq!(runs[0].0.final_eval, runs[1].0.final_eval);
+        assert_ne!(runs[0].1, runs[2].1, "another seed trains differently");
+    }
+
+    #[test]
+    fn updates_start_after_warm_up_and_logs_follow_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = small(0);
+        config.updates_per_step = 2;
+        config.save_replay = SaveReplay::None;
+        let summary = train_online(&config, dir.path(), &TrainOptions::default()).unwrap();
+        assert_eq!(summary.updates, 2 * (700 - 200));
+        assert!(summary.replay.is_none() && !dir.path().join("replay.hdf5").exists());
+        let (columns, rows) =
+            super::super::metrics_log::read_csv(&dir.path().join("train.csv")).unwrap();
+        assert_eq!(
+            &columns[..4],
+            ["step", "updates", "episodes", "train_return"]
+        );
+        assert!(columns.iter().any(|c| c == "critic_loss"), "{columns:?}");
+        let steps: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        assert_eq!(steps, vec![300.0, 400.0, 500.0, 600.0, 700.0]);
+        assert_eq!(rows[0][1], 200.0, "100 steps of 2 updates");
+        assert!(rows[0][2] >= 1.0, "the 200-step warm-up episode ended");
+    }
+
+    #[test]
+    fn replay_file_holds_every_step_in_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = small(2);
+        config.replay_capacity = 500;
+        let summary = train_online(&config, dir.path(), &TrainOptions::default()).unwrap();
+        let replay = crate::data::read_d4rl(&summary.replay.expect("saved")).unwrap();
+        assert_eq!(replay.len(), 500, "the ring keeps the newest 500 of 700");
+        for i in 1..replay.len() {
+            let boundary = replay.terminals()[i - 1] || replay.timeouts()[i - 1];
+            if !boundary {
+                assert_eq!(
+                    replay.observation(i),
+                    replay.next_observation(i - 1),
+                    "row {i}"
+                );
+            }
+        }
+        assert!(replay.timeouts()[499] || replay.terminals()[499]);
+    }
+}
