@@ -6,12 +6,15 @@
 //!
 //! `cargo run --release -p peerrl --example train_lineworld`
 
-use peerrl::run::TrainConfig;
 use peerrl::run::train::{TrainOptions, train};
+use peerrl::run::{Preset, TrainConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let preset = include_str!("../../../presets/lineworld-hard.toml");
-    let config = TrainConfig::resolve(Some(preset), &["steps=20000".to_string()])?;
+    let preset = Preset::parse(
+        include_str!("../../../presets/lineworld-hard.toml"),
+        "presets/lineworld-hard.toml",
+    )?;
+    let config = TrainConfig::resolve(Some(&preset), &["steps=20000".to_string()])?;
     let out = std::env::temp_dir().join("peerrl-example-lineworld");
     let summary = train(&config, &out, &TrainOptions { progress: true })?;
     let success = summary.final_eval.map_or(0.0, |e| e.success_rate);

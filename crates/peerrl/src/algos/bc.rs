@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation};
 use crate::rng::Rng;
@@ -20,6 +20,8 @@ pub struct BcConfig {
     pub hidden: Vec<usize>,
     /// Actor learning rate (CORL: 3e-4).
     pub lr: f32,
+    /// σ of the Gaussian noise added to π(s) when the policy collects data (Table 4: 0.1).
+    pub exploration_noise: f32,
 }
 
 impl Default for BcConfig {
@@ -27,6 +29,7 @@ impl Default for BcConfig {
         Self {
             hidden: vec![256, 256],
             lr: 3e-4,
+            exploration_noise: 0.1,
         }
     }
 }
@@ -127,6 +130,11 @@ impl Algorithm for Bc {
         Box::new(ActorPolicy {
             actor: self.actor.clone(),
         })
+    }
+
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
+        let sigma = self.config.exploration_noise;
+        explore_with_gaussian_noise(&self.actor, observations, rows, sigma, rng, actions);
     }
 
     /// BC has no critic: every value written is NaN.

@@ -36,7 +36,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, soft_update,
@@ -105,6 +105,9 @@ pub struct IqlConfig {
     pub actor: IqlActor,
     /// The actor's learning-rate schedule (CORL: cosine annealing over `total_steps`).
     pub actor_lr_schedule: LrSchedule,
+    /// σ of the Gaussian noise added to the mean action when a deterministic actor collects
+    /// data (Table 4: 0.1); a Gaussian actor samples from N(μ(s), σ(s)²) instead.
+    pub exploration_noise: f32,
 }
 
 impl Default for IqlConfig {
@@ -123,6 +126,7 @@ impl Default for IqlConfig {
             max_weight: 100.0,
             actor: IqlActor::Gaussian,
             actor_lr_schedule: LrSchedule::Cosine,
+            exploration_noise: 0.1,
         }
     }
 }
@@ -577,6 +581,22 @@ impl Algorithm for Iql {
         Box::new(MeanActionPolicy {
             actor: self.actor.clone(),
         })
+    }
+
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
+        let mut workspace = self.actor.workspace(rows);
+        actions.copy_from_slice(self.actor.forward(observations, rows, &mut workspace));
+        match &self.log_std {
+            Some(log_std) => {
+                for row in actions.chunks_exact_mut(self.act_dim) {
+                    for (a, &raw) in row.iter_mut().zip(&log_std.values) {
+                        let sigma = raw.clamp(LOG_STD_MIN, LOG_STD_MAX).exp();
+                        add_clipped_gaussian_noise(std::slice::from_mut(a), sigma, rng);
+                    }
+                }
+            }
+            None => add_clipped_gaussian_noise(actions, self.config.exploration_noise, rng),
+        }
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {

@@ -1,7 +1,8 @@
 //! Offline RL algorithms, one file each, and the Peer-Influenced Constraint they share.
 //!
 //! Every algorithm implements [`Algorithm`]: `update` takes a sampled batch and returns its
-//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `tensors`,
+//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `explore`
+//! gives the behaviour policy that online runs and dataset collection act with; `tensors`,
 //! `counters` and `load` carry its whole training state for checkpoints. Algorithms never open
 //! files, print or know about the CLI; the training loop in [`crate::run`] drives them all.
 //!
@@ -13,6 +14,7 @@
 //! | `pic-iql` | [`iql`] + [`pic`] | PIC paper, Appendix F.3 |
 //! | `bc`      | [`bc`]        | behaviour cloning (CORL's `any_percent_bc`) |
 //! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
+//! | `td3`     | [`td3_bc`], no constraint | Fujimoto et al. 2018 (online runs) |
 
 pub mod bc;
 pub mod iql;
@@ -27,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::data::Batch;
+use crate::nn::Mlp;
 use crate::nn::NnError;
 use crate::peers::PeerError;
 use crate::rng::Rng;
@@ -85,17 +88,21 @@ pub enum AlgoName {
     /// PRDC (Ran et al., 2023).
     #[serde(rename = "prdc")]
     Prdc,
+    /// TD3 without an actor constraint (Fujimoto et al., 2018), for online runs.
+    #[serde(rename = "td3")]
+    Td3,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 6] = [
+    pub const ALL: [AlgoName; 7] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
         AlgoName::PicIql,
         AlgoName::Bc,
         AlgoName::Prdc,
+        AlgoName::Td3,
     ];
 
     /// The command-line name.
@@ -107,6 +114,7 @@ impl AlgoName {
             AlgoName::PicIql => "pic-iql",
             AlgoName::Bc => "bc",
             AlgoName::Prdc => "prdc",
+            AlgoName::Td3 => "td3",
         }
     }
 
@@ -193,6 +201,13 @@ pub trait Algorithm: Send {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError>;
     /// A snapshot of the current policy.
     fn policy(&self) -> Box<dyn Policy>;
+    /// Writes the behaviour action for each of `rows` observations (`[rows, obs_dim]`, as the
+    /// policy sees them) into `actions` (`[rows, act_dim]`, every component in `[-1, 1]`): the
+    /// exploring policy of online training and of dataset collection, drawing its noise from
+    /// `rng`. Each algorithm says what it does (TD3: π(s) plus clipped Gaussian noise; a
+    /// stochastic actor: a sample); there is no default, because a silent fallback to the
+    /// deterministic policy would collect data that never explores.
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]);
     /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`;
     /// NaN for an algorithm without critics (see [`Algorithm::has_critic`]).
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
@@ -210,4 +225,28 @@ pub trait Algorithm: Send {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError>;
+}
+
+/// How a deterministic actor explores: `actions = clip(actor(s) + N(0, σ²), −1, 1)`, the noise
+/// drawn from `rng` row by row (Table 4's action noise has σ = 0.1).
+pub(crate) fn explore_with_gaussian_noise(
+    actor: &Mlp,
+    observations: &[f32],
+    rows: usize,
+    sigma: f32,
+    rng: &mut Rng,
+    actions: &mut [f32],
+) {
+    let mut workspace = actor.workspace(rows);
+    actions.copy_from_slice(actor.forward(observations, rows, &mut workspace));
+    add_clipped_gaussian_noise(actions, sigma, rng);
+}
+
+/// `a ← clip(a + N(0, σ²), −1, 1)` for every component.
+pub(crate) fn add_clipped_gaussian_noise(actions: &mut [f32], sigma: f32, rng: &mut Rng) {
+    use rand_distr::{Distribution, StandardNormal};
+    for a in actions {
+        let noise: f32 = StandardNormal.sample(rng);
+        *a = (*a + sigma * noise).clamp(-1.0, 1.0);
+    }
 }

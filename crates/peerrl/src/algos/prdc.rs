@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::bc::{ActorPolicy, layer_sizes, mse_and_gradient, validate_hidden};
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
 use crate::nn::{
     Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, right_columns,
@@ -59,6 +59,8 @@ pub struct PrdcConfig {
     /// β, the weight of the state in the searched points [β·s, a] (authors: 2; the paper's
     /// Gym-MuJoCo setting).
     pub beta: f32,
+    /// σ of the Gaussian noise added to π(s) when the policy collects data (Table 4: 0.1).
+    pub exploration_noise: f32,
 }
 
 impl Default for PrdcConfig {
@@ -74,6 +76,7 @@ impl Default for PrdcConfig {
             target_noise_clip: 0.5,
             alpha: 2.5,
             beta: 2.0,
+            exploration_noise: 0.1,
         }
     }
 }
@@ -540,6 +543,11 @@ impl Algorithm for Prdc {
         Box::new(ActorPolicy {
             actor: self.actor.clone(),
         })
+    }
+
+    fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
+        let sigma = self.config.exploration_noise;
+        explore_with_gaussian_noise(&self.actor, observations, rows, sigma, rng, actions);
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {

@@ -1,5 +1,5 @@
-//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling,
-//! [`DatasetStats`], and the D4RL and Minari HDF5 file layouts.
+//! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling, the
+//! online [`ReplayBuffer`], [`DatasetStats`], and the D4RL and Minari HDF5 file layouts.
 //!
 //! A [`Dataset`] is a structure of arrays (`f32` rows, `bool` flags) that is validated once, when it
 //! is built, so every later consumer (normalisation, peer search, sampling) may rely on equal
@@ -13,6 +13,7 @@ mod format;
 mod h5;
 mod minari;
 mod normalize;
+mod replay;
 mod sampler;
 mod stats;
 
@@ -28,6 +29,7 @@ pub use format::{
 };
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
+pub use replay::{PhysicsColumns, ReplayBuffer, Transition};
 pub use sampler::Batch;
 pub use stats::{DatasetStats, Summary};
 
@@ -37,6 +39,9 @@ pub enum DataError {
     /// A dataset with no transitions.
     #[error("dataset is empty: it holds no transitions")]
     Empty,
+    /// A replay buffer asked to hold no transitions.
+    #[error("replay buffer capacity is 0; it must hold at least one transition")]
+    ZeroCapacity,
     /// `obs_dim` or `act_dim` is zero.
     #[error("{field} is 0; every transition needs at least one {field} component")]
     ZeroDimension {

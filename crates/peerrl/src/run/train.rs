@@ -9,8 +9,8 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::algos::iql::Iql;
 use crate::algos::bc::Bc;
+use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
 use crate::algos::prdc::Prdc;
 use crate::algos::td3_bc::Td3;
@@ -85,7 +85,7 @@ pub fn build_algorithm(
             candidates,
             &mut init,
         )?),
-        AlgoName::Td3Bc | AlgoName::PicTd3 => Box::new(Td3::new(
+        AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => Box::new(Td3::new(
             config.td3(),
             obs_dim,
             act_dim,
