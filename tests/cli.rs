@@ -438,6 +438,19 @@ fn iql_trains_and_evaluates_on_lineworld(algo: &str) {
     assert!(
         text.contains(&format!("return {trained:.2}")),
         "lineworld is deterministic, so the reloaded policy must score {trained:.2}: {text}"
+    );
+}
+
+#[test]
+fn iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    iql_trains_and_evaluates_on_lineworld("iql");
+}
+
+#[test]
+fn pic_iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    iql_trains_and_evaluates_on_lineworld("pic-iql");
+}
+
 /// Tiny networks and short phases for online runs on lineworld.
 const ONLINE_SMALL: &[&str] = &[
     "--set",
@@ -611,13 +624,6 @@ fn online_td3_writes_logs_checkpoints_at_steps_and_returns_and_its_replay() {
 }
 
 #[test]
-fn iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
-    iql_trains_and_evaluates_on_lineworld("iql");
-}
-
-#[test]
-fn pic_iql_trains_on_lineworld_and_its_checkpoint_evaluates() {
-    iql_trains_and_evaluates_on_lineworld("pic-iql");
 fn collect_makes_every_kind_of_lineworld_dataset() {
     let dir = tempfile::tempdir().expect("tempdir");
     let run = dir.path().join("online");
