@@ -8,6 +8,8 @@
 //! An [`MlpWorkspace`] keeps the activations of the last forward pass for the backward pass and
 //! is reused across steps, so a training step allocates nothing once it has seen its batch size.
 
+use std::ops::Range;
+
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
@@ -49,20 +51,31 @@ pub struct MlpWorkspace {
     /// Two ping-pong buffers for dL/d(pre-activation), `[capacity, max width]` each.
     deltas: [Vec<f32>; 2],
 }
-
 /// Shape of one layer and where its weight and bias lie in the parameter vector.
 #[derive(Clone, Copy, Debug)]
-struct LayerSlots {
-    inputs: usize,
-    outputs: usize,
-    weight: usize,
-    bias: usize,
-    end: usize,
+pub(super) struct LayerSlots {
+    pub(super) inputs: usize,
+    pub(super) outputs: usize,
+    pub(super) weight: usize,
+    pub(super) bias: usize,
+    pub(super) end: usize,
 }
 
-fn layer_slots(layer_sizes: &[usize]) -> Vec<LayerSlots> {
+/// Checks `layer_sizes` and lays out the parameters of a network with those sizes.
+pub(super) fn checked_layer_slots(layer_sizes: &[usize]) -> Result<Vec<LayerSlots>, NnError> {
+    if layer_sizes.len() < 2 {
+        return Err(NnError::TooFewLayers {
+            got: layer_sizes.len(),
+        });
+    }
+    if let Some(index) = layer_sizes.iter().position(|&size| size == 0) {
+        return Err(NnError::ZeroLayerSize {
+            index,
+            layer_sizes: layer_sizes.to_vec(),
+        });
+    }
     let mut offset = 0;
-    layer_sizes
+    Ok(layer_sizes
         .windows(2)
         .map(|pair| {
             let (inputs, outputs) = (pair[0], pair[1]);
@@ -77,7 +90,177 @@ fn layer_slots(layer_sizes: &[usize]) -> Vec<LayerSlots> {
                 end: offset,
             }
         })
-        .collect()
+        .collect())
+}
+
+/// Appends one network's parameters drawn like PyTorch's `nn.Linear` default.
+pub(super) fn push_initial_params(layers: &[LayerSlots], rng: &mut Rng, params: &mut Vec<f32>) {
+    for slots in layers {
+        let bound = 1.0 / (slots.inputs as f32).sqrt();
+        params.extend((slots.weight..slots.end).map(|_| rng.random_range(-bound..bound)));
+    }
+}
+
+/// Allocates per-layer activation buffers for `rows` rows.
+pub(super) fn resize_activations(activations: &mut [Vec<f32>], layer_sizes: &[usize], rows: usize) {
+    for (activation, &width) in activations.iter_mut().zip(&layer_sizes[1..]) {
+        activation.resize(rows * width, 0.0);
+    }
+}
+
+/// One network's layers and parameters, borrowed: the arithmetic shared by [`Mlp`] and the
+/// members of [`crate::nn::EnsembleMlp`], so a member computes exactly what an `Mlp` would.
+#[derive(Clone, Copy)]
+pub(super) struct NetView<'a> {
+    pub(super) layers: &'a [LayerSlots],
+    pub(super) output: OutputActivation,
+    pub(super) params: &'a [f32],
+}
+
+impl<'a> NetView<'a> {
+    pub(super) fn weight(&self, slots: &LayerSlots) -> MatRef<'a> {
+        MatRef::row_major(
+            &self.params[slots.weight..slots.bias],
+            slots.inputs,
+            slots.outputs,
+        )
+    }
+
+    /// Runs the layers on `input` (`[batch, in]`), writing each layer's post-activation output
+    /// into the first `batch` rows of `activations[l]`.
+    pub(super) fn forward(&self, input: &[f32], batch: usize, activations: &mut [Vec<f32>]) {
+        let last_layer = self.layers.len() - 1;
+        for (l, slots) in self.layers.iter().enumerate() {
+            let (before, rest) = activations.split_at_mut(l);
+            let layer_input = if l == 0 {
+                &input[..batch * slots.inputs]
+            } else {
+                &before[l - 1][..batch * slots.inputs]
+            };
+            let layer_output = &mut rest[0][..batch * slots.outputs];
+            matmul(
+                MatMut::row_major(layer_output, batch, slots.outputs),
+                0.0,
+                1.0,
+                MatRef::row_major(layer_input, batch, slots.inputs),
+                self.weight(slots),
+            );
+            let bias = &self.params[slots.bias..slots.end];
+            let activation = if l == last_layer {
+                Some(self.output)
+            } else {
+                None
+            };
+            for row in layer_output.chunks_exact_mut(slots.outputs) {
+                match activation {
+                    // `v < 0` is false for NaN, so a NaN reaches the output instead of vanishing.
+                    None => row.iter_mut().zip(bias).for_each(|(y, b)| {
+                        let v = *y + b;
+                        *y = if v < 0.0 { 0.0 } else { v };
+                    }),
+                    Some(OutputActivation::Identity) => {
+                        row.iter_mut().zip(bias).for_each(|(y, b)| *y += b);
+                    }
+                    Some(OutputActivation::Tanh) => {
+                        row.iter_mut()
+                            .zip(bias)
+                            .for_each(|(y, b)| *y = (*y + b).tanh());
+                    }
+                }
+            }
+        }
+    }
+
+    /// Back-propagates `d_output` (`[batch, out]`) through the pass that produced
+    /// `activations` from `input`, overwriting `grads` and `d_input` where given.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn back_propagate(
+        &self,
+        input: &[f32],
+        activations: &[Vec<f32>],
+        batch: usize,
+        deltas: &mut [Vec<f32>; 2],
+        d_output: &[f32],
+        mut grads: Option<&mut [f32]>,
+        mut d_input: Option<&mut [f32]>,
+    ) {
+        /// Which buffer holds dL/d(pre-activation) of the layer being processed.
+        #[derive(Clone, Copy)]
+        enum Delta {
+            Output,
+            Scratch(usize),
+        }
+
+        let last_layer = self.layers.len() - 1;
+        let [scratch0, scratch1] = deltas;
+        let mut current = match self.output {
+            OutputActivation::Identity => Delta::Output,
+            OutputActivation::Tanh => {
+                let y = &activations[last_layer][..d_output.len()];
+                for ((delta, &dy), &y) in scratch0.iter_mut().zip(d_output).zip(y) {
+                    *delta = dy * (1.0 - y * y);
+                }
+                Delta::Scratch(0)
+            }
+        };
+        for (l, slots) in self.layers.iter().enumerate().rev() {
+            let (delta, next): (&[f32], &mut [f32]) = match current {
+                Delta::Output => (d_output, &mut scratch0[..]),
+                Delta::Scratch(0) => (&scratch0[..], &mut scratch1[..]),
+                Delta::Scratch(_) => (&scratch1[..], &mut scratch0[..]),
+            };
+            let delta = &delta[..batch * slots.outputs];
+            let delta_mat = MatRef::row_major(delta, batch, slots.outputs);
+            let layer_input = if l == 0 {
+                &input[..batch * slots.inputs]
+            } else {
+                &activations[l - 1][..batch * slots.inputs]
+            };
+            if let Some(grads) = grads.as_deref_mut() {
+                let (d_weight, d_bias) =
+                    grads[slots.weight..slots.end].split_at_mut(slots.bias - slots.weight);
+                matmul(
+                    MatMut::row_major(d_weight, slots.inputs, slots.outputs),
+                    0.0,
+                    1.0,
+                    MatRef::row_major(layer_input, batch, slots.inputs).t(),
+                    delta_mat,
+                );
+                d_bias.fill(0.0);
+                for row in delta.chunks_exact(slots.outputs) {
+                    d_bias.iter_mut().zip(row).for_each(|(g, d)| *g += d);
+                }
+            }
+            let weight_t = self.weight(slots).t();
+            if l > 0 {
+                let d_hidden = &mut next[..batch * slots.inputs];
+                matmul(
+                    MatMut::row_major(d_hidden, batch, slots.inputs),
+                    0.0,
+                    1.0,
+                    delta_mat,
+                    weight_t,
+                );
+                // ReLU passes gradient where its output was positive; a select rather than a
+                // branch, which vectorises and does not mispredict on half-dead layers.
+                for (d, &h) in d_hidden.iter_mut().zip(layer_input) {
+                    *d = if h <= 0.0 { 0.0 } else { *d };
+                }
+                current = match current {
+                    Delta::Scratch(0) => Delta::Scratch(1),
+                    Delta::Output | Delta::Scratch(_) => Delta::Scratch(0),
+                };
+            } else if let Some(d_input) = d_input.as_deref_mut() {
+                matmul(
+                    MatMut::row_major(d_input, batch, slots.inputs),
+                    0.0,
+                    1.0,
+                    delta_mat,
+                    weight_t,
+                );
+            }
+        }
+    }
 }
 
 impl Mlp {
@@ -93,24 +276,10 @@ impl Mlp {
         output: OutputActivation,
         rng: &mut Rng,
     ) -> Result<Self, NnError> {
-        if layer_sizes.len() < 2 {
-            return Err(NnError::TooFewLayers {
-                got: layer_sizes.len(),
-            });
-        }
-        if let Some(index) = layer_sizes.iter().position(|&size| size == 0) {
-            return Err(NnError::ZeroLayerSize {
-                index,
-                layer_sizes: layer_sizes.to_vec(),
-            });
-        }
-        let layers = layer_slots(layer_sizes);
+        let layers = checked_layer_slots(layer_sizes)?;
         let num_params = layers.last().map_or(0, |slots| slots.end);
         let mut params = Vec::with_capacity(num_params);
-        for slots in &layers {
-            let bound = 1.0 / (slots.inputs as f32).sqrt();
-            params.extend((slots.weight..slots.end).map(|_| rng.random_range(-bound..bound)));
-        }
+        push_initial_params(&layers, rng, &mut params);
         Ok(Self {
             layer_sizes: layer_sizes.to_vec(),
             layers,
@@ -169,6 +338,21 @@ impl Mlp {
         Ok(())
     }
 
+    /// Number of layers (weight matrices).
+    pub fn num_layers(&self) -> usize {
+        self.layers.len()
+    }
+
+    /// Where layer `layer`'s weight (`[in, out]` row-major) and bias lie in [`Mlp::params`],
+    /// for initialisations other than the default.
+    ///
+    /// # Panics
+    /// Panics if `layer >= num_layers()`.
+    pub fn layer_param_ranges(&self, layer: usize) -> (Range<usize>, Range<usize>) {
+        let slots = &self.layers[layer];
+        (slots.weight..slots.bias, slots.bias..slots.end)
+    }
+
     /// A workspace for batches of up to `max_batch` rows.
     pub fn workspace(&self, max_batch: usize) -> MlpWorkspace {
         let mut ws = MlpWorkspace {
@@ -181,6 +365,14 @@ impl Mlp {
         };
         ws.prepare(&self.layer_sizes, max_batch);
         ws
+    }
+
+    fn view(&self) -> NetView<'_> {
+        NetView {
+            layers: &self.layers,
+            output: self.output,
+            params: &self.params,
+        }
     }
 
     /// Runs the network on `batch` row-major input rows and returns the `[batch, output_dim]`
@@ -198,48 +390,9 @@ impl Mlp {
         );
         ws.prepare(&self.layer_sizes, batch);
         ws.input[..input.len()].copy_from_slice(input);
-        let last_layer = self.layers.len() - 1;
-        for (l, slots) in self.layers.iter().enumerate() {
-            let (before, rest) = ws.activations.split_at_mut(l);
-            let layer_input = if l == 0 {
-                &ws.input[..batch * slots.inputs]
-            } else {
-                &before[l - 1][..batch * slots.inputs]
-            };
-            let layer_output = &mut rest[0][..batch * slots.outputs];
-            matmul(
-                MatMut::row_major(layer_output, batch, slots.outputs),
-                0.0,
-                1.0,
-                MatRef::row_major(layer_input, batch, slots.inputs),
-                self.weight(slots),
-            );
-            let bias = &self.params[slots.bias..slots.end];
-            let activation = if l == last_layer {
-                Some(self.output)
-            } else {
-                None
-            };
-            for row in layer_output.chunks_exact_mut(slots.outputs) {
-                match activation {
-                    // `v < 0` is false for NaN, so a NaN reaches the output instead of vanishing.
-                    None => row.iter_mut().zip(bias).for_each(|(y, b)| {
-                        let v = *y + b;
-                        *y = if v < 0.0 { 0.0 } else { v };
-                    }),
-                    Some(OutputActivation::Identity) => {
-                        row.iter_mut().zip(bias).for_each(|(y, b)| *y += b);
-                    }
-                    Some(OutputActivation::Tanh) => {
-                        row.iter_mut()
-                            .zip(bias)
-                            .for_each(|(y, b)| *y = (*y + b).tanh());
-                    }
-                }
-            }
-        }
+        self.view().forward(&ws.input, batch, &mut ws.activations);
         ws.batch = Some(batch);
-        &ws.activations[last_layer][..batch * self.output_dim()]
+        &ws.activations[self.layers.len() - 1][..batch * self.output_dim()]
     }
 
     /// Back-propagates `d_output` = dL/d(output) (`[batch, output_dim]`, any 1/batch already
@@ -284,8 +437,8 @@ impl Mlp {
         &self,
         ws: &mut MlpWorkspace,
         d_output: &[f32],
-        mut grads: Option<&mut [f32]>,
-        mut d_input: Option<&mut [f32]>,
+        grads: Option<&mut [f32]>,
+        d_input: Option<&mut [f32]>,
     ) {
         let batch = match ws.batch {
             Some(batch) if ws.layer_sizes == self.layer_sizes => batch,
@@ -307,92 +460,15 @@ impl Mlp {
                 self.input_dim()
             );
         }
-
-        /// Which buffer holds dL/d(pre-activation) of the layer being processed.
-        #[derive(Clone, Copy)]
-        enum Delta {
-            Output,
-            Scratch(usize),
-        }
-
-        let last_layer = self.layers.len() - 1;
-        let [scratch0, scratch1] = &mut ws.deltas;
-        let mut current = match self.output {
-            OutputActivation::Identity => Delta::Output,
-            OutputActivation::Tanh => {
-                let y = &ws.activations[last_layer][..d_output.len()];
-                for ((delta, &dy), &y) in scratch0.iter_mut().zip(d_output).zip(y) {
-                    *delta = dy * (1.0 - y * y);
-                }
-                Delta::Scratch(0)
-            }
-        };
-        for (l, slots) in self.layers.iter().enumerate().rev() {
-            let (delta, next): (&[f32], &mut [f32]) = match current {
-                Delta::Output => (d_output, &mut scratch0[..]),
-                Delta::Scratch(0) => (&scratch0[..], &mut scratch1[..]),
-                Delta::Scratch(_) => (&scratch1[..], &mut scratch0[..]),
-            };
-            let delta = &delta[..batch * slots.outputs];
-            let delta_mat = MatRef::row_major(delta, batch, slots.outputs);
-            let layer_input = if l == 0 {
-                &ws.input[..batch * slots.inputs]
-            } else {
-                &ws.activations[l - 1][..batch * slots.inputs]
-            };
-            if let Some(grads) = grads.as_deref_mut() {
-                let (d_weight, d_bias) =
-                    grads[slots.weight..slots.end].split_at_mut(slots.bias - slots.weight);
-                matmul(
-                    MatMut::row_major(d_weight, slots.inputs, slots.outputs),
-                    0.0,
-                    1.0,
-                    MatRef::row_major(layer_input, batch, slots.inputs).t(),
-                    delta_mat,
-                );
-                d_bias.fill(0.0);
-                for row in delta.chunks_exact(slots.outputs) {
-                    d_bias.iter_mut().zip(row).for_each(|(g, d)| *g += d);
-                }
-            }
-            let weight_t = self.weight(slots).t();
-            if l > 0 {
-                let d_hidden = &mut next[..batch * slots.inputs];
-                matmul(
-                    MatMut::row_major(d_hidden, batch, slots.inputs),
-                    0.0,
-                    1.0,
-                    delta_mat,
-                    weight_t,
-                );
-                // ReLU passes gradient where its output was positive.
-                for (d, &h) in d_hidden.iter_mut().zip(layer_input) {
-                    if h <= 0.0 {
-                        *d = 0.0;
-                    }
-                }
-                current = match current {
-                    Delta::Scratch(0) => Delta::Scratch(1),
-                    Delta::Output | Delta::Scratch(_) => Delta::Scratch(0),
-                };
-            } else if let Some(d_input) = d_input.as_deref_mut() {
-                matmul(
-                    MatMut::row_major(d_input, batch, slots.inputs),
-                    0.0,
-                    1.0,
-                    delta_mat,
-                    weight_t,
-                );
-            }
-        }
-    }
-
-    fn weight(&self, slots: &LayerSlots) -> MatRef<'_> {
-        MatRef::row_major(
-            &self.params[slots.weight..slots.bias],
-            slots.inputs,
-            slots.outputs,
-        )
+        self.view().back_propagate(
+            &ws.input,
+            &ws.activations,
+            batch,
+            &mut ws.deltas,
+            d_output,
+            grads,
+            d_input,
+        );
     }
 }
 
@@ -412,9 +488,7 @@ impl MlpWorkspace {
         self.capacity = self.capacity.max(batch);
         let rows = self.capacity;
         self.input.resize(rows * layer_sizes[0], 0.0);
-        for (activation, &width) in self.activations.iter_mut().zip(&layer_sizes[1..]) {
-            activation.resize(rows * width, 0.0);
-        }
+        resize_activations(&mut self.activations, layer_sizes, rows);
         let widest = layer_sizes.iter().copied().max().unwrap_or(0);
         for delta in &mut self.deltas {
             delta.resize(rows * widest, 0.0);
@@ -436,8 +510,21 @@ pub fn soft_update(target: &mut Mlp, source: &Mlp, tau: f32) {
         target.layer_sizes, source.layer_sizes,
         "soft update between networks of different layer sizes"
     );
+    soft_update_params(&mut target.params, &source.params, tau);
+}
+
+/// Polyak averaging of any flat parameter vector: `θ' ← τ·θ + (1 − τ)·θ'` element-wise.
+///
+/// # Panics
+/// Panics if the two slices differ in length.
+pub fn soft_update_params(target: &mut [f32], source: &[f32], tau: f32) {
+    assert_eq!(
+        target.len(),
+        source.len(),
+        "soft update between parameter vectors of different lengths"
+    );
     let keep = 1.0 - tau;
-    for (t, &s) in target.params.iter_mut().zip(&source.params) {
+    for (t, &s) in target.iter_mut().zip(source) {
         *t = tau * s + keep * *t;
     }
 }

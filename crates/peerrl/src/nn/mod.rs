@@ -9,6 +9,11 @@
 //! take small packing buffers per call). Every backward is
 //! checked against finite differences in the tests.
 //!
+//! On top of the plain [`Mlp`] sit the pieces of the SAC family: [`EnsembleMlp`] (N critics in
+//! one parameter vector, with EDAC's diversity term in closed form; its members may be spread
+//! over rayon's threads, each computing exactly what it would alone), [`TanhGaussianPolicy`] and
+//! the entropy [`Temperature`].
+//!
 //! Layout is decided in one place: `linalg` is the only module that turns slices into strided
 //! matrices for `gemm`. A network's parameters are one flat `Vec<f32>` (per layer the weight
 //! `[in, out]` row-major, then the bias), so optimisers, target-network updates and checkpoints
@@ -17,13 +22,23 @@
 //! copies.
 
 mod adam;
+mod ensemble;
+mod gaussian;
 mod linalg;
 mod mlp;
 mod ops;
+mod temperature;
 
 pub use adam::{Adam, AdamConfig};
-pub use mlp::{Mlp, MlpWorkspace, OutputActivation, soft_update};
+pub use ensemble::{
+    DIVERSITY_NORM_EPS, EnsembleMlp, EnsembleWorkspace, Threading, argmin_over_members,
+    mean_over_members, min_over_members, population_std_over_members, soft_update_ensemble,
+    std_over_members,
+};
+pub use gaussian::{LOG_STD_MAX, LOG_STD_MIN, PolicyWorkspace, TanhCorrection, TanhGaussianPolicy};
+pub use mlp::{Mlp, MlpWorkspace, OutputActivation, soft_update, soft_update_params};
 pub use ops::{concat_columns, right_columns};
+pub use temperature::Temperature;
 
 /// Errors from building networks and restoring their state.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -49,6 +64,20 @@ pub enum NnError {
         expected: usize,
         /// Length of the vector given.
         got: usize,
+    },
+    /// An ensemble needs at least one member.
+    #[error("ensemble num_members is 0; it needs at least 1 member")]
+    NoMembers,
+    /// A tanh-Gaussian policy with no action dimensions.
+    #[error("policy act_dim is 0; it needs at least 1 action dimension")]
+    ZeroActionDim,
+    /// Log-std clip bounds that are not an interval.
+    #[error("policy log_std bounds [{min}, {max}] need min < max, both finite")]
+    LogStdBounds {
+        /// The lower bound given.
+        min: String,
+        /// The upper bound given.
+        max: String,
     },
     /// Saved optimiser state of the wrong length.
     #[error("Adam state {field}: expected {expected} values, got {got}")]
