@@ -13,6 +13,7 @@ use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
+use peerrl::run::evaluate::EvalResult;
 use peerrl::run::online::train_online;
 use peerrl::run::train::{TrainOptions, TrainSummary, train};
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
@@ -304,12 +305,9 @@ fn print_summary(summary: &TrainSummary) {
     }
     match &summary.final_eval {
         Some(eval) => println!(
-            "final evaluation over {} episodes: return {:.2} ± {:.2}, success rate {:.2}, length {:.1}",
+            "final evaluation over {} episodes: {}",
             eval.returns.len(),
-            eval.mean_return,
-            eval.std_return,
-            eval.success_rate,
-            eval.mean_length
+            describe(eval)
         ),
         None => println!("no evaluation: the dataset names no environment (pass --set env=NAME)"),
     }
@@ -361,12 +359,9 @@ fn online_command(args: OnlineArgs) -> Result<()> {
     );
     if let Some(eval) = &summary.final_eval {
         println!(
-            "final evaluation over {} episodes: return {:.2} ± {:.2}, success rate {:.2}, length {:.1}",
+            "final evaluation over {} episodes: {}",
             eval.returns.len(),
-            eval.mean_return,
-            eval.std_return,
-            eval.success_rate,
-            eval.mean_length
+            describe(eval)
         );
     }
     for reached in &summary.return_checkpoints {
@@ -414,16 +409,26 @@ fn eval_command(args: EvalArgs) -> Result<()> {
     let agent = analysis::load_agent(&args.checkpoint)?;
     let result = analysis::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
     println!(
-        "{} at step {}: return {:.2} ± {:.2}, success rate {:.2}, length {:.1} over {} episodes",
+        "{} at step {}: {} over {} episodes",
         agent.sidecar.algorithm,
         agent.sidecar.step,
-        result.mean_return,
-        result.std_return,
-        result.success_rate,
-        result.mean_length,
+        describe(&result),
         result.returns.len()
     );
     Ok(())
+}
+
+/// One evaluation in words: return, success rate, length and, where the task has reference
+/// returns, the D4RL-normalised score.
+fn describe(eval: &EvalResult) -> String {
+    let mut text = format!(
+        "return {:.2} ± {:.2}, success rate {:.2}, length {:.1}",
+        eval.mean_return, eval.std_return, eval.success_rate, eval.mean_length
+    );
+    if let Some(score) = eval.normalized_score {
+        text += &format!(", normalised score {score:.1}");
+    }
+    text
 }
 
 fn datasets_command(command: DatasetsCommand) -> Result<()> {

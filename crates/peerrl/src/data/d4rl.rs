@@ -118,6 +118,28 @@ pub struct SimulatorStates {
     pub qvel: Vec<f64>,
 }
 
+impl SimulatorStates {
+    /// No rows yet, with the given widths.
+    pub fn empty(nq: usize, nv: usize) -> Self {
+        Self {
+            nq,
+            nv,
+            qpos: Vec::new(),
+            qvel: Vec::new(),
+        }
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.qpos.len().checked_div(self.nq).unwrap_or(0)
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// Reads the D4RL file at `path` into a validated [`Dataset`], with the transition rules of
 /// the module documentation.
 ///

@@ -29,7 +29,7 @@ pub use format::{
 };
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
-pub use replay::{PhysicsColumns, ReplayBuffer, Transition};
+pub use replay::{ReplayBuffer, Transition};
 pub use sampler::Batch;
 pub use stats::{DatasetStats, Summary};
 

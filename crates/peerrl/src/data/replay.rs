@@ -7,6 +7,7 @@
 //! [`ReplayBuffer::to_parts`] gives them oldest first, the order a D4RL replay file lists them.
 
 use super::DataError;
+use super::d4rl::SimulatorStates;
 use super::dataset::DatasetParts;
 use super::sampler::{Batch, TransitionRows, sample_rows_into};
 use crate::rng::Rng;
@@ -30,41 +31,6 @@ pub struct Transition<'a> {
     pub physics: Option<(&'a [f64], &'a [f64])>,
 }
 
-/// Simulator states beside transitions (D4RL's `infos/qpos` and `infos/qvel`): row `i` is the
-/// state behind observation `i`.
-#[derive(Clone, Debug, PartialEq, Default)]
-pub struct PhysicsColumns {
-    /// Generalised positions per row.
-    pub nq: usize,
-    /// Generalised velocities per row.
-    pub nv: usize,
-    /// Row-major `[n, nq]`.
-    pub qpos: Vec<f64>,
-    /// Row-major `[n, nv]`.
-    pub qvel: Vec<f64>,
-}
-
-impl PhysicsColumns {
-    /// No rows yet, with the given widths.
-    pub fn empty(nq: usize, nv: usize) -> Self {
-        Self {
-            nq,
-            nv,
-            ..Self::default()
-        }
-    }
-
-    /// Number of rows.
-    pub fn len(&self) -> usize {
-        self.qpos.len().checked_div(self.nq).unwrap_or(0)
-    }
-
-    /// Whether there are no rows.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
 /// A bounded store of transitions (see the module documentation).
 #[derive(Clone, Debug)]
 pub struct ReplayBuffer {
@@ -73,7 +39,7 @@ pub struct ReplayBuffer {
     next: usize,
     pushed: u64,
     rows: DatasetParts,
-    physics: Option<PhysicsColumns>,
+    physics: Option<SimulatorStates>,
 }
 
 impl ReplayBuffer {
@@ -104,7 +70,7 @@ impl ReplayBuffer {
     /// The same buffer keeping the simulator state (`nq` positions, `nv` velocities) of every
     /// transition too.
     pub fn with_physics(mut self, nq: usize, nv: usize) -> Self {
-        self.physics = Some(PhysicsColumns::empty(nq, nv));
+        self.physics = Some(SimulatorStates::empty(nq, nv));
         self
     }
 
@@ -209,7 +175,7 @@ impl ReplayBuffer {
     }
 
     /// A copy of the held transitions, oldest first, and their simulator states if kept.
-    pub fn to_parts(&self) -> (DatasetParts, Option<PhysicsColumns>) {
+    pub fn to_parts(&self) -> (DatasetParts, Option<SimulatorStates>) {
         let split = if self.rows.len() < self.capacity {
             0
         } else {
@@ -239,7 +205,7 @@ impl ReplayBuffer {
                 let (newer, older) = values.split_at(split * width);
                 [older, newer].concat()
             };
-            PhysicsColumns {
+            SimulatorStates {
                 nq: columns.nq,
                 nv: columns.nv,
                 qpos: rotate(&columns.qpos, columns.nq),

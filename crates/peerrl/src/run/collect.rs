@@ -26,8 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::algos::{AlgoName, Algorithm};
 use crate::data::{
-    D4rlMetadata, Dataset, DatasetParts, Normalizer, PhysicsColumns, ReplayBuffer, Transition,
-    read_d4rl, read_d4rl_metadata, write_d4rl,
+    D4rlMetadata, Dataset, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates, Transition,
+    read_d4rl, read_d4rl_metadata, read_d4rl_states, write_d4rl_with_states,
 };
 use crate::envs::{self, Env, PhysicsState};
 use crate::rng::{self, Rng};
@@ -198,7 +198,7 @@ pub struct CollectedDataset {
     /// The transitions.
     pub dataset: Dataset,
     /// `infos/qpos` and `infos/qvel`, one row per transition.
-    pub physics: Option<PhysicsColumns>,
+    pub physics: Option<SimulatorStates>,
     /// Environment, kind, policy, seed and peerrl version.
     pub metadata: D4rlMetadata,
 }
@@ -245,13 +245,15 @@ pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, Run
     })
 }
 
-/// Writes `collected` to `path` in the D4RL layout, with its metadata as attributes of the
-/// `metadata` group.
-///
-/// The D4RL writer stores no `infos/` group yet, so `collected.physics` is not written; it is
-/// collected and kept in memory so that writing it is one change here.
+/// Writes `collected` to `path` in the D4RL layout: its simulator states as `infos/qpos` and
+/// `infos/qvel` when it has them, its metadata in the `metadata` group.
 pub fn write_collected(collected: &CollectedDataset, path: &Path) -> Result<(), RunError> {
-    write_d4rl(&collected.dataset, path, &collected.metadata)?;
+    write_d4rl_with_states(
+        &collected.dataset,
+        collected.physics.as_ref(),
+        path,
+        &collected.metadata,
+    )?;
     Ok(())
 }
 
@@ -410,7 +412,7 @@ pub fn roll_out(
     seed: u64,
     transitions: usize,
     act: &mut dyn FnMut(&[f32], &mut [f32]),
-) -> Result<(DatasetParts, Option<PhysicsColumns>), RunError> {
+) -> Result<(DatasetParts, Option<SimulatorStates>), RunError> {
     let mut runner = EnvRunner::new(env, seed);
     let mut buffer = runner.new_buffer(transitions)?;
     let mut action = vec![0.0; runner.act_dim()];
@@ -502,31 +504,40 @@ fn convert_replay(config: &CollectConfig) -> Result<CollectedDataset, RunError> 
         .replay
         .as_deref()
         .ok_or_else(|| RunError::Config("no --replay".into()))?;
-    let parts = read_source(config, path)?;
+    let (parts, physics) = read_source(config, path)?;
     Ok(CollectedDataset {
         dataset: Dataset::new(parts)?,
-        physics: None,
+        physics,
         metadata: metadata(config, vec![("replay", path.display().to_string())]),
     })
 }
 
 fn concatenate(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
-    let mut joined: Option<DatasetParts> = None;
+    let mut joined: Option<(DatasetParts, Option<SimulatorStates>)> = None;
     for path in &config.from {
-        let parts = read_source(config, path)?;
+        let (parts, physics) = read_source(config, path)?;
         match &mut joined {
-            None => joined = Some(parts),
-            Some(all) => {
+            None => joined = Some((parts, physics)),
+            Some((all, all_physics)) => {
                 all.observations.extend(parts.observations);
                 all.actions.extend(parts.actions);
                 all.rewards.extend(parts.rewards);
                 all.next_observations.extend(parts.next_observations);
                 all.terminals.extend(parts.terminals);
                 all.timeouts.extend(parts.timeouts);
+                // The joined file keeps simulator states only if every part has them.
+                *all_physics = match (all_physics.take(), physics) {
+                    (Some(mut a), Some(b)) if (a.nq, a.nv) == (b.nq, b.nv) => {
+                        a.qpos.extend(b.qpos);
+                        a.qvel.extend(b.qvel);
+                        Some(a)
+                    }
+                    _ => None,
+                };
             }
         }
     }
-    let parts = joined.ok_or_else(|| RunError::Config("no --from files".into()))?;
+    let (parts, physics) = joined.ok_or_else(|| RunError::Config("no --from files".into()))?;
     let sources = config
         .from
         .iter()
@@ -535,15 +546,19 @@ fn concatenate(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
         .join(", ");
     Ok(CollectedDataset {
         dataset: Dataset::new(parts)?,
-        physics: None,
+        physics,
         metadata: metadata(config, vec![("from", sources)]),
     })
 }
 
 /// Reads a D4RL file made in `config.env` (by its metadata and dimensions), last episode
-/// closed.
-fn read_source(config: &CollectConfig, path: &Path) -> Result<DatasetParts, RunError> {
+/// closed, with its simulator states when the file has them for every row.
+fn read_source(
+    config: &CollectConfig,
+    path: &Path,
+) -> Result<(DatasetParts, Option<SimulatorStates>), RunError> {
     let dataset = read_d4rl(path)?;
+    let physics = read_d4rl_states(path)?.filter(|states| states.len() == dataset.len());
     let file_env = read_d4rl_metadata(path)?.env_name;
     let env = envs::make_env(&config.env)?;
     let mismatch = |reason: String| {
@@ -565,7 +580,7 @@ fn read_source(config: &CollectConfig, path: &Path) -> Result<DatasetParts, RunE
     }
     let mut parts = dataset.into_parts();
     close_last_episode(&mut parts);
-    Ok(parts)
+    Ok((parts, physics))
 }
 
 fn metadata(config: &CollectConfig, extra: Vec<(&str, String)>) -> D4rlMetadata {

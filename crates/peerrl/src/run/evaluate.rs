@@ -22,6 +22,28 @@ pub struct EvalResult {
     pub mean_length: f64,
     /// Every episode's return, in episode order.
     pub returns: Vec<f64>,
+    /// The mean return on D4RL's normalised scale (0 = random, 100 = expert), for tasks with
+    /// reference returns (see [`envs::scores`]).
+    #[serde(default)]
+    pub normalized_score: Option<f64>,
+}
+
+impl EvalResult {
+    /// The row `eval.csv` records for an evaluation at `step`; the normalised score is a column
+    /// only for tasks that have one, so every row of a run has the same columns.
+    pub fn log_row(&self, step: u64) -> Vec<(String, f64)> {
+        let mut row = vec![
+            ("step".to_string(), step as f64),
+            ("mean_return".to_string(), self.mean_return),
+            ("std_return".to_string(), self.std_return),
+            ("success_rate".to_string(), self.success_rate),
+            ("mean_length".to_string(), self.mean_length),
+        ];
+        if let Some(score) = self.normalized_score {
+            row.push(("normalized_score".to_string(), score));
+        }
+        row
+    }
 }
 
 /// One episode's trajectory.
@@ -121,5 +143,6 @@ pub fn evaluate(
         success_rate: runs.iter().filter(|e| e.success).count() as f64 / n,
         mean_length: runs.iter().map(|e| e.length as f64).sum::<f64>() / n,
         returns,
+        normalized_score: envs::scores::normalized_score(env_name, mean_return),
     })
 }

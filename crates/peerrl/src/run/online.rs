@@ -180,13 +180,7 @@ pub fn train_online(
                 config.seed.wrapping_mul(1_000_003).wrapping_add(step),
             )?;
             eval_seconds += eval_started.elapsed().as_secs_f64();
-            log.eval(&[
-                ("step".to_string(), step as f64),
-                ("mean_return".to_string(), result.mean_return),
-                ("std_return".to_string(), result.std_return),
-                ("success_rate".to_string(), result.success_rate),
-                ("mean_length".to_string(), result.mean_length),
-            ])?;
+            log.eval(&result.log_row(step))?;
             bar.set_message(format!("return {:.2}", result.mean_return));
             evaluation = Some(result.mean_return);
             final_eval = Some(result);

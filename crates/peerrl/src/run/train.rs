@@ -260,13 +260,7 @@ pub fn train_on(
                 config.eval_episodes,
                 config.seed.wrapping_mul(1_000_003).wrapping_add(step),
             )?;
-            log.eval(&[
-                ("step".to_string(), step as f64),
-                ("mean_return".to_string(), result.mean_return),
-                ("std_return".to_string(), result.std_return),
-                ("success_rate".to_string(), result.success_rate),
-                ("mean_length".to_string(), result.mean_length),
-            ])?;
+            log.eval(&result.log_row(step))?;
             bar.set_message(format!(
                 "return {:.2} success {:.0}%",
                 result.mean_return,

@@ -36,7 +36,7 @@ use std::sync::{Arc, Mutex, Once, OnceLock, PoisonError};
 use mujoco_rs::wrappers::mj_logging::{log_config, set_log_config};
 use mujoco_rs::wrappers::{MjData, MjModel};
 
-use super::{Env, EnvError, Step};
+use super::{Env, EnvError, PhysicsState, Step};
 use crate::rng::{self, Rng};
 
 /// The environment variable that, when set, names the directory of Gymnasium's model files
@@ -458,6 +458,13 @@ impl Locomotion {
 }
 
 impl Env for Locomotion {
+    fn physics_state(&self) -> Option<PhysicsState> {
+        Some(PhysicsState {
+            qpos: self.qpos().to_vec(),
+            qvel: self.qvel().to_vec(),
+        })
+    }
+
     fn obs_dim(&self) -> usize {
         self.obs_dim
     }
