@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Every algorithm on every toy dataset (lineworld ×4, gridworld) over five seeds, for the
+# all-algorithm table of docs/results.md. Each run is the dataset's preset (Table 4, 64-64
+# networks, δ = 1, K = 10) with the algorithm swapped in and its networks set to 64-64 too.
+# Runs land in runs/toy-all/ and finished runs are skipped, so an interrupted sweep resumes;
+# the table is printed at the end. ALGOS, DATASETS, SEEDS, STEPS and PARALLEL override the
+# defaults.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=./target/release/peerrl
+algos="${ALGOS:-td3-bc pic-td3 sac-n edac epic pic-sac iql pic-iql cql prdc bc bear}"
+datasets="${DATASETS:-lineworld-easy lineworld-random lineworld-medium lineworld-hard gridworld}"
+seeds="${SEEDS:-0 1 2 3 4}"
+steps="${STEPS:-30000}"
+section() {
+  case "$1" in
+    td3-bc | pic-td3) echo td3 ;;
+    sac-n | edac | epic | pic-sac) echo sac_n ;;
+    iql | pic-iql) echo iql ;;
+    *) echo "$1" ;;
+  esac
+}
+jobs=()
+for d in $datasets; do
+  for a in $algos; do
+    for s in $seeds; do
+      out="runs/toy-all/$d/$a-s$s"
+      [ -f "$out/summary.json" ] && continue
+      jobs+=("$bin train --preset presets/$d.toml --algo $a --seed $s --steps $steps --set eval_every=$steps --set $(section "$a").hidden=[64,64] --out $out --quiet > /dev/null")
+    done
+  done
+done
+if [ ${#jobs[@]} -gt 0 ]; then
+  printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c '{}'
+fi
+$bin report runs/toy-all/*/*
