@@ -795,3 +795,12 @@ fn online_and_collect_errors_name_the_problem() {
     );
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }
+
+#[test]
+fn cql_trains_on_lineworld_and_reloads_for_eval() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let header = train_and_reload("cql", dir.path());
+    for column in ["critic_loss", "td_loss", "cql_diff", "actor_loss", "alpha"] {
+        assert!(header.contains(column), "{header}");
+    }
+}

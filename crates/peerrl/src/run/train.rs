@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::algos::bc::Bc;
+use crate::algos::cql::Cql;
 use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
 use crate::algos::prdc::Prdc;
@@ -100,6 +101,7 @@ pub fn build_algorithm(
             dataset,
             &mut init,
         )?),
+        AlgoName::Cql => Box::new(Cql::new(config.cql.clone(), obs_dim, act_dim, &mut init)?),
     })
 }
 
