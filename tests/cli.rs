@@ -795,3 +795,134 @@ fn online_and_collect_errors_name_the_problem() {
     );
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }
+
+/// Trains `algo` of the SAC-N family for 300 steps on lineworld-hard with tiny networks and
+/// three critics, checks its logged columns, then reloads the run with `peerrl eval`, which must
+/// reproduce the final evaluation.
+fn sac_family_trains_and_evaluates_on_lineworld(algo: &str) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join(algo);
+    let out = run.to_string_lossy().into_owned();
+    let mut args = vec![
+        "train",
+        "--algo",
+        algo,
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "300",
+        "--out",
+        &out,
+        "--set",
+        "sac_n.hidden=[16, 16]",
+        "--set",
+        "sac_n.num_critics=3",
+    ];
+    args.extend_from_slice(&SMALL[2..]);
+    assert_success(&peerrl(&args));
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], algo);
+    assert_eq!(summary["steps"], 300);
+    let uses_pic = matches!(algo, "epic" | "pic-sac");
+    assert_eq!(summary["peer_index_seconds"].is_null(), !uses_pic);
+    let train_csv = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    let header = train_csv.lines().next().expect("header");
+    for column in [
+        "critic_loss",
+        "actor_loss",
+        "q_mean",
+        "q_std",
+        "entropy",
+        "temperature",
+    ] {
+        assert!(header.contains(column), "{column} missing: {header}");
+    }
+    assert_eq!(
+        header.contains("es_loss"),
+        matches!(algo, "edac" | "epic"),
+        "{header}"
+    );
+    for column in ["pic_loss", "q_star", "peer_action_share", "beta"] {
+        assert_eq!(header.contains(column), uses_pic, "{column}: {header}");
+    }
+    let config = std::fs::read_to_string(run.join("config.toml")).expect("config.toml");
+    assert!(config.contains("[sac_n]"), "{config}");
+
+    let trained = summary["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+    let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 300"), "{text}");
+    assert!(
+        text.contains(&format!("return {trained:.2}")),
+        "lineworld is deterministic, so the reloaded policy must score {trained:.2}: {text}"
+    );
+}
+
+#[test]
+fn sac_n_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    sac_family_trains_and_evaluates_on_lineworld("sac-n");
+}
+
+#[test]
+fn edac_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    sac_family_trains_and_evaluates_on_lineworld("edac");
+}
+
+#[test]
+fn epic_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    sac_family_trains_and_evaluates_on_lineworld("epic");
+}
+
+#[test]
+fn pic_sac_trains_on_lineworld_and_its_checkpoint_evaluates() {
+    sac_family_trains_and_evaluates_on_lineworld("pic-sac");
+}
+
+#[test]
+fn online_sac_is_the_default_and_writes_its_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("online-sac");
+    let out = run.to_string_lossy().into_owned();
+    let mut args = vec![
+        "online",
+        "--env",
+        "lineworld",
+        "--steps",
+        "2000",
+        "--out",
+        &out,
+        "--set",
+    ];
+    args.push("sac_n.hidden=[16, 16]");
+    args.extend_from_slice(&ONLINE_SMALL[2..]);
+    assert_success(&peerrl(&args));
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], "sac", "sac is the online default");
+    assert_eq!(
+        (summary["steps"].as_u64(), summary["updates"].as_u64()),
+        (Some(2000), Some(1500))
+    );
+    let train_csv = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    let header = train_csv.lines().next().expect("header");
+    for column in ["critic_loss", "entropy", "temperature", "q_std"] {
+        assert!(header.contains(column), "{column} missing: {header}");
+    }
+    assert!(!header.contains("es_loss"), "SAC has no ES term: {header}");
+    let eval = std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+    assert_eq!(
+        eval.lines().count(),
+        1 + 4,
+        "evaluations at 500, 1000, 1500, 2000"
+    );
+    let sidecar = run.join("checkpoints/step_000002000.json");
+    let output = peerrl(&["eval", sidecar.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    assert!(
+        stdout(&output).contains("at step 2000"),
+        "{}",
+        stdout(&output)
+    );
+}

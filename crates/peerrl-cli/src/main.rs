@@ -92,7 +92,7 @@ struct OnlineArgs {
     /// The environment to act in (lineworld, gridworld).
     #[arg(long)]
     env: String,
-    /// Algorithm [default: td3].
+    /// Algorithm [default: sac].
     #[arg(long)]
     algo: Option<String>,
     /// Environment steps [default: 1000000].
@@ -138,7 +138,7 @@ struct CollectArgs {
     /// Seed of the random policy, the resets and the action noise [default: 0].
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The algorithm whose freshly initialised policy acts (random) [default: td3].
+    /// The algorithm whose freshly initialised policy acts (random) [default: sac].
     #[arg(long)]
     algo: Option<String>,
 }

@@ -15,11 +15,17 @@
 //! | `bc`      | [`bc`]        | behaviour cloning (CORL's `any_percent_bc`) |
 //! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
 //! | `td3`     | [`td3_bc`], no constraint | Fujimoto et al. 2018 (online runs) |
+//! | `sac-n`   | [`sac_n`]     | An et al. 2021, arXiv:2110.01548 |
+//! | `edac`    | [`sac_n`] + ES term | An et al. 2021, arXiv:2110.01548 |
+//! | `epic`    | [`sac_n`] + ES + [`pic`] | PIC paper, Algorithm 1 |
+//! | `pic-sac` | [`sac_n`], N = 2, + [`pic`] | PIC paper, §3.2 |
+//! | `sac`     | [`sac_n`], N = 2 | Haarnoja et al. 2018 (online runs) |
 
 pub mod bc;
 pub mod iql;
 pub mod pic;
 pub mod prdc;
+pub mod sac_n;
 pub mod td3_bc;
 
 use std::fmt;
@@ -91,11 +97,26 @@ pub enum AlgoName {
     /// TD3 without an actor constraint (Fujimoto et al., 2018), for online runs.
     #[serde(rename = "td3")]
     Td3,
+    /// SAC-N (An et al., 2021): N critics, no diversity term.
+    #[serde(rename = "sac-n")]
+    SacN,
+    /// EDAC (An et al., 2021): N critics with the ensemble-diversity term.
+    #[serde(rename = "edac")]
+    Edac,
+    /// EPIC (Algorithm 1 of the PIC paper): EDAC's critics, PIC on the actor.
+    #[serde(rename = "epic")]
+    Epic,
+    /// PIC-SAC (§3.2 of the PIC paper): SAC with two critics and PIC on the actor.
+    #[serde(rename = "pic-sac")]
+    PicSac,
+    /// SAC with twin critics and automatic temperature (Haarnoja et al., 2018), for online runs.
+    #[serde(rename = "sac")]
+    Sac,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 7] = [
+    pub const ALL: [AlgoName; 12] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
@@ -103,6 +124,11 @@ impl AlgoName {
         AlgoName::Bc,
         AlgoName::Prdc,
         AlgoName::Td3,
+        AlgoName::SacN,
+        AlgoName::Edac,
+        AlgoName::Epic,
+        AlgoName::PicSac,
+        AlgoName::Sac,
     ];
 
     /// The command-line name.
@@ -115,12 +141,20 @@ impl AlgoName {
             AlgoName::Bc => "bc",
             AlgoName::Prdc => "prdc",
             AlgoName::Td3 => "td3",
+            AlgoName::SacN => "sac-n",
+            AlgoName::Edac => "edac",
+            AlgoName::Epic => "epic",
+            AlgoName::PicSac => "pic-sac",
+            AlgoName::Sac => "sac",
         }
     }
 
     /// Whether training needs the peer index (the algorithm uses PIC).
     pub fn uses_peers(self) -> bool {
-        matches!(self, AlgoName::PicTd3 | AlgoName::PicIql)
+        matches!(
+            self,
+            AlgoName::PicTd3 | AlgoName::PicIql | AlgoName::Epic | AlgoName::PicSac
+        )
     }
 }
 

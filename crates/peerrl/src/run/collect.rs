@@ -750,7 +750,7 @@ mod tests {
         assert_eq!(metadata.env_name.as_deref(), Some("gridworld"));
         assert_eq!(metadata.attributes["kind"], "random");
         assert_eq!(metadata.attributes["seed"], "3");
-        assert_eq!(metadata.attributes["algorithm"], "td3");
+        assert_eq!(metadata.attributes["algorithm"], "sac");
         assert_eq!(
             metadata.attributes["peerrl_version"],
             env!("CARGO_PKG_VERSION")

@@ -17,6 +17,7 @@ use crate::algos::bc::BcConfig;
 use crate::algos::iql::IqlConfig;
 use crate::algos::pic::PicConfig;
 use crate::algos::prdc::PrdcConfig;
+use crate::algos::sac_n::{SacNConfig, SacVariant};
 use crate::algos::td3_bc::{Constraint, Td3Config};
 
 /// Everything a training run needs to be reproduced.
@@ -55,6 +56,8 @@ pub struct TrainConfig {
     pub bc: BcConfig,
     /// PRDC settings.
     pub prdc: PrdcConfig,
+    /// SAC-N, EDAC, EPIC, PIC-SAC and SAC settings.
+    pub sac_n: SacNConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -78,6 +81,7 @@ impl Default for TrainConfig {
             iql: IqlConfig::default(),
             bc: BcConfig::default(),
             prdc: PrdcConfig::default(),
+            sac_n: SacNConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -126,6 +130,20 @@ impl TrainConfig {
         }
     }
 
+    /// The SAC-N family's settings with the variant `algo` names (SAC-N for other algorithms),
+    /// the run's `[pic]` section, and N = 2 for `pic-sac` and `sac`, whose names fix it.
+    pub fn sac_n(&self) -> SacNConfig {
+        let variant = SacVariant::of(self.algo).unwrap_or_default();
+        SacNConfig {
+            variant,
+            num_critics: variant
+                .fixed_num_critics()
+                .unwrap_or(self.sac_n.num_critics),
+            pic: self.pic.clone(),
+            ..self.sac_n.clone()
+        }
+    }
+
     /// Rejects values no run can use.
     pub fn validate(&self) -> Result<(), RunError> {
         let positive = [
@@ -151,6 +169,7 @@ impl TrainConfig {
         self.iql().validate()?;
         self.bc.validate()?;
         self.prdc.validate()?;
+        self.sac_n().validate()?;
         Ok(())
     }
 
@@ -184,8 +203,8 @@ pub enum SaveReplay {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnlineConfig {
-    /// The algorithm. Any that needs no dataset: `td3` now (the default until online SAC
-    /// lands), `td3-bc` (cloning its own replay buffer).
+    /// The algorithm. Any that needs no dataset: `sac` (the default), `td3`, `sac-n`, `edac`,
+    /// `td3-bc` (cloning its own replay buffer).
     pub algo: AlgoName,
     /// The environment to act in.
     pub env: String,
@@ -218,12 +237,15 @@ pub struct OnlineConfig {
     pub save_replay: SaveReplay,
     /// TD3 settings (TD3, TD3+BC).
     pub td3: Td3Config,
+    /// SAC settings (SAC, SAC-N, EDAC); by default SAC's online recipe, two hidden layers of
+    /// 256 (Haarnoja et al., 2018), not EDAC's three.
+    pub sac_n: SacNConfig,
 }
 
 impl Default for OnlineConfig {
     fn default() -> Self {
         Self {
-            algo: AlgoName::Td3,
+            algo: AlgoName::Sac,
             env: "lineworld".to_string(),
             seed: 0,
             steps: 1_000_000,
@@ -238,6 +260,10 @@ impl Default for OnlineConfig {
             checkpoint_returns: Vec::new(),
             save_replay: SaveReplay::End,
             td3: Td3Config::default(),
+            sac_n: SacNConfig {
+                hidden: vec![256, 256],
+                ..SacNConfig::default()
+            },
         }
     }
 }
@@ -275,6 +301,7 @@ impl OnlineConfig {
             checkpoint_every: self.steps,
             normalize_states: false,
             td3: self.td3.clone(),
+            sac_n: self.sac_n.clone(),
             ..TrainConfig::default()
         }
     }
@@ -563,10 +590,54 @@ mod tests {
         assert_eq!(config.replay_capacity, 1_000_000);
         assert_eq!((config.eval_every, config.eval_episodes), (5_000, 10));
         assert_eq!(config.td3.exploration_noise, 0.1);
+        assert_eq!(config.algo, AlgoName::Sac);
+        assert_eq!(config.sac_n.hidden, vec![256, 256]);
+        assert_eq!(
+            (config.sac_n.actor_lr, config.sac_n.critic_lr),
+            (3e-4, 3e-4)
+        );
         let train = config.train_config();
         assert!(!train.normalize_states);
-        assert_eq!(train.td3().constraint, Constraint::None);
+        let sac = train.sac_n();
+        assert_eq!(sac.variant, SacVariant::Sac);
+        assert_eq!((sac.num_critics, sac.hidden), (2, vec![256, 256]));
         assert_eq!(train.env.as_deref(), Some("lineworld"));
+        let td3 = OnlineConfig::resolve(&["algo=td3".to_string()]).expect("resolves");
+        assert_eq!(td3.train_config().td3().constraint, Constraint::None);
+    }
+
+    #[test]
+    fn sac_n_section_follows_the_algorithm_name() {
+        let resolve = |algo: &str| {
+            TrainConfig::resolve(
+                None,
+                &[
+                    format!("algo=\"{algo}\""),
+                    "sac_n.num_critics=5".to_string(),
+                    "pic.delta=3".to_string(),
+                ],
+            )
+            .expect("resolves")
+            .sac_n()
+        };
+        let defaults = TrainConfig::default().sac_n;
+        assert_eq!(defaults.hidden, vec![256, 256, 256]);
+        assert_eq!((defaults.num_critics, defaults.eta), (10, 1.0));
+        for (algo, variant, n) in [
+            ("sac-n", SacVariant::SacN, 5),
+            ("edac", SacVariant::Edac, 5),
+            ("epic", SacVariant::Epic, 5),
+            ("pic-sac", SacVariant::PicSac, 2),
+            ("sac", SacVariant::Sac, 2),
+        ] {
+            let config = resolve(algo);
+            assert_eq!((config.variant, config.num_critics), (variant, n), "{algo}");
+            assert_eq!(config.pic.delta, 3.0);
+        }
+        assert!(resolve("epic").variant.diversity() && resolve("epic").variant.uses_pic());
+        assert!(!resolve("pic-sac").variant.diversity());
+        let err = TrainConfig::resolve(None, &["sac_n.eta=-1".to_string()]).unwrap_err();
+        assert!(err.to_string().contains("sac_n.eta"), "{err}");
     }
 
     #[test]

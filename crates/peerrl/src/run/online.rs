@@ -372,7 +372,7 @@ mod tests {
             "eval_every=350".to_string(),
             "eval_episodes=2".to_string(),
             "log_every=100".to_string(),
-            "td3.hidden=[8, 8]".to_string(),
+            "sac_n.hidden=[8, 8]".to_string(),
         ])
         .expect("resolves")
     }

@@ -13,6 +13,7 @@ use crate::algos::bc::Bc;
 use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
 use crate::algos::prdc::Prdc;
+use crate::algos::sac_n::SacN;
 use crate::algos::td3_bc::Td3;
 use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
@@ -92,6 +93,15 @@ pub fn build_algorithm(
             candidates,
             &mut init,
         )?),
+        AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+            Box::new(SacN::new(
+                config.sac_n(),
+                obs_dim,
+                act_dim,
+                candidates,
+                &mut init,
+            )?)
+        }
         AlgoName::Bc => Box::new(Bc::new(config.bc.clone(), obs_dim, act_dim, &mut init)?),
         AlgoName::Prdc => Box::new(Prdc::new(
             config.prdc.clone(),
