@@ -16,12 +16,18 @@
 //! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
 //! | `td3`     | [`td3_bc`], no constraint | Fujimoto et al. 2018 (online runs) |
 //! | `cql`     | [`cql`]       | Kumar et al. 2020, arXiv:2006.04779 |
+//! | `sac-n`   | [`sac_n`]     | An et al. 2021, arXiv:2110.01548 |
+//! | `edac`    | [`sac_n`] + ES term | An et al. 2021, arXiv:2110.01548 |
+//! | `epic`    | [`sac_n`] + ES + [`pic`] | PIC paper, Algorithm 1 |
+//! | `pic-sac` | [`sac_n`], N = 2, + [`pic`] | PIC paper, §3.2 |
+//! | `sac`     | [`sac_n`], N = 2 | Haarnoja et al. 2018 (online runs) |
 
 pub mod bc;
 pub mod cql;
 pub mod iql;
 pub mod pic;
 pub mod prdc;
+pub mod sac_n;
 pub mod td3_bc;
 
 use std::fmt;
@@ -96,11 +102,26 @@ pub enum AlgoName {
     /// CQL (Kumar et al., 2020).
     #[serde(rename = "cql")]
     Cql,
+    /// SAC-N (An et al., 2021): N critics, no diversity term.
+    #[serde(rename = "sac-n")]
+    SacN,
+    /// EDAC (An et al., 2021): N critics with the ensemble-diversity term.
+    #[serde(rename = "edac")]
+    Edac,
+    /// EPIC (Algorithm 1 of the PIC paper): EDAC's critics, PIC on the actor.
+    #[serde(rename = "epic")]
+    Epic,
+    /// PIC-SAC (§3.2 of the PIC paper): SAC with two critics and PIC on the actor.
+    #[serde(rename = "pic-sac")]
+    PicSac,
+    /// SAC with twin critics and automatic temperature (Haarnoja et al., 2018), for online runs.
+    #[serde(rename = "sac")]
+    Sac,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 8] = [
+    pub const ALL: [AlgoName; 13] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
@@ -109,6 +130,11 @@ impl AlgoName {
         AlgoName::Prdc,
         AlgoName::Td3,
         AlgoName::Cql,
+        AlgoName::SacN,
+        AlgoName::Edac,
+        AlgoName::Epic,
+        AlgoName::PicSac,
+        AlgoName::Sac,
     ];
 
     /// The command-line name.
@@ -122,12 +148,20 @@ impl AlgoName {
             AlgoName::Prdc => "prdc",
             AlgoName::Td3 => "td3",
             AlgoName::Cql => "cql",
+            AlgoName::SacN => "sac-n",
+            AlgoName::Edac => "edac",
+            AlgoName::Epic => "epic",
+            AlgoName::PicSac => "pic-sac",
+            AlgoName::Sac => "sac",
         }
     }
 
     /// Whether training needs the peer index (the algorithm uses PIC).
     pub fn uses_peers(self) -> bool {
-        matches!(self, AlgoName::PicTd3 | AlgoName::PicIql)
+        matches!(
+            self,
+            AlgoName::PicTd3 | AlgoName::PicIql | AlgoName::Epic | AlgoName::PicSac
+        )
     }
 }
 
