@@ -61,7 +61,8 @@ enum Command {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Algorithm: td3-bc or pic-td3 [default: the preset's, else pic-td3].
+    /// Algorithm: td3-bc, pic-td3, sac-n, edac, epic, pic-sac, iql, pic-iql, cql, prdc, bc, bear
+    /// (or the online agents td3, sac) [default: the preset's, else pic-td3].
     #[arg(long)]
     algo: Option<String>,
     /// A D4RL-layout HDF5 file or a built-in dataset name [default: the preset's, else lineworld-hard].
@@ -90,7 +91,7 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct OnlineArgs {
-    /// The environment to act in (lineworld, gridworld).
+    /// The environment to act in (lineworld, gridworld, Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5).
     #[arg(long)]
     env: String,
     /// Algorithm [default: sac].

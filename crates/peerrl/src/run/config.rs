@@ -677,4 +677,42 @@ mod tests {
         reject(&["td3.exploration_noise=-1"], "exploration_noise");
         reject(&["warmup=3"], "unknown setting `warmup`");
     }
+
+    #[test]
+    fn every_shipped_preset_resolves() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../presets");
+        let mut files = Vec::new();
+        let mut dirs = vec![root];
+        while let Some(dir) = dirs.pop() {
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    dirs.push(path);
+                } else if path.extension().is_some_and(|e| e == "toml") {
+                    files.push(path);
+                }
+            }
+        }
+        assert!(files.len() >= 40, "found only {files:?}");
+        for path in files {
+            let preset = Preset::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            TrainConfig::resolve(Some(&preset), &[])
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        }
+    }
+
+    #[test]
+    fn epic_task_presets_carry_table_5_over_table_4() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../presets/epic/walker2d-random-v2.toml");
+        let config = TrainConfig::resolve(Some(&Preset::read(&path).unwrap()), &[]).unwrap();
+        assert_eq!(config.algo, AlgoName::Epic);
+        assert_eq!((config.sac_n.num_critics, config.sac_n.eta), (5, 1.0));
+        assert_eq!((config.pic.k, config.pic.delta), (10, 2.0));
+        assert_eq!(
+            (config.steps, config.batch_size, config.sac_n.tau),
+            (1_000_000, 256, 5e-3)
+        );
+        assert_eq!(config.env.as_deref(), Some("Walker2d-v5"));
+    }
 }
