@@ -795,3 +795,48 @@ fn online_and_collect_errors_name_the_problem() {
     );
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }
+
+#[test]
+fn bear_trains_on_lineworld_and_reloads_for_eval() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("bear");
+    let mut args = vec![
+        "train",
+        "--algo",
+        "bear",
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "300",
+        "--out",
+        run.to_str().expect("utf-8"),
+        "--set",
+        "bear.hidden=[16, 16]",
+        "--set",
+        "bear.vae_hidden=[16, 16]",
+        "--set",
+        "bear.warmup_steps=150",
+    ];
+    args.extend_from_slice(&SMALL[2..]);
+    assert_success(&peerrl(&args));
+    let summary = summary(&run);
+    assert_eq!(summary["algo"], "bear");
+    assert_eq!(summary["steps"], 300);
+    let header = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    let header = header.lines().next().expect("header");
+    for column in ["critic_loss", "actor_loss", "mmd", "lagrange", "vae_loss"] {
+        assert!(header.contains(column), "{header}");
+    }
+    let trained = summary["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+    let output = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 300"), "{text}");
+    assert!(
+        text.contains(&format!("return {trained:.2}")),
+        "the best-of-samples policy is deterministic, so the reload must score {trained:.2}: \
+         {text}"
+    );
+}

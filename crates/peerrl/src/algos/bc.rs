@@ -239,6 +239,7 @@ mod tests {
         let config = BcConfig {
             hidden: vec![8, 8],
             lr: 1e-3,
+            ..BcConfig::default()
         };
         Bc::new(config, OBS, ACT, &mut crate::rng::seeded(seed)).expect("builds")
     }
@@ -264,6 +265,7 @@ mod tests {
             BcConfig {
                 hidden: vec![1],
                 lr: 1e-3,
+                ..BcConfig::default()
             },
             1,
             1,

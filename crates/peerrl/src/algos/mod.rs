@@ -15,8 +15,10 @@
 //! | `bc`      | [`bc`]        | behaviour cloning (CORL's `any_percent_bc`) |
 //! | `prdc`    | [`prdc`]      | Ran et al. 2023, arXiv:2306.06569 |
 //! | `td3`     | [`td3_bc`], no constraint | Fujimoto et al. 2018 (online runs) |
+//! | `bear`    | [`bear`]      | Kumar et al. 2019, arXiv:1906.00949 |
 
 pub mod bc;
+pub mod bear;
 pub mod iql;
 pub mod pic;
 pub mod prdc;
@@ -91,11 +93,14 @@ pub enum AlgoName {
     /// TD3 without an actor constraint (Fujimoto et al., 2018), for online runs.
     #[serde(rename = "td3")]
     Td3,
+    /// BEAR (Kumar et al., 2019).
+    #[serde(rename = "bear")]
+    Bear,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 7] = [
+    pub const ALL: [AlgoName; 8] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
@@ -103,6 +108,7 @@ impl AlgoName {
         AlgoName::Bc,
         AlgoName::Prdc,
         AlgoName::Td3,
+        AlgoName::Bear,
     ];
 
     /// The command-line name.
@@ -115,6 +121,7 @@ impl AlgoName {
             AlgoName::Bc => "bc",
             AlgoName::Prdc => "prdc",
             AlgoName::Td3 => "td3",
+            AlgoName::Bear => "bear",
         }
     }
 

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::RunError;
 use crate::algos::AlgoName;
 use crate::algos::bc::BcConfig;
+use crate::algos::bear::BearConfig;
 use crate::algos::iql::IqlConfig;
 use crate::algos::pic::PicConfig;
 use crate::algos::prdc::PrdcConfig;
@@ -55,6 +56,8 @@ pub struct TrainConfig {
     pub bc: BcConfig,
     /// PRDC settings.
     pub prdc: PrdcConfig,
+    /// BEAR settings.
+    pub bear: BearConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -78,6 +81,7 @@ impl Default for TrainConfig {
             iql: IqlConfig::default(),
             bc: BcConfig::default(),
             prdc: PrdcConfig::default(),
+            bear: BearConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -151,6 +155,7 @@ impl TrainConfig {
         self.iql().validate()?;
         self.bc.validate()?;
         self.prdc.validate()?;
+        self.bear.validate()?;
         Ok(())
     }
 

@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::algos::bc::Bc;
+use crate::algos::bear::Bear;
 use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
 use crate::algos::prdc::Prdc;
@@ -100,6 +101,7 @@ pub fn build_algorithm(
             dataset,
             &mut init,
         )?),
+        AlgoName::Bear => Box::new(Bear::new(config.bear.clone(), obs_dim, act_dim, &mut init)?),
     })
 }
 
