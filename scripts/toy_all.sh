@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every algorithm on every toy dataset (lineworld ×4, gridworld) over five seeds, for the
 # all-algorithm table of docs/results.md. Each run is the dataset's preset (Table 4, 64-64
-# networks, δ = 1, K = 10) with the algorithm swapped in and its networks set to 64-64 too.
+# networks, δ = 1, K = 10) with the algorithm swapped in and its networks set to 64-64 too
+# (BEAR's behaviour VAE as well).
 # Runs land in runs/toy-all/ and finished runs are skipped, so an interrupted sweep resumes;
 # the table is printed at the end. ALGOS, DATASETS, SEEDS, STEPS and PARALLEL override the
 # defaults.
@@ -26,7 +27,9 @@ for d in $datasets; do
     for s in $seeds; do
       out="runs/toy-all/$d/$a-s$s"
       [ -f "$out/summary.json" ] && continue
-      jobs+=("$bin train --preset presets/$d.toml --algo $a --seed $s --steps $steps --set eval_every=$steps --set $(section "$a").hidden=[64,64] --out $out --quiet > /dev/null")
+      extra=""
+      [ "$a" = bear ] && extra="--set bear.vae_hidden=[64,64]"
+      jobs+=("$bin train --preset presets/$d.toml --algo $a --seed $s --steps $steps --set eval_every=$steps --set $(section "$a").hidden=[64,64] $extra --out $out --quiet > /dev/null")
     done
   done
 done

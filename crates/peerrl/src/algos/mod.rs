@@ -21,8 +21,10 @@
 //! | `epic`    | [`sac_n`] + ES + [`pic`] | PIC paper, Algorithm 1 |
 //! | `pic-sac` | [`sac_n`], N = 2, + [`pic`] | PIC paper, §3.2 |
 //! | `sac`     | [`sac_n`], N = 2 | Haarnoja et al. 2018 (online runs) |
+//! | `bear`    | [`bear`]      | Kumar et al. 2019, arXiv:1906.00949 |
 
 pub mod bc;
+pub mod bear;
 pub mod cql;
 pub mod iql;
 pub mod pic;
@@ -117,11 +119,14 @@ pub enum AlgoName {
     /// SAC with twin critics and automatic temperature (Haarnoja et al., 2018), for online runs.
     #[serde(rename = "sac")]
     Sac,
+    /// BEAR (Kumar et al., 2019).
+    #[serde(rename = "bear")]
+    Bear,
 }
 
 impl AlgoName {
     /// Every algorithm, in the order help texts list them.
-    pub const ALL: [AlgoName; 13] = [
+    pub const ALL: [AlgoName; 14] = [
         AlgoName::Td3Bc,
         AlgoName::PicTd3,
         AlgoName::Iql,
@@ -135,6 +140,7 @@ impl AlgoName {
         AlgoName::Epic,
         AlgoName::PicSac,
         AlgoName::Sac,
+        AlgoName::Bear,
     ];
 
     /// The command-line name.
@@ -153,6 +159,7 @@ impl AlgoName {
             AlgoName::Epic => "epic",
             AlgoName::PicSac => "pic-sac",
             AlgoName::Sac => "sac",
+            AlgoName::Bear => "bear",
         }
     }
 

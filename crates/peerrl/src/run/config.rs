@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::RunError;
 use crate::algos::AlgoName;
 use crate::algos::bc::BcConfig;
+use crate::algos::bear::BearConfig;
 use crate::algos::cql::CqlConfig;
 use crate::algos::iql::IqlConfig;
 use crate::algos::pic::PicConfig;
@@ -61,6 +62,8 @@ pub struct TrainConfig {
     pub cql: CqlConfig,
     /// SAC-N, EDAC, EPIC, PIC-SAC and SAC settings.
     pub sac_n: SacNConfig,
+    /// BEAR settings.
+    pub bear: BearConfig,
     /// The Peer-Influenced Constraint (δ, K) of every PIC algorithm (`pic-td3`, …); Table 5.
     pub pic: PicConfig,
 }
@@ -86,6 +89,7 @@ impl Default for TrainConfig {
             prdc: PrdcConfig::default(),
             cql: CqlConfig::default(),
             sac_n: SacNConfig::default(),
+            bear: BearConfig::default(),
             pic: PicConfig::default(),
         }
     }
@@ -175,6 +179,7 @@ impl TrainConfig {
         self.prdc.validate()?;
         self.cql.validate()?;
         self.sac_n().validate()?;
+        self.bear.validate()?;
         Ok(())
     }
 

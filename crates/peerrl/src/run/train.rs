@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::algos::bc::Bc;
+use crate::algos::bear::Bear;
 use crate::algos::cql::Cql;
 use crate::algos::iql::Iql;
 use crate::algos::pic::CandidateActions;
@@ -112,6 +113,7 @@ pub fn build_algorithm(
             &mut init,
         )?),
         AlgoName::Cql => Box::new(Cql::new(config.cql.clone(), obs_dim, act_dim, &mut init)?),
+        AlgoName::Bear => Box::new(Bear::new(config.bear.clone(), obs_dim, act_dim, &mut init)?),
     })
 }
 
