@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::common::{ActorPolicy, CheckpointReader, layer_sizes, validate_hidden};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation};
@@ -166,51 +167,12 @@ impl Algorithm for Bc {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.set_params(&get("actor")?)?;
-        self.optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
-        self.iterations = count("iterations")?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor.set_params(&checkpoint.tensor("actor")?)?;
+        checkpoint.restore_adam("actor", &mut self.optimizer)?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
-}
-
-/// π(s) of a deterministic actor, as used at evaluation.
-pub(crate) struct ActorPolicy {
-    pub(crate) actor: Mlp,
-}
-
-impl Policy for ActorPolicy {
-    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
-    }
-}
-
-/// `[input, hidden.., output]`.
-pub(crate) fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
-    std::iter::once(input)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(output))
-        .collect()
-}
-
-/// Rejects an empty hidden-layer list or a zero size.
-pub(crate) fn validate_hidden(hidden: &[usize]) -> Result<(), AlgoError> {
-    if hidden.is_empty() || hidden.contains(&0) {
-        return Err(AlgoError::InvalidConfig {
-            field: "hidden",
-            value: format!("{hidden:?}"),
-            rule: "non-empty, no zero size",
-        });
-    }
-    Ok(())
 }
 
 /// The mean over all values of (p − t)² (`F.mse_loss`); writes its gradient 2(p − t)/n w.r.t.

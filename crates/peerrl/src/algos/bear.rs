@@ -44,6 +44,7 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+use super::common::{CheckpointReader, layer_sizes};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
@@ -477,16 +478,16 @@ impl Bear {
             .with_log_std_bounds(config.log_std_min, config.log_std_max)?;
         let critic = EnsembleMlp::new(
             config.num_critics,
-            &super::bc::layer_sizes(obs_dim + act_dim, &config.hidden, 1),
+            &layer_sizes(obs_dim + act_dim, &config.hidden, 1),
             rng,
         )?;
         let encoder = Mlp::new(
-            &super::bc::layer_sizes(obs_dim + act_dim, &config.vae_hidden, 2 * latent_dim),
+            &layer_sizes(obs_dim + act_dim, &config.vae_hidden, 2 * latent_dim),
             OutputActivation::Identity,
             rng,
         )?;
         let decoder = Mlp::new(
-            &super::bc::layer_sizes(obs_dim + latent_dim, &config.vae_hidden, act_dim),
+            &layer_sizes(obs_dim + latent_dim, &config.vae_hidden, act_dim),
             OutputActivation::Identity,
             rng,
         )?;
@@ -1087,39 +1088,25 @@ impl Algorithm for Bear {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.network_mut().set_params(&get("actor")?)?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor
+            .network_mut()
+            .set_params(&checkpoint.tensor("actor")?)?;
         self.actor_target
             .network_mut()
-            .set_params(&get("actor_target")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
-        self.critic.set_params(&get("critic")?)?;
-        self.critic_target.set_params(&get("critic_target")?)?;
-        self.critic_optimizer.restore(
-            &get("critic_adam_m")?,
-            &get("critic_adam_v")?,
-            count("critic_adam_t")?,
-        )?;
-        self.encoder.set_params(&get("vae_encoder")?)?;
-        self.encoder_optimizer.restore(
-            &get("vae_encoder_adam_m")?,
-            &get("vae_encoder_adam_v")?,
-            count("vae_encoder_adam_t")?,
-        )?;
-        self.decoder.set_params(&get("vae_decoder")?)?;
-        self.decoder_optimizer.restore(
-            &get("vae_decoder_adam_m")?,
-            &get("vae_decoder_adam_v")?,
-            count("vae_decoder_adam_t")?,
-        )?;
-        let log_alpha = get("log_lagrange")?;
+            .set_params(&checkpoint.tensor("actor_target")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.critic.set_params(&checkpoint.tensor("critic")?)?;
+        self.critic_target
+            .set_params(&checkpoint.tensor("critic_target")?)?;
+        checkpoint.restore_adam("critic", &mut self.critic_optimizer)?;
+        self.encoder
+            .set_params(&checkpoint.tensor("vae_encoder")?)?;
+        checkpoint.restore_adam("vae_encoder", &mut self.encoder_optimizer)?;
+        self.decoder
+            .set_params(&checkpoint.tensor("vae_decoder")?)?;
+        checkpoint.restore_adam("vae_decoder", &mut self.decoder_optimizer)?;
+        let log_alpha = checkpoint.tensor("log_lagrange")?;
         if log_alpha.len() != 1 {
             return Err(AlgoError::InvalidConfig {
                 field: "log_lagrange",
@@ -1127,13 +1114,9 @@ impl Algorithm for Bear {
                 rule: "one value",
             });
         }
-        self.lagrange.optimizer.restore(
-            &get("log_lagrange_adam_m")?,
-            &get("log_lagrange_adam_v")?,
-            count("log_lagrange_adam_t")?,
-        )?;
+        checkpoint.restore_adam("log_lagrange", &mut self.lagrange.optimizer)?;
         self.lagrange.log_alpha = log_alpha;
-        let eval_noise = get("eval_noise")?;
+        let eval_noise = checkpoint.tensor("eval_noise")?;
         if eval_noise.len() != self.eval_noise.len() {
             return Err(AlgoError::InvalidConfig {
                 field: "bear.eval_samples",
@@ -1142,7 +1125,7 @@ impl Algorithm for Bear {
             });
         }
         self.eval_noise = eval_noise;
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
 }

@@ -38,7 +38,7 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::bc::{layer_sizes, validate_hidden};
+use super::common::{CheckpointReader, TanhMeanPolicy, layer_sizes, validate_hidden};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
@@ -776,7 +776,7 @@ impl Algorithm for Cql {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(MeanActionPolicy {
+        Box::new(TanhMeanPolicy {
             actor: self.actor.clone(),
         })
     }
@@ -855,55 +855,32 @@ impl Algorithm for Cql {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
+        let checkpoint = CheckpointReader::new(tensor, counter);
         let scalar = |name: &str| {
-            get(name)?
+            checkpoint
+                .tensor(name)?
                 .first()
                 .copied()
                 .ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
         };
-        self.actor.network_mut().set_params(&get("actor")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
-        self.critics.set_params(&get("critics")?)?;
-        self.critic_targets.set_params(&get("critics_target")?)?;
-        self.critic_optimizer.restore(
-            &get("critics_adam_m")?,
-            &get("critics_adam_v")?,
-            count("critics_adam_t")?,
-        )?;
+        self.actor
+            .network_mut()
+            .set_params(&checkpoint.tensor("actor")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.critics.set_params(&checkpoint.tensor("critics")?)?;
+        self.critic_targets
+            .set_params(&checkpoint.tensor("critics_target")?)?;
+        checkpoint.restore_adam("critics", &mut self.critic_optimizer)?;
         self.temperature.restore(
             scalar("log_alpha")?,
-            &get("log_alpha_adam_m")?,
-            &get("log_alpha_adam_v")?,
-            count("log_alpha_adam_t")?,
+            &checkpoint.tensor("log_alpha_adam_m")?,
+            &checkpoint.tensor("log_alpha_adam_v")?,
+            checkpoint.counter("log_alpha_adam_t")?,
         )?;
-        self.alpha_prime_optimizer.restore(
-            &get("log_alpha_prime_adam_m")?,
-            &get("log_alpha_prime_adam_v")?,
-            count("log_alpha_prime_adam_t")?,
-        )?;
+        checkpoint.restore_adam("log_alpha_prime", &mut self.alpha_prime_optimizer)?;
         self.log_alpha_prime = scalar("log_alpha_prime")?;
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
-    }
-}
-
-/// tanh(μ(s)) of a tanh-Gaussian actor, as used at evaluation.
-struct MeanActionPolicy {
-    actor: TanhGaussianPolicy,
-}
-
-impl Policy for MeanActionPolicy {
-    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        actions.copy_from_slice(self.actor.deterministic_action(observations, rows, &mut ws));
     }
 }
 

@@ -35,12 +35,13 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::common::{
+    ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes, min_over_critics,
+};
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
-use crate::nn::{
-    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, soft_update,
-};
+use crate::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, soft_update};
 use crate::rng::Rng;
 
 /// The smallest log σ of the Gaussian actor (IQL authors' code).
@@ -578,7 +579,7 @@ impl Algorithm for Iql {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(MeanActionPolicy {
+        Box::new(ActorPolicy {
             actor: self.actor.clone(),
         })
     }
@@ -686,24 +687,13 @@ impl Algorithm for Iql {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.set_params(&get("actor")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
-        self.value.set_params(&get("value")?)?;
-        self.value_optimizer.restore(
-            &get("value_adam_m")?,
-            &get("value_adam_v")?,
-            count("value_adam_t")?,
-        )?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor.set_params(&checkpoint.tensor("actor")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.value.set_params(&checkpoint.tensor("value")?)?;
+        checkpoint.restore_adam("value", &mut self.value_optimizer)?;
         if let Some(log_std) = &mut self.log_std {
-            let values = get("actor_log_std")?;
+            let values = checkpoint.tensor("actor_log_std")?;
             if values.len() != log_std.values.len() {
                 return Err(crate::nn::NnError::ParamLength {
                     expected: log_std.values.len(),
@@ -711,36 +701,17 @@ impl Algorithm for Iql {
                 }
                 .into());
             }
-            log_std.optimizer.restore(
-                &get("actor_log_std_adam_m")?,
-                &get("actor_log_std_adam_v")?,
-                count("actor_log_std_adam_t")?,
-            )?;
+            checkpoint.restore_adam("actor_log_std", &mut log_std.optimizer)?;
             log_std.values = values;
         }
         for i in 0..self.critics.len() {
-            self.critics[i].set_params(&get(&format!("critic_{i}"))?)?;
-            self.critic_targets[i].set_params(&get(&format!("critic_target_{i}"))?)?;
-            self.critic_optimizers[i].restore(
-                &get(&format!("critic_{i}_adam_m"))?,
-                &get(&format!("critic_{i}_adam_v"))?,
-                count(&format!("critic_{i}_adam_t"))?,
-            )?;
+            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
+            self.critic_targets[i]
+                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
+            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
         }
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
-    }
-}
-
-/// μ(s) = tanh(MLP(s)), the action IQL evaluates with (the Gaussian's mean).
-struct MeanActionPolicy {
-    actor: Mlp,
-}
-
-impl Policy for MeanActionPolicy {
-    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
     }
 }
 
@@ -834,42 +805,6 @@ fn squared_error(
 fn cosine_lr(lr: f32, step: u64, total_steps: u64) -> f32 {
     let progress = step.min(total_steps) as f64 / total_steps.max(1) as f64;
     (f64::from(lr) * 0.5 * (1.0 + (PI * progress).cos())) as f32
-}
-
-/// min over `critics` of Q for `n` rows `inputs` (`[n, obs_dim + act_dim]`), into `out[..n]`.
-fn min_over_critics(
-    critics: &[Mlp],
-    workspaces: &mut [MlpWorkspace],
-    inputs: &[f32],
-    n: usize,
-    out: &mut [f32],
-) {
-    out[..n].fill(f32::INFINITY);
-    for (critic, ws) in critics.iter().zip(workspaces.iter_mut()) {
-        let q = critic.forward(inputs, n, ws);
-        for (o, &qi) in out[..n].iter_mut().zip(q) {
-            *o = o.min(qi);
-        }
-    }
-}
-
-fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
-    std::iter::once(input)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(output))
-        .collect()
-}
-
-fn fill_state_actions(
-    observations: &[f32],
-    obs_dim: usize,
-    actions: &[f32],
-    act_dim: usize,
-    rows: usize,
-    out: &mut Vec<f32>,
-) {
-    out.resize(rows * (obs_dim + act_dim), 0.0);
-    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
 }
 
 #[cfg(test)]

@@ -32,6 +32,8 @@ pub mod prdc;
 pub mod sac_n;
 pub mod td3_bc;
 
+mod common;
+
 use std::fmt;
 use std::str::FromStr;
 

@@ -18,12 +18,14 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::bc::{ActorPolicy, layer_sizes, mse_and_gradient, validate_hidden};
+use super::bc::mse_and_gradient;
+use super::common::{
+    ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes, validate_hidden,
+};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
 use crate::nn::{
-    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, right_columns,
-    soft_update,
+    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, right_columns, soft_update,
 };
 use crate::peers::{NearestPoints, PeerError};
 use crate::rng::Rng;
@@ -620,41 +622,20 @@ impl Algorithm for Prdc {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.set_params(&get("actor")?)?;
-        self.actor_target.set_params(&get("actor_target")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor.set_params(&checkpoint.tensor("actor")?)?;
+        self.actor_target
+            .set_params(&checkpoint.tensor("actor_target")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
         for i in 0..self.critics.len() {
-            self.critics[i].set_params(&get(&format!("critic_{i}"))?)?;
-            self.critic_targets[i].set_params(&get(&format!("critic_target_{i}"))?)?;
-            self.critic_optimizers[i].restore(
-                &get(&format!("critic_{i}_adam_m"))?,
-                &get(&format!("critic_{i}_adam_v"))?,
-                count(&format!("critic_{i}_adam_t"))?,
-            )?;
+            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
+            self.critic_targets[i]
+                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
+            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
         }
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
-}
-
-fn fill_state_actions(
-    observations: &[f32],
-    obs_dim: usize,
-    actions: &[f32],
-    act_dim: usize,
-    rows: usize,
-    out: &mut Vec<f32>,
-) {
-    out.resize(rows * (obs_dim + act_dim), 0.0);
-    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
 }
 
 #[cfg(test)]

@@ -45,14 +45,16 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::bc::{layer_sizes, validate_hidden};
+use super::common::{
+    CheckpointReader, TanhMeanPolicy, fill_state_actions, layer_sizes, validate_hidden,
+};
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhCorrection,
-    TanhGaussianPolicy, Temperature, argmin_over_members, concat_columns, min_over_members,
-    right_columns, soft_update_ensemble, std_over_members,
+    TanhGaussianPolicy, Temperature, argmin_over_members, min_over_members, right_columns,
+    soft_update_ensemble, std_over_members,
 };
 use crate::rng::Rng;
 
@@ -654,7 +656,7 @@ impl Algorithm for SacN {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(MeanActionPolicy {
+        Box::new(TanhMeanPolicy {
             actor: self.actor.clone(),
         })
     }
@@ -720,47 +722,27 @@ impl Algorithm for SacN {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.network_mut().set_params(&get("actor")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
-        self.critics.set_params(&get("critics")?)?;
-        self.critic_targets.set_params(&get("critic_targets")?)?;
-        self.critic_optimizer.restore(
-            &get("critics_adam_m")?,
-            &get("critics_adam_v")?,
-            count("critics_adam_t")?,
-        )?;
-        let log_alpha = get("log_alpha")?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor
+            .network_mut()
+            .set_params(&checkpoint.tensor("actor")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.critics.set_params(&checkpoint.tensor("critics")?)?;
+        self.critic_targets
+            .set_params(&checkpoint.tensor("critic_targets")?)?;
+        checkpoint.restore_adam("critics", &mut self.critic_optimizer)?;
+        let log_alpha = checkpoint.tensor("log_alpha")?;
         let log_alpha = *log_alpha
             .first()
             .ok_or_else(|| AlgoError::MissingTensor("log_alpha".to_string()))?;
         self.temperature.restore(
             log_alpha,
-            &get("log_alpha_adam_m")?,
-            &get("log_alpha_adam_v")?,
-            count("log_alpha_adam_t")?,
+            &checkpoint.tensor("log_alpha_adam_m")?,
+            &checkpoint.tensor("log_alpha_adam_v")?,
+            checkpoint.counter("log_alpha_adam_t")?,
         )?;
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
-    }
-}
-
-/// tanh(μ(s)), the deterministic action used at evaluation.
-struct MeanActionPolicy {
-    actor: TanhGaussianPolicy,
-}
-
-impl Policy for MeanActionPolicy {
-    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        actions.copy_from_slice(self.actor.deterministic_action(observations, rows, &mut ws));
     }
 }
 
@@ -799,18 +781,6 @@ fn edac_init_critics(critics: &mut EnsembleMlp, rng: &mut Rng) {
             *p = rng.random_range(-EDAC_CRITIC_LAST_LAYER..=EDAC_CRITIC_LAST_LAYER);
         }
     }
-}
-
-fn fill_state_actions(
-    observations: &[f32],
-    obs_dim: usize,
-    actions: &[f32],
-    act_dim: usize,
-    rows: usize,
-    out: &mut Vec<f32>,
-) {
-    out.resize(rows * (obs_dim + act_dim), 0.0);
-    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
 }
 
 #[cfg(test)]

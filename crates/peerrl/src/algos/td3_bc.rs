@@ -25,12 +25,12 @@ use std::sync::Arc;
 
 use rand_distr::{Distribution, StandardNormal};
 
+use super::common::{ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes};
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, concat_columns, right_columns,
-    soft_update,
+    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, right_columns, soft_update,
 };
 use crate::rng::Rng;
 
@@ -508,7 +508,7 @@ impl Algorithm for Td3 {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(DeterministicPolicy {
+        Box::new(ActorPolicy {
             actor: self.actor.clone(),
         })
     }
@@ -593,60 +593,20 @@ impl Algorithm for Td3 {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let get =
-            |name: &str| tensor(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        let count =
-            |name: &str| counter(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()));
-        self.actor.set_params(&get("actor")?)?;
-        self.actor_target.set_params(&get("actor_target")?)?;
-        self.actor_optimizer.restore(
-            &get("actor_adam_m")?,
-            &get("actor_adam_v")?,
-            count("actor_adam_t")?,
-        )?;
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor.set_params(&checkpoint.tensor("actor")?)?;
+        self.actor_target
+            .set_params(&checkpoint.tensor("actor_target")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
         for i in 0..self.critics.len() {
-            self.critics[i].set_params(&get(&format!("critic_{i}"))?)?;
-            self.critic_targets[i].set_params(&get(&format!("critic_target_{i}"))?)?;
-            self.critic_optimizers[i].restore(
-                &get(&format!("critic_{i}_adam_m"))?,
-                &get(&format!("critic_{i}_adam_v"))?,
-                count(&format!("critic_{i}_adam_t"))?,
-            )?;
+            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
+            self.critic_targets[i]
+                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
+            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
         }
-        self.iterations = count("iterations")?;
+        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
-}
-
-/// π(s) of a deterministic actor, as used at evaluation.
-struct DeterministicPolicy {
-    actor: Mlp,
-}
-
-impl Policy for DeterministicPolicy {
-    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
-    }
-}
-
-fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
-    std::iter::once(input)
-        .chain(hidden.iter().copied())
-        .chain(std::iter::once(output))
-        .collect()
-}
-
-fn fill_state_actions(
-    observations: &[f32],
-    obs_dim: usize,
-    actions: &[f32],
-    act_dim: usize,
-    rows: usize,
-    out: &mut Vec<f32>,
-) {
-    out.resize(rows * (obs_dim + act_dim), 0.0);
-    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
 }
 
 #[cfg(test)]

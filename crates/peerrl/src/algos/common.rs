@@ -1,0 +1,119 @@
+//! Pieces the algorithms of this module share: the layer list of a network, the check of
+//! `hidden`, `[s, a]` critic inputs, the min over a list of critics, the evaluation policies of
+//! deterministic and tanh-Gaussian actors, and reading a checkpoint back (a missing tensor or
+//! counter becomes [`AlgoError::MissingTensor`], an Adam's state lives under
+//! `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`).
+
+use super::{AlgoError, Policy};
+use crate::nn::{Adam, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns};
+
+/// `[input, hidden.., output]`.
+pub(crate) fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    std::iter::once(input)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(output))
+        .collect()
+}
+
+/// Rejects an empty hidden-layer list or a zero size.
+pub(crate) fn validate_hidden(hidden: &[usize]) -> Result<(), AlgoError> {
+    if hidden.is_empty() || hidden.contains(&0) {
+        return Err(AlgoError::InvalidConfig {
+            field: "hidden",
+            value: format!("{hidden:?}"),
+            rule: "non-empty, no zero size",
+        });
+    }
+    Ok(())
+}
+
+/// Resizes `out` to `[rows, obs_dim + act_dim]` and fills each row with `[s, a]`.
+pub(crate) fn fill_state_actions(
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+    out: &mut Vec<f32>,
+) {
+    out.resize(rows * (obs_dim + act_dim), 0.0);
+    concat_columns(observations, obs_dim, actions, act_dim, rows, out);
+}
+
+/// min over `critics` of Q for `n` rows `inputs` (`[n, obs_dim + act_dim]`), into `out[..n]`.
+pub(crate) fn min_over_critics(
+    critics: &[Mlp],
+    workspaces: &mut [MlpWorkspace],
+    inputs: &[f32],
+    n: usize,
+    out: &mut [f32],
+) {
+    out[..n].fill(f32::INFINITY);
+    for (critic, ws) in critics.iter().zip(workspaces.iter_mut()) {
+        let q = critic.forward(inputs, n, ws);
+        for (o, &qi) in out[..n].iter_mut().zip(q) {
+            *o = o.min(qi);
+        }
+    }
+}
+
+/// π(s) of a deterministic actor network, as used at evaluation.
+pub(crate) struct ActorPolicy {
+    pub(crate) actor: Mlp,
+}
+
+impl Policy for ActorPolicy {
+    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
+        let mut ws = self.actor.workspace(rows);
+        actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
+    }
+}
+
+/// tanh(μ(s)) of a tanh-Gaussian actor, the deterministic action used at evaluation.
+pub(crate) struct TanhMeanPolicy {
+    pub(crate) actor: TanhGaussianPolicy,
+}
+
+impl Policy for TanhMeanPolicy {
+    fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
+        let mut ws = self.actor.workspace(rows);
+        actions.copy_from_slice(self.actor.deterministic_action(observations, rows, &mut ws));
+    }
+}
+
+/// The lookups [`super::Algorithm::load`] is handed, answering a missing name with
+/// [`AlgoError::MissingTensor`].
+pub(crate) struct CheckpointReader<'a> {
+    tensor: &'a dyn Fn(&str) -> Option<Vec<f32>>,
+    counter: &'a dyn Fn(&str) -> Option<u64>,
+}
+
+impl<'a> CheckpointReader<'a> {
+    /// Wraps the tensor and counter lookups of a checkpoint.
+    pub(crate) fn new(
+        tensor: &'a dyn Fn(&str) -> Option<Vec<f32>>,
+        counter: &'a dyn Fn(&str) -> Option<u64>,
+    ) -> Self {
+        Self { tensor, counter }
+    }
+
+    /// The tensor called `name`.
+    pub(crate) fn tensor(&self, name: &str) -> Result<Vec<f32>, AlgoError> {
+        (self.tensor)(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
+    }
+
+    /// The counter called `name`.
+    pub(crate) fn counter(&self, name: &str) -> Result<u64, AlgoError> {
+        (self.counter)(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
+    }
+
+    /// Restores `adam` from `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`.
+    pub(crate) fn restore_adam(&self, prefix: &str, adam: &mut Adam) -> Result<(), AlgoError> {
+        adam.restore(
+            &self.tensor(&format!("{prefix}_adam_m"))?,
+            &self.tensor(&format!("{prefix}_adam_v"))?,
+            self.counter(&format!("{prefix}_adam_t"))?,
+        )?;
+        Ok(())
+    }
+}
