@@ -4,7 +4,7 @@
 //! counter becomes [`AlgoError::MissingTensor`], an Adam's state lives under
 //! `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`).
 
-use super::{AlgoError, Policy};
+use super::{AlgoError, NamedTensor, Policy};
 use crate::nn::{Adam, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns};
 
 /// `[input, hidden.., output]`.
@@ -116,4 +116,57 @@ impl<'a> CheckpointReader<'a> {
         )?;
         Ok(())
     }
+}
+
+/// Separate critics with their own targets and optimisers (TD3, IQL, PRDC), checkpointed as
+/// `critic_{i}`, `critic_target_{i}` and `critic_{i}_adam_{m,v,t}`.
+pub(crate) struct CriticSet<'a> {
+    pub(crate) critics: &'a [Mlp],
+    pub(crate) targets: &'a [Mlp],
+    pub(crate) optimizers: &'a [Adam],
+}
+
+impl CriticSet<'_> {
+    /// Appends every critic's parameters, target and Adam moments to `tensors`.
+    pub(crate) fn push_tensors(&self, tensors: &mut Vec<NamedTensor>) {
+        let members = self.critics.iter().zip(self.targets).zip(self.optimizers);
+        for (i, ((critic, target), optimizer)) in members.enumerate() {
+            tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
+            tensors.push(NamedTensor::new(
+                format!("critic_target_{i}"),
+                target.params(),
+            ));
+            tensors.push(NamedTensor::new(
+                format!("critic_{i}_adam_m"),
+                optimizer.first_moment(),
+            ));
+            tensors.push(NamedTensor::new(
+                format!("critic_{i}_adam_v"),
+                optimizer.second_moment(),
+            ));
+        }
+    }
+
+    /// Appends every critic optimiser's step count to `counters`.
+    pub(crate) fn push_counters(&self, counters: &mut Vec<(String, u64)>) {
+        for (i, optimizer) in self.optimizers.iter().enumerate() {
+            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
+        }
+    }
+}
+
+/// Restores what [`CriticSet::push_tensors`] and [`CriticSet::push_counters`] saved.
+pub(crate) fn load_critics(
+    checkpoint: &CheckpointReader<'_>,
+    critics: &mut [Mlp],
+    targets: &mut [Mlp],
+    optimizers: &mut [Adam],
+) -> Result<(), AlgoError> {
+    let members = critics.iter_mut().zip(targets).zip(optimizers);
+    for (i, ((critic, target), optimizer)) in members.enumerate() {
+        critic.set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
+        target.set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
+        checkpoint.restore_adam(&format!("critic_{i}"), optimizer)?;
+    }
+    Ok(())
 }

@@ -36,7 +36,8 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes, min_over_critics,
+    ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
+    min_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -534,6 +535,16 @@ impl Iql {
     }
 }
 
+impl Iql {
+    fn critic_set(&self) -> CriticSet<'_> {
+        CriticSet {
+            critics: &self.critics,
+            targets: &self.critic_targets,
+            optimizers: &self.critic_optimizers,
+        }
+    }
+}
+
 impl Algorithm for Iql {
     fn name(&self) -> &'static str {
         if self.config.pic.is_some() {
@@ -634,27 +645,7 @@ impl Algorithm for Iql {
                 log_std.optimizer.second_moment(),
             ));
         }
-        for (i, ((critic, target), optimizer)) in self
-            .critics
-            .iter()
-            .zip(&self.critic_targets)
-            .zip(&self.critic_optimizers)
-            .enumerate()
-        {
-            tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
-            tensors.push(NamedTensor::new(
-                format!("critic_target_{i}"),
-                target.params(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_m"),
-                optimizer.first_moment(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_v"),
-                optimizer.second_moment(),
-            ));
-        }
+        self.critic_set().push_tensors(&mut tensors);
         tensors
     }
 
@@ -676,9 +667,7 @@ impl Algorithm for Iql {
                 log_std.optimizer.step_count(),
             ));
         }
-        for (i, optimizer) in self.critic_optimizers.iter().enumerate() {
-            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
-        }
+        self.critic_set().push_counters(&mut counters);
         counters
     }
 
@@ -704,12 +693,12 @@ impl Algorithm for Iql {
             checkpoint.restore_adam("actor_log_std", &mut log_std.optimizer)?;
             log_std.values = values;
         }
-        for i in 0..self.critics.len() {
-            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
-            self.critic_targets[i]
-                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
-            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
-        }
+        load_critics(
+            &checkpoint,
+            &mut self.critics,
+            &mut self.critic_targets,
+            &mut self.critic_optimizers,
+        )?;
         self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }

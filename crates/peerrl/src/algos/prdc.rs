@@ -20,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use super::bc::mse_and_gradient;
 use super::common::{
-    ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes, validate_hidden,
+    ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
+    validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
@@ -515,6 +516,16 @@ impl Prdc {
     }
 }
 
+impl Prdc {
+    fn critic_set(&self) -> CriticSet<'_> {
+        CriticSet {
+            critics: &self.critics,
+            targets: &self.critic_targets,
+            optimizers: &self.critic_optimizers,
+        }
+    }
+}
+
 impl Algorithm for Prdc {
     fn name(&self) -> &'static str {
         "prdc"
@@ -579,27 +590,7 @@ impl Algorithm for Prdc {
             NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
             NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
         ];
-        for (i, ((critic, target), optimizer)) in self
-            .critics
-            .iter()
-            .zip(&self.critic_targets)
-            .zip(&self.critic_optimizers)
-            .enumerate()
-        {
-            tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
-            tensors.push(NamedTensor::new(
-                format!("critic_target_{i}"),
-                target.params(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_m"),
-                optimizer.first_moment(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_v"),
-                optimizer.second_moment(),
-            ));
-        }
+        self.critic_set().push_tensors(&mut tensors);
         tensors
     }
 
@@ -611,9 +602,7 @@ impl Algorithm for Prdc {
                 self.actor_optimizer.step_count(),
             ),
         ];
-        for (i, optimizer) in self.critic_optimizers.iter().enumerate() {
-            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
-        }
+        self.critic_set().push_counters(&mut counters);
         counters
     }
 
@@ -627,12 +616,12 @@ impl Algorithm for Prdc {
         self.actor_target
             .set_params(&checkpoint.tensor("actor_target")?)?;
         checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
-        for i in 0..self.critics.len() {
-            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
-            self.critic_targets[i]
-                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
-            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
-        }
+        load_critics(
+            &checkpoint,
+            &mut self.critics,
+            &mut self.critic_targets,
+            &mut self.critic_optimizers,
+        )?;
         self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }

@@ -25,7 +25,9 @@ use std::sync::Arc;
 
 use rand_distr::{Distribution, StandardNormal};
 
-use super::common::{ActorPolicy, CheckpointReader, fill_state_actions, layer_sizes};
+use super::common::{
+    ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
+};
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
@@ -472,6 +474,16 @@ impl Td3 {
     }
 }
 
+impl Td3 {
+    fn critic_set(&self) -> CriticSet<'_> {
+        CriticSet {
+            critics: &self.critics,
+            targets: &self.critic_targets,
+            optimizers: &self.critic_optimizers,
+        }
+    }
+}
+
 impl Algorithm for Td3 {
     fn name(&self) -> &'static str {
         match self.config.constraint {
@@ -550,27 +562,7 @@ impl Algorithm for Td3 {
             NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
             NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
         ];
-        for (i, ((critic, target), optimizer)) in self
-            .critics
-            .iter()
-            .zip(&self.critic_targets)
-            .zip(&self.critic_optimizers)
-            .enumerate()
-        {
-            tensors.push(NamedTensor::new(format!("critic_{i}"), critic.params()));
-            tensors.push(NamedTensor::new(
-                format!("critic_target_{i}"),
-                target.params(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_m"),
-                optimizer.first_moment(),
-            ));
-            tensors.push(NamedTensor::new(
-                format!("critic_{i}_adam_v"),
-                optimizer.second_moment(),
-            ));
-        }
+        self.critic_set().push_tensors(&mut tensors);
         tensors
     }
 
@@ -582,9 +574,7 @@ impl Algorithm for Td3 {
                 self.actor_optimizer.step_count(),
             ),
         ];
-        for (i, optimizer) in self.critic_optimizers.iter().enumerate() {
-            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
-        }
+        self.critic_set().push_counters(&mut counters);
         counters
     }
 
@@ -598,12 +588,12 @@ impl Algorithm for Td3 {
         self.actor_target
             .set_params(&checkpoint.tensor("actor_target")?)?;
         checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
-        for i in 0..self.critics.len() {
-            self.critics[i].set_params(&checkpoint.tensor(&format!("critic_{i}"))?)?;
-            self.critic_targets[i]
-                .set_params(&checkpoint.tensor(&format!("critic_target_{i}"))?)?;
-            checkpoint.restore_adam(&format!("critic_{i}"), &mut self.critic_optimizers[i])?;
-        }
+        load_critics(
+            &checkpoint,
+            &mut self.critics,
+            &mut self.critic_targets,
+            &mut self.critic_optimizers,
+        )?;
         self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
