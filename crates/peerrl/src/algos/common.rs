@@ -4,8 +4,12 @@
 //! counter becomes [`AlgoError::MissingTensor`], an Adam's state lives under
 //! `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`).
 
+use rand_distr::{Distribution, StandardNormal};
+
 use super::{AlgoError, NamedTensor, Policy};
+use crate::data::Batch;
 use crate::nn::{Adam, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns};
+use crate::rng::Rng;
 
 /// `[input, hidden.., output]`.
 pub(crate) fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
@@ -169,4 +173,103 @@ pub(crate) fn load_critics(
         checkpoint.restore_adam(&format!("critic_{i}"), optimizer)?;
     }
     Ok(())
+}
+
+/// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
+/// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
+/// one update.
+pub(crate) struct Td3Critics<'a> {
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
+    pub(crate) discount: f32,
+    pub(crate) target_noise: f32,
+    pub(crate) target_noise_clip: f32,
+    pub(crate) actor_target: &'a Mlp,
+    pub(crate) critics: &'a mut [Mlp],
+    pub(crate) critic_targets: &'a [Mlp],
+    pub(crate) critic_optimizers: &'a mut [Adam],
+    pub(crate) actor_target_ws: &'a mut MlpWorkspace,
+    pub(crate) critic_ws: &'a mut [MlpWorkspace],
+    pub(crate) critic_target_ws: &'a mut [MlpWorkspace],
+    pub(crate) actions: &'a mut Vec<f32>,
+    pub(crate) state_actions: &'a mut Vec<f32>,
+    pub(crate) q_target: &'a mut Vec<f32>,
+    pub(crate) d_q: &'a mut Vec<f32>,
+    pub(crate) critic_grads: &'a mut Vec<f32>,
+}
+
+impl Td3Critics<'_> {
+    /// y = r + γ · not_done · min_i Q′_i(s′, a′), a′ = clip(π′(s′) + clip(ε, −c, c), −1, 1),
+    /// ε ~ N(0, σ²) (TD3's target policy smoothing; Algorithm 2's target of L(θ_i)).
+    pub(crate) fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
+        let b = batch.size;
+        let next_actions =
+            self.actor_target
+                .forward(&batch.next_observations, b, self.actor_target_ws);
+        self.actions.clear();
+        self.actions.extend_from_slice(next_actions);
+        let clip = self.target_noise_clip;
+        for a in self.actions.iter_mut() {
+            let noise: f32 = StandardNormal.sample(rng);
+            *a = (*a + (noise * self.target_noise).clamp(-clip, clip)).clamp(-1.0, 1.0);
+        }
+        fill_state_actions(
+            &batch.next_observations,
+            self.obs_dim,
+            self.actions,
+            self.act_dim,
+            b,
+            self.state_actions,
+        );
+        self.q_target.clear();
+        self.q_target.resize(b, f32::INFINITY);
+        for (target, ws) in self
+            .critic_targets
+            .iter()
+            .zip(self.critic_target_ws.iter_mut())
+        {
+            let q = target.forward(self.state_actions, b, ws);
+            for (y, &qi) in self.q_target.iter_mut().zip(q) {
+                *y = y.min(qi);
+            }
+        }
+        for i in 0..b {
+            self.q_target[i] =
+                batch.rewards[i] + batch.not_done[i] * self.discount * self.q_target[i];
+        }
+    }
+
+    /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic, one Adam step each (Algorithm 2).
+    pub(crate) fn update_critics(&mut self, batch: &Batch) -> (f32, f32) {
+        let b = batch.size;
+        fill_state_actions(
+            &batch.observations,
+            self.obs_dim,
+            &batch.actions,
+            self.act_dim,
+            b,
+            self.state_actions,
+        );
+        let mut loss = 0.0f64;
+        let mut q_sum = 0.0f64;
+        self.d_q.resize(b, 0.0);
+        for ((critic, ws), optimizer) in self
+            .critics
+            .iter_mut()
+            .zip(self.critic_ws.iter_mut())
+            .zip(self.critic_optimizers.iter_mut())
+        {
+            let q = critic.forward(self.state_actions, b, ws);
+            for ((d_q, &qi), &y) in self.d_q.iter_mut().zip(q).zip(self.q_target.iter()) {
+                let error = qi - y;
+                loss += f64::from(error * error) / b as f64;
+                q_sum += f64::from(qi);
+                *d_q = 2.0 * error / b as f32;
+            }
+            critic.backward(ws, self.d_q, self.critic_grads, None);
+            optimizer.step(critic.params_mut(), self.critic_grads);
+        }
+        let q_mean = q_sum / (b * self.critics.len()) as f64;
+        (loss as f32, q_mean as f32)
+    }
 }

@@ -23,10 +23,9 @@
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-use rand_distr::{Distribution, StandardNormal};
-
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
+    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
+    load_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -273,76 +272,28 @@ impl Td3 {
         &self.config
     }
 
-    /// y = r + γ · not_done · min_i Q′_i(s′, a′), a′ = clip(π′(s′) + clip(ε, −c, c), −1, 1),
-    /// ε ~ N(0, σ²) (Algorithm 2, the target of L(θ_i); TD3's target policy smoothing).
-    fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
-        let b = batch.size;
+    /// TD3's critic half: its networks and buffers, borrowed for one step.
+    fn td3_critics(&mut self) -> Td3Critics<'_> {
         let s = &mut self.scratch;
-        let next_actions =
-            self.actor_target
-                .forward(&batch.next_observations, b, &mut s.actor_target);
-        s.actions.clear();
-        s.actions.extend_from_slice(next_actions);
-        let clip = self.config.target_noise_clip;
-        for a in s.actions.iter_mut() {
-            let noise: f32 = StandardNormal.sample(rng);
-            *a = (*a + (noise * self.config.target_noise).clamp(-clip, clip)).clamp(-1.0, 1.0);
+        Td3Critics {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            discount: self.config.discount,
+            target_noise: self.config.target_noise,
+            target_noise_clip: self.config.target_noise_clip,
+            actor_target: &self.actor_target,
+            critics: &mut self.critics,
+            critic_targets: &self.critic_targets,
+            critic_optimizers: &mut self.critic_optimizers,
+            actor_target_ws: &mut s.actor_target,
+            critic_ws: &mut s.critics,
+            critic_target_ws: &mut s.critic_targets,
+            actions: &mut s.actions,
+            state_actions: &mut s.state_actions,
+            q_target: &mut s.q_target,
+            d_q: &mut s.d_q,
+            critic_grads: &mut s.critic_grads,
         }
-        fill_state_actions(
-            &batch.next_observations,
-            self.obs_dim,
-            &s.actions,
-            self.act_dim,
-            b,
-            &mut s.state_actions,
-        );
-        s.q_target.clear();
-        s.q_target.resize(b, f32::INFINITY);
-        for (target, ws) in self.critic_targets.iter().zip(s.critic_targets.iter_mut()) {
-            let q = target.forward(&s.state_actions, b, ws);
-            for (y, &qi) in s.q_target.iter_mut().zip(q) {
-                *y = y.min(qi);
-            }
-        }
-        for i in 0..b {
-            s.q_target[i] =
-                batch.rewards[i] + batch.not_done[i] * self.config.discount * s.q_target[i];
-        }
-    }
-
-    /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic, one Adam step each (Algorithm 2).
-    fn update_critics(&mut self, batch: &Batch) -> (f32, f32) {
-        let b = batch.size;
-        let s = &mut self.scratch;
-        fill_state_actions(
-            &batch.observations,
-            self.obs_dim,
-            &batch.actions,
-            self.act_dim,
-            b,
-            &mut s.state_actions,
-        );
-        let mut loss = 0.0f64;
-        let mut q_sum = 0.0f64;
-        s.d_q.resize(b, 0.0);
-        for ((critic, ws), optimizer) in self
-            .critics
-            .iter_mut()
-            .zip(s.critics.iter_mut())
-            .zip(self.critic_optimizers.iter_mut())
-        {
-            let q = critic.forward(&s.state_actions, b, ws);
-            for ((d_q, &qi), &y) in s.d_q.iter_mut().zip(q).zip(&s.q_target) {
-                let error = qi - y;
-                loss += f64::from(error * error) / b as f64;
-                q_sum += f64::from(qi);
-                *d_q = 2.0 * error / b as f32;
-            }
-            critic.backward(ws, &s.d_q, &mut s.critic_grads, None);
-            optimizer.step(critic.params_mut(), &s.critic_grads);
-        }
-        let q_mean = q_sum / (b * self.critics.len()) as f64;
-        (loss as f32, q_mean as f32)
     }
 
     /// a* for the batch from the current critics (Eq. 6, without gradient).
@@ -506,8 +457,9 @@ impl Algorithm for Td3 {
         }
 
         // Algorithm 2: update θ_i by minimising L(θ_i).
-        self.compute_q_target(batch, rng);
-        let (critic_loss, q_data) = self.update_critics(batch);
+        let mut critics = self.td3_critics();
+        critics.compute_q_target(batch, rng);
+        let (critic_loss, q_data) = critics.update_critics(batch);
         metrics.push("critic_loss", f64::from(critic_loss));
         metrics.push("q_data", f64::from(q_data));
 
