@@ -12,8 +12,8 @@
 //!   observation values. The state itself is excluded by identity, never by distance, so exact
 //!   duplicates can never be peers while a different state at distance 0 still can. When states
 //!   tie at the K-th distance, the smaller group numbers win, so a build is a function of its
-//!   input alone. Search: kiddo KD-trees, zero-padded to a compiled dimension, for observations
-//!   of up to 64 values, an exact brute-force scan above (see `search.rs` for the dimension plan).
+//!   input alone. Search: an exact KD-tree split along the widest coordinate (`kdtree.rs`), for
+//!   observations of any size.
 //! - **Candidates.** Distinct actions (exact equality, same `-0.0` rule) of the own group first,
 //!   then of the peers, nearest first, each stored as the dataset row of its first occurrence.
 //!   At most [`PeerConfig::max_candidates`] are kept: own-group actions first and a sample,
@@ -38,6 +38,7 @@
 
 mod candidates;
 mod grouping;
+mod kdtree;
 mod nearest;
 mod search;
 
@@ -48,7 +49,7 @@ use serde::{Deserialize, Serialize};
 
 use candidates::{CandidateRule, CandidateScratch};
 use grouping::group_equal_rows;
-use search::{DistinctStates, nearest_peers, search_for};
+use search::{DistinctStates, nearest_peers};
 
 /// Settings of the peer index.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -133,10 +134,7 @@ pub enum PeerError {
         rows: usize,
     },
     /// An observation value that a distance cannot be taken of.
-    #[error(
-        "observation row {row}, column {column} is {value}; peer search needs finite values \
-         of magnitude below f32::MAX"
-    )]
+    #[error("observation row {row}, column {column} is {value}; peer search needs finite values")]
     UnusableObservation {
         /// Dataset row.
         row: usize,
@@ -168,8 +166,8 @@ pub enum PeerError {
     },
     /// A point value that a distance cannot be taken of ([`NearestPoints`]).
     #[error(
-        "point row {row}, column {column} is {value}; nearest-neighbour search needs finite \
-         values of magnitude below f32::MAX"
+        "point row {row}, column {column} is {value}; nearest-neighbour search needs \
+         finite values"
     )]
     UnusablePoint {
         /// Row of the point.
@@ -178,12 +176,6 @@ pub enum PeerError {
         column: usize,
         /// The value.
         value: f32,
-    },
-    /// kiddo refused to build the tree.
-    #[error("building the KD-tree over the distinct states failed: {reason}")]
-    KdTree {
-        /// kiddo's message.
-        reason: String,
     },
 }
 
@@ -252,11 +244,12 @@ impl PeerIndex {
         }
         let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
         let representatives: Vec<u32> = (0..distinct).map(|g| states.representative(g)).collect();
-        let search = search_for(DistinctStates {
+        let distinct_states = DistinctStates {
             observations,
             obs_dim,
             representatives: &representatives,
-        })?;
+        };
+        let tree = distinct_states.tree();
         let rule = CandidateRule {
             states: &states,
             action_of_row: &action_of_row,
@@ -275,10 +268,18 @@ impl PeerIndex {
                 let mut lengths = Vec::with_capacity(groups.len());
                 let mut candidate_rows = Vec::new();
                 let mut group_peers = Vec::with_capacity(k);
+                let mut found = Vec::with_capacity(k + 1);
                 let mut scratch = CandidateScratch::default();
                 let mut rows_done = 0;
                 for group in groups {
-                    nearest_peers(search.as_ref(), distinct, group as u32, k, &mut group_peers);
+                    nearest_peers(
+                        &tree,
+                        &distinct_states,
+                        group as u32,
+                        k,
+                        &mut found,
+                        &mut group_peers,
+                    );
                     peers.extend_from_slice(&group_peers);
                     let before = candidate_rows.len();
                     rule.push_candidates(group, &group_peers, &mut scratch, &mut candidate_rows);
@@ -419,12 +420,9 @@ fn check_shapes(
     Ok(())
 }
 
-/// Rejects NaN, infinities and ±f32::MAX (kiddo reserves the largest value as a sentinel).
+/// Rejects NaN and infinities, which have no distance.
 fn check_observation_values(observations: &[f32], obs_dim: usize) -> Result<(), PeerError> {
-    match observations
-        .par_iter()
-        .position_first(|v| !v.is_finite() || v.abs() == f32::MAX)
-    {
+    match observations.par_iter().position_first(|v| !v.is_finite()) {
         Some(at) => Err(PeerError::UnusableObservation {
             row: at / obs_dim,
             column: at % obs_dim,

@@ -4,16 +4,13 @@
 //! Points that are exactly equal (same rule as the distinct states: f32 bit patterns, `-0.0`
 //! taken as `+0.0`) are stored once, as the first row holding them, so datasets with many
 //! repeated rows build small trees. Distances are squared Euclidean, accumulated in f64 from
-//! the f32 values. The search is the one of the peer index (see `search.rs` for the dimension
-//! plan): a kiddo KD-tree of the smallest compiled dimension that holds the points, zero-padded,
-//! up to 64 values; an exact scan above.
+//! the f32 values. The search is the exact KD-tree of the peer index (`kdtree.rs`).
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
 use super::PeerError;
 use super::grouping::group_equal_rows;
-use super::search::{squared_distance, with_kd_tree_dims};
+use super::kdtree::KdTree;
 
 /// The answer to one nearest-neighbour query.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,7 +27,7 @@ pub struct NearestPoints {
     rows: usize,
     /// First row of each distinct point, by distinct-point number.
     representatives: Vec<u32>,
-    search: Box<dyn PointSearch>,
+    tree: KdTree,
 }
 
 impl std::fmt::Debug for NearestPoints {
@@ -47,7 +44,7 @@ impl NearestPoints {
     /// Indexes the `points.len() / dim` rows of `points` (row-major, `dim` values a row).
     ///
     /// Rejects a zero `dim`, no rows, a length that is not a multiple of `dim`, 2^32 − 1 rows or
-    /// more, and values that are not finite or are ±`f32::MAX` (kiddo's sentinel).
+    /// more, and values that are not finite.
     pub fn build(points: &[f32], dim: usize) -> Result<Self, PeerError> {
         if dim == 0 {
             return Err(PeerError::ZeroDimension { field: "dim" });
@@ -65,10 +62,7 @@ impl NearestPoints {
         if rows >= u32::MAX as usize {
             return Err(PeerError::TooManyRows { rows });
         }
-        if let Some(at) = points
-            .par_iter()
-            .position_first(|v| !v.is_finite() || v.abs() == f32::MAX)
-        {
+        if let Some(at) = points.par_iter().position_first(|v| !v.is_finite()) {
             return Err(PeerError::UnusablePoint {
                 row: at / dim,
                 column: at % dim,
@@ -79,17 +73,15 @@ impl NearestPoints {
         let representatives: Vec<u32> = (0..grouping.len())
             .map(|g| grouping.representative(g))
             .collect();
-        let distinct: Vec<f32> = representatives
-            .iter()
-            .flat_map(|&r| &points[r as usize * dim..(r as usize + 1) * dim])
-            .copied()
-            .collect();
-        let search = point_search(distinct, dim)?;
+        let tree = KdTree::build(dim, representatives.len(), |n, out| {
+            let row = representatives[n as usize] as usize;
+            out.copy_from_slice(&points[row * dim..(row + 1) * dim]);
+        });
         Ok(Self {
             dim,
             rows,
             representatives,
-            search,
+            tree,
         })
     }
 
@@ -113,8 +105,8 @@ impl NearestPoints {
         self.representatives.len()
     }
 
-    /// The indexed point nearest to `query`. Among equally near distinct points any one may be
-    /// returned, the same one for the same index and query.
+    /// The indexed point nearest to `query`. Among equally near distinct points, the one whose
+    /// first row comes first.
     ///
     /// # Panics
     /// Panics if `query.len() != dim()`.
@@ -126,7 +118,9 @@ impl NearestPoints {
             query.len(),
             self.dim
         );
-        let (squared_distance, point) = self.search.nearest(query);
+        let mut found = Vec::with_capacity(1);
+        self.tree.nearest(query, 1, &mut found);
+        let (squared_distance, point) = found[0];
         Nearest {
             row: self.representatives[point as usize] as usize,
             squared_distance,
@@ -134,90 +128,10 @@ impl NearestPoints {
     }
 }
 
-/// Nearest distinct point (squared distance, distinct-point number) to a query of `dim` values.
-trait PointSearch: Send + Sync {
-    fn nearest(&self, query: &[f32]) -> (f64, u32);
-}
-
-macro_rules! point_search_dims {
-    ($($dim:literal),+) => {
-        /// A KD-tree of the smallest compiled dimension holding the points, or an exact scan
-        /// above the largest.
-        fn point_search(points: Vec<f32>, dim: usize) -> Result<Box<dyn PointSearch>, PeerError> {
-            $(
-                if dim <= $dim {
-                    return Ok(Box::new(KdTreePoints::<$dim>::build(&points, dim)?));
-                }
-            )+
-            Ok(Box::new(BruteForcePoints { points, dim }))
-        }
-    };
-}
-
-with_kd_tree_dims!(point_search_dims);
-
-/// kiddo tree over the distinct points, zero-padded to `D` coordinates.
-struct KdTreePoints<const D: usize> {
-    tree: ImmutableKdTree<f64, D>,
-}
-
-impl<const D: usize> KdTreePoints<D> {
-    fn build(points: &[f32], dim: usize) -> Result<Self, PeerError> {
-        let numbers: Vec<u32> = (0..(points.len() / dim) as u32).collect();
-        let tree = ImmutableKdTree::<f64, D>::new_from_source(
-            &numbers,
-            |&n, d| {
-                if d < dim {
-                    f64::from(points[n as usize * dim + d])
-                } else {
-                    0.0
-                }
-            },
-            |_, &n| n,
-        )
-        .map_err(|e| PeerError::KdTree {
-            reason: e.to_string(),
-        })?;
-        Ok(Self { tree })
-    }
-}
-
-impl<const D: usize> PointSearch for KdTreePoints<D> {
-    fn nearest(&self, query: &[f32]) -> (f64, u32) {
-        let mut padded = [0.0; D];
-        for (p, &v) in padded.iter_mut().zip(query) {
-            *p = f64::from(v);
-        }
-        let found = self
-            .tree
-            .query(&padded)
-            .nearest_one::<SquaredEuclidean<f64>>()
-            .execute();
-        (found.distance, found.item)
-    }
-}
-
-/// Exact scan over all distinct points, for dimensions above 64.
-struct BruteForcePoints {
-    points: Vec<f32>,
-    dim: usize,
-}
-
-impl PointSearch for BruteForcePoints {
-    fn nearest(&self, query: &[f32]) -> (f64, u32) {
-        self.points
-            .chunks_exact(self.dim)
-            .enumerate()
-            .map(|(i, point)| (squared_distance(query, point), i as u32))
-            .fold((f64::INFINITY, 0), |best, found| {
-                if found.0 < best.0 { found } else { best }
-            })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::peers::kdtree::squared_distance;
     use rand::Rng as _;
 
     fn random_points(rows: usize, dim: usize, seed: u64) -> Vec<f32> {
@@ -238,8 +152,7 @@ mod tests {
     }
 
     #[test]
-    fn nearest_point_equals_brute_force_in_tree_and_scan_dimensions() {
-        // 5 and 14 are padded trees, 70 is above the largest tree and scanned.
+    fn nearest_point_equals_brute_force() {
         for dim in [1, 2, 5, 14, 70] {
             let points = random_points(500, dim, dim as u64);
             let index = NearestPoints::build(&points, dim).expect("builds");

@@ -83,8 +83,6 @@ fn brute_force_peer_distances(distinct: &[&[f32]], state: &[f32], k: usize) -> V
 
 #[test]
 fn peers_match_brute_force_on_random_data() {
-    // 5 and 19 are zero-padded to 6- and 24-dimensional trees, the 5-dimensional one deep enough
-    // to reach its padded coordinate; 70 is above the largest tree and is scanned.
     let cases = [
         (1, 300),
         (2, 300),
