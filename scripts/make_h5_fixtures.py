@@ -382,6 +382,8 @@ def write_malformed(out):
     observations_with_nan[3, 1] = np.nan
     actions_out_of_bounds = np.zeros((8, 1), dtype=np.float32)
     actions_out_of_bounds[5, 0] = 1.5
+    rewards_with_inf = np.zeros(8, dtype=np.float32)
+    rewards_with_inf[2] = np.inf
     write_plain_d4rl(out / "bad_missing_terminals.hdf5", skip={"terminals"})
     write_plain_d4rl(
         out / "bad_int_rewards.hdf5", replace={"rewards": np.arange(8, dtype=np.int64)}
@@ -393,6 +395,14 @@ def write_malformed(out):
     write_plain_d4rl(
         out / "bad_action_bounds.hdf5", replace={"actions": actions_out_of_bounds}
     )
+    write_plain_d4rl(out / "bad_inf_rewards.hdf5", replace={"rewards": rewards_with_inf})
+    with h5py.File(out / "bad_empty.hdf5", "w") as f:
+        # Zero rows cannot be chunked; D4RL's own files are contiguous too.
+        f.create_dataset("observations", data=np.zeros((0, 2), np.float32))
+        f.create_dataset("actions", data=np.zeros((0, 1), np.float32))
+        f.create_dataset("rewards", data=np.zeros(0, np.float32))
+        f.create_dataset("terminals", data=np.zeros(0, bool))
+        f.create_dataset("timeouts", data=np.zeros(0, bool))
     with h5py.File(out / "bad_minari_short_observations.hdf5", "w") as f:
         minari_episode(
             f,
@@ -439,6 +449,8 @@ def write_malformed(out):
             "key": "actions",
             "message": "actions[5][0] is 1.5, outside the action bounds [-1, 1]",
         },
+        "bad_inf_rewards.hdf5": {"key": "rewards", "message": "is inf, not a finite number"},
+        "bad_empty.hdf5": {"key": None, "message": "holds no transitions"},
         "bad_minari_short_observations.hdf5": {
             "key": "episode_1/observations",
             "message": "key 'episode_1/observations' has 4 rows, expected 5",

@@ -980,3 +980,284 @@ fn bear_trains_on_lineworld_and_reloads_for_eval() {
          {text}"
     );
 }
+
+fn final_checkpoint_bytes(run: &Path, step: u64) -> Vec<u8> {
+    let path = run
+        .join("checkpoints")
+        .join(format!("step_{step:09}.safetensors"));
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn a_run_killed_at_a_random_moment_resumes_to_the_uninterrupted_weights() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let steps = 12_000u64;
+    let run_args = |out: &Path| -> Vec<String> {
+        [
+            "train",
+            "--algo",
+            "pic-td3",
+            "--dataset",
+            "lineworld-hard",
+            "--steps",
+            &steps.to_string(),
+            "--checkpoint-every",
+            "500",
+            "--set",
+            "td3.hidden=[64, 64]",
+            "--set",
+            "eval_every=3000",
+            "--set",
+            "eval_episodes=2",
+            "--quiet",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let straight = dir.path().join("straight");
+    let args = run_args(&straight);
+    assert_success(&peerrl(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+
+    let killed = dir.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_peerrl"))
+        .args(run_args(&killed))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawns");
+    let first = killed.join("checkpoints").join("step_000000500.json");
+    let started = std::time::Instant::now();
+    while !first.exists() {
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "no first checkpoint after 2 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    // A moment in the next second or so, different on every run of the test.
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .subsec_nanos();
+    let delay = std::time::Duration::from_millis(u64::from(nanos % 1000));
+    std::thread::sleep(delay);
+    assert!(
+        child.try_wait().expect("waits").is_none(),
+        "the run finished within {delay:?} of its first checkpoint; the test needs more steps"
+    );
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reaped");
+    assert!(!killed.join("summary.json").exists());
+
+    let resumed = peerrl(&[
+        "train",
+        "--resume",
+        killed.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert_success(&resumed);
+    assert!(
+        stderr(&resumed).contains("resuming pic-td3"),
+        "{}",
+        stderr(&resumed)
+    );
+    assert_eq!(
+        final_checkpoint_bytes(&straight, steps),
+        final_checkpoint_bytes(&killed, steps),
+        "weights after the kill at {delay:?} past the first checkpoint and the resume differ \
+         from the uninterrupted run's"
+    );
+    let eval = |run: &Path| std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+    assert_eq!(eval(&straight), eval(&killed));
+}
+
+#[test]
+fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    // A critic learning rate this large sends Adam's moments to infinity within a few steps.
+    let output = peerrl(&[
+        "train",
+        "--algo",
+        "td3-bc",
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "1000",
+        "--set",
+        "td3.critic_lr=3000",
+        "--checkpoint-every",
+        "1",
+        "--keep-checkpoints",
+        "0",
+        "--quiet",
+        "--out",
+        run.to_str().expect("utf-8"),
+    ]);
+    assert_fails_with(&output, "training diverged at step");
+    let message = stderr(&output);
+    assert!(
+        message.contains(" is inf") || message.contains(" is NaN"),
+        "{message}"
+    );
+    let eval = peerrl(&["eval", run.to_str().expect("utf-8"), "--episodes", "1"]);
+    assert_success(&eval);
+}
+
+fn venv_python() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("..");
+    std::env::var_os("PEERRL_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join(".venv").join("bin").join("python"))
+}
+
+#[test]
+fn malformed_dataset_files_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/make_h5_fixtures.py");
+    let made = Command::new(venv_python())
+        .arg(script)
+        .arg("write")
+        .arg(dir.path())
+        .output()
+        .expect("the fixture script runs (scripts/setup.sh makes .venv)");
+    assert_success(&made);
+    let expected: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("expected.json")).expect("expected.json"),
+    )
+    .expect("JSON");
+    let malformed = expected["malformed"].as_object().expect("malformed files");
+    assert!(malformed.len() >= 10);
+    let out = dir.path().join("run");
+    for (name, fault) in malformed {
+        let file = dir.path().join(name);
+        let message = fault["message"].as_str().expect("message");
+        for command in [
+            vec!["datasets", "info", file.to_str().expect("utf-8")],
+            vec![
+                "train",
+                "--algo",
+                "bc",
+                "--dataset",
+                file.to_str().expect("utf-8"),
+                "--steps",
+                "5",
+                "--quiet",
+                "--out",
+                out.to_str().expect("utf-8"),
+            ],
+        ] {
+            let output = peerrl(&command);
+            assert_fails_with(&output, message);
+            assert_fails_with(&output, name);
+        }
+    }
+
+    let not_hdf5 = dir.path().join("notes.hdf5");
+    std::fs::write(&not_hdf5, "observations,actions\n1,2\n").expect("writes");
+    let output = peerrl(&["datasets", "info", not_hdf5.to_str().expect("utf-8")]);
+    assert_fails_with(&output, "not an HDF5 file");
+}
+
+#[test]
+fn bad_settings_and_checkpoints_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+
+    let output = peerrl(&[
+        "train",
+        "--dataset",
+        "lineworld-hard",
+        "--set",
+        "env=\"Pong-v5\"",
+        "--quiet",
+        "--out",
+        &path("pong"),
+    ]);
+    assert_fails_with(&output, "Pong-v5");
+
+    // lineworld's states have 1 value, gridworld's 2.
+    let output = peerrl(&[
+        "train",
+        "--dataset",
+        "lineworld-hard",
+        "--set",
+        "env=\"gridworld\"",
+        "--quiet",
+        "--out",
+        &path("dims"),
+    ]);
+    assert_fails_with(&output, "but the dataset has");
+
+    std::fs::write(path("broken.toml"), "algo = \"bc\"\nsteps = [1000\n").expect("writes");
+    let output = peerrl(&["train", "--preset", &path("broken.toml"), "--quiet"]);
+    assert_fails_with(&output, "broken.toml");
+
+    std::fs::write(
+        path("typo.toml"),
+        "algo = \"bc\"\n[td3]\nactor_lr = 3e-4\ntua = 5e-3\n",
+    )
+    .expect("writes");
+    let output = peerrl(&["train", "--preset", &path("typo.toml"), "--quiet"]);
+    assert_fails_with(&output, "tua");
+
+    // A TD3+BC run whose checkpoint holds BC's tensors.
+    for (algo, run) in [("bc", "bc"), ("td3-bc", "td3")] {
+        assert_success(&train_small(
+            algo,
+            "lineworld-hard",
+            Path::new(&path(run)),
+            20,
+        ));
+    }
+    std::fs::copy(
+        Path::new(&path("bc")).join("checkpoints/step_000000020.safetensors"),
+        Path::new(&path("td3")).join("checkpoints/step_000000020.safetensors"),
+    )
+    .expect("copies");
+    let output = peerrl(&["eval", &path("td3"), "--episodes", "1"]);
+    assert_fails_with(&output, "was it written by another algorithm?");
+
+    // A checkpoint of another shape: 16-16 networks where the run's config.toml says 32-32.
+    assert_success(&peerrl(&[
+        "train",
+        "--algo",
+        "td3-bc",
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "20",
+        "--set",
+        "td3.hidden=[16, 16]",
+        "--quiet",
+        "--out",
+        &path("narrow"),
+    ]));
+    std::fs::copy(
+        Path::new(&path("narrow")).join("checkpoints/step_000000020.safetensors"),
+        Path::new(&path("td3")).join("checkpoints/step_000000020.safetensors"),
+    )
+    .expect("copies");
+    let output = peerrl(&["eval", &path("td3"), "--episodes", "1"]);
+    assert_fails_with(&output, "but the configured network needs");
+
+    // Resuming a run whose config.toml names another algorithm than its checkpoints.
+    std::fs::copy(
+        Path::new(&path("td3")).join("config.toml"),
+        Path::new(&path("bc")).join("config.toml"),
+    )
+    .expect("copies");
+    let output = peerrl(&["train", "--resume", &path("bc"), "--quiet"]);
+    assert_fails_with(
+        &output,
+        "written by bc, but the run's config.toml trains td3-bc",
+    );
+
+    let output = peerrl(&["train", "--resume", &path("nowhere"), "--quiet"]);
+    assert_fails_with(&output, "nowhere");
+}

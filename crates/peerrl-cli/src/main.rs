@@ -15,7 +15,7 @@ use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::evaluate::EvalResult;
 use peerrl::run::online::train_online;
-use peerrl::run::train::{TrainOptions, TrainSummary, train};
+use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
@@ -84,6 +84,19 @@ struct TrainArgs {
     /// Run directory for logs, checkpoints and summary [default: runs/<algo>-<dataset>-s<seed>].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write a checkpoint every this many steps [default: the preset's, else 50000].
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Keep only the newest this many checkpoints, 0 for all [default: the preset's, else 5].
+    #[arg(long)]
+    keep_checkpoints: Option<usize>,
+    /// Continue the run in this directory from its newest valid checkpoint, with its own
+    /// config.toml, to its configured steps (bit-identical to an uninterrupted run).
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "algo", "dataset", "steps", "seed", "preset", "overrides", "out",
+        "checkpoint_every", "keep_checkpoints",
+    ])]
+    resume: Option<PathBuf>,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -137,7 +150,7 @@ struct CollectArgs {
     /// The medium file, then the expert file (medium-expert; give it twice).
     #[arg(long)]
     from: Vec<PathBuf>,
-    /// Seed of the random policy, the resets and the action noise [default: 0].
+    /// Seed of the random policy, the resets and the action noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The algorithm whose freshly initialised policy acts (random) [default: sac].
@@ -149,13 +162,13 @@ struct CollectArgs {
 struct EvalArgs {
     /// A checkpoint sidecar (step_*.json) or a run directory (its newest checkpoint).
     checkpoint: PathBuf,
-    /// Episodes [default: 10].
+    /// Episodes.
     #[arg(long, default_value_t = 10)]
     episodes: usize,
     /// Environment [default: the one the checkpoint was trained for].
     #[arg(long)]
     env: Option<String>,
-    /// Seed of the first episode [default: 0].
+    /// Seed of the first episode.
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }
@@ -169,7 +182,7 @@ enum DatasetsCommand {
         /// Output file.
         #[arg(long)]
         out: PathBuf,
-        /// Seed of the behaviour policy (gridworld) [default: 0].
+        /// Seed of the behaviour policy (gridworld).
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -190,13 +203,13 @@ enum DatasetsCommand {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// Transitions in the synthetic dataset [default: 1000000].
+    /// Transitions in the synthetic dataset.
     #[arg(long, default_value_t = 1_000_000)]
     transitions: usize,
-    /// Timed update steps per algorithm [default: 500].
+    /// Timed update steps per algorithm.
     #[arg(long, default_value_t = 500)]
     steps: u64,
-    /// Untimed warm-up steps per algorithm [default: 50].
+    /// Untimed warm-up steps per algorithm.
     #[arg(long, default_value_t = 50)]
     warmup: u64,
     /// Lay the synthetic states out as random-walk episodes (`trajectories`, like a D4RL
@@ -226,9 +239,26 @@ struct PlotArgs {
 
 fn main() {
     if let Err(error) = run(Cli::parse()) {
-        eprintln!("error: {error:#}");
+        eprintln!("error: {}", error_message(&error));
         std::process::exit(1);
     }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause whose text the message already
+/// holds (library errors often quote their source).
+fn error_message(error: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if message.contains(&text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&text);
+    }
+    message
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -248,6 +278,29 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn train_command(args: TrainArgs) -> Result<()> {
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
+    if let Some(run_dir) = &args.resume {
+        let point = find_resume_point(run_dir)
+            .with_context(|| format!("resuming {}", run_dir.display()))?;
+        for skipped in &point.skipped {
+            eprintln!("warning: skipping an unreadable checkpoint: {skipped}");
+        }
+        eprintln!(
+            "resuming {} on {} at step {} of {} (seed {}) in {}",
+            point.config.algo,
+            point.config.dataset,
+            point.checkpoint.sidecar.step,
+            point.config.steps,
+            point.config.seed,
+            run_dir.display()
+        );
+        let summary =
+            resume(point, &options).with_context(|| format!("resuming {}", run_dir.display()))?;
+        print_summary(&summary);
+        return Ok(());
+    }
     let preset = match &args.preset {
         Some(path) => Some(Preset::read(path)?),
         None if args.dataset.is_none() => {
@@ -269,6 +322,12 @@ fn train_command(args: TrainArgs) -> Result<()> {
     if let Some(seed) = args.seed {
         overrides.push(format!("seed={seed}"));
     }
+    if let Some(every) = args.checkpoint_every {
+        overrides.push(format!("checkpoint_every={every}"));
+    }
+    if let Some(keep) = args.keep_checkpoints {
+        overrides.push(format!("keep_checkpoints={keep}"));
+    }
     overrides.extend(args.overrides.iter().cloned());
     let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;
     let out = args.out.clone().unwrap_or_else(|| {
@@ -286,9 +345,6 @@ fn train_command(args: TrainArgs) -> Result<()> {
         config.seed,
         out.display()
     );
-    let options = TrainOptions {
-        progress: !args.quiet,
-    };
     let summary = train(&config, &out, &options)
         .with_context(|| format!("training into {}", out.display()))?;
     print_summary(&summary);

@@ -299,7 +299,7 @@ fn malformed_files_are_errors_naming_the_file_and_key() {
     let malformed = fixtures.expected["malformed"]
         .as_object()
         .expect("malformed");
-    assert_eq!(malformed.len(), 8);
+    assert_eq!(malformed.len(), 10);
     for (name, expected) in malformed {
         let path = fixtures.path(name);
         let error = read_dataset(&path).expect_err(name);
@@ -321,6 +321,7 @@ fn malformed_files_are_errors_naming_the_file_and_key() {
             | DataError::ActionOutOfBoundsInFile { key, .. }
             | DataError::ObservationCount { key, .. } => Some(key.as_str()),
             DataError::UnknownLayout { .. } => None,
+            DataError::InvalidFile { source, .. } if matches!(**source, DataError::Empty) => None,
             other => panic!("{name}: unexpected error {other:?}"),
         };
         assert_eq!(key, expected["key"].as_str(), "{name}");

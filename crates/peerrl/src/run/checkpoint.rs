@@ -1,8 +1,10 @@
 //! Checkpoints: an algorithm's tensors in safetensors, beside a JSON sidecar holding what is
 //! needed to rebuild it (algorithm, resolved configuration, normaliser, step, seed, counters).
 //!
-//! Both files are written to a temporary name in the same directory and renamed into place, so a
-//! run killed mid-write never leaves a half-written checkpoint under the final name.
+//! Both files are written to a temporary name in the same directory, synced, and renamed into
+//! place, so a run killed mid-write never leaves a half-written checkpoint under the final name.
+//! A checkpoint of an offline run also carries what resuming needs beyond the algorithm: the
+//! random generators' states and the metric window not yet logged ([`ResumeState`]).
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -14,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::algos::Algorithm;
 use crate::data::Normalizer;
+use crate::rng::Rng;
 
 use super::{RunError, TrainConfig};
 
@@ -45,6 +48,33 @@ pub struct Sidecar {
     pub counters: BTreeMap<String, u64>,
     /// The safetensors file beside this sidecar.
     pub tensors: String,
+    /// What an offline run needs to continue exactly where it stopped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume: Option<ResumeState>,
+}
+
+/// The training loop's own state at a checkpoint, beside the algorithm's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResumeState {
+    /// The generator that draws the mini-batches.
+    pub batch_rng: Rng,
+    /// The generator of the noise the updates draw.
+    pub noise_rng: Rng,
+    /// Sum and count of each metric since the last logged row.
+    pub log_window: Vec<WindowSum>,
+    /// Seconds spent in updates so far (for the run's steps/s).
+    pub update_seconds: f64,
+}
+
+/// The running sum of one metric over the steps since the last log row.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WindowSum {
+    /// The metric.
+    pub name: String,
+    /// Sum of its values.
+    pub sum: f64,
+    /// Number of values summed.
+    pub count: u64,
 }
 
 /// A checkpoint read back from disk.
@@ -58,15 +88,38 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// Restores `algorithm` from these tensors and counters.
+    ///
+    /// Every tensor `algorithm` has must be present with its size: a checkpoint of another
+    /// algorithm or of other network sizes is refused, naming the first tensor that differs.
     pub fn restore_into(&self, algorithm: &mut dyn Algorithm, path: &Path) -> Result<(), RunError> {
+        let bad = |reason: String| RunError::Checkpoint {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let expected = algorithm.tensors();
+        if let Some(missing) = expected.iter().find(|t| !self.tensors.contains_key(&t.name)) {
+            return Err(bad(format!(
+                "has no tensor `{}`, which {} needs; was it written by another algorithm?",
+                missing.name,
+                algorithm.name()
+            )));
+        }
+        for tensor in &expected {
+            let found = self.tensors[&tensor.name].len();
+            if found != tensor.values.len() {
+                return Err(bad(format!(
+                    "tensor `{}` holds {found} values, but the configured network needs {}; was \
+                     it written with other network sizes or dimensions?",
+                    tensor.name,
+                    tensor.values.len()
+                )));
+            }
+        }
         algorithm
             .load(&|name| self.tensors.get(name).cloned(), &|name| {
                 self.sidecar.counters.get(name).copied()
             })
-            .map_err(|e| RunError::Checkpoint {
-                path: path.to_path_buf(),
-                reason: e.to_string(),
-            })
+            .map_err(|e| bad(e.to_string()))
     }
 }
 
@@ -86,16 +139,29 @@ pub struct RunInfo<'a> {
 
 /// Writes `algorithm` at `step` into `dir` as `step_<step>.safetensors` + `step_<step>.json` and
 /// returns the sidecar's path.
+///
+/// A tensor holding NaN or an infinity is refused as [`RunError::Diverged`] before anything is
+/// written, so the checkpoints already on disk stay the last good ones.
 pub fn save(
     dir: &Path,
     step: u64,
     algorithm: &dyn Algorithm,
     info: &RunInfo,
+    resume: Option<ResumeState>,
 ) -> Result<PathBuf, RunError> {
+    let tensors = algorithm.tensors();
+    for tensor in &tensors {
+        if let Some(&value) = tensor.values.iter().find(|v| !v.is_finite()) {
+            return Err(RunError::Diverged {
+                step,
+                term: format!("weight tensor `{}`", tensor.name),
+                value: f64::from(value),
+            });
+        }
+    }
     fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
     let stem = format!("step_{step:09}");
     let tensors_name = format!("{stem}.safetensors");
-    let tensors = algorithm.tensors();
     let bytes: Vec<(String, Vec<u8>, usize)> = tensors
         .iter()
         .map(|t| {
@@ -133,6 +199,7 @@ pub fn save(
         config: info.config.clone(),
         counters: algorithm.counters().into_iter().collect(),
         tensors: tensors_name,
+        resume,
     };
     let sidecar_path = dir.join(format!("{stem}.json"));
     let json = serde_json::to_vec_pretty(&sidecar).map_err(|e| RunError::Checkpoint {
@@ -187,26 +254,80 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
     Ok((sidecar_path, Checkpoint { sidecar, tensors }))
 }
 
-/// The newest checkpoint sidecar in a run directory (or its `checkpoints/` folder).
-pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
-    let folder = if dir.join("checkpoints").is_dir() {
+/// The folder holding a run's checkpoints: `dir/checkpoints` when it exists, else `dir`.
+fn checkpoint_folder(dir: &Path) -> PathBuf {
+    if dir.join("checkpoints").is_dir() {
         dir.join("checkpoints")
     } else {
         dir.to_path_buf()
-    };
-    let entries = fs::read_dir(&folder).map_err(|e| RunError::io(&folder, e))?;
-    entries
+    }
+}
+
+/// The checkpoint sidecars (`step_*.json`) directly in `folder`, oldest step first.
+fn sidecars(folder: &Path) -> Result<Vec<PathBuf>, RunError> {
+    let entries = fs::read_dir(folder).map_err(|e| RunError::io(folder, e))?;
+    let mut found: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.extension().is_some_and(|x| x == "json")
                 && p.file_name()
                     .is_some_and(|n| n.to_string_lossy().starts_with("step_"))
         })
-        .max()
+        .collect();
+    // The step is zero-padded, so name order is step order.
+    found.sort();
+    Ok(found)
+}
+
+/// The newest checkpoint sidecar in a run directory (or its `checkpoints/` folder).
+pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
+    let folder = checkpoint_folder(dir);
+    sidecars(&folder)?
+        .pop()
         .ok_or_else(|| RunError::Checkpoint {
             path: folder,
             reason: "no checkpoint (step_*.json) in this directory".to_string(),
         })
+}
+
+/// The newest checkpoint of a run directory that reads back whole, and why each newer one was
+/// passed over (a truncated or garbled file, e.g. from a machine that lost power mid-write).
+pub fn newest_valid(dir: &Path) -> Result<(PathBuf, Checkpoint, Vec<RunError>), RunError> {
+    let folder = checkpoint_folder(dir);
+    let mut skipped = Vec::new();
+    for sidecar in sidecars(&folder)?.into_iter().rev() {
+        match load(&sidecar) {
+            Ok((path, checkpoint)) => return Ok((path, checkpoint, skipped)),
+            Err(e) => skipped.push(e),
+        }
+    }
+    Err(RunError::Checkpoint {
+        path: folder,
+        reason: match skipped.first() {
+            Some(newest) => format!("no checkpoint reads back whole; the newest: {newest}"),
+            None => "no checkpoint (step_*.json) in this directory".to_string(),
+        },
+    })
+}
+
+/// Deletes all but the newest `keep` checkpoints in `folder` (none when `keep` is 0).
+pub fn prune(folder: &Path, keep: usize) -> Result<(), RunError> {
+    if keep == 0 {
+        return Ok(());
+    }
+    let all = sidecars(folder)?;
+    for sidecar in &all[..all.len().saturating_sub(keep)] {
+        let tensors = sidecar.with_extension("safetensors");
+        for file in [sidecar, &tensors] {
+            match fs::remove_file(file) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(RunError::io(file, e));
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
@@ -217,5 +338,12 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     let mut file = fs::File::create(&tmp).map_err(|e| RunError::io(&tmp, e))?;
     file.write_all(bytes).map_err(|e| RunError::io(&tmp, e))?;
     file.sync_all().map_err(|e| RunError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| RunError::io(path, e))
+    fs::rename(&tmp, path).map_err(|e| RunError::io(path, e))?;
+    // The rename is durable only once the directory entry is.
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::File::open(parent)
+            .and_then(|d| d.sync_all())
+            .map_err(|e| RunError::io(parent, e))?;
+    }
+    Ok(())
 }

@@ -367,7 +367,7 @@ impl EnvRunner {
         if let Some(&bad) = action.iter().find(|a| !a.is_finite()) {
             return Err(RunError::Diverged {
                 step: self.steps,
-                metric: "action".to_string(),
+                term: "the policy's action".to_string(),
                 value: f64::from(bad),
             });
         }

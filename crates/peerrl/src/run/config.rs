@@ -46,6 +46,8 @@ pub struct TrainConfig {
     pub log_every: u64,
     /// Write a checkpoint every this many steps (and after the last step).
     pub checkpoint_every: u64,
+    /// Keep only the newest this many checkpoints (0 keeps all).
+    pub keep_checkpoints: usize,
     /// Standardise states with the dataset's mean and std, as TD3+BC does.
     pub normalize_states: bool,
     /// The ε added to the state std (TD3+BC: 1e-3).
@@ -81,6 +83,7 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             log_every: 1_000,
             checkpoint_every: 50_000,
+            keep_checkpoints: 5,
             normalize_states: true,
             normalizer_eps: 1e-3,
             td3: Td3Config::default(),

@@ -120,6 +120,12 @@ pub fn episodes(
         .collect()
 }
 
+/// The seed of the evaluation a run of seed `run_seed` does at `step`: a function of both, so
+/// an evaluation repeated (after a resume) plays the same episodes.
+pub fn evaluation_seed(run_seed: u64, step: u64) -> u64 {
+    run_seed.wrapping_mul(1_000_003).wrapping_add(step)
+}
+
 /// Evaluates `policy` over `count` episodes.
 pub fn evaluate(
     policy: &dyn Policy,

@@ -1,7 +1,7 @@
 //! Metric sinks of a run: `train.csv` and `eval.csv` for spreadsheets and plots, and
 //! `metrics.jsonl` with every record for programs.
 
-use std::fs::File;
+use std::fs::{self, File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -21,6 +21,36 @@ impl CsvSink {
             path,
             writer: BufWriter::new(file),
             columns: None,
+        })
+    }
+
+    /// Reopens a sink written by an earlier run for appending, keeping only its rows whose step
+    /// (first column) is at most `up_to_step`.
+    fn reopen(path: PathBuf, up_to_step: u64) -> Result<Self, RunError> {
+        let text = fs::read_to_string(&path).map_err(|e| RunError::io(&path, e))?;
+        let mut lines = text.lines();
+        let columns: Option<Vec<String>> = lines
+            .next()
+            .filter(|h| !h.is_empty())
+            .map(|h| h.split(',').map(str::to_string).collect());
+        let mut kept = String::new();
+        if let Some(columns) = &columns {
+            kept.push_str(&columns.join(","));
+            kept.push('\n');
+            for line in lines.filter(|l| step_of_csv_row(l).is_some_and(|s| s <= up_to_step)) {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+        super::checkpoint::write_atomically(&path, kept.as_bytes())?;
+        let file = OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(|e| RunError::io(&path, e))?;
+        Ok(Self {
+            path,
+            writer: BufWriter::new(file),
+            columns,
         })
     }
 
@@ -67,6 +97,34 @@ impl MetricsLog {
         })
     }
 
+    /// Reopens the metric files of `dir` to continue a run from `up_to_step`: records of later
+    /// steps, written after the checkpoint being resumed, are dropped.
+    pub fn reopen(dir: &Path, up_to_step: u64) -> Result<Self, RunError> {
+        let jsonl_path = dir.join("metrics.jsonl");
+        let text = fs::read_to_string(&jsonl_path).map_err(|e| RunError::io(&jsonl_path, e))?;
+        let mut kept = String::new();
+        for line in text.lines() {
+            let step = serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v.get("step").and_then(serde_json::Value::as_f64));
+            if step.is_some_and(|s| s <= up_to_step as f64) {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+        super::checkpoint::write_atomically(&jsonl_path, kept.as_bytes())?;
+        let jsonl = OpenOptions::new()
+            .append(true)
+            .open(&jsonl_path)
+            .map_err(|e| RunError::io(&jsonl_path, e))?;
+        Ok(Self {
+            train: CsvSink::reopen(dir.join("train.csv"), up_to_step)?,
+            eval: CsvSink::reopen(dir.join("eval.csv"), up_to_step)?,
+            jsonl_path,
+            jsonl: BufWriter::new(jsonl),
+        })
+    }
+
     /// Appends a training record (`step` first).
     pub fn train(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
         self.json("train", row)?;
@@ -91,6 +149,15 @@ impl MetricsLog {
             .flush()
             .map_err(|e| RunError::io(&self.jsonl_path, e))
     }
+}
+
+/// The step in the first cell of a CSV row, if it parses.
+fn step_of_csv_row(line: &str) -> Option<u64> {
+    line.split(',')
+        .next()?
+        .parse::<f64>()
+        .ok()
+        .map(|s| s as u64)
 }
 
 /// Reads a CSV written by [`MetricsLog`] back as (columns, rows).

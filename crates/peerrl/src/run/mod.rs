@@ -61,12 +61,13 @@ pub enum RunError {
     #[error(transparent)]
     Plot(#[from] plots::PlotError),
     /// Training produced a non-finite value.
-    #[error("training diverged at step {step}: `{metric}` is {value}")]
+    #[error("training diverged at step {step}: {term} is {value}")]
     Diverged {
         /// The step.
         step: u64,
-        /// The metric that stopped being finite.
-        metric: String,
+        /// What stopped being finite: a quoted metric (`` `critic_loss` ``), a weight tensor, an
+        /// action.
+        term: String,
         /// Its value.
         value: f64,
     },

@@ -36,7 +36,7 @@ use crate::rng;
 use super::checkpoint::{self, RunInfo};
 use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
-use super::evaluate::{EvalResult, evaluate};
+use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
 use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm};
 use super::{RunError, TrainConfig};
@@ -177,7 +177,7 @@ pub fn train_online(
                 &normalizer,
                 &config.env,
                 config.eval_episodes,
-                config.seed.wrapping_mul(1_000_003).wrapping_add(step),
+                evaluation_seed(config.seed, step),
             )?;
             eval_seconds += eval_started.elapsed().as_secs_f64();
             log.eval(&result.log_row(step))?;
@@ -262,7 +262,7 @@ impl Saver<'_> {
             act_dim: self.act_dim,
             env: Some(&self.config.env),
         };
-        let sidecar = checkpoint::save(dir, step, algorithm, &info)?;
+        let sidecar = checkpoint::save(dir, step, algorithm, &info, None)?;
         if self.config.save_replay == SaveReplay::Checkpoints {
             self.write_replay(buffer, &sidecar.with_extension("replay.hdf5"))?;
         }
@@ -343,7 +343,7 @@ impl MetricWindow {
                 } else {
                     Err(RunError::Diverged {
                         step,
-                        metric: name.to_string(),
+                        term: format!("`{name}`"),
                         value: mean,
                     })
                 }

@@ -1,5 +1,10 @@
 //! The one offline training loop every algorithm runs in: sample → update → log → evaluate →
-//! checkpoint.
+//! checkpoint; and its resumption from the newest valid checkpoint of a run directory.
+//!
+//! A resumed run continues bit for bit: the checkpoint holds the algorithm's whole state
+//! (networks, targets, optimiser moments, counters), both random generators of the loop and the
+//! metric window not yet logged; the dataset, normaliser and peer index are rebuilt from the
+//! run's `config.toml`, which they are functions of.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -23,9 +28,9 @@ use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex};
 use crate::rng;
 
-use super::checkpoint::{self, RunInfo};
+use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
 use super::datasets::{self, LoadedDataset};
-use super::evaluate::{EvalResult, evaluate};
+use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
 use super::{RunError, TrainConfig};
 
@@ -67,6 +72,69 @@ pub struct TrainSummary {
     pub final_eval: Option<EvalResult>,
     /// The last checkpoint written.
     pub checkpoint: PathBuf,
+    /// The step of the checkpoint this process resumed from, if it resumed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resumed_at_step: Option<u64>,
+}
+
+/// Where a resumed run picks up: its directory and configuration and the checkpoint to load.
+pub struct ResumePoint {
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// The run's resolved configuration, read from its `config.toml`.
+    pub config: TrainConfig,
+    /// The sidecar of the checkpoint resumed from.
+    pub sidecar_path: PathBuf,
+    /// That checkpoint.
+    pub checkpoint: Checkpoint,
+    /// Newer checkpoints that did not read back whole, and why, newest first.
+    pub skipped: Vec<RunError>,
+}
+
+/// Finds the newest valid checkpoint of the offline run in `run_dir` and the configuration to
+/// continue it with.
+pub fn find_resume_point(run_dir: &Path) -> Result<ResumePoint, RunError> {
+    let config_path = run_dir.join("config.toml");
+    let text = fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
+    let config: TrainConfig = toml::from_str(&text)
+        .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+    let (sidecar_path, checkpoint, skipped) = checkpoint::newest_valid(run_dir)?;
+    let bad = |reason: String| RunError::Checkpoint {
+        path: sidecar_path.clone(),
+        reason,
+    };
+    if checkpoint.sidecar.algorithm != config.algo.as_str() {
+        return Err(bad(format!(
+            "written by {}, but the run's config.toml trains {}",
+            checkpoint.sidecar.algorithm, config.algo
+        )));
+    }
+    if checkpoint.sidecar.resume.is_none() {
+        return Err(bad(
+            "holds no training-loop state (an online run's checkpoint); it can be evaluated \
+             but not resumed"
+                .to_string(),
+        ));
+    }
+    Ok(ResumePoint {
+        run_dir: run_dir.to_path_buf(),
+        config,
+        sidecar_path,
+        checkpoint,
+        skipped,
+    })
+}
+
+/// Continues the run of `point` to its configured number of steps.
+pub fn resume(point: ResumePoint, options: &TrainOptions) -> Result<TrainSummary, RunError> {
+    let loaded = datasets::load(&point.config.dataset, point.config.seed)?;
+    run_loop(
+        &point.config,
+        loaded,
+        &point.run_dir,
+        options,
+        Some((point.sidecar_path, point.checkpoint)),
+    )
 }
 
 /// Builds the algorithm `config.algo` for the given dimensions with fresh weights. PIC
@@ -162,10 +230,23 @@ pub fn train_on(
     out_dir: &Path,
     options: &TrainOptions,
 ) -> Result<TrainSummary, RunError> {
+    run_loop(config, loaded, out_dir, options, None)
+}
+
+/// The training loop, from step 0 or from the checkpoint `resume_from`.
+fn run_loop(
+    config: &TrainConfig,
+    loaded: LoadedDataset,
+    out_dir: &Path,
+    options: &TrainOptions,
+    resume_from: Option<(PathBuf, Checkpoint)>,
+) -> Result<TrainSummary, RunError> {
     config.validate()?;
     let started = Instant::now();
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
-    checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
+    if resume_from.is_none() {
+        checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
+    }
 
     let dataset = loaded.dataset;
     let (obs_dim, act_dim) = (dataset.obs_dim(), dataset.act_dim());
@@ -197,8 +278,36 @@ pub fn train_on(
     let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
     let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
+    let mut sums: Vec<(String, f64)> = Vec::new();
+    let mut counts: Vec<u64> = Vec::new();
+    let mut update_seconds = 0.0;
+    let mut first_step = 1;
+    let mut last_checkpoint = PathBuf::new();
+    let mut log = match &resume_from {
+        None => MetricsLog::create(out_dir)?,
+        Some((path, checkpoint)) => {
+            checkpoint.restore_into(algorithm.as_mut(), path)?;
+            let state = checkpoint
+                .sidecar
+                .resume
+                .clone()
+                .ok_or_else(|| RunError::Checkpoint {
+                    path: path.clone(),
+                    reason: "holds no training-loop state to resume from".to_string(),
+                })?;
+            batch_rng = state.batch_rng;
+            noise_rng = state.noise_rng;
+            for window in state.log_window {
+                sums.push((window.name, window.sum));
+                counts.push(window.count);
+            }
+            update_seconds = state.update_seconds;
+            first_step = checkpoint.sidecar.step + 1;
+            last_checkpoint = path.clone();
+            MetricsLog::reopen(out_dir, checkpoint.sidecar.step)?
+        }
+    };
     let mut batch = Batch::new(config.batch_size, obs_dim, act_dim);
-    let mut log = MetricsLog::create(out_dir)?;
     let checkpoints = out_dir.join("checkpoints");
     let info = RunInfo {
         config,
@@ -209,14 +318,11 @@ pub fn train_on(
     };
 
     let bar = progress_bar(options, config.steps, config.algo.as_str());
-    let mut sums: Vec<(&'static str, f64)> = Vec::new();
-    let mut counts: Vec<u64> = Vec::new();
-    let mut update_seconds = 0.0;
+    bar.set_position(first_step - 1);
     let mut window_update_seconds = 0.0;
     let mut final_eval = None;
-    let mut last_checkpoint = PathBuf::new();
 
-    for step in 1..=config.steps {
+    for step in first_step..=config.steps {
         let update_started = Instant::now();
         train_data.sample_into(&mut batch_rng, &mut batch);
         let metrics = algorithm.update(&batch, &mut noise_rng)?;
@@ -224,13 +330,21 @@ pub fn train_on(
         update_seconds += elapsed;
         window_update_seconds += elapsed;
         for &(name, value) in metrics.values() {
-            match sums.iter().position(|(n, _)| *n == name) {
+            if !value.is_finite() {
+                bar.abandon();
+                return Err(RunError::Diverged {
+                    step,
+                    term: format!("`{name}`"),
+                    value,
+                });
+            }
+            match sums.iter().position(|(n, _)| n == name) {
                 Some(i) => {
                     sums[i].1 += value;
                     counts[i] += 1;
                 }
                 None => {
-                    sums.push((name, value));
+                    sums.push((name.to_string(), value));
                     counts.push(1);
                 }
             }
@@ -246,16 +360,7 @@ pub fn train_on(
                 ),
             ];
             for ((name, sum), count) in sums.iter().zip(&counts) {
-                let mean = sum / (*count).max(1) as f64;
-                if !mean.is_finite() {
-                    bar.abandon();
-                    return Err(RunError::Diverged {
-                        step,
-                        metric: name.to_string(),
-                        value: mean,
-                    });
-                }
-                row.push((name.to_string(), mean));
+                row.push((name.clone(), sum / (*count).max(1) as f64));
             }
             log.train(&row)?;
             sums.clear();
@@ -272,7 +377,7 @@ pub fn train_on(
                 &normalizer,
                 env_name,
                 config.eval_episodes,
-                config.seed.wrapping_mul(1_000_003).wrapping_add(step),
+                evaluation_seed(config.seed, step),
             )?;
             log.eval(&result.log_row(step))?;
             bar.set_message(format!(
@@ -284,10 +389,42 @@ pub fn train_on(
         }
 
         if step % config.checkpoint_every == 0 || step == config.steps {
-            last_checkpoint = checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info)?;
+            let state = ResumeState {
+                batch_rng: batch_rng.clone(),
+                noise_rng: noise_rng.clone(),
+                log_window: sums
+                    .iter()
+                    .zip(&counts)
+                    .map(|((name, sum), &count)| WindowSum {
+                        name: name.clone(),
+                        sum: *sum,
+                        count,
+                    })
+                    .collect(),
+                update_seconds,
+            };
+            last_checkpoint =
+                checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, Some(state))
+                    .inspect_err(|_| bar.abandon())?;
+            checkpoint::prune(&checkpoints, config.keep_checkpoints)?;
         }
     }
     bar.finish_and_clear();
+
+    // A run killed after its last checkpoint but before its summary: its last evaluation is
+    // logged already, so it is repeated (it is deterministic) without logging it again.
+    if first_step > config.steps
+        && let Some(env_name) = &env
+    {
+        let policy = algorithm.policy();
+        final_eval = Some(evaluate(
+            policy.as_ref(),
+            &normalizer,
+            env_name,
+            config.eval_episodes,
+            evaluation_seed(config.seed, config.steps),
+        )?);
+    }
 
     let summary = TrainSummary {
         algo: config.algo.as_str().to_string(),
@@ -301,6 +438,7 @@ pub fn train_on(
         mean_candidates,
         final_eval,
         checkpoint: last_checkpoint,
+        resumed_at_step: resume_from.map(|(_, c)| c.sidecar.step),
     };
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| RunError::Config(e.to_string()))?;
     checkpoint::write_atomically(&out_dir.join("summary.json"), &json)?;
@@ -332,4 +470,173 @@ fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
     }
     bar.set_prefix(label.to_string());
     bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    /// A tiny run of `algo` on lineworld-hard whose log windows (7 steps) straddle its
+    /// checkpoints (every 20), so resuming must restore a half-summed window.
+    fn tiny_config(algo: AlgoName) -> TrainConfig {
+        let section = match algo {
+            AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => "td3",
+            AlgoName::Iql | AlgoName::PicIql => "iql",
+            AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+                "sac_n"
+            }
+            other => other.as_str(),
+        };
+        let mut overrides = vec![
+            format!("algo=\"{algo}\""),
+            "steps=40".to_string(),
+            "batch_size=16".to_string(),
+            "log_every=7".to_string(),
+            "eval_every=40".to_string(),
+            "eval_episodes=1".to_string(),
+            "checkpoint_every=20".to_string(),
+            "keep_checkpoints=0".to_string(),
+            "pic.k=2".to_string(),
+            format!("{section}.hidden=[8,8]"),
+        ];
+        if algo == AlgoName::Bear {
+            overrides.push("bear.vae_hidden=[8,8]".to_string());
+        }
+        TrainConfig::resolve(None, &overrides).expect("a valid tiny config")
+    }
+
+    fn final_tensors(dir: &Path) -> BTreeMap<String, Vec<u32>> {
+        let (_, checkpoint) = checkpoint::load(dir).expect("a final checkpoint");
+        assert_eq!(checkpoint.sidecar.step, 40);
+        // Bit patterns, so that -0.0 vs 0.0 or a NaN payload would count as a difference.
+        checkpoint
+            .tensors
+            .into_iter()
+            .map(|(name, values)| (name, values.iter().map(|v| v.to_bits()).collect()))
+            .collect()
+    }
+
+    fn train_csv_without_timing(dir: &Path) -> Vec<Vec<u64>> {
+        let (columns, rows) =
+            super::super::metrics_log::read_csv(&dir.join("train.csv")).expect("train.csv reads");
+        let timing = columns.iter().position(|c| c == "steps_per_second");
+        rows.iter()
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .filter(|(i, _)| Some(*i) != timing)
+                    .map(|(_, v)| v.to_bits())
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_offline_algorithm_resumes_bit_for_bit_past_a_corrupt_newest_checkpoint() {
+        let offline = AlgoName::ALL
+            .into_iter()
+            .filter(|a| !matches!(a, AlgoName::Td3 | AlgoName::Sac));
+        for algo in offline {
+            let root = tempfile::tempdir().expect("temp dir");
+            let straight = root.path().join("straight");
+            let config = tiny_config(algo);
+            let options = TrainOptions::default();
+            train(&config, &straight, &options).expect("trains");
+
+            // The interrupted run: everything the straight run wrote, its summary gone and its
+            // newest checkpoint cut short as by a crash mid-write (the rename makes that rare,
+            // a failing disk does not).
+            let interrupted = root.path().join("interrupted");
+            copy_dir(&straight, &interrupted);
+            fs::remove_file(interrupted.join("summary.json")).expect("summary removed");
+            let newest = interrupted.join("checkpoints/step_000000040.safetensors");
+            let bytes = fs::read(&newest).expect("reads");
+            fs::write(&newest, &bytes[..bytes.len() / 2]).expect("truncates");
+
+            let point = find_resume_point(&interrupted).expect("a resume point");
+            assert_eq!(point.checkpoint.sidecar.step, 20, "{algo}");
+            assert_eq!(
+                point.skipped.len(),
+                1,
+                "{algo}: the truncated one is skipped"
+            );
+            let summary = resume(point, &options).expect("resumes");
+            assert_eq!(summary.resumed_at_step, Some(20));
+
+            assert_eq!(
+                final_tensors(&straight),
+                final_tensors(&interrupted),
+                "{algo}: weights differ after resuming"
+            );
+            assert_eq!(
+                train_csv_without_timing(&straight),
+                train_csv_without_timing(&interrupted),
+                "{algo}: training metrics differ after resuming"
+            );
+            let eval = |dir: &Path| fs::read_to_string(dir.join("eval.csv")).expect("eval.csv");
+            assert_eq!(eval(&straight), eval(&interrupted), "{algo}");
+        }
+    }
+
+    #[test]
+    fn a_run_killed_after_its_last_checkpoint_resumes_to_its_summary() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let run = root.path().join("run");
+        let config = tiny_config(AlgoName::PicTd3);
+        let options = TrainOptions::default();
+        let straight = train(&config, &run, &options).expect("trains");
+        fs::remove_file(run.join("summary.json")).expect("summary removed");
+        let point = find_resume_point(&run).expect("a resume point");
+        let resumed = resume(point, &options).expect("resumes");
+        assert_eq!(resumed.resumed_at_step, Some(40));
+        let returns = |s: &TrainSummary| s.final_eval.as_ref().map(|e| e.returns.clone());
+        assert_eq!(returns(&resumed), returns(&straight));
+        let eval_rows = fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+        assert_eq!(
+            eval_rows.lines().count(),
+            2,
+            "the final evaluation is logged once"
+        );
+    }
+
+    #[test]
+    fn keep_checkpoints_prunes_all_but_the_newest() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let run = root.path().join("run");
+        let mut config = tiny_config(AlgoName::Bc);
+        config.checkpoint_every = 5;
+        config.keep_checkpoints = 3;
+        train(&config, &run, &TrainOptions::default()).expect("trains");
+        let mut names: Vec<String> = fs::read_dir(run.join("checkpoints"))
+            .expect("lists")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        let steps: Vec<&str> = names.iter().map(|n| &n[5..14]).collect();
+        assert_eq!(
+            steps,
+            [
+                "000000030",
+                "000000030",
+                "000000035",
+                "000000035",
+                "000000040",
+                "000000040"
+            ]
+        );
+    }
+
+    fn copy_dir(from: &Path, to: &Path) {
+        fs::create_dir_all(to).expect("mkdir");
+        for entry in fs::read_dir(from).expect("lists") {
+            let entry = entry.expect("entry");
+            let target = to.join(entry.file_name());
+            if entry.file_type().expect("type").is_dir() {
+                copy_dir(&entry.path(), &target);
+            } else {
+                fs::copy(entry.path(), &target).expect("copies");
+            }
+        }
+    }
 }

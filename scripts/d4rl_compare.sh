@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Offline algorithms on one D4RL-layout dataset file over several seeds, for the MuJoCo tables
+# of docs/results.md. Each run is Table 4's preset (presets/table4.toml) with the algorithm
+# swapped in; EPIC, EDAC and SAC-N take N (and EPIC K, η, δ) from the task's Table 5 preset when
+# presets/epic/TASK.toml (or TASK-v2.toml) exists.
+# Runs land in runs/d4rl/TASK/ALGO-sSEED and finished runs are skipped, so an interrupted
+# comparison resumes; the table is printed at the end.
+#   DATASET=runs/datasets/hopper-medium.hdf5 TASK=hopper-medium-v2 bash scripts/d4rl_compare.sh
+# ALGOS, SEEDS, STEPS and PARALLEL override the defaults; BIN names the peerrl binary.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin="${BIN:-./target/release/peerrl}"
+dataset="${DATASET:?DATASET=path/to/file.hdf5}"
+task="${TASK:?TASK=name, e.g. hopper-medium-v2}"
+algos="${ALGOS:-td3-bc pic-td3}"
+seeds="${SEEDS:-0 1 2}"
+steps="${STEPS:-50000}"
+jobs=()
+for a in $algos; do
+  for s in $seeds; do
+    out="runs/d4rl/$task/$a-s$s"
+    [ -f "$out/summary.json" ] && continue
+    preset=presets/table4.toml
+    case "$a" in
+      epic | edac | sac-n)
+        for p in "presets/epic/$task.toml" "presets/epic/$task-v2.toml"; do
+          [ -f "$p" ] && preset="$p" && break
+        done
+        ;;
+    esac
+    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --out $out --quiet > $out.log 2>&1")
+  done
+done
+mkdir -p "runs/d4rl/$task"
+if [ ${#jobs[@]} -gt 0 ]; then
+  printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-1}" -I{} bash -c '{}'
+fi
+$bin report runs/d4rl/"$task"/*/
