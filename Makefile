@@ -1,6 +1,6 @@
 # peerrl: `make demo` sets up and trains the embedded default; `make test` runs the whole suite.
 # MuJoCo support is on by default; `make test FEATURES=` builds and tests without it.
-.PHONY: demo test setup lint bench results env-speed
+.PHONY: demo test setup lint bench bench-reference results env-speed
 
 CARGO ?= cargo
 FEATURES ?= --features mujoco
@@ -18,8 +18,13 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --release --locked --workspace --all-targets $(FEATURES) -- -D warnings
 
-bench: setup
-	./target/release/peerrl bench --json docs/bench.json
+# PyTorch for bench/reference/ (large; no test needs it).
+bench-reference:
+	bash scripts/setup.sh bench-reference
+
+# peerrl against the PyTorch reference, alternating, ratios into docs/benchmarks.md.
+bench: bench-reference
+	.venv/bin/python scripts/bench_compare.py
 
 env-speed: setup
 	$(CARGO) run --release --locked -p peerrl $(FEATURES) --example env_speed

@@ -3,8 +3,8 @@
 # of docs/results.md. Each run is Table 4's preset (presets/table4.toml) with the algorithm
 # swapped in; EPIC, EDAC and SAC-N take N (and EPIC K, η, δ) from the task's Table 5 preset when
 # presets/epic/TASK.toml (or TASK-v2.toml) exists.
-# Runs land in runs/d4rl/TASK/ALGO-sSEED and finished runs are skipped, so an interrupted
-# comparison resumes; the table is printed at the end.
+# Runs land in runs/d4rl/TASK/ALGO-sSEED: finished runs are skipped and interrupted ones
+# continue from their last checkpoint (`peerrl train --resume`); the table is printed at the end.
 #   DATASET=runs/datasets/hopper-medium.hdf5 TASK=hopper-medium-v2 bash scripts/d4rl_compare.sh
 # ALGOS, SEEDS, STEPS and PARALLEL override the defaults; BIN names the peerrl binary.
 set -euo pipefail
@@ -20,6 +20,10 @@ for a in $algos; do
   for s in $seeds; do
     out="runs/d4rl/$task/$a-s$s"
     [ -f "$out/summary.json" ] && continue
+    if [ -d "$out/checkpoints" ]; then
+      jobs+=("$bin train --resume $out --quiet >> $out.log 2>&1")
+      continue
+    fi
     preset=presets/table4.toml
     case "$a" in
       epic | edac | sac-n)
@@ -28,7 +32,7 @@ for a in $algos; do
         done
         ;;
     esac
-    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --out $out --quiet > $out.log 2>&1")
+    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --checkpoint-every 5000 --out $out --quiet > $out.log 2>&1")
   done
 done
 mkdir -p "runs/d4rl/$task"

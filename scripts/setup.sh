@@ -8,10 +8,15 @@
 # bit-identity tests compare against. Two links inside it are what cargo reads (see
 # `.cargo/config.toml`): `.venv/mujoco-lib/` (the library, under the names the linker and the
 # loader look for) and `.venv/gymnasium-assets` (the model XML directory).
+#
+# `scripts/setup.sh bench-reference` also installs PyTorch into `.venv` for the reference
+# implementation the benchmarks compare against (bench/reference/); it is large and no test
+# needs it, so only `make bench-reference` and `make bench` ask for it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 MUJOCO_VERSION=3.17.0
+TORCH_VERSION=2.15.0
 PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "h5py==3.16.0" "numpy==2.4.6")
 
 need_apt=()
@@ -54,6 +59,11 @@ mkdir -p .venv/mujoco-lib
 ln -sfn "$mujoco_library" .venv/mujoco-lib/libmujoco.so
 ln -sfn "$mujoco_library" ".venv/mujoco-lib/libmujoco.so.$MUJOCO_VERSION"
 ln -sfn "$gymnasium_assets" .venv/gymnasium-assets
+
+if [ "${1:-}" = bench-reference ] && ! .venv/bin/python -c "import torch; assert torch.__version__.startswith('$TORCH_VERSION')" >/dev/null 2>&1; then
+  echo "setup: installing torch==$TORCH_VERSION into .venv (for bench/reference/)"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check "torch==$TORCH_VERSION"
+fi
 
 command -v cargo >/dev/null || { echo "setup: cargo (Rust 1.95 or newer) is required" >&2; exit 1; }
 cargo build --release --locked -p peerrl-cli --features mujoco

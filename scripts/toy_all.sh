@@ -3,7 +3,8 @@
 # all-algorithm table of docs/results.md. Each run is the dataset's preset (Table 4, 64-64
 # networks, δ = 1, K = 10) with the algorithm swapped in and its networks set to 64-64 too
 # (BEAR's behaviour VAE as well).
-# Runs land in runs/toy-all/ and finished runs are skipped, so an interrupted sweep resumes;
+# Runs land in runs/toy-all/: finished runs are skipped and interrupted ones continue from their
+# last checkpoint (`peerrl train --resume`), so the sweep can be stopped and restarted at will;
 # the table is printed at the end. ALGOS, DATASETS, SEEDS, STEPS and PARALLEL override the
 # defaults.
 set -euo pipefail
@@ -27,9 +28,13 @@ for d in $datasets; do
     for s in $seeds; do
       out="runs/toy-all/$d/$a-s$s"
       [ -f "$out/summary.json" ] && continue
+      if [ -d "$out/checkpoints" ]; then
+        jobs+=("$bin train --resume $out --quiet > /dev/null")
+        continue
+      fi
       extra=""
       [ "$a" = bear ] && extra="--set bear.vae_hidden=[64,64]"
-      jobs+=("$bin train --preset presets/$d.toml --algo $a --seed $s --steps $steps --set eval_every=$steps --set $(section "$a").hidden=[64,64] $extra --out $out --quiet > /dev/null")
+      jobs+=("$bin train --preset presets/$d.toml --algo $a --seed $s --steps $steps --set eval_every=$steps --checkpoint-every 5000 --set $(section "$a").hidden=[64,64] $extra --out $out --quiet > /dev/null")
     done
   done
 done

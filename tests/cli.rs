@@ -1261,3 +1261,39 @@ fn bad_settings_and_checkpoints_are_clear_errors() {
     let output = peerrl(&["train", "--resume", &path("nowhere"), "--quiet"]);
     assert_fails_with(&output, "nowhere");
 }
+
+#[test]
+fn inputs_the_fuzzers_found_are_clear_errors() {
+    let regressions = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/regressions");
+    let mut replayed = 0;
+    for (target, command) in [
+        ("hdf5_dataset", &["datasets", "info"][..]),
+        (
+            "preset",
+            &["train", "--set", "steps=0", "--quiet", "--preset"][..],
+        ),
+    ] {
+        let Ok(entries) = std::fs::read_dir(regressions.join(target)) else {
+            continue;
+        };
+        for entry in entries {
+            let file = entry.expect("entry").path();
+            let mut args = command.to_vec();
+            args.push(file.to_str().expect("utf-8"));
+            let output = peerrl(&args);
+            let err = stderr(&output);
+            assert!(
+                matches!(output.status.code(), Some(0 | 1)) && !err.contains("panicked"),
+                "{}: exit {:?}\n{err}",
+                file.display(),
+                output.status
+            );
+            replayed += 1;
+        }
+    }
+    assert!(
+        replayed >= 1,
+        "no fuzz regression inputs under {}",
+        regressions.display()
+    );
+}

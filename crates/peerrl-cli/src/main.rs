@@ -271,7 +271,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Plot(args) => plot_command(args),
         Command::Inspect { run } => inspect_command(&run),
         Command::Report { runs } => {
-            print!("{}", report::to_markdown(&report::summarize(&runs)?));
+            let summary = report::summarize(&runs)?;
+            print!("{}", report::to_markdown(&summary.rows));
+            for dir in &summary.unfinished {
+                eprintln!("not finished yet (no summary.json): {}", dir.display());
+            }
             Ok(())
         }
     }

@@ -63,6 +63,40 @@ pub struct BenchRow {
     pub median_ms_per_step: f64,
     /// Mean update steps per second over the timed steps.
     pub steps_per_second: f64,
+    /// Its networks' hidden sizes and critic count, as configured.
+    #[serde(default)]
+    pub networks: String,
+}
+
+/// The hidden sizes and number of critics `algo` trains with under `config`.
+fn networks_of(config: &TrainConfig, algo: AlgoName) -> String {
+    let layers = |hidden: &[usize]| {
+        hidden
+            .iter()
+            .map(usize::to_string)
+            .collect::<Vec<_>>()
+            .join("-")
+    };
+    let critics = |hidden: &[usize], n: usize| format!("{}, {n} critics", layers(hidden));
+    match algo {
+        AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => {
+            critics(&config.td3.hidden, config.td3.num_critics)
+        }
+        AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+            let mut run = config.clone();
+            run.algo = algo;
+            critics(&config.sac_n.hidden, run.sac_n().num_critics)
+        }
+        AlgoName::Iql | AlgoName::PicIql => critics(&config.iql.hidden, 2),
+        AlgoName::Cql => critics(&config.cql.hidden, 2),
+        AlgoName::Prdc => critics(&config.prdc.hidden, 2),
+        AlgoName::Bear => format!(
+            "{}, VAE {}",
+            critics(&config.bear.hidden, config.bear.num_critics),
+            layers(&config.bear.vae_hidden)
+        ),
+        AlgoName::Bc => layers(&config.bc.hidden),
+    }
 }
 
 /// The whole measurement.
@@ -195,6 +229,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
             algo: algo.as_str().to_string(),
             median_ms_per_step: 1e3 * median,
             steps_per_second: times.len() as f64 / total.max(1e-12),
+            networks: networks_of(&train, algo),
         });
     }
     Ok(BenchReport {
@@ -211,13 +246,12 @@ impl BenchReport {
     pub fn to_markdown(&self) -> String {
         let c = &self.config;
         let mut out = format!(
-            "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, hidden {:?}, K {}; {} timed steps after {} warm-up\n\n",
+            "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, K {}; {} timed steps after {} warm-up\n\n",
             c.transitions,
             c.states,
             c.obs_dim,
             c.act_dim,
             c.train.batch_size,
-            c.train.td3.hidden,
             c.train.pic.k,
             c.steps,
             c.warmup
@@ -229,11 +263,11 @@ impl BenchReport {
                 self.mean_candidates.unwrap_or(0.0)
             );
         }
-        out += "| algorithm | median ms/step | steps/s |\n|---|---:|---:|\n";
+        out += "| algorithm | networks | median ms/step | steps/s |\n|---|---|---:|---:|\n";
         for row in &self.rows {
             out += &format!(
-                "| {} | {:.3} | {:.1} |\n",
-                row.algo, row.median_ms_per_step, row.steps_per_second
+                "| {} | {} | {:.3} | {:.1} |\n",
+                row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
             );
         }
         out

@@ -97,7 +97,10 @@ impl Checkpoint {
             reason,
         };
         let expected = algorithm.tensors();
-        if let Some(missing) = expected.iter().find(|t| !self.tensors.contains_key(&t.name)) {
+        if let Some(missing) = expected
+            .iter()
+            .find(|t| !self.tensors.contains_key(&t.name))
+        {
             return Err(bad(format!(
                 "has no tensor `{}`, which {} needs; was it written by another algorithm?",
                 missing.name,

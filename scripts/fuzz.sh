@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Fuzzes peerrl's HDF5 dataset loaders and its preset parser with cargo-fuzz (nightly Rust).
+#   bash scripts/fuzz.sh [SECONDS_PER_TARGET]      (default 600)
+# The seed corpora come from the test files: the HDF5 files the reader tests write with h5py
+# (scripts/make_h5_fixtures.py, valid and malformed) and the shipped presets. Inputs that crash
+# land in fuzz/artifacts/TARGET/; copy each into fuzz/regressions/TARGET/ once fixed, where
+# `make test` replays it (tests/cli.rs). cargo-fuzz is installed on first use.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seconds="${1:-600}"
+command -v cargo-fuzz > /dev/null || cargo +nightly install cargo-fuzz --version 0.13.2 --locked
+
+corpus=fuzz/corpus
+mkdir -p "$corpus/hdf5_dataset" "$corpus/preset"
+fixtures=$(mktemp -d)
+.venv/bin/python scripts/make_h5_fixtures.py write "$fixtures"
+find "$fixtures" -name '*.hdf5' -exec cp {} "$corpus/hdf5_dataset/" \;
+rm -rf "$fixtures"
+find presets -name '*.toml' | while read -r preset; do
+  cp "$preset" "$corpus/preset/$(echo "$preset" | tr / _)"
+done
+cp fuzz/regressions/hdf5_dataset/* "$corpus/hdf5_dataset/" 2> /dev/null || true
+cp fuzz/regressions/preset/* "$corpus/preset/" 2> /dev/null || true
+
+# A fallible allocation (Vec::try_reserve) of a size read from a corrupt header must fail the way
+# it does outside the sanitizer, returning an error, instead of aborting the run.
+export ASAN_OPTIONS=allocator_may_return_null=1
+for target in hdf5_dataset preset; do
+  echo "fuzzing $target for $seconds s"
+  (cd fuzz && cargo +nightly fuzz run --release "$target" "corpus/$target" -- \
+    -max_total_time="$seconds" -rss_limit_mb=4096 -timeout=30 2>&1 | tail -n 15)
+done
