@@ -23,10 +23,12 @@ cp fuzz/regressions/hdf5_dataset/* "$corpus/hdf5_dataset/" 2> /dev/null || true
 cp fuzz/regressions/preset/* "$corpus/preset/" 2> /dev/null || true
 
 # A fallible allocation (Vec::try_reserve) of a size read from a corrupt header must fail the way
-# it does outside the sanitizer, returning an error, instead of aborting the run.
+# it does outside the sanitizer, returning an error, instead of aborting the run; and a large
+# reservation that is never touched is not an out-of-memory (libFuzzer's malloc limit would say
+# it is): what counts is resident memory, -rss_limit_mb.
 export ASAN_OPTIONS=allocator_may_return_null=1
 for target in hdf5_dataset preset; do
   echo "fuzzing $target for $seconds s"
   (cd fuzz && cargo +nightly fuzz run --release "$target" "corpus/$target" -- \
-    -max_total_time="$seconds" -rss_limit_mb=4096 -timeout=30 2>&1 | tail -n 15)
+    -max_total_time="$seconds" -rss_limit_mb=4096 -malloc_limit_mb=1048576 -timeout=30 2>&1 | tail -n 15)
 done

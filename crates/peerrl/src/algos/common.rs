@@ -5,6 +5,7 @@
 //! `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`).
 
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
@@ -177,7 +178,8 @@ pub(crate) fn load_critics(
 
 /// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
 /// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
-/// one update.
+/// one update. The critics are independent within a step, so each runs on its own rayon task;
+/// their results are combined in critic order, so the outcome does not depend on the threads.
 pub(crate) struct Td3Critics<'a> {
     pub(crate) obs_dim: usize,
     pub(crate) act_dim: usize,
@@ -194,8 +196,32 @@ pub(crate) struct Td3Critics<'a> {
     pub(crate) actions: &'a mut Vec<f32>,
     pub(crate) state_actions: &'a mut Vec<f32>,
     pub(crate) q_target: &'a mut Vec<f32>,
-    pub(crate) d_q: &'a mut Vec<f32>,
-    pub(crate) critic_grads: &'a mut Vec<f32>,
+    /// One dL/dQ buffer per critic.
+    pub(crate) d_q: &'a mut [Vec<f32>],
+    /// One gradient buffer per critic.
+    pub(crate) critic_grads: &'a mut [Vec<f32>],
+}
+
+/// min over `critics` of their outputs on `n` rows of `inputs`, into `out[..n]`; the critics run
+/// in parallel, each on its own workspace.
+pub(crate) fn parallel_min_q(
+    critics: &[Mlp],
+    workspaces: &mut [MlpWorkspace],
+    inputs: &[f32],
+    n: usize,
+    out: &mut [f32],
+) {
+    let outputs: Vec<&[f32]> = critics
+        .par_iter()
+        .zip(workspaces.par_iter_mut())
+        .map(|(critic, ws)| critic.forward(inputs, n, ws))
+        .collect();
+    out[..n].fill(f32::INFINITY);
+    for q in outputs {
+        for (o, &qi) in out[..n].iter_mut().zip(q) {
+            *o = o.min(qi);
+        }
+    }
 }
 
 impl Td3Critics<'_> {
@@ -221,18 +247,14 @@ impl Td3Critics<'_> {
             b,
             self.state_actions,
         );
-        self.q_target.clear();
-        self.q_target.resize(b, f32::INFINITY);
-        for (target, ws) in self
-            .critic_targets
-            .iter()
-            .zip(self.critic_target_ws.iter_mut())
-        {
-            let q = target.forward(self.state_actions, b, ws);
-            for (y, &qi) in self.q_target.iter_mut().zip(q) {
-                *y = y.min(qi);
-            }
-        }
+        self.q_target.resize(b, 0.0);
+        parallel_min_q(
+            self.critic_targets,
+            self.critic_target_ws,
+            self.state_actions,
+            b,
+            self.q_target,
+        );
         for i in 0..b {
             self.q_target[i] =
                 batch.rewards[i] + batch.not_done[i] * self.discount * self.q_target[i];
@@ -250,25 +272,31 @@ impl Td3Critics<'_> {
             b,
             self.state_actions,
         );
-        let mut loss = 0.0f64;
-        let mut q_sum = 0.0f64;
-        self.d_q.resize(b, 0.0);
-        for ((critic, ws), optimizer) in self
+        let (state_actions, q_target) = (&*self.state_actions, &*self.q_target);
+        let per_critic: Vec<(f64, f64)> = self
             .critics
-            .iter_mut()
-            .zip(self.critic_ws.iter_mut())
-            .zip(self.critic_optimizers.iter_mut())
-        {
-            let q = critic.forward(self.state_actions, b, ws);
-            for ((d_q, &qi), &y) in self.d_q.iter_mut().zip(q).zip(self.q_target.iter()) {
-                let error = qi - y;
-                loss += f64::from(error * error) / b as f64;
-                q_sum += f64::from(qi);
-                *d_q = 2.0 * error / b as f32;
-            }
-            critic.backward(ws, self.d_q, self.critic_grads, None);
-            optimizer.step(critic.params_mut(), self.critic_grads);
-        }
+            .par_iter_mut()
+            .zip(self.critic_ws.par_iter_mut())
+            .zip(self.critic_optimizers.par_iter_mut())
+            .zip(self.d_q.par_iter_mut())
+            .zip(self.critic_grads.par_iter_mut())
+            .map(|((((critic, ws), optimizer), d_q), grads)| {
+                d_q.resize(b, 0.0);
+                let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
+                let q = critic.forward(state_actions, b, ws);
+                for ((d_q, &qi), &y) in d_q.iter_mut().zip(q).zip(q_target) {
+                    let error = qi - y;
+                    loss += f64::from(error * error) / b as f64;
+                    q_sum += f64::from(qi);
+                    *d_q = 2.0 * error / b as f32;
+                }
+                critic.backward(ws, d_q, grads, None);
+                optimizer.step(critic.params_mut(), grads);
+                (loss, q_sum)
+            })
+            .collect();
+        let loss: f64 = per_critic.iter().map(|p| p.0).sum();
+        let q_sum: f64 = per_critic.iter().map(|p| p.1).sum();
         let q_mean = q_sum / (b * self.critics.len()) as f64;
         (loss as f32, q_mean as f32)
     }

@@ -265,7 +265,10 @@ struct Scratch {
     /// dL/dπ(s) of the dataset constraint alone.
     d_constraint: Vec<f32>,
     actor_grads: Vec<f32>,
-    critic_grads: Vec<f32>,
+    /// dL/dQ_i of each critic's own loss, `[critics][batch]`.
+    critic_d_q: Vec<Vec<f32>>,
+    /// dL/dθ_i of each critic.
+    critic_grads: Vec<Vec<f32>>,
 }
 
 /// PRDC.
@@ -346,7 +349,8 @@ impl Prdc {
             d_actions: Vec::new(),
             d_constraint: Vec::new(),
             actor_grads: vec![0.0; actor.num_params()],
-            critic_grads: vec![0.0; critics[0].num_params()],
+            critic_d_q: vec![Vec::new(); critics.len()],
+            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
             obs_dim,
@@ -388,7 +392,7 @@ impl Prdc {
             actions: &mut s.actions,
             state_actions: &mut s.state_actions,
             q_target: &mut s.q_target,
-            d_q: &mut s.d_q,
+            d_q: &mut s.critic_d_q,
             critic_grads: &mut s.critic_grads,
         }
     }

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics,
+    load_critics, parallel_min_q,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -183,7 +183,10 @@ struct Scratch {
     /// dL/dπ(s) of the constraint term alone.
     d_constraint: Vec<f32>,
     actor_grads: Vec<f32>,
-    critic_grads: Vec<f32>,
+    /// dL/dQ_i of each critic's own loss, `[critics][batch]`.
+    critic_d_q: Vec<Vec<f32>>,
+    /// dL/dθ_i of each critic.
+    critic_grads: Vec<Vec<f32>>,
 }
 
 /// TD3 with a behaviour-cloning or peer-influenced actor constraint.
@@ -249,7 +252,8 @@ impl Td3 {
             d_actions: Vec::new(),
             d_constraint: Vec::new(),
             actor_grads: vec![0.0; actor.num_params()],
-            critic_grads: vec![0.0; critics[0].num_params()],
+            critic_d_q: vec![Vec::new(); critics.len()],
+            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
             obs_dim,
@@ -291,7 +295,7 @@ impl Td3 {
             actions: &mut s.actions,
             state_actions: &mut s.state_actions,
             q_target: &mut s.q_target,
-            d_q: &mut s.d_q,
+            d_q: &mut s.critic_d_q,
             critic_grads: &mut s.critic_grads,
         }
     }
@@ -301,13 +305,7 @@ impl Td3 {
         let critics = &self.critics;
         let critic_ws = &mut self.scratch.critics;
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            out[..n].fill(f32::INFINITY);
-            for (critic, ws) in critics.iter().zip(critic_ws.iter_mut()) {
-                let q = critic.forward(inputs, n, ws);
-                for (o, &qi) in out[..n].iter_mut().zip(q) {
-                    *o = o.min(qi);
-                }
-            }
+            parallel_min_q(critics, critic_ws, inputs, n, out);
         };
         best_candidates(
             &batch.observations,
