@@ -27,29 +27,19 @@ impl CsvSink {
     /// Reopens a sink written by an earlier run for appending, keeping only its rows whose step
     /// (first column) is at most `up_to_step`.
     fn reopen(path: PathBuf, up_to_step: u64) -> Result<Self, RunError> {
-        let text = fs::read_to_string(&path).map_err(|e| RunError::io(&path, e))?;
-        let mut lines = text.lines();
-        let columns: Option<Vec<String>> = lines
-            .next()
+        let (writer, header) = keep_lines(&path, |index, line| {
+            if index == 0 {
+                !line.is_empty()
+            } else {
+                step_of_csv_row(line).is_some_and(|s| s <= up_to_step)
+            }
+        })?;
+        let columns = header
             .filter(|h| !h.is_empty())
             .map(|h| h.split(',').map(str::to_string).collect());
-        let mut kept = String::new();
-        if let Some(columns) = &columns {
-            kept.push_str(&columns.join(","));
-            kept.push('\n');
-            for line in lines.filter(|l| step_of_csv_row(l).is_some_and(|s| s <= up_to_step)) {
-                kept.push_str(line);
-                kept.push('\n');
-            }
-        }
-        super::checkpoint::write_atomically(&path, kept.as_bytes())?;
-        let file = OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .map_err(|e| RunError::io(&path, e))?;
         Ok(Self {
             path,
-            writer: BufWriter::new(file),
+            writer,
             columns,
         })
     }
@@ -101,27 +91,17 @@ impl MetricsLog {
     /// steps, written after the checkpoint being resumed, are dropped.
     pub fn reopen(dir: &Path, up_to_step: u64) -> Result<Self, RunError> {
         let jsonl_path = dir.join("metrics.jsonl");
-        let text = fs::read_to_string(&jsonl_path).map_err(|e| RunError::io(&jsonl_path, e))?;
-        let mut kept = String::new();
-        for line in text.lines() {
-            let step = serde_json::from_str::<serde_json::Value>(line)
+        let (jsonl, _) = keep_lines(&jsonl_path, |_, line| {
+            serde_json::from_str::<serde_json::Value>(line)
                 .ok()
-                .and_then(|v| v.get("step").and_then(serde_json::Value::as_f64));
-            if step.is_some_and(|s| s <= up_to_step as f64) {
-                kept.push_str(line);
-                kept.push('\n');
-            }
-        }
-        super::checkpoint::write_atomically(&jsonl_path, kept.as_bytes())?;
-        let jsonl = OpenOptions::new()
-            .append(true)
-            .open(&jsonl_path)
-            .map_err(|e| RunError::io(&jsonl_path, e))?;
+                .and_then(|v| v.get("step").and_then(serde_json::Value::as_f64))
+                .is_some_and(|s| s <= up_to_step as f64)
+        })?;
         Ok(Self {
             train: CsvSink::reopen(dir.join("train.csv"), up_to_step)?,
             eval: CsvSink::reopen(dir.join("eval.csv"), up_to_step)?,
             jsonl_path,
-            jsonl: BufWriter::new(jsonl),
+            jsonl,
         })
     }
 
@@ -149,6 +129,31 @@ impl MetricsLog {
             .flush()
             .map_err(|e| RunError::io(&self.jsonl_path, e))
     }
+}
+
+/// Rewrites `path` with only the lines `keep(index, line)` accepts and opens it for appending;
+/// also returns the file's first line as it was.
+fn keep_lines(
+    path: &Path,
+    keep: impl Fn(usize, &str) -> bool,
+) -> Result<(BufWriter<File>, Option<String>), RunError> {
+    let text = fs::read_to_string(path).map_err(|e| RunError::io(path, e))?;
+    let mut kept = String::new();
+    for (index, line) in text.lines().enumerate() {
+        if keep(index, line) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    super::checkpoint::write_atomically(path, kept.as_bytes())?;
+    let file = OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| RunError::io(path, e))?;
+    Ok((
+        BufWriter::new(file),
+        text.lines().next().map(str::to_string),
+    ))
 }
 
 /// The step in the first cell of a CSV row, if it parses.
