@@ -108,6 +108,14 @@ pub struct BenchReport {
     pub peer_index_seconds: Option<f64>,
     /// Mean |A'| per state of that index.
     pub mean_candidates: Option<f64>,
+    /// Bytes of the synthetic dataset's arrays (observations, next observations, actions,
+    /// rewards, flags).
+    #[serde(default)]
+    pub dataset_bytes: u64,
+    /// Peak resident memory of the process while the peer index was built, dataset included
+    /// (Linux: VmHWM after resetting it; absent elsewhere).
+    #[serde(default)]
+    pub peer_index_peak_rss_bytes: Option<u64>,
     /// Rayon worker threads (the peer index build uses them all; updates use one).
     pub threads: usize,
     /// One row per algorithm.
@@ -189,10 +197,13 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
     let mut peer_index_seconds = None;
     let mut mean_candidates = None;
     let mut candidates = None;
+    let mut peer_index_peak_rss_bytes = None;
     if config.algos.iter().any(|a| a.uses_peers()) {
+        reset_peak_rss();
         let started = Instant::now();
         let built = build_candidates(&dataset, &config.train, options)?;
         peer_index_seconds = Some(started.elapsed().as_secs_f64());
+        peer_index_peak_rss_bytes = peak_rss_bytes();
         mean_candidates = Some(built.index().mean_candidates_per_state());
         candidates = Some(Arc::new(built));
     }
@@ -236,6 +247,8 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         config: config.clone(),
         peer_index_seconds,
         mean_candidates,
+        dataset_bytes: (4 * dataset.len() * (2 * config.obs_dim + config.act_dim + 3)) as u64,
+        peer_index_peak_rss_bytes,
         threads: rayon::current_num_threads(),
         rows,
     })
@@ -258,10 +271,18 @@ impl BenchReport {
         );
         if let Some(seconds) = self.peer_index_seconds {
             out += &format!(
-                "peer index build: {seconds:.2} s on {} threads, mean |A'| {:.2}\n\n",
+                "peer index build: {seconds:.2} s on {} threads, mean |A'| {:.2}",
                 self.threads,
                 self.mean_candidates.unwrap_or(0.0)
             );
+            if let Some(peak) = self.peer_index_peak_rss_bytes {
+                out += &format!(
+                    "; peak resident memory {:.0} MB with the {:.0} MB dataset loaded",
+                    peak as f64 / 1e6,
+                    self.dataset_bytes as f64 / 1e6
+                );
+            }
+            out += "\n\n";
         }
         out += "| algorithm | networks | median ms/step | steps/s |\n|---|---|---:|---:|\n";
         for row in &self.rows {
@@ -272,6 +293,20 @@ impl BenchReport {
         }
         out
     }
+}
+
+/// Resets the process's peak resident memory (Linux's `clear_refs`; nothing elsewhere).
+fn reset_peak_rss() {
+    // Writing 5 resets VmHWM to the current resident size; failure only loses the measurement.
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// The process's peak resident memory since the last reset, from `/proc/self/status`.
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 /// Environment steps per second of `name` (see [`crate::envs::make_env`]) on one thread:
