@@ -92,7 +92,7 @@ def main():
     lines = [
         BEGIN,
         "",
-        f"Machine: {cpu_model()}, {os.cpu_count()} CPUs; torch {torch_version} with 2 threads; peerrl's release build, updates on one thread (an ensemble's members on both).",
+        f"Machine: {cpu_model()}, {os.cpu_count()} CPUs; torch {torch_version} with 2 threads; peerrl's release build, each update on both cores where its parts are independent (TD3's two critics, an ensemble's members).",
         f"Command: `make bench` (= `scripts/bench_compare.py --rounds {args.rounds} --steps {args.steps} --warmup {args.warmup}`); "
         "batch 256, obs 17, act 6, 1M synthetic transitions, K = 10, N = 10.",
         "",

@@ -29,6 +29,10 @@ cp fuzz/regressions/preset/* "$corpus/preset/" 2> /dev/null || true
 export ASAN_OPTIONS=allocator_may_return_null=1
 for target in hdf5_dataset preset; do
   echo "fuzzing $target for $seconds s"
+  # Fork mode keeps fuzzing past a crash, timeout or out-of-memory for the whole time, leaving
+  # each input that caused one in fuzz/artifacts/TARGET/.
   (cd fuzz && cargo +nightly fuzz run --release "$target" "corpus/$target" -- \
-    -max_total_time="$seconds" -rss_limit_mb=4096 -malloc_limit_mb=1048576 -timeout=30 2>&1 | tail -n 15)
+    -fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1 \
+    -max_total_time="$seconds" -rss_limit_mb=4096 -malloc_limit_mb=1048576 -timeout=30 2>&1 | tail -n 15) || true
+  echo "artifacts of $target: $(ls "fuzz/artifacts/$target" 2> /dev/null | wc -l)"
 done

@@ -9,7 +9,7 @@
 # defaults.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=./target/release/peerrl
+bin="${BIN:-./target/release/peerrl}"
 algos="${ALGOS:-td3-bc pic-td3 sac-n edac epic pic-sac iql pic-iql cql prdc bc bear}"
 datasets="${DATASETS:-lineworld-easy lineworld-random lineworld-medium lineworld-hard gridworld}"
 seeds="${SEEDS:-0 1 2 3 4}"

@@ -75,6 +75,14 @@ fn panic_reason(panic: &(dyn std::any::Any + Send)) -> String {
     format!("the HDF5 decoder failed on malformed data: {message}")
 }
 
+/// The most a file's values are taken to be compressed, counted against the whole file: gzip
+/// gains a few times at most on the float arrays that make up most of a D4RL or Minari file
+/// (an all-zero flag column compresses far more, but is a small part of the file).
+const MAX_COMPRESSION: u64 = 100;
+
+/// Values allowed whatever the file's size, so tiny files with small arrays are never refused.
+const MIN_ROOM_BYTES: u64 = 1 << 20;
+
 /// A row-major `[rows, columns]` float array read from a file.
 pub(super) struct Matrix {
     pub rows: usize,
@@ -185,6 +193,7 @@ impl KeyReader<'_> {
 
     fn read_flags(&self, key: &str, dataset: &H5Dataset) -> Result<Vec<bool>, DataError> {
         self.check_column_shape(key, dataset)?;
+        self.check_declared_size(key, dataset)?;
         let datatype = guarded(self.path, key, || dataset.datatype())?;
         let values: Vec<f64> = match datatype {
             DatatypeMessage::FloatingPoint { .. } => {
@@ -218,6 +227,7 @@ impl KeyReader<'_> {
 
     fn floats(&self, key: &str, dataset: &H5Dataset) -> Result<Vec<f32>, DataError> {
         const EXPECTED: &str = "float32 or float64";
+        self.check_declared_size(key, dataset)?;
         let datatype = guarded(self.path, key, || dataset.datatype())?;
         match datatype.ieee_format() {
             Some(IeeeFormat::Binary64) => {
@@ -233,6 +243,32 @@ impl KeyReader<'_> {
             }
             None => Err(self.wrong_dtype(key, &datatype, EXPECTED)),
         }
+    }
+
+    /// Refuses a key whose shape declares more values than the file could hold compressed
+    /// [`MAX_COMPRESSION`]-fold: a corrupt header would otherwise have the decoder allocate and
+    /// fill gigabytes (a fuzzed 219 kB file asked for 6 GB) before it finds the data missing.
+    fn check_declared_size(&self, key: &str, dataset: &H5Dataset) -> Result<(), DataError> {
+        let shape = guarded(self.path, key, || Ok(dataset.shape()))?;
+        let values = shape
+            .iter()
+            .try_fold(1u64, |n, &d| n.checked_mul(d as u64))
+            .unwrap_or(u64::MAX);
+        let file_bytes = std::fs::metadata(self.path).map_or(0, |m| m.len());
+        let room = file_bytes
+            .saturating_mul(MAX_COMPRESSION)
+            .saturating_add(MIN_ROOM_BYTES);
+        // One byte per value at the least (a boolean flag); floats need four or eight.
+        if values > room {
+            return Err(self.hdf5_error(
+                key,
+                format!(
+                    "its shape {shape:?} declares {values} values, more than a {file_bytes}-byte \
+                     file can hold even compressed {MAX_COMPRESSION}-fold; the file is corrupt"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     fn check_finite(&self, key: &str, values: &[f32], columns: usize) -> Result<(), DataError> {
