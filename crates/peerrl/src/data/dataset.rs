@@ -230,20 +230,21 @@ impl Dataset {
         self.parts
     }
 
-    /// A copy whose observations and next observations are standardised by `normalizer`.
+    /// The dataset with its observations and next observations standardised by `normalizer`,
+    /// in place (a 1M-transition dataset's observations are a hundred megabytes; clone first to
+    /// keep the raw ones).
     ///
     /// # Panics
     /// If `normalizer.dim() != self.obs_dim()`.
-    pub fn with_normalized_observations(&self, normalizer: &Normalizer) -> Dataset {
+    pub fn with_normalized_observations(mut self, normalizer: &Normalizer) -> Dataset {
         assert_eq!(
             normalizer.dim(),
             self.parts.obs_dim,
             "normalizer dimension must equal the dataset's obs_dim"
         );
-        let mut normalized = self.clone();
-        normalizer.normalize_in_place(&mut normalized.parts.observations);
-        normalizer.normalize_in_place(&mut normalized.parts.next_observations);
-        normalized
+        normalizer.normalize_in_place(&mut self.parts.observations);
+        normalizer.normalize_in_place(&mut self.parts.next_observations);
+        self
     }
 
     /// The undiscounted return of every episode, in dataset order.
@@ -465,7 +466,7 @@ pub(crate) mod tests {
     fn normalized_dataset_standardises_both_observation_fields() {
         let dataset = Dataset::new(small_parts()).unwrap();
         let normalizer = Normalizer::from_observations(dataset.observations(), 2, 0.0);
-        let normalized = dataset.with_normalized_observations(&normalizer);
+        let normalized = dataset.clone().with_normalized_observations(&normalizer);
         let std = (8.0f32 / 3.0).sqrt();
         assert!((normalized.observation(0)[0] - (-2.0 / std)).abs() < 1e-6);
         assert!((normalized.next_observation(2)[1] - (4.0 / std)).abs() < 1e-6);

@@ -273,7 +273,6 @@ fn run_loop(
         None
     };
     let train_data = dataset.with_normalized_observations(&normalizer);
-    drop(dataset);
 
     let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
