@@ -44,12 +44,12 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::common::{CheckpointReader, layer_sizes};
+use super::common::{CheckpointReader, ensemble_min_q, layer_sizes};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation,
-    PolicyWorkspace, TanhGaussianPolicy, concat_columns, min_over_members, soft_update_params,
+    PolicyWorkspace, TanhGaussianPolicy, concat_columns, soft_update_params,
 };
 use crate::rng::Rng;
 
@@ -1014,18 +1014,15 @@ impl Algorithm for Bear {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut input = vec![0.0; rows * (self.obs_dim + self.act_dim)];
-        concat_columns(
+        ensemble_min_q(
+            &self.critic,
             observations,
             self.obs_dim,
             actions,
             self.act_dim,
             rows,
-            &mut input,
+            out,
         );
-        let mut ws = self.critic.workspace(rows);
-        let q = self.critic.forward(&input, rows, &mut ws);
-        min_over_members(q, self.config.num_critics, &mut out[..rows]);
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {

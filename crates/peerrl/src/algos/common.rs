@@ -9,7 +9,9 @@ use rayon::prelude::*;
 
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
-use crate::nn::{Adam, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns};
+use crate::nn::{
+    Adam, EnsembleMlp, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns, min_over_members,
+};
 use crate::rng::Rng;
 
 /// `[input, hidden.., output]`.
@@ -46,6 +48,7 @@ pub(crate) fn fill_state_actions(
 }
 
 /// min over `critics` of Q for `n` rows `inputs` (`[n, obs_dim + act_dim]`), into `out[..n]`.
+/// The critics run in parallel, each on its own workspace, and are combined in critic order.
 pub(crate) fn min_over_critics(
     critics: &[Mlp],
     workspaces: &mut [MlpWorkspace],
@@ -53,13 +56,35 @@ pub(crate) fn min_over_critics(
     n: usize,
     out: &mut [f32],
 ) {
+    let outputs: Vec<&[f32]> = critics
+        .par_iter()
+        .zip(workspaces.par_iter_mut())
+        .map(|(critic, ws)| critic.forward(inputs, n, ws))
+        .collect();
     out[..n].fill(f32::INFINITY);
-    for (critic, ws) in critics.iter().zip(workspaces.iter_mut()) {
-        let q = critic.forward(inputs, n, ws);
+    for q in outputs {
         for (o, &qi) in out[..n].iter_mut().zip(q) {
             *o = o.min(qi);
         }
     }
+}
+
+/// min over the members of an ensemble critic of Q(s, a) for `rows` pairs, into `out[..rows]`:
+/// the `Algorithm::min_q` of every algorithm whose critics are one [`EnsembleMlp`].
+pub(crate) fn ensemble_min_q(
+    critics: &EnsembleMlp,
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    let mut inputs = Vec::new();
+    fill_state_actions(observations, obs_dim, actions, act_dim, rows, &mut inputs);
+    let mut ws = critics.workspace(rows);
+    let q = critics.forward(&inputs, rows, &mut ws);
+    min_over_members(q, critics.num_members(), &mut out[..rows]);
 }
 
 /// π(s) of a deterministic actor network, as used at evaluation.
@@ -202,28 +227,6 @@ pub(crate) struct Td3Critics<'a> {
     pub(crate) critic_grads: &'a mut [Vec<f32>],
 }
 
-/// min over `critics` of their outputs on `n` rows of `inputs`, into `out[..n]`; the critics run
-/// in parallel, each on its own workspace.
-pub(crate) fn parallel_min_q(
-    critics: &[Mlp],
-    workspaces: &mut [MlpWorkspace],
-    inputs: &[f32],
-    n: usize,
-    out: &mut [f32],
-) {
-    let outputs: Vec<&[f32]> = critics
-        .par_iter()
-        .zip(workspaces.par_iter_mut())
-        .map(|(critic, ws)| critic.forward(inputs, n, ws))
-        .collect();
-    out[..n].fill(f32::INFINITY);
-    for q in outputs {
-        for (o, &qi) in out[..n].iter_mut().zip(q) {
-            *o = o.min(qi);
-        }
-    }
-}
-
 impl Td3Critics<'_> {
     /// y = r + γ · not_done · min_i Q′_i(s′, a′), a′ = clip(π′(s′) + clip(ε, −c, c), −1, 1),
     /// ε ~ N(0, σ²) (TD3's target policy smoothing; Algorithm 2's target of L(θ_i)).
@@ -248,7 +251,7 @@ impl Td3Critics<'_> {
             self.state_actions,
         );
         self.q_target.resize(b, 0.0);
-        parallel_min_q(
+        min_over_critics(
             self.critic_targets,
             self.critic_target_ws,
             self.state_actions,

@@ -38,7 +38,9 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::common::{CheckpointReader, TanhMeanPolicy, layer_sizes, validate_hidden};
+use super::common::{
+    CheckpointReader, TanhMeanPolicy, ensemble_min_q, layer_sizes, validate_hidden,
+};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
@@ -789,18 +791,15 @@ impl Algorithm for Cql {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut input = vec![0.0; rows * (self.obs_dim + self.act_dim)];
-        concat_columns(
+        ensemble_min_q(
+            &self.critics,
             observations,
             self.obs_dim,
             actions,
             self.act_dim,
             rows,
-            &mut input,
+            out,
         );
-        let mut ws = self.critics.workspace(rows);
-        let q = self.critics.forward(&input, rows, &mut ws);
-        min_over_members(q, NUM_CRITICS, &mut out[..rows]);
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {

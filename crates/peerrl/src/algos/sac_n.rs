@@ -46,7 +46,8 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    CheckpointReader, TanhMeanPolicy, fill_state_actions, layer_sizes, validate_hidden,
+    CheckpointReader, TanhMeanPolicy, ensemble_min_q, fill_state_actions, layer_sizes,
+    validate_hidden,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
@@ -670,18 +671,15 @@ impl Algorithm for SacN {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut inputs = Vec::new();
-        fill_state_actions(
+        ensemble_min_q(
+            &self.critics,
             observations,
             self.obs_dim,
             actions,
             self.act_dim,
             rows,
-            &mut inputs,
+            out,
         );
-        let mut ws = self.critics.workspace(rows);
-        let q = self.critics.forward(&inputs, rows, &mut ws);
-        min_over_members(q, self.critics.num_members(), &mut out[..rows]);
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, parallel_min_q,
+    load_critics, min_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -305,7 +305,7 @@ impl Td3 {
         let critics = &self.critics;
         let critic_ws = &mut self.scratch.critics;
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            parallel_min_q(critics, critic_ws, inputs, n, out);
+            min_over_critics(critics, critic_ws, inputs, n, out);
         };
         best_candidates(
             &batch.observations,
