@@ -294,7 +294,7 @@ mod tests {
     fn a_star_is_argmax_of_min_over_critics() {
         let candidates = line_candidates();
         let mut ws = PicWorkspace::default();
-        // State 1 (own action −0.5) has peer state 0 or 2; state 2 (own 0.5) is itself best.
+        // State 2 (own action 0.5) is itself best.
         let states = [1.0, 2.0, 3.0];
         let rows = [1, 2, 3];
         best_candidates(
@@ -305,15 +305,9 @@ mod tests {
             &mut hand_made_min_q,
             &mut ws,
         );
-        let peers_of_1 = candidates
-            .index()
-            .peer_groups(candidates.index().group_of(1));
-        let expected_1 = if peers_of_1.contains(&(candidates.index().group_of(2) as u32)) {
-            0.5
-        } else {
-            -0.5
-        };
-        assert_eq!(ws.a_star()[0], expected_1);
+        // State 1's two peers tie at distance 1; the smaller group wins, so its peer is state 0
+        // (action −1), and its own −0.5 stays the better of the two.
+        assert_eq!(ws.a_star()[0], -0.5);
         assert_eq!(ws.a_star()[1], 0.5);
         // State 3 (own 1.0) has peer 2 (0.5), which the min of the critics prefers.
         assert_eq!(ws.a_star()[2], 0.5);

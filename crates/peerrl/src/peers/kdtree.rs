@@ -82,11 +82,8 @@ impl KdTree {
         if count > 0 {
             tree.split(&coordinates, &mut order, 0);
         }
-        tree.points = order
-            .iter()
-            .flat_map(|&i| &coordinates[i as usize * dim..(i as usize + 1) * dim])
-            .copied()
-            .collect();
+        gather_rows_in_place(&mut coordinates, dim, &order);
+        tree.points = coordinates;
         tree.items = order;
         tree
     }
@@ -186,6 +183,31 @@ impl KdTree {
     }
 }
 
+/// Reorders the rows of `values` (`dim` values a row) so that row `t` becomes the old row
+/// `order[t]`, following the permutation's cycles with one spare row: a second copy of a
+/// million-state matrix would be the index build's largest temporary.
+fn gather_rows_in_place(values: &mut [f32], dim: usize, order: &[u32]) {
+    let mut placed = vec![false; order.len()];
+    let mut spare = vec![0.0f32; dim];
+    for start in 0..order.len() {
+        if placed[start] {
+            continue;
+        }
+        spare.copy_from_slice(&values[start * dim..(start + 1) * dim]);
+        let mut at = start;
+        loop {
+            placed[at] = true;
+            let from = order[at] as usize;
+            if from == start {
+                values[at * dim..(at + 1) * dim].copy_from_slice(&spare);
+                break;
+            }
+            values.copy_within(from * dim..(from + 1) * dim, at * dim);
+            at = from;
+        }
+    }
+}
+
 /// The distance a new point must not exceed to enter a full list of `n`.
 fn worst(found: &[Found], n: usize) -> f64 {
     if found.len() < n {
@@ -227,6 +249,25 @@ mod tests {
         KdTree::build(dim, rows, |i, out| {
             out.copy_from_slice(&points[i as usize * dim..(i as usize + 1) * dim]);
         })
+    }
+
+    #[test]
+    fn rows_gathered_in_place_equal_a_gathered_copy() {
+        use rand::seq::SliceRandom as _;
+        let mut rng = crate::rng::seeded(3);
+        for (rows, dim) in [(1, 2), (2, 1), (257, 3), (1000, 5)] {
+            let values: Vec<f32> = (0..rows * dim).map(|v| v as f32).collect();
+            let mut order: Vec<u32> = (0..rows as u32).collect();
+            order.shuffle(&mut rng);
+            let copy: Vec<f32> = order
+                .iter()
+                .flat_map(|&r| &values[r as usize * dim..(r as usize + 1) * dim])
+                .copied()
+                .collect();
+            let mut in_place = values.clone();
+            gather_rows_in_place(&mut in_place, dim, &order);
+            assert_eq!(in_place, copy, "{rows} rows of {dim}");
+        }
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! The peer index of the Peer-Influenced Constraint (§3.1 of the paper, Eq. 7).
 //!
-//! For every dataset state s, [`PeerIndex`] holds its K nearest *other* distinct states (its
-//! peers ŝ_1..ŝ_K, nearest first) and the candidate action set A' that PIC chooses a* from: the
-//! distinct dataset actions of s itself and of its K peers. It is built once before training
+//! For every dataset state s, [`PeerIndex`] finds its K nearest *other* distinct states (its
+//! peers ŝ_1..ŝ_K, nearest first) and holds the candidate action set A' that PIC chooses a* from:
+//! the distinct dataset actions of s itself and of its K peers (the peer lists themselves only
+//! on request, [`PeerConfig::keep_peer_lists`]). It is built once before training
 //! (§3.1.1: precomputed, so training only reads it) and queried each step by batch row index.
 //!
 //! - **Distinct states.** Rows whose observations are exactly equal (f32 bit patterns, `-0.0`
@@ -28,9 +29,9 @@
 //! // lineworld-like: cells 0..=9 as one-float states, each with action +1.
 //! let observations: Vec<f32> = (0..10).map(|cell| cell as f32).collect();
 //! let actions = vec![1.0f32; 10];
-//! let config = PeerConfig { k: 2, ..PeerConfig::default() };
+//! let config = PeerConfig { k: 2, keep_peer_lists: true, ..PeerConfig::default() };
 //! let index = PeerIndex::build(&observations, 1, &actions, 1, &config, &|_| {}).unwrap();
-//! let mut peers = index.peer_groups(index.group_of(5)).to_vec();
+//! let mut peers = index.peer_groups(index.group_of(5)).unwrap().to_vec();
 //! peers.sort();
 //! assert_eq!(peers, vec![4, 6]);
 //! assert_eq!(index.candidates(5), &[5]); // all three states share one action
@@ -63,6 +64,10 @@ pub struct PeerConfig {
     pub max_candidates: usize,
     /// Seed of that sampling.
     pub seed: u64,
+    /// Keep each state's K peer groups in the index ([`PeerIndex::peer_groups`]), for
+    /// inspecting the search. Training reads only A', and the lists cost 4·K bytes a state
+    /// (80 MB for 2M states at K = 10), so they are dropped by default.
+    pub keep_peer_lists: bool,
 }
 
 impl Default for PeerConfig {
@@ -71,6 +76,7 @@ impl Default for PeerConfig {
             k: 10,
             max_candidates: 64,
             seed: 0,
+            keep_peer_lists: false,
         }
     }
 }
@@ -192,7 +198,8 @@ pub struct PeerIndex {
     group_offsets: Vec<usize>,
     /// Dataset rows of each group, ascending.
     group_rows: Vec<u32>,
-    /// K peer groups of each group, nearest first: `[groups * k]`.
+    /// K peer groups of each group, nearest first: `[groups * k]`, or empty when the build
+    /// did not keep them.
     peers: Vec<u32>,
     /// CSR offsets of `candidate_rows`, one more than there are groups.
     candidate_offsets: Vec<usize>,
@@ -258,13 +265,12 @@ impl PeerIndex {
         };
 
         let k = config.k;
-        let chunks: Vec<(Vec<u32>, Vec<usize>, Vec<u32>)> = (0..distinct
-            .div_ceil(STATES_PER_CHUNK))
+        let chunks: Vec<(Vec<u32>, Vec<u32>, Vec<u32>)> = (0..distinct.div_ceil(STATES_PER_CHUNK))
             .into_par_iter()
             .map(|chunk| {
                 let groups =
                     chunk * STATES_PER_CHUNK..((chunk + 1) * STATES_PER_CHUNK).min(distinct);
-                let mut peers = Vec::with_capacity(groups.len() * k);
+                let mut peers = Vec::new();
                 let mut lengths = Vec::with_capacity(groups.len());
                 let mut candidate_rows = Vec::new();
                 let mut group_peers = Vec::with_capacity(k);
@@ -280,25 +286,35 @@ impl PeerIndex {
                         &mut found,
                         &mut group_peers,
                     );
-                    peers.extend_from_slice(&group_peers);
+                    if config.keep_peer_lists {
+                        peers.extend_from_slice(&group_peers);
+                    }
                     let before = candidate_rows.len();
                     rule.push_candidates(group, &group_peers, &mut scratch, &mut candidate_rows);
-                    lengths.push(candidate_rows.len() - before);
+                    lengths.push((candidate_rows.len() - before) as u32);
                     rows_done += states.rows_of(group).len();
                 }
                 progress(rows_done);
                 (peers, lengths, candidate_rows)
             })
             .collect();
+        // Freed before the chunks are joined, so the tree and the joined copy never coexist.
+        drop(tree);
 
-        let mut peers = Vec::with_capacity(distinct * k);
+        let total_candidates = chunks.iter().map(|(_, _, rows)| rows.len()).sum();
+        let mut peers = Vec::with_capacity(if config.keep_peer_lists {
+            distinct * k
+        } else {
+            0
+        });
         let mut candidate_offsets = Vec::with_capacity(distinct + 1);
-        let mut candidate_rows = Vec::new();
+        let mut candidate_rows = Vec::with_capacity(total_candidates);
         candidate_offsets.push(0);
         for (chunk_peers, lengths, chunk_candidates) in chunks {
             peers.extend_from_slice(&chunk_peers);
             for length in lengths {
-                candidate_offsets.push(candidate_offsets[candidate_offsets.len() - 1] + length);
+                candidate_offsets
+                    .push(candidate_offsets[candidate_offsets.len() - 1] + length as usize);
             }
             candidate_rows.extend_from_slice(&chunk_candidates);
         }
@@ -347,12 +363,17 @@ impl PeerIndex {
         self.group_of_row[row] as usize
     }
 
-    /// The K peer groups of `group`, nearest first.
+    /// The K peer groups of `group`, nearest first; `None` unless the index was built with
+    /// [`PeerConfig::keep_peer_lists`].
     ///
     /// # Panics
     /// If `group >= self.num_distinct_states()`.
-    pub fn peer_groups(&self, group: usize) -> &[u32] {
-        &self.peers[group * self.k..(group + 1) * self.k]
+    pub fn peer_groups(&self, group: usize) -> Option<&[u32]> {
+        assert!(
+            group < self.num_distinct_states(),
+            "group {group} out of range"
+        );
+        (!self.peers.is_empty()).then(|| &self.peers[group * self.k..(group + 1) * self.k])
     }
 
     /// The dataset rows of `group`, ascending.

@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 fn config(k: usize) -> PeerConfig {
     PeerConfig {
         k,
+        keep_peer_lists: true,
         ..PeerConfig::default()
     }
 }
@@ -103,6 +104,7 @@ fn peers_match_brute_force_on_random_data() {
                 let state = row(&observations, dim, r);
                 let mut distances: Vec<f64> = index
                     .peer_groups(index.group_of(r))
+                    .unwrap()
                     .iter()
                     .map(|&g| {
                         let peer_row = index.group_rows(g as usize)[0] as usize;
@@ -139,7 +141,7 @@ fn peers_exclude_self_by_identity() {
     assert_eq!(index.num_distinct_states(), 5);
     for r in 0..index.len() {
         let group = index.group_of(r);
-        let peers = index.peer_groups(group);
+        let peers = index.peer_groups(group).unwrap();
         assert!(!peers.contains(&(group as u32)), "row {r} is its own peer");
         let unique: HashSet<u32> = peers.iter().copied().collect();
         assert_eq!(unique.len(), peers.len(), "row {r} has a repeated peer");
@@ -152,7 +154,7 @@ fn peers_exclude_self_by_identity() {
         }
     }
     // [1, 2]'s nearest other states: [1, 2.5] (0.25), then [0, 2] (1).
-    let peers_of_first = index.peer_groups(index.group_of(0));
+    let peers_of_first = index.peer_groups(index.group_of(0)).unwrap();
     assert_eq!(peers_of_first[0] as usize, index.group_of(5));
     assert_eq!(peers_of_first[1] as usize, index.group_of(1));
 }
@@ -187,7 +189,7 @@ fn candidates_hold_own_and_peer_actions_without_duplicates() {
         let group = index.group_of(r);
         let own: Vec<&[f32]> = index.group_rows(group).iter().map(|&x| action(x)).collect();
         let mut pool = own.clone();
-        for &peer in index.peer_groups(group) {
+        for &peer in index.peer_groups(group).unwrap() {
             pool.extend(index.group_rows(peer as usize).iter().map(|&x| action(x)));
         }
         let candidates = index.candidates(r);
@@ -235,6 +237,7 @@ fn candidate_cap_keeps_own_actions_and_is_reproducible() {
             k: 4,
             max_candidates: 6,
             seed,
+            keep_peer_lists: true,
         };
         PeerIndex::build(&observations, 1, &actions, 1, &config, &|_| {}).unwrap()
     };
@@ -256,6 +259,7 @@ fn candidate_cap_keeps_own_actions_and_is_reproducible() {
         );
         let allowed: HashSet<u32> = index
             .peer_groups(group)
+            .unwrap()
             .iter()
             .flat_map(|&p| index.group_rows(p as usize).iter().copied())
             .collect();
@@ -333,6 +337,7 @@ fn build_is_deterministic() {
         k: 10,
         max_candidates: 12,
         seed: 5,
+        keep_peer_lists: true,
     };
     let on_threads = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
@@ -355,7 +360,7 @@ fn ties_at_the_kth_distance_keep_the_smaller_groups() {
     ];
     let actions = [0.0; 7];
     let index = build(&observations, 2, &actions, 2);
-    assert_eq!(index.peer_groups(index.group_of(2)), &[1, 3]);
+    assert_eq!(index.peer_groups(index.group_of(2)).unwrap(), &[1, 3]);
 }
 
 #[test]
@@ -368,9 +373,18 @@ fn lineworld_peers_are_the_neighbouring_cells() {
     let index = build(&observations, 1, &actions, 2);
     assert_eq!(index.num_distinct_states(), 100);
     let cell = |c: usize| index.group_of(2 * c) as u32;
-    assert_eq!(index.peer_groups(cell(50) as usize), &[cell(49), cell(51)]);
-    assert_eq!(index.peer_groups(cell(0) as usize), &[cell(1), cell(2)]);
-    assert_eq!(index.peer_groups(cell(99) as usize), &[cell(98), cell(97)]);
+    assert_eq!(
+        index.peer_groups(cell(50) as usize).unwrap(),
+        &[cell(49), cell(51)]
+    );
+    assert_eq!(
+        index.peer_groups(cell(0) as usize).unwrap(),
+        &[cell(1), cell(2)]
+    );
+    assert_eq!(
+        index.peer_groups(cell(99) as usize).unwrap(),
+        &[cell(98), cell(97)]
+    );
     // Both actions already appear at the cell itself.
     assert_eq!(index.candidates(100), &[100, 101]);
 }
@@ -387,4 +401,27 @@ fn progress_reports_add_up_to_the_rows() {
     let index = PeerIndex::build(&observations, 3, &actions, 1, &config(3), &progress).unwrap();
     assert_eq!(reported.load(Ordering::Relaxed), index.len());
     assert!(calls.load(Ordering::Relaxed) > 1);
+}
+
+#[test]
+fn peer_lists_are_dropped_unless_kept_and_change_nothing_else() {
+    let (observations, actions) = random_dataset(11, 500, 3, true);
+    let kept = build(&observations, 3, &actions, 4);
+    let dropped = PeerIndex::build(
+        &observations,
+        3,
+        &actions,
+        actions.len() / 500,
+        &PeerConfig {
+            k: 4,
+            ..PeerConfig::default()
+        },
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(dropped.peer_groups(0), None);
+    assert!(kept.peer_groups(0).is_some());
+    for r in 0..kept.len() {
+        assert_eq!(dropped.candidates(r), kept.candidates(r), "row {r}");
+    }
 }

@@ -195,6 +195,7 @@ pub fn build_candidates(
         k: config.pic.k,
         max_candidates: config.pic.max_candidates,
         seed: config.seed,
+        keep_peer_lists: false,
     };
     let bar = progress_bar(options, dataset.len() as u64, "peer index");
     let index = PeerIndex::build(
