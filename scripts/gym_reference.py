@@ -1,6 +1,11 @@
 """Record a Gymnasium MuJoCo trajectory under seeded random actions, for peerrl's identity tests.
 
-Usage: gym_reference.py ENV_ID SEED STEPS OUT_DIR
+Usage: gym_reference.py ENV_ID SEED STEPS OUT_DIR [KWARGS_JSON]
+
+KWARGS_JSON, a JSON object, is passed to gymnasium.make. Gymnasium-Robotics' environments
+(AntMaze_*) are registered too; their dictionary observations are flattened in Gymnasium's key
+order (achieved_goal, desired_goal, observation) and each episode's goal is recorded as well
+(reset_goals.f64).
 
 Resets ENV_ID (made with gymnasium.make, so with its TimeLimit) with SEED, draws STEPS float32
 actions uniform in [-1, 1) from numpy's generator seeded with SEED, and steps through them,
@@ -10,7 +15,7 @@ resetting after every termination or truncation. Writes raw little-endian arrays
   rewards.f64          STEPS
   terminated.u8, truncated.u8   STEPS
   qpos.f64, qvel.f64   STEPS x nq, STEPS x nv   state after each step
-  reset_qpos.f64, reset_qvel.f64, reset_observations.f64   one row per episode start
+  reset_qpos.f64, reset_qvel.f64, reset_observations.f64, reset_goals.f64   one row per episode start
 and meta.json with the dimensions and counts. Binary, so every float arrives bit for bit.
 """
 
@@ -19,30 +24,42 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+import gymnasium_robotics
 import numpy as np
+
+gym.register_envs(gymnasium_robotics)
+
+
+def flat(observation):
+    if isinstance(observation, dict):
+        parts = [observation[key] for key in ("achieved_goal", "desired_goal", "observation")]
+        return np.concatenate(parts).astype(np.float64)
+    return np.asarray(observation, dtype=np.float64).copy()
 
 
 def main() -> None:
     env_id, seed, steps, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4])
+    kwargs = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
     out.mkdir(parents=True, exist_ok=True)
-    env = gym.make(env_id)
+    env = gym.make(env_id, **kwargs)
     data = env.unwrapped.data
     act_dim = env.action_space.shape[0]
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(steps, act_dim)).astype(np.float32)
 
-    resets = {"qpos": [], "qvel": [], "observations": []}
+    resets = {"qpos": [], "qvel": [], "observations": [], "goals": []}
 
     def record_reset(observation):
         resets["qpos"].append(data.qpos.copy())
         resets["qvel"].append(data.qvel.copy())
-        resets["observations"].append(np.asarray(observation, dtype=np.float64).copy())
+        resets["observations"].append(flat(observation))
+        resets["goals"].append(np.array(getattr(env.unwrapped, "goal", []), dtype=np.float64))
 
     observation, _ = env.reset(seed=seed)
     record_reset(observation)
     trajectory = {"observations": [], "rewards": [], "terminated": [], "truncated": [], "qpos": [], "qvel": []}
     for action in actions:
         observation, reward, terminated, truncated, _ = env.step(action)
-        trajectory["observations"].append(np.asarray(observation, dtype=np.float64).copy())
+        trajectory["observations"].append(flat(observation))
         trajectory["rewards"].append(np.float64(reward))
         trajectory["terminated"].append(bool(terminated))
         trajectory["truncated"].append(bool(truncated))
@@ -66,7 +83,7 @@ def main() -> None:
         "steps": steps,
         "episodes": len(resets["qpos"]),
         "act_dim": act_dim,
-        "obs_dim": env.observation_space.shape[0],
+        "obs_dim": int(flat(observation).size),
         "nq": int(data.qpos.size),
         "nv": int(data.qvel.size),
     }

@@ -4,10 +4,11 @@
 # itself. Safe to run again: it installs only what is missing, and a second run takes seconds.
 #
 # `.venv` holds the pinned MuJoCo wheel, whose shared library the Rust build links to, and
-# Gymnasium, whose model files the MuJoCo environments load and whose environments the
-# bit-identity tests compare against. Two links inside it are what cargo reads (see
-# `.cargo/config.toml`): `.venv/mujoco-lib/` (the library, under the names the linker and the
-# loader look for) and `.venv/gymnasium-assets` (the model XML directory).
+# Gymnasium and Gymnasium-Robotics, whose model files the MuJoCo environments load and whose
+# environments the bit-identity tests compare against. Three links inside it are what cargo
+# reads (see `.cargo/config.toml`): `.venv/mujoco-lib/` (the library, under the names the linker
+# and the loader look for), `.venv/gymnasium-assets` and `.venv/gymnasium-robotics-assets` (the
+# model XML directories).
 #
 # `scripts/setup.sh bench-reference` also installs PyTorch into `.venv` for the reference
 # implementation the benchmarks compare against (bench/reference/); it is large and no test
@@ -17,7 +18,8 @@ cd "$(dirname "$0")/.."
 
 MUJOCO_VERSION=3.17.0
 TORCH_VERSION=2.15.0
-PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "h5py==3.16.0" "numpy==2.4.6")
+# gymnasium-robotics carries the AntMaze and Adroit models, which peerrl's Rust environments read.
+PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "gymnasium-robotics==1.4.2" "h5py==3.16.0" "numpy==2.4.6")
 
 need_apt=()
 # plotters draws text through fontconfig + freetype and needs a font to draw with.
@@ -53,12 +55,15 @@ site_packages="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_path
 mujoco_library="$site_packages/mujoco/libmujoco.so.$MUJOCO_VERSION"
 gymnasium_assets="$site_packages/gymnasium/envs/mujoco/assets"
 [ -f "$mujoco_library" ] || { echo "setup: $mujoco_library is missing from the mujoco wheel" >&2; exit 1; }
+robotics_assets="$site_packages/gymnasium_robotics/envs/assets"
 [ -f "$gymnasium_assets/hopper.xml" ] || { echo "setup: $gymnasium_assets/hopper.xml is missing" >&2; exit 1; }
+[ -f "$robotics_assets/adroit_hand/adroit_pen.xml" ] || { echo "setup: $robotics_assets/adroit_hand/adroit_pen.xml is missing" >&2; exit 1; }
 # The linker looks for libmujoco.so; the loader looks for the library's soname.
 mkdir -p .venv/mujoco-lib
 ln -sfn "$mujoco_library" .venv/mujoco-lib/libmujoco.so
 ln -sfn "$mujoco_library" ".venv/mujoco-lib/libmujoco.so.$MUJOCO_VERSION"
 ln -sfn "$gymnasium_assets" .venv/gymnasium-assets
+ln -sfn "$robotics_assets" .venv/gymnasium-robotics-assets
 
 if [ "${1:-}" = bench-reference ] && ! .venv/bin/python -c "import torch; assert torch.__version__.startswith('$TORCH_VERSION')" >/dev/null 2>&1; then
   echo "setup: installing torch==$TORCH_VERSION into .venv (for bench/reference/)"

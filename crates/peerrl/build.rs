@@ -1,5 +1,5 @@
 //! Build script: with the `mujoco` feature, lets binaries and tests find the MuJoCo library at run
-//! time and bakes in where Gymnasium's model files are.
+//! time and bakes in where Gymnasium's and Gymnasium-Robotics' model files are.
 //!
 //! Both directories come from `.cargo/config.toml` (links made by `scripts/setup.sh`); either can
 //! be overridden by setting the variable in the environment. Without the feature this does
@@ -10,10 +10,12 @@ use std::path::Path;
 
 const LINK_DIR_VAR: &str = "MUJOCO_DYNAMIC_LINK_DIR";
 const ASSETS_VAR: &str = "PEERRL_GYMNASIUM_ASSETS";
+const ROBOTICS_ASSETS_VAR: &str = "PEERRL_GYMNASIUM_ROBOTICS_ASSETS";
 
 fn main() {
     println!("cargo::rerun-if-env-changed={LINK_DIR_VAR}");
     println!("cargo::rerun-if-env-changed={ASSETS_VAR}");
+    println!("cargo::rerun-if-env-changed={ROBOTICS_ASSETS_VAR}");
     if env::var_os("CARGO_FEATURE_MUJOCO").is_none() {
         return;
     }
@@ -22,6 +24,8 @@ fn main() {
     println!("cargo::rustc-link-arg=-Wl,-rpath,{link_dir}");
     let assets = required_dir(ASSETS_VAR, "hopper.xml");
     println!("cargo::rustc-env=PEERRL_GYMNASIUM_ASSETS_AT_BUILD={assets}");
+    let robotics_assets = required_dir(ROBOTICS_ASSETS_VAR, "adroit_hand/adroit_pen.xml");
+    println!("cargo::rustc-env=PEERRL_GYMNASIUM_ROBOTICS_ASSETS_AT_BUILD={robotics_assets}");
 }
 
 /// The absolute directory in `var`, which must hold `expected_file`.

@@ -1,18 +1,20 @@
-//! peerrl's MuJoCo locomotion environments against Gymnasium 1.4.0, bit for bit.
+//! peerrl's MuJoCo environments against Gymnasium 1.4.0 and Gymnasium-Robotics 1.4.2, bit for
+//! bit.
 //!
 //! For each task, `scripts/gym_reference.py` (run with the `.venv` python that
 //! `scripts/setup.sh` makes, or `$PEERRL_PYTHON`) records a Gymnasium trajectory under seeded
 //! random f32 actions, resetting after every termination or truncation. The Rust environment
-//! starts each episode from Gymnasium's recorded initial state, takes the same actions, and must
-//! reproduce every f64 value Gymnasium returns — the observation (before peerrl's cast to f32),
-//! the reward, `qpos` and `qvel` — to the bit, and the same terminated and truncated flags.
+//! starts each episode from Gymnasium's recorded initial state (and goal), takes the same
+//! actions, and must reproduce every f64 value Gymnasium returns — the observation (before
+//! peerrl's cast to f32), the reward, `qpos` and `qvel` — to the bit, and the same terminated and
+//! truncated flags.
 //! A missing python environment fails the tests rather than skipping them.
 #![cfg(feature = "mujoco")]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use peerrl::envs::mujoco::Locomotion;
+use peerrl::envs::mujoco::{AntMaze, AntMazeConfig, ExactStep, Locomotion, MazeReward};
 
 /// Steps recorded per task: past one 1000-step time limit, so HalfCheetah truncates once.
 const STEPS: usize = 1500;
@@ -50,6 +52,7 @@ struct Reference {
     reset_qpos: Vec<f64>,
     reset_qvel: Vec<f64>,
     reset_observations: Vec<f64>,
+    reset_goals: Vec<f64>,
 }
 
 fn read_f64(dir: &Path, name: &str) -> Vec<f64> {
@@ -68,13 +71,14 @@ fn read_flags(dir: &Path, name: &str) -> Vec<bool> {
         .collect()
 }
 
-fn record(env_id: &str, seed: u64) -> Reference {
+fn record(env_id: &str, seed: u64, kwargs: &str) -> Reference {
     let dir = tempfile::tempdir().unwrap();
     let script = workspace_root().join("scripts/gym_reference.py");
     let output = Command::new(python())
         .arg(&script)
         .args([env_id, &seed.to_string(), &STEPS.to_string()])
         .arg(dir.path())
+        .arg(kwargs)
         // MuJoCo's Python bindings write their warnings to MUJOCO_LOG.TXT in the working directory.
         .current_dir(dir.path())
         .output()
@@ -109,6 +113,7 @@ fn record(env_id: &str, seed: u64) -> Reference {
         reset_qpos: read_f64(dir, "reset_qpos.f64"),
         reset_qvel: read_f64(dir, "reset_qvel.f64"),
         reset_observations: read_f64(dir, "reset_observations.f64"),
+        reset_goals: read_f64(dir, "reset_goals.f64"),
     }
 }
 
@@ -127,24 +132,67 @@ struct Episodes {
     truncations: usize,
 }
 
-/// Replays `reference` in the Rust environment and requires it to match bit for bit.
-fn replay(env_id: &str, reference: &Reference) -> Episodes {
-    use peerrl::envs::Env;
-    let mut env = Locomotion::by_name(env_id).unwrap();
+/// What the replay needs of an environment: starting an episode at a recorded state and goal,
+/// and exact steps.
+trait ExactEnv: peerrl::envs::Env {
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], goal: &[f64]) -> Vec<f64>;
+    fn exact_step(&mut self, action: &[f32]) -> ExactStep;
+    fn positions(&self) -> &[f64];
+    fn velocities(&self) -> &[f64];
+}
+
+impl ExactEnv for Locomotion {
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], _goal: &[f64]) -> Vec<f64> {
+        self.set_state(qpos, qvel).unwrap()
+    }
+    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
+        self.step_exact(action)
+    }
+    fn positions(&self) -> &[f64] {
+        self.qpos()
+    }
+    fn velocities(&self) -> &[f64] {
+        self.qvel()
+    }
+}
+
+impl ExactEnv for AntMaze {
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], goal: &[f64]) -> Vec<f64> {
+        self.set_state(qpos, qvel, [goal[0], goal[1]]).unwrap()
+    }
+    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
+        self.step_exact(action)
+    }
+    fn positions(&self) -> &[f64] {
+        self.qpos()
+    }
+    fn velocities(&self) -> &[f64] {
+        self.qvel()
+    }
+}
+
+/// Replays `reference` in the Rust environment and requires it to match bit for bit (the
+/// reward within `reward_ulps` units in the last place).
+fn replay<E: ExactEnv>(
+    env_id: &str,
+    env: &mut E,
+    reference: &Reference,
+    reward_ulps: u64,
+) -> Episodes {
     assert_eq!(
         (env.act_dim(), env.obs_dim()),
         (reference.act_dim, reference.obs_dim),
         "{env_id}: dimensions"
     );
+    let goal_dim = reference.reset_goals.len() * reference.nq / reference.reset_qpos.len();
     let mut episodes = Episodes::default();
     let mut episode = 0;
-    let start_episode = |env: &mut Locomotion, episode: usize| {
-        let observation = env
-            .set_state(
-                row(&reference.reset_qpos, reference.nq, episode),
-                row(&reference.reset_qvel, reference.nv, episode),
-            )
-            .unwrap();
+    let start_episode = |env: &mut E, episode: usize| {
+        let observation = env.start(
+            row(&reference.reset_qpos, reference.nq, episode),
+            row(&reference.reset_qvel, reference.nv, episode),
+            row(&reference.reset_goals, goal_dim, episode),
+        );
         assert_eq!(
             bits(&observation),
             bits(row(
@@ -155,18 +203,18 @@ fn replay(env_id: &str, reference: &Reference) -> Episodes {
             "{env_id}: first observation of episode {episode}"
         );
     };
-    start_episode(&mut env, episode);
+    start_episode(env, episode);
     for t in 0..STEPS {
         let action = &reference.actions[t * reference.act_dim..(t + 1) * reference.act_dim];
-        let step = env.step_exact(action);
+        let step = env.exact_step(action);
         let at = format!("{env_id}: step {t} (episode {episode})");
         assert_eq!(
-            bits(env.qpos()),
+            bits(env.positions()),
             bits(row(&reference.qpos, reference.nq, t)),
             "{at}: qpos"
         );
         assert_eq!(
-            bits(env.qvel()),
+            bits(env.velocities()),
             bits(row(&reference.qvel, reference.nv, t)),
             "{at}: qvel"
         );
@@ -175,9 +223,11 @@ fn replay(env_id: &str, reference: &Reference) -> Episodes {
             bits(row(&reference.observations, reference.obs_dim, t)),
             "{at}: observation"
         );
-        assert_eq!(
-            step.reward.to_bits(),
-            reference.rewards[t].to_bits(),
+        assert!(
+            step.reward
+                .to_bits()
+                .abs_diff(reference.rewards[t].to_bits())
+                <= reward_ulps,
             "{at}: reward {} vs gymnasium {}",
             step.reward,
             reference.rewards[t]
@@ -191,35 +241,103 @@ fn replay(env_id: &str, reference: &Reference) -> Episodes {
             episodes.terminations += usize::from(step.terminated);
             episodes.truncations += usize::from(step.truncated);
             episode += 1;
-            start_episode(&mut env, episode);
+            start_episode(env, episode);
         }
     }
     episodes
 }
 
+fn replay_locomotion(env_id: &str, seed: u64) -> Episodes {
+    let mut env = Locomotion::by_name(env_id).unwrap();
+    replay(env_id, &mut env, &record(env_id, seed, "{}"), 0)
+}
+
 #[test]
 fn hopper_matches_gymnasium_bit_for_bit() {
-    let episodes = replay("Hopper-v5", &record("Hopper-v5", 1));
+    let episodes = replay_locomotion("Hopper-v5", 1);
     assert!(episodes.terminations >= 10, "{episodes:?}");
 }
 
 #[test]
 fn walker2d_matches_gymnasium_bit_for_bit() {
-    let episodes = replay("Walker2d-v5", &record("Walker2d-v5", 2));
+    let episodes = replay_locomotion("Walker2d-v5", 2);
     assert!(episodes.terminations >= 10, "{episodes:?}");
 }
 
 #[test]
 fn half_cheetah_matches_gymnasium_bit_for_bit() {
-    let episodes = replay("HalfCheetah-v5", &record("HalfCheetah-v5", 3));
+    let episodes = replay_locomotion("HalfCheetah-v5", 3);
     assert_eq!((episodes.terminations, episodes.truncations), (0, 1));
 }
 
 #[test]
 fn ant_matches_gymnasium_bit_for_bit() {
-    let episodes = replay("Ant-v5", &record("Ant-v5", 4));
+    let episodes = replay_locomotion("Ant-v5", 4);
     assert!(
         episodes.terminations + episodes.truncations >= 1,
         "{episodes:?}"
     );
+}
+
+#[test]
+fn ant_maze_matches_gymnasium_robotics_bit_for_bit() {
+    for (id, seed) in [("AntMaze_UMaze-v5", 5), ("AntMaze_Medium-v5", 6)] {
+        let mut env = AntMaze::by_name(id).unwrap();
+        let episodes = replay(id, &mut env, &record(id, seed, "{}"), 0);
+        assert!(episodes.truncations >= 1, "{id}: {episodes:?}");
+    }
+}
+
+/// Random actions never reach a goal, so the sparse reward above is 0 throughout; the dense
+/// reward, `exp(−distance)`, checks the distance at every step. NumPy's vectorised `exp` and the
+/// C library's round differently in the last place now and then, so the dense reward is the
+/// one value allowed to differ, by one unit in the last place.
+#[test]
+fn ant_maze_dense_reward_matches_gymnasium_robotics_bit_for_bit() {
+    let id = "AntMaze_UMaze-v5";
+    let config = AntMazeConfig {
+        reward_type: MazeReward::Dense,
+        ..AntMazeConfig::by_name(id).unwrap()
+    };
+    let mut env = AntMaze::new(id, config).unwrap();
+    let reference = record(id, 9, r#"{"reward_type": "dense"}"#);
+    assert!(reference.rewards.iter().all(|&r| r > 0.0 && r < 1.0));
+    replay(id, &mut env, &reference, 1);
+}
+
+/// The D4RL evaluation variants are Gymnasium-Robotics' AntMaze with D4RL's start and goal
+/// cells, the episode ending on arrival and no contact forces observed; only the goal radius
+/// (D4RL's 0.5, Gymnasium-Robotics' fixed 0.45) is set back here to compare.
+#[test]
+fn d4rl_ant_maze_variants_match_gymnasium_robotics_bit_for_bit() {
+    for (id, gymnasium_id, seed) in [
+        ("antmaze-umaze", "AntMaze_UMaze-v5", 7),
+        ("antmaze-large", "AntMaze_Large-v5", 8),
+    ] {
+        let config = AntMazeConfig {
+            goal_threshold: 0.45,
+            ..AntMazeConfig::by_name(id).unwrap()
+        };
+        let map: Vec<Vec<serde_json::Value>> = config
+            .maze_map
+            .iter()
+            .map(|row| {
+                row.chars()
+                    .map(|c| match c {
+                        '0' | '1' => serde_json::json!(c.to_digit(10).unwrap()),
+                        other => serde_json::json!(other.to_string()),
+                    })
+                    .collect()
+            })
+            .collect();
+        let kwargs = serde_json::json!({
+            "maze_map": map,
+            "continuing_task": false,
+            "include_cfrc_ext_in_observation": false,
+        });
+        let reference = record(gymnasium_id, seed, &kwargs.to_string());
+        let mut env = AntMaze::new(id, config).unwrap();
+        let episodes = replay(id, &mut env, &reference, 0);
+        assert!(episodes.truncations >= 1, "{id}: {episodes:?}");
+    }
 }

@@ -176,6 +176,17 @@ pub struct PhysicsState {
 /// feature.
 pub const LOCOMOTION_ENVS: &[&str] = &["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"];
 
+/// Gymnasium-Robotics' AntMaze tasks and their D4RL evaluation variants, which [`make_env`]
+/// makes when built with the `mujoco` feature.
+pub const ANT_MAZE_ENVS: &[&str] = &[
+    "AntMaze_UMaze-v5",
+    "AntMaze_Medium-v5",
+    "AntMaze_Large-v5",
+    "antmaze-umaze",
+    "antmaze-medium",
+    "antmaze-large",
+];
+
 /// The environment names [`make_env`] accepts.
 #[cfg(feature = "mujoco")]
 pub const KNOWN_ENVS: &[&str] = &[
@@ -185,6 +196,12 @@ pub const KNOWN_ENVS: &[&str] = &[
     "HalfCheetah-v5",
     "Walker2d-v5",
     "Ant-v5",
+    "AntMaze_UMaze-v5",
+    "AntMaze_Medium-v5",
+    "AntMaze_Large-v5",
+    "antmaze-umaze",
+    "antmaze-medium",
+    "antmaze-large",
 ];
 
 /// The environment names [`make_env`] accepts.
@@ -208,10 +225,14 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
         "gridworld" => Ok(Box::new(Gridworld::new(GridLayout::default_map()))),
         #[cfg(feature = "mujoco")]
         _ if LOCOMOTION_ENVS.contains(&name) => Ok(Box::new(mujoco::Locomotion::by_name(name)?)),
+        #[cfg(feature = "mujoco")]
+        _ if ANT_MAZE_ENVS.contains(&name) => Ok(Box::new(mujoco::AntMaze::by_name(name)?)),
         #[cfg(not(feature = "mujoco"))]
-        _ if LOCOMOTION_ENVS.contains(&name) => Err(EnvError::MujocoNotBuilt {
-            name: name.to_owned(),
-        }),
+        _ if LOCOMOTION_ENVS.contains(&name) || ANT_MAZE_ENVS.contains(&name) => {
+            Err(EnvError::MujocoNotBuilt {
+                name: name.to_owned(),
+            })
+        }
         _ => Err(EnvError::UnknownEnv {
             name: name.to_owned(),
             known: KNOWN_ENVS.join(", "),
@@ -227,6 +248,7 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
 /// ```
 /// assert_eq!(peerrl::envs::env_for_dataset("lineworld-hard"), Ok("lineworld"));
 /// assert_eq!(peerrl::envs::env_for_dataset("data/hopper-medium-v2.hdf5"), Ok("Hopper-v5"));
+/// assert_eq!(peerrl::envs::env_for_dataset("antmaze-medium-play-v2"), Ok("antmaze-medium"));
 /// ```
 pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
     match dataset_name {
@@ -239,14 +261,28 @@ pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
 }
 
 /// The v5 task of a locomotion dataset, from the robot named first in the dataset's file name
-/// (or, for Minari's `mujoco/<robot>/<kind>` ids, after `mujoco/`).
+/// (or, for Minari's `mujoco/<robot>/<kind>` ids, after `mujoco/`); for an AntMaze dataset
+/// (`antmaze-medium-play-v2`, Minari's `D4RL/antmaze/large-diverse-v1`) the evaluation task of
+/// its maze.
 fn locomotion_env_for_dataset(dataset_name: &str) -> Option<&'static str> {
     let lower = dataset_name.to_ascii_lowercase();
-    let name = match lower.strip_prefix("mujoco/") {
+    let name = match lower
+        .strip_prefix("mujoco/")
+        .or_else(|| lower.strip_prefix("d4rl/"))
+    {
         Some(minari_id) => minari_id,
         None => lower.rsplit('/').next().unwrap_or(&lower),
     };
-    let robot = name.split(['-', '_', '/', '.']).next().unwrap_or(name);
+    let mut words = name.split(['-', '_', '/', '.']);
+    let robot = words.next().unwrap_or(name);
+    if robot == "antmaze" {
+        return match words.next()? {
+            "umaze" => Some("antmaze-umaze"),
+            "medium" => Some("antmaze-medium"),
+            "large" => Some("antmaze-large"),
+            _ => None,
+        };
+    }
     match robot {
         "hopper" => Some("Hopper-v5"),
         "halfcheetah" => Some("HalfCheetah-v5"),
@@ -343,18 +379,21 @@ mod tests {
     }
 
     #[test]
-    fn locomotion_dataset_names_map_to_v5_tasks() {
+    fn locomotion_and_ant_maze_dataset_names_map_to_their_tasks() {
         let cases = [
             ("hopper-medium-v2", "Hopper-v5"),
             ("halfcheetah-medium-expert-v2", "HalfCheetah-v5"),
             ("runs/data/Walker2d_medium_replay.hdf5", "Walker2d-v5"),
             ("ant-random-v2", "Ant-v5"),
             ("mujoco/hopper/expert-v0", "Hopper-v5"),
+            ("antmaze-umaze-v2", "antmaze-umaze"),
+            ("antmaze-medium-play-v2", "antmaze-medium"),
+            ("D4RL/antmaze/large-diverse-v1", "antmaze-large"),
         ];
         for (dataset, env) in cases {
             assert_eq!(env_for_dataset(dataset), Ok(env), "{dataset}");
         }
-        for dataset in ["antmaze-umaze-v2", "pen-human-v1", "hoppers"] {
+        for dataset in ["antmaze-huge-v2", "pen-human-v1", "hoppers"] {
             assert!(env_for_dataset(dataset).is_err(), "{dataset}");
         }
     }

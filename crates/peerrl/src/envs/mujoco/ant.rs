@@ -2,7 +2,7 @@
 //!
 //! Observation (105): `qpos[2..]` (height, orientation, joint angles), `qvel`, then the
 //! external contact forces `cfrc_ext` of every body but the world, clipped to the contact force
-//! range. Reward: `forward_reward_weight · ẋ + healthy_reward · healthy − (ctrl_cost +
+//! range (27 without them). Reward: `forward_reward_weight · ẋ + healthy_reward · healthy − (ctrl_cost +
 //! contact_cost)`, with ẋ the velocity of the torso frame (`xpos` of body 1), the control cost
 //! `ctrl_cost_weight · Σ a²` in f32 (the action's type, as NumPy computes it) and the contact
 //! cost `contact_cost_weight · Σ clip(cfrc_ext)²` over all bodies, the world included, in f64.
@@ -38,6 +38,9 @@ pub struct AntConfig {
     /// Reset noise: half-width of the uniform noise on `qpos` and standard deviation of the
     /// normal noise on `qvel` (`reset_noise_scale`, 0.1).
     pub reset_noise_scale: f64,
+    /// Append the clipped contact forces to the observation
+    /// (`include_cfrc_ext_in_observation`, true). The contact cost counts them either way.
+    pub include_cfrc_ext_in_observation: bool,
 }
 
 impl Default for AntConfig {
@@ -52,13 +55,20 @@ impl Default for AntConfig {
             healthy_z_range: (0.2, 1.0),
             contact_force_range: (-1.0, 1.0),
             reset_noise_scale: 0.1,
+            include_cfrc_ext_in_observation: true,
         }
     }
 }
 
-/// `qpos[2..]`, `qvel`, and six clipped contact-force components for each body but the world.
-pub(super) fn obs_dim(nq: usize, nv: usize, nbody: usize) -> usize {
-    nq - 2 + nv + 6 * (nbody - 1)
+/// `qpos[2..]`, `qvel`, and (when included) six clipped contact-force components for each body
+/// but the world.
+pub(super) fn obs_dim(config: &AntConfig, nq: usize, nv: usize, nbody: usize) -> usize {
+    let forces = if config.include_cfrc_ext_in_observation {
+        6 * (nbody - 1)
+    } else {
+        0
+    };
+    nq - 2 + nv + forces
 }
 
 pub(super) fn main_body_x(config: &AntConfig, data: &Data) -> f64 {
@@ -76,7 +86,9 @@ fn clipped_contact_forces(config: &AntConfig, data: &Data) -> impl Iterator<Item
 pub(super) fn observe(config: &AntConfig, data: &Data, observation: &mut Vec<f64>) {
     observation.extend_from_slice(&data.qpos()[2..]);
     observation.extend_from_slice(data.qvel());
-    observation.extend(clipped_contact_forces(config, data).skip(6));
+    if config.include_cfrc_ext_in_observation {
+        observation.extend(clipped_contact_forces(config, data).skip(6));
+    }
 }
 
 pub(super) fn reward_and_termination(

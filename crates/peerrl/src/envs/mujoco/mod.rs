@@ -1,4 +1,5 @@
-//! Gymnasium's v5 MuJoCo locomotion tasks (Hopper, HalfCheetah, Walker2d, Ant) on MuJoCo 3.17.
+//! Gymnasium's v5 MuJoCo locomotion tasks (Hopper, HalfCheetah, Walker2d, Ant) on MuJoCo 3.17,
+//! and the tasks built on them ([`AntMaze`]).
 //!
 //! Each task follows Gymnasium 1.4.0's `*_v5.py` with its default parameters, step for step:
 //! the same model file (read from the installed Gymnasium package, see [`assets_dir`]), the same
@@ -19,12 +20,14 @@
 //! MuJoCo clamps out-of-range controls itself.
 
 mod ant;
+mod ant_maze;
 mod half_cheetah;
 mod hopper;
 mod numpy_sum;
 mod walker2d;
 
 pub use ant::AntConfig;
+pub use ant_maze::{AntMaze, AntMazeConfig, MazeReward};
 pub use half_cheetah::HalfCheetahConfig;
 pub use hopper::HopperConfig;
 pub use walker2d::Walker2dConfig;
@@ -82,6 +85,14 @@ pub enum MujocoError {
         /// The upper control limit.
         high: f64,
     },
+    /// A maze map that cannot be built.
+    #[error("{env}: {reason}")]
+    BadMaze {
+        /// The environment id.
+        env: &'static str,
+        /// What is wrong with the map.
+        reason: String,
+    },
     /// A state vector has the wrong length for the model.
     #[error("{env}: {field} has {got} entries but the model has {expected}")]
     StateLength {
@@ -99,7 +110,7 @@ pub enum MujocoError {
     NonFiniteState {
         /// The environment id.
         env: &'static str,
-        /// `qpos` or `qvel`.
+        /// `qpos`, `qvel` or `goal`.
         field: &'static str,
         /// The index of the bad entry.
         index: usize,
@@ -167,7 +178,7 @@ impl LocomotionTask {
         let (nq, nv, nbody) = (model.nq as usize, model.nv as usize, model.nbody as usize);
         match self {
             Self::Hopper(_) | Self::HalfCheetah(_) | Self::Walker2d(_) => nq - 1 + nv,
-            Self::Ant(_) => ant::obs_dim(nq, nv, nbody),
+            Self::Ant(c) => ant::obs_dim(c, nq, nv, nbody),
         }
     }
 
@@ -247,9 +258,10 @@ fn uniform(rng: &mut Rng, scale: f64) -> f64 {
     -scale + 2.0 * scale * u
 }
 
-/// The models loaded so far, by path: every environment of one task shares one.
-fn model_cache() -> &'static Mutex<HashMap<PathBuf, Arc<MjModel>>> {
-    static MODELS: OnceLock<Mutex<HashMap<PathBuf, Arc<MjModel>>>> = OnceLock::new();
+/// The models loaded so far, by path (or, for a model built in memory, a name saying what it
+/// was built from): every environment of one task shares one.
+fn model_cache() -> &'static Mutex<HashMap<String, Arc<MjModel>>> {
+    static MODELS: OnceLock<Mutex<HashMap<String, Arc<MjModel>>>> = OnceLock::new();
     MODELS.get_or_init(|| Mutex::new(HashMap::new()))
 }
 
@@ -275,24 +287,36 @@ fn keep_mujoco_log_off_disk() {
 }
 
 fn load_model(task: &LocomotionTask, path: &Path) -> Result<Arc<MjModel>, MujocoError> {
+    cached_model(&path.display().to_string(), task.id(), || {
+        if !path.is_file() {
+            return Err(MujocoError::MissingModel {
+                path: path.display().to_string(),
+            });
+        }
+        MjModel::from_xml(path).map_err(|e| MujocoError::BadModel {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })
+    })
+}
+
+/// The model cached under `key`, compiled by `compile` on first use; every actuator of it must
+/// have control range [-1, 1].
+fn cached_model(
+    key: &str,
+    env: &'static str,
+    compile: impl FnOnce() -> Result<MjModel, MujocoError>,
+) -> Result<Arc<MjModel>, MujocoError> {
     let mut cache = model_cache().lock().unwrap_or_else(PoisonError::into_inner);
-    if let Some(model) = cache.get(path) {
+    if let Some(model) = cache.get(key) {
         return Ok(Arc::clone(model));
     }
     keep_mujoco_log_off_disk();
-    if !path.is_file() {
-        return Err(MujocoError::MissingModel {
-            path: path.display().to_string(),
-        });
-    }
-    let model = MjModel::from_xml(path).map_err(|e| MujocoError::BadModel {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })?;
+    let model = compile()?;
     for (actuator, &[low, high]) in model.actuator_ctrlrange().iter().enumerate() {
         if (low, high) != (-1.0, 1.0) {
             return Err(MujocoError::ControlRange {
-                env: task.id(),
+                env,
                 actuator,
                 low,
                 high,
@@ -300,7 +324,7 @@ fn load_model(task: &LocomotionTask, path: &Path) -> Result<Arc<MjModel>, Mujoco
         }
     }
     let model = Arc::new(model);
-    cache.insert(path.to_path_buf(), Arc::clone(&model));
+    cache.insert(key.to_owned(), Arc::clone(&model));
     Ok(model)
 }
 
@@ -313,8 +337,10 @@ pub struct ExactStep {
     pub reward: f64,
     /// The robot became unhealthy (never for HalfCheetah).
     pub terminated: bool,
-    /// The step reached [`MAX_EPISODE_STEPS`].
+    /// The step reached the time limit.
     pub truncated: bool,
+    /// The task's success criterion held (goal tasks only).
+    pub success: bool,
 }
 
 /// A MuJoCo locomotion environment: one task, one simulation state, its step count.
@@ -343,18 +369,24 @@ impl Locomotion {
     /// [`Locomotion::set_state`].
     pub fn new(task: LocomotionTask) -> Result<Self, MujocoError> {
         let model = load_model(&task, &assets_dir().join(task.xml_file()))?;
+        Ok(Self::with_model(task, model))
+    }
+
+    /// The environment for `task` on a given model (one the task's model file was changed into,
+    /// such as a maze around the ant).
+    fn with_model(task: LocomotionTask, model: Arc<MjModel>) -> Self {
         let dt = model.ffi().opt.timestep * task.frame_skip() as f64;
         let obs_dim = task.obs_dim(&model);
         let mut data = MjData::new(model);
         data.forward();
-        Ok(Self {
+        Self {
             task,
             data,
             dt,
             obs_dim,
             steps: 0,
             observation: Vec::with_capacity(obs_dim),
-        })
+        }
     }
 
     /// The environment with Gymnasium's default parameters for the id `name`.
@@ -379,6 +411,11 @@ impl Locomotion {
     /// The generalised velocities (MuJoCo's `qvel`).
     pub fn qvel(&self) -> &[f64] {
         self.data.qvel()
+    }
+
+    /// The model's initial positions (`qpos0`), Gymnasium's `init_qpos`.
+    fn initial_qpos(&self) -> Vec<f64> {
+        self.data.model().qpos0().to_vec()
     }
 
     /// Start a new episode at exactly this state, as Gymnasium's `reset` does after drawing its
@@ -453,6 +490,7 @@ impl Locomotion {
             reward,
             terminated,
             truncated: self.steps >= MAX_EPISODE_STEPS,
+            success: false,
         }
     }
 }
@@ -478,9 +516,8 @@ impl Env for Locomotion {
     }
 
     fn reset(&mut self, seed: u64) -> Vec<f32> {
-        let model = self.data.model();
-        let mut qpos = model.qpos0().to_vec();
-        let mut qvel = vec![0.0; model.ffi().nv as usize];
+        let mut qpos = self.initial_qpos();
+        let mut qvel = vec![0.0; self.data.model().ffi().nv as usize];
         let mut rng = rng::seeded(seed);
         self.task.perturb(&mut rng, &mut qpos, &mut qvel);
         self.start_episode(&qpos, &qvel);
