@@ -3,9 +3,11 @@
 Usage: gym_reference.py ENV_ID SEED STEPS OUT_DIR [KWARGS_JSON]
 
 KWARGS_JSON, a JSON object, is passed to gymnasium.make. Gymnasium-Robotics' environments
-(AntMaze_*) are registered too; their dictionary observations are flattened in Gymnasium's key
-order (achieved_goal, desired_goal, observation) and each episode's goal is recorded as well
-(reset_goals.f64).
+(AntMaze_*, AdroitHand*) are registered too; their dictionary observations are flattened in
+Gymnasium's key order (achieved_goal, desired_goal, observation), and what each reset drew
+besides the state is recorded as well (reset_params.f64): AntMaze's goal, or the Adroit task's
+layout (the pen target's orientation, the door's or the nail board's position, the ball's and
+the target's positions).
 
 Resets ENV_ID (made with gymnasium.make, so with its TimeLimit) with SEED, draws STEPS float32
 actions uniform in [-1, 1) from numpy's generator seeded with SEED, and steps through them,
@@ -15,7 +17,7 @@ resetting after every termination or truncation. Writes raw little-endian arrays
   rewards.f64          STEPS
   terminated.u8, truncated.u8   STEPS
   qpos.f64, qvel.f64   STEPS x nq, STEPS x nv   state after each step
-  reset_qpos.f64, reset_qvel.f64, reset_observations.f64, reset_goals.f64   one row per episode start
+  reset_qpos.f64, reset_qvel.f64, reset_observations.f64, reset_params.f64   one row per episode start
 and meta.json with the dimensions and counts. Binary, so every float arrives bit for bit.
 """
 
@@ -28,6 +30,23 @@ import gymnasium_robotics
 import numpy as np
 
 gym.register_envs(gymnasium_robotics)
+
+
+def reset_params(env):
+    """What a reset drew into the task besides qpos and qvel."""
+    u = env.unwrapped
+    name = type(u).__name__
+    if hasattr(u, "goal"):
+        return np.asarray(u.goal, dtype=np.float64)
+    if name == "AdroitHandPenEnv":
+        return u.model.body_quat[u.target_obj_body_id].copy()
+    if name == "AdroitHandDoorEnv":
+        return u.model.body_pos[u.door_body_id].copy()
+    if name == "AdroitHandHammerEnv":
+        return u.model.body_pos[u.target_body_id].copy()
+    if name == "AdroitHandRelocateEnv":
+        return np.concatenate([u.model.body_pos[u.obj_body_id], u.model.site_pos[u.target_obj_site_id]])
+    return np.zeros(0)
 
 
 def flat(observation):
@@ -46,13 +65,13 @@ def main() -> None:
     act_dim = env.action_space.shape[0]
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(steps, act_dim)).astype(np.float32)
 
-    resets = {"qpos": [], "qvel": [], "observations": [], "goals": []}
+    resets = {"qpos": [], "qvel": [], "observations": [], "params": []}
 
     def record_reset(observation):
         resets["qpos"].append(data.qpos.copy())
         resets["qvel"].append(data.qvel.copy())
         resets["observations"].append(flat(observation))
-        resets["goals"].append(np.array(getattr(env.unwrapped, "goal", []), dtype=np.float64))
+        resets["params"].append(reset_params(env))
 
     observation, _ = env.reset(seed=seed)
     record_reset(observation)

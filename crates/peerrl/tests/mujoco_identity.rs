@@ -11,10 +11,11 @@
 //! A missing python environment fails the tests rather than skipping them.
 #![cfg(feature = "mujoco")]
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use peerrl::envs::mujoco::{AntMaze, AntMazeConfig, ExactStep, Locomotion, MazeReward};
+use peerrl::envs::mujoco::{Adroit, AntMaze, AntMazeConfig, ExactStep, Locomotion, MazeReward};
 
 /// Steps recorded per task: past one 1000-step time limit, so HalfCheetah truncates once.
 const STEPS: usize = 1500;
@@ -52,7 +53,7 @@ struct Reference {
     reset_qpos: Vec<f64>,
     reset_qvel: Vec<f64>,
     reset_observations: Vec<f64>,
-    reset_goals: Vec<f64>,
+    reset_params: Vec<f64>,
 }
 
 fn read_f64(dir: &Path, name: &str) -> Vec<f64> {
@@ -113,7 +114,7 @@ fn record(env_id: &str, seed: u64, kwargs: &str) -> Reference {
         reset_qpos: read_f64(dir, "reset_qpos.f64"),
         reset_qvel: read_f64(dir, "reset_qvel.f64"),
         reset_observations: read_f64(dir, "reset_observations.f64"),
-        reset_goals: read_f64(dir, "reset_goals.f64"),
+        reset_params: read_f64(dir, "reset_params.f64"),
     }
 }
 
@@ -132,17 +133,17 @@ struct Episodes {
     truncations: usize,
 }
 
-/// What the replay needs of an environment: starting an episode at a recorded state and goal,
-/// and exact steps.
+/// What the replay needs of an environment: starting an episode at a recorded state and what
+/// else the reset drew (a goal, a layout), and exact steps.
 trait ExactEnv: peerrl::envs::Env {
-    fn start(&mut self, qpos: &[f64], qvel: &[f64], goal: &[f64]) -> Vec<f64>;
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], params: &[f64]) -> Vec<f64>;
     fn exact_step(&mut self, action: &[f32]) -> ExactStep;
     fn positions(&self) -> &[f64];
     fn velocities(&self) -> &[f64];
 }
 
 impl ExactEnv for Locomotion {
-    fn start(&mut self, qpos: &[f64], qvel: &[f64], _goal: &[f64]) -> Vec<f64> {
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], _params: &[f64]) -> Vec<f64> {
         self.set_state(qpos, qvel).unwrap()
     }
     fn exact_step(&mut self, action: &[f32]) -> ExactStep {
@@ -171,36 +172,70 @@ impl ExactEnv for AntMaze {
     }
 }
 
-/// Replays `reference` in the Rust environment and requires it to match bit for bit (the
-/// reward within `reward_ulps` units in the last place).
-fn replay<E: ExactEnv>(
-    env_id: &str,
-    env: &mut E,
-    reference: &Reference,
-    reward_ulps: u64,
-) -> Episodes {
+impl ExactEnv for Adroit {
+    fn start(&mut self, qpos: &[f64], qvel: &[f64], layout: &[f64]) -> Vec<f64> {
+        self.set_state(qpos, qvel, layout).unwrap()
+    }
+    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
+        self.step_exact(action)
+    }
+    fn positions(&self) -> &[f64] {
+        self.qpos()
+    }
+    fn velocities(&self) -> &[f64] {
+        self.qvel()
+    }
+}
+
+/// Where a replay may differ from Gymnasium, in units in the last place (ULPs).
+struct Ulps {
+    reward: u64,
+    /// Observation entries computed with a NumPy function whose rounding the C library's does
+    /// not reproduce, and how far they may be off.
+    observation: Option<(Range<usize>, u64)>,
+}
+
+const EXACT: Ulps = Ulps {
+    reward: 0,
+    observation: None,
+};
+
+fn assert_observation(at: &str, got: &[f64], want: &[f64], ulps: &Ulps) {
+    assert_eq!(got.len(), want.len(), "{at}: observation length");
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let allowed = match &ulps.observation {
+            Some((range, n)) if range.contains(&i) => *n,
+            _ => 0,
+        };
+        assert!(
+            g.to_bits().abs_diff(w.to_bits()) <= allowed,
+            "{at}: observation[{i}] {g} vs gymnasium {w}\n{got:?}\n{want:?}"
+        );
+    }
+}
+
+/// Replays `reference` in the Rust environment and requires it to match bit for bit, but for
+/// what `ulps` allows.
+fn replay<E: ExactEnv>(env_id: &str, env: &mut E, reference: &Reference, ulps: &Ulps) -> Episodes {
     assert_eq!(
         (env.act_dim(), env.obs_dim()),
         (reference.act_dim, reference.obs_dim),
         "{env_id}: dimensions"
     );
-    let goal_dim = reference.reset_goals.len() * reference.nq / reference.reset_qpos.len();
+    let params_len = reference.reset_params.len() * reference.nq / reference.reset_qpos.len();
     let mut episodes = Episodes::default();
     let mut episode = 0;
     let start_episode = |env: &mut E, episode: usize| {
         let observation = env.start(
             row(&reference.reset_qpos, reference.nq, episode),
             row(&reference.reset_qvel, reference.nv, episode),
-            row(&reference.reset_goals, goal_dim, episode),
+            row(&reference.reset_params, params_len, episode),
         );
-        assert_eq!(
-            bits(&observation),
-            bits(row(
-                &reference.reset_observations,
-                reference.obs_dim,
-                episode
-            )),
-            "{env_id}: first observation of episode {episode}"
+        assert_observation(
+            &format!("{env_id}: first observation of episode {episode}"),
+            &observation,
+            row(&reference.reset_observations, reference.obs_dim, episode),
+            ulps,
         );
     };
     start_episode(env, episode);
@@ -218,16 +253,17 @@ fn replay<E: ExactEnv>(
             bits(row(&reference.qvel, reference.nv, t)),
             "{at}: qvel"
         );
-        assert_eq!(
-            bits(&step.observation),
-            bits(row(&reference.observations, reference.obs_dim, t)),
-            "{at}: observation"
+        assert_observation(
+            &at,
+            &step.observation,
+            row(&reference.observations, reference.obs_dim, t),
+            ulps,
         );
         assert!(
             step.reward
                 .to_bits()
                 .abs_diff(reference.rewards[t].to_bits())
-                <= reward_ulps,
+                <= ulps.reward,
             "{at}: reward {} vs gymnasium {}",
             step.reward,
             reference.rewards[t]
@@ -249,7 +285,7 @@ fn replay<E: ExactEnv>(
 
 fn replay_locomotion(env_id: &str, seed: u64) -> Episodes {
     let mut env = Locomotion::by_name(env_id).unwrap();
-    replay(env_id, &mut env, &record(env_id, seed, "{}"), 0)
+    replay(env_id, &mut env, &record(env_id, seed, "{}"), &EXACT)
 }
 
 #[test]
@@ -283,7 +319,7 @@ fn ant_matches_gymnasium_bit_for_bit() {
 fn ant_maze_matches_gymnasium_robotics_bit_for_bit() {
     for (id, seed) in [("AntMaze_UMaze-v5", 5), ("AntMaze_Medium-v5", 6)] {
         let mut env = AntMaze::by_name(id).unwrap();
-        let episodes = replay(id, &mut env, &record(id, seed, "{}"), 0);
+        let episodes = replay(id, &mut env, &record(id, seed, "{}"), &EXACT);
         assert!(episodes.truncations >= 1, "{id}: {episodes:?}");
     }
 }
@@ -302,7 +338,11 @@ fn ant_maze_dense_reward_matches_gymnasium_robotics_bit_for_bit() {
     let mut env = AntMaze::new(id, config).unwrap();
     let reference = record(id, 9, r#"{"reward_type": "dense"}"#);
     assert!(reference.rewards.iter().all(|&r| r > 0.0 && r < 1.0));
-    replay(id, &mut env, &reference, 1);
+    let ulps = Ulps {
+        reward: 1,
+        observation: None,
+    };
+    replay(id, &mut env, &reference, &ulps);
 }
 
 /// The D4RL evaluation variants are Gymnasium-Robotics' AntMaze with D4RL's start and goal
@@ -337,7 +377,36 @@ fn d4rl_ant_maze_variants_match_gymnasium_robotics_bit_for_bit() {
         });
         let reference = record(gymnasium_id, seed, &kwargs.to_string());
         let mut env = AntMaze::new(id, config).unwrap();
-        let episodes = replay(id, &mut env, &reference, 0);
+        let episodes = replay(id, &mut env, &reference, &EXACT);
         assert!(episodes.truncations >= 1, "{id}: {episodes:?}");
     }
+}
+
+#[test]
+fn adroit_pen_door_and_relocate_match_gymnasium_robotics_bit_for_bit() {
+    for (id, seed) in [
+        ("AdroitHandPen-v1", 10),
+        ("AdroitHandDoor-v1", 11),
+        ("AdroitHandRelocate-v1", 12),
+    ] {
+        let mut env = Adroit::by_name(id).unwrap();
+        let episodes = replay(id, &mut env, &record(id, seed, "{}"), &EXACT);
+        assert!(episodes.truncations >= 5, "{id}: {episodes:?}");
+    }
+}
+
+/// The hammer's observation holds the hammer's Euler angles (entries 39..42), which NumPy
+/// computes with its vectorised `arctan2`; the C library's `atan2` rounds about one result in
+/// fifteen differently in the last place, so those three entries may differ by a few ULPs.
+/// Everything else, the reward included, must match to the bit.
+#[test]
+fn adroit_hammer_matches_gymnasium_robotics_but_for_its_euler_angles() {
+    let id = "AdroitHandHammer-v1";
+    let mut env = Adroit::by_name(id).unwrap();
+    let ulps = Ulps {
+        reward: 0,
+        observation: Some((39..42, 4)),
+    };
+    let episodes = replay(id, &mut env, &record(id, 13, "{}"), &ulps);
+    assert!(episodes.truncations >= 5, "{episodes:?}");
 }

@@ -187,6 +187,15 @@ pub const ANT_MAZE_ENVS: &[&str] = &[
     "antmaze-large",
 ];
 
+/// Gymnasium-Robotics' Adroit hand tasks, which [`make_env`] makes when built with the `mujoco`
+/// feature.
+pub const ADROIT_ENVS: &[&str] = &[
+    "AdroitHandPen-v1",
+    "AdroitHandDoor-v1",
+    "AdroitHandHammer-v1",
+    "AdroitHandRelocate-v1",
+];
+
 /// The environment names [`make_env`] accepts.
 #[cfg(feature = "mujoco")]
 pub const KNOWN_ENVS: &[&str] = &[
@@ -202,6 +211,10 @@ pub const KNOWN_ENVS: &[&str] = &[
     "antmaze-umaze",
     "antmaze-medium",
     "antmaze-large",
+    "AdroitHandPen-v1",
+    "AdroitHandDoor-v1",
+    "AdroitHandHammer-v1",
+    "AdroitHandRelocate-v1",
 ];
 
 /// The environment names [`make_env`] accepts.
@@ -227,8 +240,13 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
         _ if LOCOMOTION_ENVS.contains(&name) => Ok(Box::new(mujoco::Locomotion::by_name(name)?)),
         #[cfg(feature = "mujoco")]
         _ if ANT_MAZE_ENVS.contains(&name) => Ok(Box::new(mujoco::AntMaze::by_name(name)?)),
+        #[cfg(feature = "mujoco")]
+        _ if ADROIT_ENVS.contains(&name) => Ok(Box::new(mujoco::Adroit::by_name(name)?)),
         #[cfg(not(feature = "mujoco"))]
-        _ if LOCOMOTION_ENVS.contains(&name) || ANT_MAZE_ENVS.contains(&name) => {
+        _ if LOCOMOTION_ENVS.contains(&name)
+            || ANT_MAZE_ENVS.contains(&name)
+            || ADROIT_ENVS.contains(&name) =>
+        {
             Err(EnvError::MujocoNotBuilt {
                 name: name.to_owned(),
             })
@@ -263,7 +281,7 @@ pub fn env_for_dataset(dataset_name: &str) -> Result<&'static str, EnvError> {
 /// The v5 task of a locomotion dataset, from the robot named first in the dataset's file name
 /// (or, for Minari's `mujoco/<robot>/<kind>` ids, after `mujoco/`); for an AntMaze dataset
 /// (`antmaze-medium-play-v2`, Minari's `D4RL/antmaze/large-diverse-v1`) the evaluation task of
-/// its maze.
+/// its maze; for an Adroit dataset (`pen-human-v1`, `D4RL/door/expert-v2`) its hand task.
 fn locomotion_env_for_dataset(dataset_name: &str) -> Option<&'static str> {
     let lower = dataset_name.to_ascii_lowercase();
     let name = match lower
@@ -284,6 +302,10 @@ fn locomotion_env_for_dataset(dataset_name: &str) -> Option<&'static str> {
         };
     }
     match robot {
+        "pen" => Some("AdroitHandPen-v1"),
+        "door" => Some("AdroitHandDoor-v1"),
+        "hammer" => Some("AdroitHandHammer-v1"),
+        "relocate" => Some("AdroitHandRelocate-v1"),
         "hopper" => Some("Hopper-v5"),
         "halfcheetah" => Some("HalfCheetah-v5"),
         "walker2d" => Some("Walker2d-v5"),
@@ -389,11 +411,13 @@ mod tests {
             ("antmaze-umaze-v2", "antmaze-umaze"),
             ("antmaze-medium-play-v2", "antmaze-medium"),
             ("D4RL/antmaze/large-diverse-v1", "antmaze-large"),
+            ("pen-human-v1", "AdroitHandPen-v1"),
+            ("D4RL/door/expert-v2", "AdroitHandDoor-v1"),
         ];
         for (dataset, env) in cases {
             assert_eq!(env_for_dataset(dataset), Ok(env), "{dataset}");
         }
-        for dataset in ["antmaze-huge-v2", "pen-human-v1", "hoppers"] {
+        for dataset in ["antmaze-huge-v2", "pens-human-v1", "hoppers"] {
             assert!(env_for_dataset(dataset).is_err(), "{dataset}");
         }
     }

@@ -31,7 +31,8 @@ use mujoco_rs::wrappers::MjModel;
 
 use super::ant::AntConfig;
 use super::{
-    ExactStep, Locomotion, LocomotionTask, MujocoError, assets_dir, cached_model, to_f32, uniform,
+    ExactStep, Locomotion, LocomotionTask, MujocoError, assets_dir, cached_model,
+    check_unit_control_range, to_f32, uniform,
 };
 use crate::envs::{ANT_MAZE_ENVS, Env, EnvError, PhysicsState, Step};
 use crate::rng::{self, Rng};
@@ -270,7 +271,7 @@ impl AntMaze {
             config.maze_size_scaling,
             config.maze_height
         );
-        let model = cached_model(&key, id, || {
+        let model = cached_model(&key, || {
             let path = ant_path.display().to_string();
             let ant_xml = std::fs::read_to_string(&ant_path)
                 .map_err(|_| MujocoError::MissingModel { path: path.clone() })?;
@@ -280,10 +281,12 @@ impl AntMaze {
                     path: path.clone(),
                     reason: "no </worldbody> to add the maze to".to_owned(),
                 })?;
-            MjModel::from_xml_string(&xml).map_err(|e| MujocoError::BadModel {
+            let model = MjModel::from_xml_string(&xml).map_err(|e| MujocoError::BadModel {
                 path,
                 reason: e.to_string(),
-            })
+            })?;
+            check_unit_control_range(id, &model)?;
+            Ok(model)
         })?;
         let ant =
             Locomotion::with_model(LocomotionTask::Ant(config.ant.clone()), Arc::clone(&model));

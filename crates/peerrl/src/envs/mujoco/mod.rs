@@ -1,5 +1,5 @@
 //! Gymnasium's v5 MuJoCo locomotion tasks (Hopper, HalfCheetah, Walker2d, Ant) on MuJoCo 3.17,
-//! and the tasks built on them ([`AntMaze`]).
+//! the tasks built on them ([`AntMaze`]), and Gymnasium-Robotics' Adroit hand tasks ([`Adroit`]).
 //!
 //! Each task follows Gymnasium 1.4.0's `*_v5.py` with its default parameters, step for step:
 //! the same model file (read from the installed Gymnasium package, see [`assets_dir`]), the same
@@ -19,6 +19,7 @@
 //! actuator of these models has control range [-1, 1] (checked when the model is loaded), and
 //! MuJoCo clamps out-of-range controls itself.
 
+mod adroit;
 mod ant;
 mod ant_maze;
 mod half_cheetah;
@@ -26,6 +27,7 @@ mod hopper;
 mod numpy_sum;
 mod walker2d;
 
+pub use adroit::{Adroit, AdroitConfig, AdroitReward, AdroitTask, ROBOTICS_ASSETS_DIR_VAR};
 pub use ant::AntConfig;
 pub use ant_maze::{AntMaze, AntMazeConfig, MazeReward};
 pub use half_cheetah::HalfCheetahConfig;
@@ -287,32 +289,28 @@ fn keep_mujoco_log_off_disk() {
 }
 
 fn load_model(task: &LocomotionTask, path: &Path) -> Result<Arc<MjModel>, MujocoError> {
-    cached_model(&path.display().to_string(), task.id(), || {
-        if !path.is_file() {
-            return Err(MujocoError::MissingModel {
-                path: path.display().to_string(),
-            });
-        }
-        MjModel::from_xml(path).map_err(|e| MujocoError::BadModel {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })
+    cached_model(&path.display().to_string(), || {
+        let model = read_model_file(path)?;
+        check_unit_control_range(task.id(), &model)?;
+        Ok(model)
     })
 }
 
-/// The model cached under `key`, compiled by `compile` on first use; every actuator of it must
-/// have control range [-1, 1].
-fn cached_model(
-    key: &str,
-    env: &'static str,
-    compile: impl FnOnce() -> Result<MjModel, MujocoError>,
-) -> Result<Arc<MjModel>, MujocoError> {
-    let mut cache = model_cache().lock().unwrap_or_else(PoisonError::into_inner);
-    if let Some(model) = cache.get(key) {
-        return Ok(Arc::clone(model));
+fn read_model_file(path: &Path) -> Result<MjModel, MujocoError> {
+    if !path.is_file() {
+        return Err(MujocoError::MissingModel {
+            path: path.display().to_string(),
+        });
     }
-    keep_mujoco_log_off_disk();
-    let model = compile()?;
+    MjModel::from_xml(path).map_err(|e| MujocoError::BadModel {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+/// Actions in [-1, 1] go to `ctrl` unchanged, as Gymnasium passes them, so every actuator must
+/// have that control range.
+fn check_unit_control_range(env: &'static str, model: &MjModel) -> Result<(), MujocoError> {
     for (actuator, &[low, high]) in model.actuator_ctrlrange().iter().enumerate() {
         if (low, high) != (-1.0, 1.0) {
             return Err(MujocoError::ControlRange {
@@ -323,9 +321,48 @@ fn cached_model(
             });
         }
     }
-    let model = Arc::new(model);
+    Ok(())
+}
+
+/// The model cached under `key`, compiled by `compile` on first use.
+fn cached_model(
+    key: &str,
+    compile: impl FnOnce() -> Result<MjModel, MujocoError>,
+) -> Result<Arc<MjModel>, MujocoError> {
+    let mut cache = model_cache().lock().unwrap_or_else(PoisonError::into_inner);
+    if let Some(model) = cache.get(key) {
+        return Ok(Arc::clone(model));
+    }
+    keep_mujoco_log_off_disk();
+    let model = Arc::new(compile()?);
     cache.insert(key.to_owned(), Arc::clone(&model));
     Ok(model)
+}
+
+/// Checks that a state vector given to `env` has the model's length and finite entries.
+fn check_state(
+    env: &'static str,
+    field: &'static str,
+    values: &[f64],
+    expected: usize,
+) -> Result<(), MujocoError> {
+    if values.len() != expected {
+        return Err(MujocoError::StateLength {
+            env,
+            field,
+            expected,
+            got: values.len(),
+        });
+    }
+    match values.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(MujocoError::NonFiniteState {
+            env,
+            field,
+            index,
+            value: values[index],
+        }),
+        None => Ok(()),
+    }
 }
 
 /// What one step returns before rounding to f32: the values Gymnasium returns.
@@ -422,27 +459,8 @@ impl Locomotion {
     /// noise (`mj_resetData`, then `set_state`), and return the observation.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<Vec<f64>, MujocoError> {
         let env = self.task.id();
-        for (field, values, expected) in [
-            ("qpos", qpos, self.data.qpos().len()),
-            ("qvel", qvel, self.data.qvel().len()),
-        ] {
-            if values.len() != expected {
-                return Err(MujocoError::StateLength {
-                    env,
-                    field,
-                    expected,
-                    got: values.len(),
-                });
-            }
-            if let Some(index) = values.iter().position(|x| !x.is_finite()) {
-                return Err(MujocoError::NonFiniteState {
-                    env,
-                    field,
-                    index,
-                    value: values[index],
-                });
-            }
-        }
+        check_state(env, "qpos", qpos, self.data.qpos().len())?;
+        check_state(env, "qvel", qvel, self.data.qvel().len())?;
         self.start_episode(qpos, qvel);
         Ok(self.observation.clone())
     }
