@@ -3,8 +3,8 @@
 Usage: gym_reference.py ENV_ID SEED STEPS OUT_DIR [KWARGS_JSON]
 
 KWARGS_JSON, a JSON object, is passed to gymnasium.make. Gymnasium-Robotics' environments
-(AntMaze_*, AdroitHand*) are registered too; their dictionary observations are flattened in
-Gymnasium's key order (achieved_goal, desired_goal, observation), and what each reset drew
+(AntMaze_*, AdroitHand*) are registered too; their dictionary observations are flattened as
+peerrl flattens Minari's (achieved_goal, observation, desired_goal), and what each reset drew
 besides the state is recorded as well (reset_params.f64): AntMaze's goal, or the Adroit task's
 layout (the pen target's orientation, the door's or the nail board's position, the ball's and
 the target's positions).
@@ -51,7 +51,7 @@ def reset_params(env):
 
 def flat(observation):
     if isinstance(observation, dict):
-        parts = [observation[key] for key in ("achieved_goal", "desired_goal", "observation")]
+        parts = [observation[key] for key in ("achieved_goal", "observation", "desired_goal")]
         return np.concatenate(parts).astype(np.float64)
     return np.asarray(observation, dtype=np.float64).copy()
 

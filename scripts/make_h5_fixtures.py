@@ -31,6 +31,17 @@ minari_flat/            A Minari dataset directory: data/main_data.hdf5 (12 epis
                         and data/metadata.json (Minari >= 0.5).
 minari_dict.hdf5        A Minari file with dict observations (observation, achieved_goal,
                         desired_goal) and the older metadata form: attributes of the root.
+d4rl_antmaze_umaze.hdf5 D4RL's antmaze-v2 layout: float32 29-value observations (qpos, qvel),
+                        8 actions, sparse rewards, bool terminals (at the goal) and timeouts,
+                        infos/goal, infos/qpos, infos/qvel; no next_observations.
+d4rl_pen_human.hdf5     D4RL's hand_dapg v1 layout for pen: float32 45-value observations,
+                        24 actions, rewards, bool terminals and timeouts, infos/qpos,
+                        infos/qvel and infos/desired_orien.
+minari_antmaze/         Minari's D4RL/antmaze/umaze-v1 layout: dict observations of its sizes
+                        (achieved_goal 2, observation 27, desired_goal 2), metadata.json naming
+                        AntMaze_UMaze-v4.
+minari_pen/             Minari's D4RL/pen/human-v2 layout: flat 45-value observations,
+                        metadata.json naming AdroitHandPen-v1.
 bad_*.hdf5              Malformed files, one fault each.
 """
 
@@ -358,6 +369,51 @@ def write_minari_dict(path, rng):
     return expected_entry(transitions, "AntMaze_UMaze-v4", dataset_id="fixture/dict-v0")
 
 
+def write_d4rl_task(path, rng, obs_dim, act_dim, infos, episodes, sparse):
+    """A D4RL file of one task's sizes, without next_observations, as D4RL's generators write
+    AntMaze and Adroit datasets (every array float32 but the flags)."""
+    terminals, timeouts = episode_flags(episodes)
+    n = len(terminals)
+    observations = rng.normal(size=(n, obs_dim)).astype(np.float32)
+    actions = random_actions(rng, n, act_dim)
+    if sparse:
+        rewards = terminals.astype(np.float32)
+    else:
+        rewards = rng.normal(size=n).astype(np.float32)
+    with h5py.File(path, "w") as f:
+        gzip_chunked(f, "observations", observations)
+        gzip_chunked(f, "actions", actions)
+        gzip_chunked(f, "rewards", rewards)
+        gzip_chunked(f, "terminals", terminals, shuffle=False)
+        gzip_chunked(f, "timeouts", timeouts, shuffle=False)
+        for key, columns in infos.items():
+            gzip_chunked(f, f"infos/{key}", rng.normal(size=(n, columns)).astype(np.float32))
+    transitions = qlearning(observations, actions, rewards, terminals, timeouts)
+    return expected_entry(transitions, None, file_rows=n)
+
+
+def write_minari_task(directory, rng, env_id, dataset_id, observation, act_dim):
+    data = directory / "data"
+    data.mkdir(parents=True, exist_ok=True)
+    episodes = make_minari_episodes(rng, 4, observation)
+    episodes = [(o, random_actions(rng, len(r), act_dim), r, te, tr) for o, _, r, te, tr in episodes]
+    with h5py.File(data / "main_data.hdf5", "w", track_order=True) as f:
+        for episode_id, episode in enumerate(episodes):
+            minari_episode(f, episode_id, *episode)
+    env_spec = {"id": env_id, "max_episode_steps": 700}
+    metadata = {"dataset_id": dataset_id, "env_spec": json.dumps(env_spec), "total_episodes": 4}
+    (data / "metadata.json").write_text(json.dumps(metadata))
+
+    def flatten(obs):
+        if isinstance(obs, dict):
+            return np.concatenate(
+                [obs["achieved_goal"], obs["observation"], obs["desired_goal"]], axis=1
+            )
+        return obs
+
+    return expected_entry(minari_transitions(episodes, flatten), env_id, dataset_id=dataset_id)
+
+
 def write_plain_d4rl(path, n=8, skip=(), replace=None):
     """A small valid D4RL file, minus the keys in `skip`, with `replace` overriding arrays."""
     rng = np.random.default_rng(7)
@@ -473,6 +529,44 @@ def write_all(out):
             "d4rl_no_timeouts.hdf5": write_d4rl_no_timeouts(out / "d4rl_no_timeouts.hdf5", rng),
             "minari_flat": write_minari_flat(out / "minari_flat", rng),
             "minari_dict.hdf5": write_minari_dict(out / "minari_dict.hdf5", rng),
+            "d4rl_antmaze_umaze.hdf5": write_d4rl_task(
+                out / "d4rl_antmaze_umaze.hdf5",
+                rng,
+                29,
+                8,
+                {"goal": 2, "qpos": 15, "qvel": 14},
+                [(30, "terminal"), (40, "timeout"), (12, "terminal"), (20, "open")],
+                sparse=True,
+            ),
+            "d4rl_pen_human.hdf5": write_d4rl_task(
+                out / "d4rl_pen_human.hdf5",
+                rng,
+                45,
+                24,
+                {"qpos": 30, "qvel": 30, "desired_orien": 4},
+                [(20, "timeout"), (25, "timeout"), (18, "timeout")],
+                sparse=False,
+            ),
+            "minari_antmaze": write_minari_task(
+                out / "minari_antmaze",
+                rng,
+                "AntMaze_UMaze-v4",
+                "D4RL/antmaze/umaze-v1",
+                lambda rows: {
+                    "achieved_goal": rng.normal(size=(rows, 2)),
+                    "desired_goal": rng.normal(size=(rows, 2)),
+                    "observation": rng.normal(size=(rows, 27)),
+                },
+                8,
+            ),
+            "minari_pen": write_minari_task(
+                out / "minari_pen",
+                rng,
+                "AdroitHandPen-v1",
+                "D4RL/pen/human-v2",
+                lambda rows: rng.normal(size=(rows, 45)),
+                24,
+            ),
         },
         "malformed": write_malformed(out),
     }

@@ -211,6 +211,67 @@ fn minari_datasets_from_h5py_read_value_by_value() {
     assert_transitions(name, &dataset, fixtures.valid(name));
 }
 
+/// AntMaze and Adroit files in the layouts D4RL and Minari publish them: read value by value,
+/// named to their evaluation environments, and (D4RL's) of those environments' sizes. Minari's
+/// AntMaze observations carry the goal as well (31 values), which D4RL's 29-value evaluation
+/// task does not observe.
+#[test]
+fn ant_maze_and_adroit_files_read_in_their_published_layouts() {
+    let fixtures = Fixtures::write();
+    for (name, dataset_name, env, obs_dim, act_dim) in [
+        (
+            "d4rl_antmaze_umaze.hdf5",
+            "antmaze-umaze-v2",
+            "antmaze-umaze",
+            29,
+            8,
+        ),
+        (
+            "d4rl_pen_human.hdf5",
+            "pen-human-v1",
+            "AdroitHandPen-v1",
+            45,
+            24,
+        ),
+        (
+            "minari_antmaze",
+            "D4RL/antmaze/umaze-v1",
+            "antmaze-umaze",
+            2 + 27 + 2,
+            8,
+        ),
+        (
+            "minari_pen",
+            "D4RL/pen/human-v2",
+            "AdroitHandPen-v1",
+            45,
+            24,
+        ),
+    ] {
+        let dataset = read_dataset(&fixtures.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(
+            (dataset.obs_dim(), dataset.act_dim()),
+            (obs_dim, act_dim),
+            "{name}"
+        );
+        assert_transitions(name, &dataset, fixtures.valid(name));
+        assert_eq!(
+            peerrl::envs::env_for_dataset(dataset_name),
+            Ok(env),
+            "{name}"
+        );
+        #[cfg(feature = "mujoco")]
+        if name.starts_with("d4rl") {
+            let made = peerrl::envs::make_env(env).unwrap();
+            assert_eq!(
+                (made.obs_dim(), made.act_dim()),
+                (obs_dim, act_dim),
+                "{env}"
+            );
+        }
+    }
+}
+
 #[test]
 fn read_dataset_finds_each_layout() {
     let fixtures = Fixtures::write();

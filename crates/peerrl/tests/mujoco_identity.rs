@@ -346,8 +346,9 @@ fn ant_maze_dense_reward_matches_gymnasium_robotics_bit_for_bit() {
 }
 
 /// The D4RL evaluation variants are Gymnasium-Robotics' AntMaze with D4RL's start and goal
-/// cells, the episode ending on arrival and no contact forces observed; only the goal radius
-/// (D4RL's 0.5, Gymnasium-Robotics' fixed 0.45) is set back here to compare.
+/// cells, the episode ending on arrival and no contact forces observed; the goal radius (D4RL's
+/// 0.5, Gymnasium-Robotics' fixed 0.45) is set back here to compare, and the goal observed, as
+/// Gymnasium-Robotics always observes it.
 #[test]
 fn d4rl_ant_maze_variants_match_gymnasium_robotics_bit_for_bit() {
     for (id, gymnasium_id, seed) in [
@@ -356,6 +357,7 @@ fn d4rl_ant_maze_variants_match_gymnasium_robotics_bit_for_bit() {
     ] {
         let config = AntMazeConfig {
             goal_threshold: 0.45,
+            observe_goal: true,
             ..AntMazeConfig::by_name(id).unwrap()
         };
         let map: Vec<Vec<serde_json::Value>> = config

@@ -247,6 +247,17 @@ impl Dataset {
         self
     }
 
+    /// The dataset with every reward r replaced by `scale · r + shift`, in place: the reward
+    /// conventions of offline-RL papers (IQL's and CORL's `r − 1` on AntMaze).
+    pub fn with_transformed_rewards(mut self, scale: f32, shift: f32) -> Dataset {
+        if (scale, shift) != (1.0, 0.0) {
+            for r in &mut self.parts.rewards {
+                *r = scale * *r + shift;
+            }
+        }
+        self
+    }
+
     /// The undiscounted return of every episode, in dataset order.
     ///
     /// An episode ends after a transition flagged terminal or timeout; rows after the last such
@@ -472,5 +483,17 @@ pub(crate) mod tests {
         assert!((normalized.next_observation(2)[1] - (4.0 / std)).abs() < 1e-6);
         assert_eq!(normalized.actions(), dataset.actions());
         assert_eq!(normalized.rewards(), dataset.rewards());
+    }
+
+    #[test]
+    fn rewards_are_scaled_then_shifted() {
+        let mut parts = DatasetParts::empty(1, 1);
+        for (r, terminal) in [(0.0, false), (1.0, true)] {
+            parts.push(&[r], &[0.0], r, &[r], terminal, false);
+        }
+        let dataset = Dataset::new(parts)
+            .unwrap()
+            .with_transformed_rewards(2.0, -1.0);
+        assert_eq!(dataset.rewards(), &[-1.0, 1.0]);
     }
 }

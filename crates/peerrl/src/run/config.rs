@@ -52,6 +52,12 @@ pub struct TrainConfig {
     pub normalize_states: bool,
     /// The ε added to the state std (TD3+BC: 1e-3).
     pub normalizer_eps: f32,
+    /// Rewards are trained on as `reward_scale · r + reward_shift` (evaluation returns are the
+    /// environment's own).
+    pub reward_scale: f32,
+    /// See `reward_scale`; −1 is the AntMaze convention of IQL and CORL (sparse 0/1 rewards
+    /// become −1/0).
+    pub reward_shift: f32,
     /// TD3+BC and PIC-TD3 settings.
     pub td3: Td3Config,
     /// IQL and PIC-IQL settings.
@@ -86,6 +92,8 @@ impl Default for TrainConfig {
             keep_checkpoints: 5,
             normalize_states: true,
             normalizer_eps: 1e-3,
+            reward_scale: 1.0,
+            reward_shift: 0.0,
             td3: Td3Config::default(),
             iql: IqlConfig::default(),
             bc: BcConfig::default(),
@@ -175,6 +183,16 @@ impl TrainConfig {
                 "`normalizer_eps` must be >= 0, got {}",
                 self.normalizer_eps
             )));
+        }
+        for (field, value) in [
+            ("reward_scale", self.reward_scale),
+            ("reward_shift", self.reward_shift),
+        ] {
+            if !value.is_finite() {
+                return Err(RunError::Config(format!(
+                    "`{field}` must be a finite number, got {value}"
+                )));
+            }
         }
         self.td3().validate()?;
         self.iql().validate()?;

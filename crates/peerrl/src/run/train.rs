@@ -273,7 +273,9 @@ fn run_loop(
     } else {
         None
     };
-    let train_data = dataset.with_normalized_observations(&normalizer);
+    let train_data = dataset
+        .with_normalized_observations(&normalizer)
+        .with_transformed_rewards(config.reward_scale, config.reward_shift);
 
     let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);

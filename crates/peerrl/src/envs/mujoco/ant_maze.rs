@@ -4,9 +4,10 @@
 //! The model is Gymnasium's `ant.xml` with one box per wall cell of the map and a target site
 //! appended to its world body, as `Maze.make_maze` writes it; the ant inside is Ant-v5 with its
 //! positions kept in the observation and no reset noise. An observation is Gymnasium-Robotics'
-//! dictionary flattened in Gymnasium's key order: `achieved_goal` (the torso's x, y),
-//! `desired_goal` (the goal's x, y), `observation` (Ant's: height, orientation, joint angles,
-//! velocities and, unless left out, contact forces). Reward: 1 within `goal_threshold` of the
+//! dictionary flattened as peerrl flattens Minari's goal observations: `achieved_goal` (the
+//! torso's x, y), `observation` (Ant's: height, orientation, joint angles, velocities and,
+//! unless left out, contact forces), `desired_goal` (the goal's x, y) — so that without contact
+//! forces and goal it is D4RL's antmaze state, `qpos` then `qvel`. Reward: 1 within `goal_threshold` of the
 //! goal, else 0 (`sparse`), or `exp(−distance)` (`dense`). A continuing task never terminates
 //! (a new goal is drawn on arrival when `reset_target` is set); otherwise arrival terminates.
 //! Episodes are cut at 700 steps (u-maze) or 1000.
@@ -17,7 +18,8 @@
 //! `antmaze-large` are the offline-RL evaluation tasks of D4RL's `antmaze-*-v2` datasets: the
 //! same mazes with D4RL's one start cell and one goal cell, D4RL's goal radius 0.5, an episode
 //! that ends on arrival (so its return is 1 for a success and 0 otherwise, the quantity D4RL's
-//! normalised score averages), and no contact forces in the observation (31 values).
+//! normalised score averages), and D4RL's 29-value observation: no contact forces and no goal
+//! (D4RL's evaluation goal is fixed, so its policies never see it).
 //!
 //! Differences from Gymnasium-Robotics, on purpose: starts and goals are drawn from peerrl's own
 //! generator, and the red target site is not moved to the goal (it is only drawn, never
@@ -87,6 +89,9 @@ pub struct AntMazeConfig {
     pub reset_target: bool,
     /// The time limit (`max_episode_steps`: 700 for the u-maze, 1000 for the others).
     pub max_episode_steps: usize,
+    /// Append the goal to the observation (Gymnasium-Robotics' `desired_goal`); D4RL's
+    /// antmaze observations leave it out.
+    pub observe_goal: bool,
     /// The ant inside (Ant-v5 with no reset noise).
     pub ant: AntConfig,
 }
@@ -119,6 +124,7 @@ impl AntMazeConfig {
             continuing_task: gymnasium,
             reset_target: false,
             max_episode_steps,
+            observe_goal: gymnasium,
             ant: AntConfig {
                 reset_noise_scale: 0.0,
                 include_cfrc_ext_in_observation: gymnasium,
@@ -357,12 +363,14 @@ impl AntMaze {
         Ok(self.observation(&ant_observation))
     }
 
-    /// `[achieved_goal, desired_goal, observation]`.
+    /// `[achieved_goal, observation, desired_goal]`, the goal only when observed.
     fn observation(&self, ant_observation: &[f64]) -> Vec<f64> {
-        let mut observation = Vec::with_capacity(4 + ant_observation.len());
+        let mut observation = Vec::with_capacity(self.obs_dim());
         observation.extend_from_slice(&self.ant.qpos()[..2]);
-        observation.extend_from_slice(&self.goal);
         observation.extend_from_slice(ant_observation);
+        if self.config.observe_goal {
+            observation.extend_from_slice(&self.goal);
+        }
         observation
     }
 
@@ -420,7 +428,7 @@ impl AntMaze {
 
 impl Env for AntMaze {
     fn obs_dim(&self) -> usize {
-        4 + self.ant.obs_dim()
+        2 + self.ant.obs_dim() + if self.config.observe_goal { 2 } else { 0 }
     }
 
     fn act_dim(&self) -> usize {
@@ -485,9 +493,9 @@ mod tests {
                 (109, 8, 700),
                 (109, 8, 1000),
                 (109, 8, 1000),
-                (31, 8, 700),
-                (31, 8, 1000),
-                (31, 8, 1000)
+                (29, 8, 700),
+                (29, 8, 1000),
+                (29, 8, 1000)
             ]
         );
     }
@@ -524,7 +532,7 @@ mod tests {
                 (gx - 10.0).abs() <= 1.0 && (gy + 10.0).abs() <= 1.0,
                 "goal {gx}, {gy}"
             );
-            assert_eq!(observation[2..4], [gx as f32, gy as f32]);
+            assert_eq!(observation[2], env.qpos()[2] as f32);
         }
         assert_eq!(env.reset(3), env.reset(3));
     }
