@@ -793,6 +793,23 @@ fn online_and_collect_errors_name_the_problem() {
         &output,
         "environment `gridworld` has obs_dim 2 and act_dim 2",
     );
+    let policy = run.to_str().expect("utf-8");
+    let output = collect(&["--env", "lineworld", "--kind", "play", "--policy", policy]);
+    assert_fails_with(&output, "--kind play is not for environment `lineworld`");
+    let output = collect(&["--env", "antmaze-umaze", "--kind", "diverse"]);
+    assert_fails_with(&output, "trained with `peerrl online --env AntGoal`");
+    let output = collect(&[
+        "--env",
+        "antmaze-umaze",
+        "--kind",
+        "goal",
+        "--policy",
+        policy,
+    ]);
+    assert_fails_with(
+        &output,
+        "the AntMaze kinds need a policy trained on AntGoal",
+    );
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }
 

@@ -187,6 +187,10 @@ pub const ANT_MAZE_ENVS: &[&str] = &[
     "antmaze-large",
 ];
 
+/// Ant walking to goals on open ground: what AntMaze datasets' low-level controller is trained
+/// on (peerrl's own task; made when built with the `mujoco` feature).
+pub const ANT_GOAL_ENV: &str = "AntGoal";
+
 /// Gymnasium-Robotics' Adroit hand tasks, which [`make_env`] makes when built with the `mujoco`
 /// feature.
 pub const ADROIT_ENVS: &[&str] = &[
@@ -211,6 +215,7 @@ pub const KNOWN_ENVS: &[&str] = &[
     "antmaze-umaze",
     "antmaze-medium",
     "antmaze-large",
+    "AntGoal",
     "AdroitHandPen-v1",
     "AdroitHandDoor-v1",
     "AdroitHandHammer-v1",
@@ -242,10 +247,15 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
         _ if ANT_MAZE_ENVS.contains(&name) => Ok(Box::new(mujoco::AntMaze::by_name(name)?)),
         #[cfg(feature = "mujoco")]
         _ if ADROIT_ENVS.contains(&name) => Ok(Box::new(mujoco::Adroit::by_name(name)?)),
+        #[cfg(feature = "mujoco")]
+        ANT_GOAL_ENV => Ok(Box::new(mujoco::AntGoal::new(
+            mujoco::AntGoalConfig::default(),
+        )?)),
         #[cfg(not(feature = "mujoco"))]
         _ if LOCOMOTION_ENVS.contains(&name)
             || ANT_MAZE_ENVS.contains(&name)
-            || ADROIT_ENVS.contains(&name) =>
+            || ADROIT_ENVS.contains(&name)
+            || name == ANT_GOAL_ENV =>
         {
             Err(EnvError::MujocoNotBuilt {
                 name: name.to_owned(),

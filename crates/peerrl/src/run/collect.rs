@@ -10,7 +10,9 @@
 //!   for expert;
 //! - `medium-replay`, `full-replay`: an online run's replay buffer, saved beside the medium
 //!   checkpoint or at the end of the run;
-//! - `medium-expert`: a medium file followed by an expert file.
+//! - `medium-expert`: a medium file followed by an expert file;
+//! - `goal`, `play`, `diverse` (AntMaze): a goal-reaching policy steered through the maze by
+//!   waypoints ([`super::ant_maze_data`]).
 //!
 //! Every episode in a written file ends with a flag: `terminals` where the task ended,
 //! `timeouts` where the time limit cut it, and `timeouts` on the last row when collection
@@ -61,17 +63,26 @@ pub enum DatasetKind {
     MediumExpert,
     /// The replay buffer of an online run until it reached expert.
     FullReplay,
+    /// AntMaze: from the start cell to the evaluation goal (D4RL's antmaze-umaze-v2).
+    Goal,
+    /// AntMaze: between dead ends in turn (D4RL's antmaze-*-play-v2).
+    Play,
+    /// AntMaze: between random open cells (D4RL's antmaze-*-diverse-v2).
+    Diverse,
 }
 
 impl DatasetKind {
     /// Every kind, in the order help texts list them.
-    pub const ALL: [DatasetKind; 6] = [
+    pub const ALL: [DatasetKind; 9] = [
         DatasetKind::Random,
         DatasetKind::Medium,
         DatasetKind::Expert,
         DatasetKind::MediumReplay,
         DatasetKind::MediumExpert,
         DatasetKind::FullReplay,
+        DatasetKind::Goal,
+        DatasetKind::Play,
+        DatasetKind::Diverse,
     ];
 
     /// The command-line name.
@@ -83,7 +94,18 @@ impl DatasetKind {
             DatasetKind::MediumReplay => "medium-replay",
             DatasetKind::MediumExpert => "medium-expert",
             DatasetKind::FullReplay => "full-replay",
+            DatasetKind::Goal => "goal",
+            DatasetKind::Play => "play",
+            DatasetKind::Diverse => "diverse",
         }
+    }
+
+    /// Whether the kind is an AntMaze one, steered by waypoints.
+    pub fn is_ant_maze(self) -> bool {
+        matches!(
+            self,
+            DatasetKind::Goal | DatasetKind::Play | DatasetKind::Diverse
+        )
     }
 }
 
@@ -156,23 +178,43 @@ impl CollectConfig {
                 Ok(())
             }
         };
-        let rolls_out = matches!(
-            kind,
-            DatasetKind::Random | DatasetKind::Medium | DatasetKind::Expert
-        );
+        let rolls_out = kind.is_ant_maze()
+            || matches!(
+                kind,
+                DatasetKind::Random | DatasetKind::Medium | DatasetKind::Expert
+            );
         refuse(!rolls_out && self.transitions.is_some(), "--transitions")?;
         if self.transitions == Some(0) {
             return Err(RunError::Config("--transitions must be at least 1".into()));
         }
-        let wants_policy = matches!(kind, DatasetKind::Medium | DatasetKind::Expert);
+        let wants_policy =
+            kind.is_ant_maze() || matches!(kind, DatasetKind::Medium | DatasetKind::Expert);
         let wants_replay = matches!(kind, DatasetKind::MediumReplay | DatasetKind::FullReplay);
         let wants_from = kind == DatasetKind::MediumExpert;
         refuse(!wants_policy && self.policy.is_some(), "--policy")?;
         refuse(!wants_replay && self.replay.is_some(), "--replay")?;
         refuse(!wants_from && !self.from.is_empty(), "--from")?;
         if wants_policy && self.policy.is_none() {
+            let trained_on = if kind.is_ant_maze() {
+                ", of a policy trained with `peerrl online --env AntGoal`"
+            } else {
+                ""
+            };
             return Err(RunError::Config(format!(
-                "--kind {kind} needs --policy CHECKPOINT (a checkpoint sidecar or run directory)"
+                "--kind {kind} needs --policy CHECKPOINT (a checkpoint sidecar or run \
+                 directory{trained_on})"
+            )));
+        }
+        if kind.is_ant_maze() != self.env.starts_with("antmaze-") {
+            return Err(RunError::Config(format!(
+                "--kind {kind} {} environment `{}`; the AntMaze kinds (goal, play, diverse) \
+                 are for antmaze-umaze, antmaze-medium and antmaze-large",
+                if kind.is_ant_maze() {
+                    "is not for"
+                } else {
+                    "does not fit"
+                },
+                self.env
             )));
         }
         if wants_replay && self.replay.is_none() {
@@ -230,6 +272,7 @@ pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, Run
         DatasetKind::Medium | DatasetKind::Expert => collect_with_policy(config)?,
         DatasetKind::MediumReplay | DatasetKind::FullReplay => convert_replay(config)?,
         DatasetKind::MediumExpert => concatenate(config)?,
+        DatasetKind::Goal | DatasetKind::Play | DatasetKind::Diverse => collect_ant_maze(config)?,
     };
     write_collected(&collected, out)?;
     let returns = collected.dataset.episode_returns();
@@ -497,6 +540,63 @@ fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunEr
     ];
     let normalizer = agent.sidecar.normalizer.clone();
     roll_out_policy(config, agent.algorithm.as_mut(), &normalizer, attributes)
+}
+
+#[cfg(feature = "mujoco")]
+fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    use super::ant_maze_data::{self, Commands};
+    let path = config
+        .policy
+        .as_deref()
+        .ok_or_else(|| RunError::Config("no --policy".into()))?;
+    let mut agent = load_agent(path)?;
+    let goal_env = envs::make_env(envs::ANT_GOAL_ENV)?;
+    let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
+    if (obs_dim, act_dim) != (goal_env.obs_dim(), goal_env.act_dim()) {
+        return Err(RunError::Checkpoint {
+            path: agent.path.clone(),
+            reason: format!(
+                "its policy has obs_dim {obs_dim} and act_dim {act_dim}; the AntMaze kinds need \
+                 a policy trained on {} (obs_dim {}, act_dim {})",
+                envs::ANT_GOAL_ENV,
+                goal_env.obs_dim(),
+                goal_env.act_dim()
+            ),
+        });
+    }
+    let commands = match config.kind {
+        DatasetKind::Goal => Commands::Goal,
+        DatasetKind::Play => Commands::Play,
+        _ => Commands::Diverse,
+    };
+    let normalizer = agent.sidecar.normalizer.clone();
+    let buffer = ant_maze_data::collect(
+        &config.env,
+        commands,
+        agent.algorithm.as_mut(),
+        &normalizer,
+        config.transitions.unwrap_or(DEFAULT_TRANSITIONS),
+        config.seed,
+    )?;
+    let (parts, physics) = buffer.to_parts();
+    let attributes = vec![
+        ("policy", agent.path.display().to_string()),
+        ("algorithm", agent.sidecar.algorithm.clone()),
+        ("policy_step", agent.sidecar.step.to_string()),
+    ];
+    Ok(CollectedDataset {
+        dataset: Dataset::new(parts)?,
+        physics,
+        metadata: metadata(config, attributes),
+    })
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    Err(envs::EnvError::MujocoNotBuilt {
+        name: config.env.clone(),
+    }
+    .into())
 }
 
 fn convert_replay(config: &CollectConfig) -> Result<CollectedDataset, RunError> {

@@ -5,6 +5,8 @@
 //! parses arguments and prints what these functions return.
 
 pub mod analysis;
+#[cfg(feature = "mujoco")]
+pub mod ant_maze_data;
 pub mod bench;
 pub mod checkpoint;
 pub mod collect;

@@ -238,6 +238,77 @@ impl Maze {
     }
 }
 
+impl Maze {
+    /// Row and column of the cell holding `xy` (`Maze.cell_xy_to_rowcol`), if inside the map.
+    fn cell_of(config: &AntMazeConfig, xy: [f64; 2]) -> Option<(usize, usize)> {
+        let scaling = config.maze_size_scaling;
+        let rows = config.maze_map.len();
+        let columns = config.maze_map[0].len();
+        let i = ((rows as f64 / 2.0 * scaling - xy[1]) / scaling).floor();
+        let j = ((xy[0] + columns as f64 / 2.0 * scaling) / scaling).floor();
+        let inside = (0.0..rows as f64).contains(&i) && (0.0..columns as f64).contains(&j);
+        inside.then_some((i as usize, j as usize))
+    }
+
+    fn center(config: &AntMazeConfig, (i, j): (usize, usize)) -> [f64; 2] {
+        let scaling = config.maze_size_scaling;
+        let x_center = config.maze_map[0].len() as f64 / 2.0 * scaling;
+        let y_center = config.maze_map.len() as f64 / 2.0 * scaling;
+        [
+            (j as f64 + 0.5) * scaling - x_center,
+            y_center - (i as f64 + 0.5) * scaling,
+        ]
+    }
+
+    fn is_open(config: &AntMazeConfig, (i, j): (usize, usize)) -> bool {
+        config.maze_map[i].as_bytes()[j] != b'1'
+    }
+
+    /// The next point to head for on a shortest path of open cells (4-connected) from the cell
+    /// of `from` to the cell of `to`: the centre of the next cell, or `to` itself once in its
+    /// cell (or when no path exists, e.g. from inside a wall).
+    fn waypoint(config: &AntMazeConfig, from: [f64; 2], to: [f64; 2]) -> [f64; 2] {
+        let (Some(start), Some(goal)) = (Self::cell_of(config, from), Self::cell_of(config, to))
+        else {
+            return to;
+        };
+        if start == goal || !Self::is_open(config, start) {
+            return to;
+        }
+        let (rows, columns) = (config.maze_map.len(), config.maze_map[0].len());
+        // Breadth-first from the goal, so each cell learns its next step towards it.
+        let mut next = vec![None; rows * columns];
+        let mut queue = std::collections::VecDeque::from([goal]);
+        next[goal.0 * columns + goal.1] = Some(goal);
+        while let Some((i, j)) = queue.pop_front() {
+            if (i, j) == start {
+                break;
+            }
+            let neighbours = [
+                (i.wrapping_sub(1), j),
+                (i + 1, j),
+                (i, j.wrapping_sub(1)),
+                (i, j + 1),
+            ];
+            for (ni, nj) in neighbours {
+                if ni < rows
+                    && nj < columns
+                    && next[ni * columns + nj].is_none()
+                    && Self::is_open(config, (ni, nj))
+                {
+                    next[ni * columns + nj] = Some((i, j));
+                    queue.push_back((ni, nj));
+                }
+            }
+        }
+        match next[start.0 * columns + start.1] {
+            Some(step) if step == goal => to,
+            Some(step) => Self::center(config, step),
+            None => to,
+        }
+    }
+}
+
 fn distance(a: &[f64; 2], b: &[f64; 2]) -> f64 {
     let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
     (dx * dx + dy * dy).sqrt()
@@ -329,6 +400,36 @@ impl AntMaze {
     /// The goal's x, y.
     pub fn goal(&self) -> [f64; 2] {
         self.goal
+    }
+
+    /// The torso's x, y.
+    pub fn position(&self) -> [f64; 2] {
+        self.achieved_goal()
+    }
+
+    /// Centres of the open cells, row by row.
+    pub fn open_cells(&self) -> Vec<[f64; 2]> {
+        let config = &self.config;
+        (0..config.maze_map.len())
+            .flat_map(|i| (0..config.maze_map[i].len()).map(move |j| (i, j)))
+            .filter(|&cell| Maze::is_open(config, cell))
+            .map(|cell| Maze::center(config, cell))
+            .collect()
+    }
+
+    /// Where to head next to reach `target` through the maze: the centre of the next cell on a
+    /// shortest path of open cells, or `target` itself once in its cell.
+    pub fn waypoint(&self, target: [f64; 2]) -> [f64; 2] {
+        Maze::waypoint(&self.config, self.achieved_goal(), target)
+    }
+
+    /// Start a new episode with the ant at rest in its initial pose at `start` (x, y) and the
+    /// goal at `goal`, returning the observation.
+    pub fn start_at(&mut self, start: [f64; 2], goal: [f64; 2]) -> Result<Vec<f64>, MujocoError> {
+        let mut qpos = self.ant.initial_qpos();
+        qpos[..2].copy_from_slice(&start);
+        let qvel = vec![0.0; self.qvel().len()];
+        self.set_state(&qpos, &qvel, goal)
     }
 
     /// The generalised positions (MuJoCo's `qpos`; the first two are the torso's x, y).
@@ -449,11 +550,8 @@ impl Env for AntMaze {
             start = self.maze.starts[self.rng.random_range(0..self.maze.starts.len())];
         }
         let start = self.with_noise(start);
-        let mut qpos = self.ant.initial_qpos();
-        qpos[..2].copy_from_slice(&start);
-        let qvel = vec![0.0; self.qvel().len()];
         let observation = self
-            .set_state(&qpos, &qvel, goal)
+            .start_at(start, goal)
             .expect("the model's own initial state and a drawn goal are finite");
         to_f32(&observation)
     }
@@ -556,6 +654,31 @@ mod tests {
                 "{id}"
             );
         }
+    }
+
+    #[test]
+    fn waypoints_follow_the_shortest_path_through_the_maze() {
+        let config = AntMazeConfig::by_name("antmaze-umaze").unwrap();
+        let goal = [-4.0, -4.0];
+        // Round the U: (1, 1) → (1, 2) → (1, 3) → (2, 3) → (3, 3) → (3, 2) → (3, 1).
+        let path = [
+            ([-4.2, 4.3], [0.0, 4.0]),
+            ([0.5, 3.9], [4.0, 4.0]),
+            ([4.0, 4.0], [4.0, 0.0]),
+            ([3.6, 0.2], [4.0, -4.0]),
+            ([4.1, -4.4], [0.0, -4.0]),
+            ([0.3, -3.8], goal),
+            ([-3.0, -4.5], goal),
+        ];
+        for (from, expected) in path {
+            assert_eq!(
+                Maze::waypoint(&config, from, goal),
+                expected,
+                "from {from:?}"
+            );
+        }
+        let env = AntMaze::by_name("antmaze-umaze").unwrap();
+        assert_eq!(env.open_cells().len(), 7);
     }
 
     #[test]

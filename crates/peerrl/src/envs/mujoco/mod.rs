@@ -1,5 +1,6 @@
 //! Gymnasium's v5 MuJoCo locomotion tasks (Hopper, HalfCheetah, Walker2d, Ant) on MuJoCo 3.17,
-//! the tasks built on them ([`AntMaze`]), and Gymnasium-Robotics' Adroit hand tasks ([`Adroit`]).
+//! the tasks built on them ([`AntMaze`], and [`AntGoal`] for its datasets' controller), and
+//! Gymnasium-Robotics' Adroit hand tasks ([`Adroit`]).
 //!
 //! Each task follows Gymnasium 1.4.0's `*_v5.py` with its default parameters, step for step:
 //! the same model file (read from the installed Gymnasium package, see [`assets_dir`]), the same
@@ -21,6 +22,7 @@
 
 mod adroit;
 mod ant;
+mod ant_goal;
 mod ant_maze;
 mod half_cheetah;
 mod hopper;
@@ -29,6 +31,7 @@ mod walker2d;
 
 pub use adroit::{Adroit, AdroitConfig, AdroitReward, AdroitTask, ROBOTICS_ASSETS_DIR_VAR};
 pub use ant::AntConfig;
+pub use ant_goal::{AntGoal, AntGoalConfig};
 pub use ant_maze::{AntMaze, AntMazeConfig, MazeReward};
 pub use half_cheetah::HalfCheetahConfig;
 pub use hopper::HopperConfig;
