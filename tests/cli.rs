@@ -753,6 +753,23 @@ fn collect_makes_every_kind_of_lineworld_dataset() {
 }
 
 #[test]
+fn an_online_run_resumes_from_its_resume_point_to_the_same_end() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
+    let extra = ["--set", "resume_every=250", "--set", "save_replay=none"];
+    assert_success(&online_small(&whole, 700, &extra));
+    assert_success(&online_small(&cut, 700, &extra));
+    std::fs::remove_file(cut.join("summary.json")).expect("summary");
+    let output = peerrl(&["online", "--resume", cut.to_str().expect("utf-8"), "--quiet"]);
+    assert_success(&output);
+    for file in ["train.csv", "eval.csv"] {
+        let read = |d: &Path| std::fs::read_to_string(d.join(file)).expect("log");
+        assert_eq!(read(&cut), read(&whole), "{file}");
+    }
+    assert!(cut.join("summary.json").exists());
+}
+
+#[test]
 fn online_and_collect_errors_name_the_problem() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("x.hdf5").to_string_lossy().into_owned();
@@ -794,6 +811,8 @@ fn online_and_collect_errors_name_the_problem() {
         "environment `gridworld` has obs_dim 2 and act_dim 2",
     );
     let policy = run.to_str().expect("utf-8");
+    let output = peerrl(&["online", "--resume", policy, "--quiet"]);
+    assert_fails_with(&output, "has finished");
     let output = collect(&["--env", "lineworld", "--kind", "play", "--policy", policy]);
     assert_fails_with(&output, "--kind play is not for environment `lineworld`");
     let output = collect(&["--env", "antmaze-umaze", "--kind", "diverse"]);

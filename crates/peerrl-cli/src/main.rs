@@ -14,7 +14,7 @@ use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::evaluate::EvalResult;
-use peerrl::run::online::train_online;
+use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
@@ -104,9 +104,9 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct OnlineArgs {
-    /// The environment to act in (lineworld, gridworld, Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5).
-    #[arg(long)]
-    env: String,
+    /// The environment to act in (see `peerrl datasets list` for every environment).
+    #[arg(long, required_unless_present = "resume")]
+    env: Option<String>,
     /// Algorithm [default: sac].
     #[arg(long)]
     algo: Option<String>,
@@ -122,6 +122,13 @@ struct OnlineArgs {
     /// Run directory [default: runs/online-<algo>-<env>-s<seed>].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Continue the run in this directory from its newest resume point (see `resume_every`),
+    /// with its own config.toml, to its configured steps (bit-identical to an uninterrupted
+    /// run).
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "env", "algo", "steps", "seed", "overrides", "out",
+    ])]
+    resume: Option<PathBuf>,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -376,7 +383,24 @@ fn print_summary(summary: &TrainSummary) {
 }
 
 fn online_command(args: OnlineArgs) -> Result<()> {
-    let mut overrides = vec![format!("env={}", toml_string(&args.env))];
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
+    if let Some(run_dir) = &args.resume {
+        eprintln!("resuming the online run in {}", run_dir.display());
+        let (summary, skipped) = resume_online(run_dir, &options)
+            .with_context(|| format!("resuming {}", run_dir.display()))?;
+        for path in skipped {
+            eprintln!(
+                "warning: skipped an unreadable resume point: {}",
+                path.display()
+            );
+        }
+        print_online_summary(&summary);
+        return Ok(());
+    }
+    let env = args.env.as_deref().unwrap_or_default();
+    let mut overrides = vec![format!("env={}", toml_string(env))];
     if let Some(algo) = &args.algo {
         algo.parse::<AlgoName>()?;
         overrides.push(format!("algo=\"{algo}\""));
@@ -403,11 +427,13 @@ fn online_command(args: OnlineArgs) -> Result<()> {
         config.seed,
         out.display()
     );
-    let options = TrainOptions {
-        progress: !args.quiet,
-    };
     let summary = train_online(&config, &out, &options)
         .with_context(|| format!("training online into {}", out.display()))?;
+    print_online_summary(&summary);
+    Ok(())
+}
+
+fn print_online_summary(summary: &peerrl::run::online::OnlineSummary) {
     println!(
         "{} in {}: {} env steps, {} updates, {} episodes in {:.1} s ({:.0} steps/s)",
         summary.algo,
@@ -438,7 +464,6 @@ fn online_command(args: OnlineArgs) -> Result<()> {
     if let Some(replay) = &summary.replay {
         println!("replay buffer: {}", replay.display());
     }
-    Ok(())
 }
 
 fn collect_command(args: CollectArgs) -> Result<()> {

@@ -29,7 +29,7 @@ pub use format::{
 };
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
-pub use replay::{ReplayBuffer, Transition};
+pub use replay::{ReplayBuffer, ReplayState, Transition};
 pub use sampler::Batch;
 pub use stats::{DatasetStats, Summary};
 
@@ -42,6 +42,12 @@ pub enum DataError {
     /// A replay buffer asked to hold no transitions.
     #[error("replay buffer capacity is 0; it must hold at least one transition")]
     ZeroCapacity,
+    /// A saved replay buffer whose parts do not fit together.
+    #[error("saved replay buffer is inconsistent: {reason}")]
+    InvalidReplay {
+        /// What does not fit.
+        reason: String,
+    },
     /// `obs_dim` or `act_dim` is zero.
     #[error("{field} is 0; every transition needs at least one {field} component")]
     ZeroDimension {

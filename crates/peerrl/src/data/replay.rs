@@ -216,6 +216,80 @@ impl ReplayBuffer {
     }
 }
 
+/// A buffer's whole state in its own slot order, to save it and restore it exactly (the same
+/// slots, so the same batches are drawn afterwards).
+#[derive(Clone, Copy, Debug)]
+pub struct ReplayState<'a> {
+    /// The most transitions it holds.
+    pub capacity: usize,
+    /// The slot the next transition goes to once full.
+    pub next: usize,
+    /// Transitions pushed since it was made.
+    pub pushed: u64,
+    /// The held transitions, by slot.
+    pub rows: &'a DatasetParts,
+    /// Their simulator states, if kept.
+    pub physics: Option<&'a SimulatorStates>,
+}
+
+impl ReplayBuffer {
+    /// The buffer's state, borrowed (see [`ReplayState`]).
+    pub fn state(&self) -> ReplayState<'_> {
+        ReplayState {
+            capacity: self.capacity,
+            next: self.next,
+            pushed: self.pushed,
+            rows: &self.rows,
+            physics: self.physics.as_ref(),
+        }
+    }
+
+    /// The buffer [`ReplayBuffer::state`] described.
+    ///
+    /// # Errors
+    /// [`DataError::InvalidReplay`] when the parts do not fit together.
+    pub fn from_state(
+        capacity: usize,
+        next: usize,
+        pushed: u64,
+        rows: DatasetParts,
+        physics: Option<SimulatorStates>,
+    ) -> Result<Self, DataError> {
+        let held = rows.len();
+        let invalid = |reason: String| Err(DataError::InvalidReplay { reason });
+        if capacity == 0 || held > capacity || (held as u64) > pushed {
+            return invalid(format!(
+                "{held} rows, capacity {capacity}, {pushed} pushed do not fit together"
+            ));
+        }
+        if next >= capacity.max(1) || (held < capacity && next != 0) {
+            return invalid(format!(
+                "next slot {next} with {held} of {capacity} rows held"
+            ));
+        }
+        if let Some(columns) = &physics
+            && (columns.qpos.len() != held * columns.nq || columns.qvel.len() != held * columns.nv)
+        {
+            return invalid(format!("simulator states for other than {held} rows"));
+        }
+        let consistent = rows.observations.len() == held * rows.obs_dim
+            && rows.next_observations.len() == held * rows.obs_dim
+            && rows.actions.len() == held * rows.act_dim
+            && rows.terminals.len() == held
+            && rows.timeouts.len() == held;
+        if !consistent {
+            return invalid("columns of different lengths".to_string());
+        }
+        Ok(Self {
+            capacity,
+            next,
+            pushed,
+            rows,
+            physics,
+        })
+    }
+}
+
 impl TransitionRows for ReplayBuffer {
     fn row_count(&self) -> usize {
         self.rows.len()

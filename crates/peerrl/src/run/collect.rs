@@ -342,6 +342,8 @@ pub struct EpisodeEnd {
 pub struct EnvRunner {
     env: Box<dyn Env>,
     resets: Rng,
+    /// The seed the episode in progress was reset with.
+    episode_seed: u64,
     observation: Vec<f32>,
     physics: Option<PhysicsState>,
     episode_return: f64,
@@ -352,20 +354,44 @@ pub struct EnvRunner {
 
 impl EnvRunner {
     /// Starts the first episode of `env`, its reset seeds drawn from `seed`'s reset stream.
-    pub fn new(mut env: Box<dyn Env>, seed: u64) -> Self {
+    pub fn new(env: Box<dyn Env>, seed: u64) -> Self {
         let mut resets = rng::stream(seed, STREAM_RESETS);
-        let observation = env.reset(resets.random());
+        let episode_seed = resets.random();
+        Self::restore(env, resets, episode_seed, 0)
+    }
+
+    /// The runner [`EnvRunner::reset_state`] described, `steps` steps into its life, at the
+    /// start of the episode `episode_seed` resets (every environment's reset is a function of
+    /// its seed, so this is the same episode).
+    pub fn restore(mut env: Box<dyn Env>, resets: Rng, episode_seed: u64, steps: u64) -> Self {
+        let observation = env.reset(episode_seed);
         let physics = env.physics_state();
         Self {
             env,
             resets,
+            episode_seed,
             observation,
             physics,
             episode_return: 0.0,
             episode_length: 0,
             episode_success: false,
-            steps: 0,
+            steps,
         }
+    }
+
+    /// Whether the episode in progress has taken no step yet.
+    pub fn at_episode_start(&self) -> bool {
+        self.episode_length == 0
+    }
+
+    /// The reset generator and the current episode's seed (see [`EnvRunner::restore`]).
+    pub fn reset_state(&self) -> (Rng, u64) {
+        (self.resets.clone(), self.episode_seed)
+    }
+
+    /// Steps taken since the runner was made.
+    pub fn steps(&self) -> u64 {
+        self.steps
     }
 
     /// Components per observation.
@@ -440,7 +466,8 @@ impl EnvRunner {
             length: self.episode_length,
             success: self.episode_success,
         };
-        self.observation = self.env.reset(self.resets.random());
+        self.episode_seed = self.resets.random();
+        self.observation = self.env.reset(self.episode_seed);
         self.physics = self.env.physics_state();
         self.episode_return = 0.0;
         self.episode_length = 0;

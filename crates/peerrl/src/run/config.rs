@@ -266,6 +266,10 @@ pub struct OnlineConfig {
     pub checkpoint_returns: Vec<f64>,
     /// When to write the replay buffer as a D4RL-layout file.
     pub save_replay: SaveReplay,
+    /// Write a resume point (the loop's whole state, the replay buffer included) at the first
+    /// episode start after every this many environment steps, keeping the newest only;
+    /// `peerrl online --resume RUN_DIR` continues from it. 0 writes none.
+    pub resume_every: u64,
     /// TD3 settings (TD3, TD3+BC).
     pub td3: Td3Config,
     /// SAC settings (SAC, SAC-N, EDAC); by default SAC's online recipe, two hidden layers of
@@ -290,6 +294,7 @@ impl Default for OnlineConfig {
             checkpoint_steps: Vec::new(),
             checkpoint_returns: Vec::new(),
             save_replay: SaveReplay::End,
+            resume_every: 50_000,
             td3: Td3Config::default(),
             sac_n: SacNConfig {
                 hidden: vec![256, 256],

@@ -28,12 +28,14 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use crate::algos::Algorithm;
-use crate::data::{Batch, D4rlMetadata, Normalizer, ReplayBuffer};
-use crate::envs;
-use crate::rng;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use super::checkpoint::{self, RunInfo};
+use crate::algos::Algorithm;
+use crate::data::{Batch, D4rlMetadata, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates};
+use crate::envs;
+use crate::rng::{self, Rng};
+
+use super::checkpoint::{self, RunInfo, WindowSum};
 use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
@@ -93,22 +95,84 @@ pub fn train_online(
     options: &TrainOptions,
 ) -> Result<OnlineSummary, RunError> {
     config.validate()?;
-    let started = Instant::now();
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
+    run_online(config, out_dir, options, None)
+}
 
-    let mut runner = EnvRunner::new(envs::make_env(&config.env)?, config.seed);
-    let (obs_dim, act_dim) = (runner.obs_dim(), runner.act_dim());
-    let mut buffer = runner.new_buffer(config.replay_capacity)?;
+/// Continues the online run in `run_dir` from its newest resume point that reads back whole,
+/// to its configured number of steps; the logs are cut back to that point first. Returns the
+/// summary and the resume points skipped as unreadable (newest first).
+pub fn resume_online(
+    run_dir: &Path,
+    options: &TrainOptions,
+) -> Result<(OnlineSummary, Vec<PathBuf>), RunError> {
+    let config_path = run_dir.join("config.toml");
+    let text = fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
+    let config: OnlineConfig = toml::from_str(&text)
+        .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+    config.validate()?;
+    if run_dir.join("summary.json").exists() {
+        return Err(RunError::Config(format!(
+            "{} has finished (it has a summary.json); there is nothing to resume",
+            run_dir.display()
+        )));
+    }
+    let (point, skipped) = newest_resume_point(&run_dir.join(RESUME_DIR))?;
+    let summary = run_online(&config, run_dir, options, Some(point))?;
+    Ok((summary, skipped))
+}
+
+/// The loop's state besides the algorithm and the replay buffer, as a resume point keeps it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct LoopState {
+    /// The last environment step completed.
+    step: u64,
+    action_rng: Rng,
+    batch_rng: Rng,
+    noise_rng: Rng,
+    /// The environment runner's reset generator and the seed of the episode about to start.
+    resets: Rng,
+    episode_seed: u64,
+    runner_steps: u64,
+    episodes: u64,
+    updates: u64,
+    eval_seconds: f64,
+    /// Wall-clock seconds of the run up to this point.
+    seconds: f64,
+    recent_returns: Vec<f64>,
+    pending_returns: Vec<f64>,
+    return_checkpoints: Vec<ReturnCheckpoint>,
+    last_checkpoint: PathBuf,
+    final_eval: Option<EvalResult>,
+    window: Vec<WindowSum>,
+}
+
+/// A resume point read back: the loop state, the algorithm's checkpoint and the buffer.
+struct ResumePoint {
+    state: LoopState,
+    checkpoint_path: PathBuf,
+    checkpoint: checkpoint::Checkpoint,
+    buffer: ReplayBuffer,
+}
+
+/// The directory of a run's resume points.
+pub const RESUME_DIR: &str = "resume";
+
+fn run_online(
+    config: &OnlineConfig,
+    out_dir: &Path,
+    options: &TrainOptions,
+    resume_from: Option<ResumePoint>,
+) -> Result<OnlineSummary, RunError> {
+    let started = Instant::now();
+    let env = envs::make_env(&config.env)?;
+    let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
     let train_config = config.train_config();
     let mut algorithm = build_algorithm(&train_config, obs_dim, act_dim, None, None)?;
     let normalizer = Normalizer::identity(obs_dim);
-    let mut action_rng = rng::stream(config.seed, STREAM_ACTIONS);
-    let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
-    let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
     let mut batch = Batch::new(config.batch_size, obs_dim, act_dim);
     let mut action = vec![0.0; act_dim];
-    let mut log = MetricsLog::create(out_dir)?;
     let saver = Saver {
         config,
         train_config: &train_config,
@@ -118,25 +182,62 @@ pub fn train_online(
         act_dim,
     };
 
-    let bar = progress_bar(options, config.steps, config.algo.as_str());
-    let mut window = MetricWindow::default();
-    let mut recent_returns = VecDeque::with_capacity(RETURN_WINDOW);
-    let mut episodes = 0u64;
-    let mut updates = 0u64;
-    let mut eval_seconds = 0.0;
-    let mut final_eval = None;
-    let mut pending_returns = config.checkpoint_returns.clone();
-    let mut return_checkpoints = Vec::new();
-    let mut last_checkpoint = PathBuf::new();
-
-    for step in 1..=config.steps {
-        if step <= config.warmup_steps {
-            action.fill_with(|| action_rng.random_range(-1.0..=1.0));
-        } else {
-            algorithm.explore(runner.observation(), 1, &mut action_rng, &mut action);
+    let (mut runner, mut buffer, mut state, mut log) = match resume_from {
+        None => {
+            let runner = EnvRunner::new(env, config.seed);
+            let buffer = runner.new_buffer(config.replay_capacity)?;
+            let (resets, episode_seed) = runner.reset_state();
+            let state = LoopState {
+                step: 0,
+                action_rng: rng::stream(config.seed, STREAM_ACTIONS),
+                batch_rng: rng::stream(config.seed, STREAM_BATCHES),
+                noise_rng: rng::stream(config.seed, STREAM_NOISE),
+                resets,
+                episode_seed,
+                runner_steps: 0,
+                episodes: 0,
+                updates: 0,
+                eval_seconds: 0.0,
+                seconds: 0.0,
+                recent_returns: Vec::new(),
+                pending_returns: config.checkpoint_returns.clone(),
+                return_checkpoints: Vec::new(),
+                last_checkpoint: PathBuf::new(),
+                final_eval: None,
+                window: Vec::new(),
+            };
+            (runner, buffer, state, MetricsLog::create(out_dir)?)
         }
-        if let Some(end) = runner.step(&action, &mut buffer)? {
-            episodes += 1;
+        Some(point) => {
+            point
+                .checkpoint
+                .restore_into(algorithm.as_mut(), &point.checkpoint_path)?;
+            let state = point.state;
+            let runner = EnvRunner::restore(
+                env,
+                state.resets.clone(),
+                state.episode_seed,
+                state.runner_steps,
+            );
+            let log = MetricsLog::reopen(out_dir, state.step)?;
+            (runner, point.buffer, state, log)
+        }
+    };
+    let seconds_before = state.seconds;
+    let mut window = MetricWindow::from_sums(&state.window);
+    let mut recent_returns: VecDeque<f64> = state.recent_returns.iter().copied().collect();
+
+    let bar = progress_bar(options, config.steps, config.algo.as_str());
+    bar.inc(state.step);
+    for step in state.step + 1..=config.steps {
+        if step <= config.warmup_steps {
+            action.fill_with(|| state.action_rng.random_range(-1.0..=1.0));
+        } else {
+            algorithm.explore(runner.observation(), 1, &mut state.action_rng, &mut action);
+        }
+        let episode_ended = runner.step(&action, &mut buffer)?;
+        if let Some(end) = episode_ended {
+            state.episodes += 1;
             if recent_returns.len() == RETURN_WINDOW {
                 recent_returns.pop_front();
             }
@@ -145,9 +246,9 @@ pub fn train_online(
 
         if step > config.warmup_steps {
             for _ in 0..config.updates_per_step {
-                buffer.sample_into(&mut batch_rng, &mut batch);
-                window.add(&algorithm.update(&batch, &mut noise_rng)?);
-                updates += 1;
+                buffer.sample_into(&mut state.batch_rng, &mut batch);
+                window.add(&algorithm.update(&batch, &mut state.noise_rng)?);
+                state.updates += 1;
             }
         }
         bar.inc(1);
@@ -160,8 +261,8 @@ pub fn train_online(
             };
             let mut row = vec![
                 ("step".to_string(), step as f64),
-                ("updates".to_string(), updates as f64),
-                ("episodes".to_string(), episodes as f64),
+                ("updates".to_string(), state.updates as f64),
+                ("episodes".to_string(), state.episodes as f64),
                 ("train_return".to_string(), mean_return),
             ];
             row.extend(window.take_means(step)?);
@@ -179,22 +280,23 @@ pub fn train_online(
                 config.eval_episodes,
                 evaluation_seed(config.seed, step),
             )?;
-            eval_seconds += eval_started.elapsed().as_secs_f64();
+            state.eval_seconds += eval_started.elapsed().as_secs_f64();
             log.eval(&result.log_row(step))?;
             bar.set_message(format!("return {:.2}", result.mean_return));
             evaluation = Some(result.mean_return);
-            final_eval = Some(result);
+            state.final_eval = Some(result);
         }
 
         if let Some(mean_return) = evaluation {
-            let (reached, pending): (Vec<f64>, Vec<f64>) = pending_returns
+            let (reached, pending): (Vec<f64>, Vec<f64>) = state
+                .pending_returns
                 .iter()
                 .partition(|&&threshold| mean_return >= threshold);
-            pending_returns = pending;
+            state.pending_returns = pending;
             for threshold in reached {
                 let dir = saver.checkpoints.join(format!("return-{threshold}"));
                 let path = saver.save(&dir, step, algorithm.as_ref(), &buffer)?;
-                return_checkpoints.push(ReturnCheckpoint {
+                state.return_checkpoints.push(ReturnCheckpoint {
                     threshold,
                     step,
                     mean_return,
@@ -203,7 +305,31 @@ pub fn train_online(
             }
         }
         if config.checkpoint_steps.contains(&step) || step == config.steps {
-            last_checkpoint = saver.save(&saver.checkpoints, step, algorithm.as_ref(), &buffer)?;
+            state.last_checkpoint =
+                saver.save(&saver.checkpoints, step, algorithm.as_ref(), &buffer)?;
+        }
+
+        // At the first episode start after each `resume_every` steps: the episode about to
+        // begin is a function of its reset seed, so nothing of the environment needs saving.
+        let due = config.resume_every > 0
+            && step < config.steps
+            && step / config.resume_every > state.step / config.resume_every;
+        if due && episode_ended.is_some() {
+            debug_assert!(runner.at_episode_start());
+            (state.resets, state.episode_seed) = runner.reset_state();
+            state.runner_steps = runner.steps();
+            state.step = step;
+            state.seconds = seconds_before + started.elapsed().as_secs_f64();
+            state.recent_returns = recent_returns.iter().copied().collect();
+            state.window = window.sums();
+            save_resume_point(
+                &out_dir.join(RESUME_DIR),
+                &state,
+                algorithm.as_ref(),
+                &saver,
+                &buffer,
+            )
+            .inspect_err(|_| bar.abandon())?;
         }
     }
     bar.finish_and_clear();
@@ -216,24 +342,266 @@ pub fn train_online(
             Some(path)
         }
     };
-    let seconds = started.elapsed().as_secs_f64();
+    let seconds = seconds_before + started.elapsed().as_secs_f64();
     let summary = OnlineSummary {
         algo: config.algo.as_str().to_string(),
         env: config.env.clone(),
         seed: config.seed,
         steps: config.steps,
-        updates,
-        episodes,
+        updates: state.updates,
+        episodes: state.episodes,
         seconds,
-        steps_per_second: config.steps as f64 / (seconds - eval_seconds).max(1e-12),
-        final_eval,
-        checkpoint: last_checkpoint,
-        return_checkpoints,
+        steps_per_second: config.steps as f64 / (seconds - state.eval_seconds).max(1e-12),
+        final_eval: state.final_eval,
+        checkpoint: state.last_checkpoint,
+        return_checkpoints: state.return_checkpoints,
         replay,
     };
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| RunError::Config(e.to_string()))?;
     checkpoint::write_atomically(&out_dir.join("summary.json"), &json)?;
     Ok(summary)
+}
+
+/// Writes the resume point of `state.step` into `dir` — the replay buffer, the loop state,
+/// then the algorithm's checkpoint, whose sidecar completes it — and removes older ones.
+fn save_resume_point(
+    dir: &Path,
+    state: &LoopState,
+    algorithm: &dyn Algorithm,
+    saver: &Saver<'_>,
+    buffer: &ReplayBuffer,
+) -> Result<(), RunError> {
+    fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
+    let stem = format!("step_{:09}", state.step);
+    checkpoint::write_atomically(
+        &dir.join(format!("{stem}.replay.safetensors")),
+        &encode_replay(buffer, dir)?,
+    )?;
+    let json = serde_json::to_vec(state).map_err(|e| RunError::Config(e.to_string()))?;
+    checkpoint::write_atomically(&dir.join(format!("{stem}.loop.json")), &json)?;
+    let info = RunInfo {
+        config: saver.train_config,
+        normalizer: saver.normalizer,
+        obs_dim: saver.obs_dim,
+        act_dim: saver.act_dim,
+        env: Some(&saver.config.env),
+    };
+    checkpoint::save(dir, state.step, algorithm, &info, None)?;
+    for entry in fs::read_dir(dir).map_err(|e| RunError::io(dir, e))? {
+        let path = entry.map_err(|e| RunError::io(dir, e))?.path();
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        if name.starts_with("step_") && !name.starts_with(&stem) {
+            fs::remove_file(&path).map_err(|e| RunError::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// The newest resume point in `dir` whose three files read back whole, and the newer ones
+/// skipped.
+fn newest_resume_point(dir: &Path) -> Result<(ResumePoint, Vec<PathBuf>), RunError> {
+    let mut stems: Vec<String> = fs::read_dir(dir)
+        .map_err(|e| RunError::io(dir, e))?
+        .filter_map(|entry| {
+            let name = entry.ok()?.file_name().into_string().ok()?;
+            name.strip_suffix(".loop.json").map(str::to_owned)
+        })
+        .collect();
+    stems.sort_unstable_by(|a, b| b.cmp(a));
+    let mut skipped = Vec::new();
+    for stem in stems {
+        let loop_path = dir.join(format!("{stem}.loop.json"));
+        let read = || -> Result<ResumePoint, RunError> {
+            let text = fs::read(&loop_path).map_err(|e| RunError::io(&loop_path, e))?;
+            let state: LoopState =
+                serde_json::from_slice(&text).map_err(|e| RunError::Checkpoint {
+                    path: loop_path.clone(),
+                    reason: format!("not a resume point's loop state: {e}"),
+                })?;
+            let (checkpoint_path, checkpoint) =
+                checkpoint::load(&dir.join(format!("{stem}.json")))?;
+            let buffer = decode_replay(&dir.join(format!("{stem}.replay.safetensors")))?;
+            Ok(ResumePoint {
+                state,
+                checkpoint_path,
+                checkpoint,
+                buffer,
+            })
+        };
+        match read() {
+            Ok(point) => return Ok((point, skipped)),
+            Err(_) => skipped.push(loop_path),
+        }
+    }
+    Err(RunError::Checkpoint {
+        path: dir.to_path_buf(),
+        reason: format!(
+            "no resume point reads back whole{}; the run cannot be resumed",
+            if skipped.is_empty() {
+                " (none was written: resume_every = 0, or the run stopped before its first)"
+            } else {
+                ""
+            }
+        ),
+    })
+}
+
+/// The buffer's slots, bit for bit, as safetensors; its counters in the metadata.
+fn encode_replay(buffer: &ReplayBuffer, dir: &Path) -> Result<Vec<u8>, RunError> {
+    let state = buffer.state();
+    let rows = state.rows;
+    let f32_bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let f64_bytes = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+    let flags = |v: &[bool]| v.iter().map(|&b| u8::from(b)).collect::<Vec<u8>>();
+    let mut tensors: Vec<(&str, Dtype, Vec<u8>, usize)> = vec![
+        (
+            "observations",
+            Dtype::F32,
+            f32_bytes(&rows.observations),
+            rows.observations.len(),
+        ),
+        (
+            "actions",
+            Dtype::F32,
+            f32_bytes(&rows.actions),
+            rows.actions.len(),
+        ),
+        (
+            "rewards",
+            Dtype::F32,
+            f32_bytes(&rows.rewards),
+            rows.rewards.len(),
+        ),
+        (
+            "next_observations",
+            Dtype::F32,
+            f32_bytes(&rows.next_observations),
+            rows.next_observations.len(),
+        ),
+        (
+            "terminals",
+            Dtype::U8,
+            flags(&rows.terminals),
+            rows.terminals.len(),
+        ),
+        (
+            "timeouts",
+            Dtype::U8,
+            flags(&rows.timeouts),
+            rows.timeouts.len(),
+        ),
+    ];
+    if let Some(physics) = state.physics {
+        tensors.push((
+            "qpos",
+            Dtype::F64,
+            f64_bytes(&physics.qpos),
+            physics.qpos.len(),
+        ));
+        tensors.push((
+            "qvel",
+            Dtype::F64,
+            f64_bytes(&physics.qvel),
+            physics.qvel.len(),
+        ));
+    }
+    let mut metadata = std::collections::HashMap::new();
+    for (key, value) in [
+        ("capacity", state.capacity as u64),
+        ("next", state.next as u64),
+        ("pushed", state.pushed),
+        ("obs_dim", rows.obs_dim as u64),
+        ("act_dim", rows.act_dim as u64),
+        ("nq", state.physics.map_or(0, |p| p.nq as u64)),
+        ("nv", state.physics.map_or(0, |p| p.nv as u64)),
+    ] {
+        metadata.insert(key.to_string(), value.to_string());
+    }
+    let bad = |e: safetensors::SafeTensorError| RunError::Checkpoint {
+        path: dir.to_path_buf(),
+        reason: format!("encoding the replay buffer: {e}"),
+    };
+    let views = tensors
+        .iter()
+        .map(|(name, dtype, bytes, len)| {
+            TensorView::new(*dtype, vec![*len], bytes).map(|view| (name.to_string(), view))
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(bad)?;
+    safetensors::tensor::serialize(views, Some(metadata)).map_err(bad)
+}
+
+/// The buffer [`encode_replay`] wrote to `path`.
+fn decode_replay(path: &Path) -> Result<ReplayBuffer, RunError> {
+    let bytes = fs::read(path).map_err(|e| RunError::io(path, e))?;
+    let bad = |reason: String| RunError::Checkpoint {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let (_, header) =
+        SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a saved buffer: {e}")))?;
+    let tensors =
+        SafeTensors::deserialize(&bytes).map_err(|e| bad(format!("not a saved buffer: {e}")))?;
+    let metadata = header.metadata().clone().unwrap_or_default();
+    let number = |key: &str| -> Result<usize, RunError> {
+        metadata
+            .get(key)
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| bad(format!("no `{key}` in its metadata")))
+    };
+    let raw = |name: &str| -> Result<Vec<u8>, RunError> {
+        tensors
+            .tensor(name)
+            .map(|t| t.data().to_vec())
+            .map_err(|e| bad(format!("tensor `{name}`: {e}")))
+    };
+    let f32s = |name: &str| -> Result<Vec<f32>, RunError> {
+        Ok(raw(name)?
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
+    };
+    let f64s = |name: &str| -> Result<Vec<f64>, RunError> {
+        Ok(raw(name)?
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .collect())
+    };
+    let flags = |name: &str| -> Result<Vec<bool>, RunError> {
+        Ok(raw(name)?.into_iter().map(|b| b != 0).collect())
+    };
+    let rows = DatasetParts {
+        obs_dim: number("obs_dim")?,
+        act_dim: number("act_dim")?,
+        observations: f32s("observations")?,
+        actions: f32s("actions")?,
+        rewards: f32s("rewards")?,
+        next_observations: f32s("next_observations")?,
+        terminals: flags("terminals")?,
+        timeouts: flags("timeouts")?,
+    };
+    let (nq, nv) = (number("nq")?, number("nv")?);
+    let physics = if nq + nv > 0 {
+        Some(SimulatorStates {
+            nq,
+            nv,
+            qpos: f64s("qpos")?,
+            qvel: f64s("qvel")?,
+        })
+    } else {
+        None
+    };
+    ReplayBuffer::from_state(
+        number("capacity")?,
+        number("next")?,
+        number("pushed")? as u64,
+        rows,
+        physics,
+    )
+    .map_err(|e| bad(e.to_string()))
 }
 
 /// Writes checkpoints (and replay files beside them) in the run's format.
@@ -312,18 +680,38 @@ fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
 /// Sums of the update metrics over one logging window.
 #[derive(Default)]
 struct MetricWindow {
-    sums: Vec<(&'static str, f64, u64)>,
+    sums: Vec<(String, f64, u64)>,
 }
 
 impl MetricWindow {
+    fn from_sums(sums: &[WindowSum]) -> Self {
+        Self {
+            sums: sums
+                .iter()
+                .map(|w| (w.name.clone(), w.sum, w.count))
+                .collect(),
+        }
+    }
+
+    fn sums(&self) -> Vec<WindowSum> {
+        self.sums
+            .iter()
+            .map(|(name, sum, count)| WindowSum {
+                name: name.clone(),
+                sum: *sum,
+                count: *count,
+            })
+            .collect()
+    }
+
     fn add(&mut self, metrics: &crate::algos::Metrics) {
         for &(name, value) in metrics.values() {
-            match self.sums.iter_mut().find(|(n, _, _)| *n == name) {
+            match self.sums.iter_mut().find(|(n, _, _)| n == name) {
                 Some(entry) => {
                     entry.1 += value;
                     entry.2 += 1;
                 }
-                None => self.sums.push((name, value, 1)),
+                None => self.sums.push((name.to_string(), value, 1)),
             }
         }
     }
@@ -339,7 +727,7 @@ impl MetricWindow {
             .map(|(name, sum, count)| {
                 let mean = sum / count as f64;
                 if mean.is_finite() {
-                    Ok((name.to_string(), mean))
+                    Ok((name, mean))
                 } else {
                     Err(RunError::Diverged {
                         step,
@@ -385,6 +773,83 @@ mod tests {
         assert_eq!(runs[0].2, runs[1].2, "eval.csv");
         assert_eq!(runs[0].0.final_eval, runs[1].0.final_eval);
         assert_ne!(runs[0].1, runs[2].1, "another seed trains differently");
+    }
+
+    /// A finished run with its summary removed resumes from its newest resume point and must
+    /// redo the rest exactly: the same logs, the same final weights, the same summary.
+    fn resumes_bit_identically(config: &OnlineConfig) {
+        let dir = tempfile::tempdir().unwrap();
+        let quiet = TrainOptions { progress: false };
+        let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
+        let expected = train_online(config, &whole, &quiet).unwrap();
+        train_online(config, &cut, &quiet).unwrap();
+        let points: Vec<_> = fs::read_dir(cut.join(RESUME_DIR)).unwrap().collect();
+        assert_eq!(points.len(), 4, "one resume point, its four files");
+        let point_step = {
+            let (point, _) = newest_resume_point(&cut.join(RESUME_DIR)).unwrap();
+            point.state.step
+        };
+        assert!(point_step > 0 && point_step < config.steps);
+        fs::remove_file(cut.join("summary.json")).unwrap();
+        let final_weights = expected.checkpoint.with_extension("safetensors");
+        let cut_weights = cut.join(final_weights.strip_prefix(&whole).unwrap());
+        fs::remove_file(&cut_weights).unwrap();
+        let (resumed, skipped) = resume_online(&cut, &quiet).unwrap();
+        assert!(skipped.is_empty());
+        for file in ["train.csv", "eval.csv"] {
+            let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
+            assert_eq!(read(&cut), read(&whole), "{file}");
+        }
+        assert_eq!(
+            fs::read(cut_weights).unwrap(),
+            fs::read(final_weights).unwrap()
+        );
+        assert_eq!(
+            (resumed.updates, resumed.episodes, &resumed.final_eval),
+            (expected.updates, expected.episodes, &expected.final_eval)
+        );
+    }
+
+    #[test]
+    fn a_resumed_run_is_the_uninterrupted_run() {
+        let mut config = small(3);
+        config.resume_every = 150;
+        resumes_bit_identically(&config);
+    }
+
+    #[cfg(feature = "mujoco")]
+    #[test]
+    fn a_resumed_mujoco_run_is_the_uninterrupted_run() {
+        let config = OnlineConfig::resolve(&[
+            "env=\"Hopper-v5\"".to_string(),
+            "steps=1200".to_string(),
+            "warmup_steps=300".to_string(),
+            "batch_size=32".to_string(),
+            "eval_every=600".to_string(),
+            "eval_episodes=1".to_string(),
+            "log_every=100".to_string(),
+            "resume_every=400".to_string(),
+            "sac_n.hidden=[16, 16]".to_string(),
+        ])
+        .unwrap();
+        resumes_bit_identically(&config);
+    }
+
+    #[test]
+    fn resuming_needs_an_unfinished_run_with_a_resume_point() {
+        let dir = tempfile::tempdir().unwrap();
+        let quiet = TrainOptions { progress: false };
+        let mut config = small(0);
+        config.resume_every = 0;
+        train_online(&config, dir.path(), &quiet).unwrap();
+        let message = resume_online(dir.path(), &quiet).err().unwrap().to_string();
+        assert!(message.contains("has finished"), "{message}");
+        fs::remove_file(dir.path().join("summary.json")).unwrap();
+        let message = resume_online(dir.path(), &quiet).err().unwrap().to_string();
+        assert!(
+            message.contains(&dir.path().join(RESUME_DIR).display().to_string()),
+            "{message}"
+        );
     }
 
     #[test]
