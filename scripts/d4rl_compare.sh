@@ -6,7 +6,9 @@
 # Runs land in runs/d4rl/TASK/ALGO-sSEED: finished runs are skipped and interrupted ones
 # continue from their last checkpoint (`peerrl train --resume`); the table is printed at the end.
 #   DATASET=runs/datasets/hopper-medium.hdf5 TASK=hopper-medium-v2 bash scripts/d4rl_compare.sh
-# ALGOS, SEEDS, STEPS and PARALLEL override the defaults; BIN names the peerrl binary.
+# ALGOS, SEEDS, STEPS and PARALLEL override the defaults; BIN names the peerrl binary; SET adds
+# settings to every run (AntMaze: SET="--set reward_shift=-1", the presets/epic/ AntMaze
+# presets' convention, for the algorithms that take presets/table4.toml).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-./target/release/peerrl}"
@@ -15,6 +17,7 @@ task="${TASK:?TASK=name, e.g. hopper-medium-v2}"
 algos="${ALGOS:-td3-bc pic-td3}"
 seeds="${SEEDS:-0 1 2}"
 steps="${STEPS:-50000}"
+set_extra="${SET:-}"
 jobs=()
 for a in $algos; do
   for s in $seeds; do
@@ -32,7 +35,7 @@ for a in $algos; do
         done
         ;;
     esac
-    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --checkpoint-every 5000 --out $out --quiet > $out.log 2>&1")
+    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --checkpoint-every 5000 $set_extra --out $out --quiet > $out.log 2>&1")
   done
 done
 mkdir -p "runs/d4rl/$task"

@@ -760,7 +760,12 @@ fn an_online_run_resumes_from_its_resume_point_to_the_same_end() {
     assert_success(&online_small(&whole, 700, &extra));
     assert_success(&online_small(&cut, 700, &extra));
     std::fs::remove_file(cut.join("summary.json")).expect("summary");
-    let output = peerrl(&["online", "--resume", cut.to_str().expect("utf-8"), "--quiet"]);
+    let output = peerrl(&[
+        "online",
+        "--resume",
+        cut.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert_success(&output);
     for file in ["train.csv", "eval.csv"] {
         let read = |d: &Path| std::fs::read_to_string(d.join(file)).expect("log");
@@ -827,7 +832,7 @@ fn online_and_collect_errors_name_the_problem() {
     ]);
     assert_fails_with(
         &output,
-        "the AntMaze kinds need a policy trained on AntGoal",
+        "environment `AntGoal` has obs_dim 29 and act_dim 8",
     );
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }

@@ -104,7 +104,7 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct OnlineArgs {
-    /// The environment to act in (see `peerrl datasets list` for every environment).
+    /// The environment to act in: lineworld, gridworld, Hopper-v5, …, AntGoal, AdroitHandPen-v1, … (an unknown name lists them all).
     #[arg(long, required_unless_present = "resume")]
     env: Option<String>,
     /// Algorithm [default: sac].
@@ -136,7 +136,7 @@ struct OnlineArgs {
 
 #[derive(Args)]
 struct CollectArgs {
-    /// The environment to collect in.
+    /// The environment to collect in (an unknown name lists them all).
     #[arg(long)]
     env: String,
     /// random, medium, expert, medium-replay, medium-expert or full-replay.

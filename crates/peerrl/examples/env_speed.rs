@@ -10,7 +10,7 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use peerrl::envs::{KNOWN_ENVS, LOCOMOTION_ENVS};
+use peerrl::envs::{LOCOMOTION_ENVS, known_envs};
 use peerrl::run::bench::env_speed;
 
 const SEED: u64 = 0;
@@ -23,7 +23,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     println!("{steps} random-action steps per environment, one thread\n");
     println!("| environment | peerrl steps/s | gymnasium steps/s | ratio |");
     println!("|---|---:|---:|---:|");
-    for &name in KNOWN_ENVS {
+    for name in known_envs() {
         let rust = env_speed(name, steps, SEED)?;
         if !LOCOMOTION_ENVS.contains(&name) {
             println!("| {name} | {rust:.0} | | |");

@@ -142,50 +142,35 @@ trait ExactEnv: peerrl::envs::Env {
     fn velocities(&self) -> &[f64];
 }
 
-impl ExactEnv for Locomotion {
-    fn start(&mut self, qpos: &[f64], qvel: &[f64], _params: &[f64]) -> Vec<f64> {
-        self.set_state(qpos, qvel).unwrap()
-    }
-    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
-        self.step_exact(action)
-    }
-    fn positions(&self) -> &[f64] {
-        self.qpos()
-    }
-    fn velocities(&self) -> &[f64] {
-        self.qvel()
-    }
+/// `ExactEnv` for an environment whose episode starts with `$start(env, qpos, qvel, params)`.
+macro_rules! exact_env {
+    ($env:ty, |$self_:ident, $qpos:ident, $qvel:ident, $params:ident| $start:expr) => {
+        impl ExactEnv for $env {
+            fn start(&mut $self_, $qpos: &[f64], $qvel: &[f64], $params: &[f64]) -> Vec<f64> {
+                $start.unwrap()
+            }
+            fn exact_step(&mut self, action: &[f32]) -> ExactStep {
+                self.step_exact(action)
+            }
+            fn positions(&self) -> &[f64] {
+                self.qpos()
+            }
+            fn velocities(&self) -> &[f64] {
+                self.qvel()
+            }
+        }
+    };
 }
 
-impl ExactEnv for AntMaze {
-    fn start(&mut self, qpos: &[f64], qvel: &[f64], goal: &[f64]) -> Vec<f64> {
-        self.set_state(qpos, qvel, [goal[0], goal[1]]).unwrap()
-    }
-    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
-        self.step_exact(action)
-    }
-    fn positions(&self) -> &[f64] {
-        self.qpos()
-    }
-    fn velocities(&self) -> &[f64] {
-        self.qvel()
-    }
-}
-
-impl ExactEnv for Adroit {
-    fn start(&mut self, qpos: &[f64], qvel: &[f64], layout: &[f64]) -> Vec<f64> {
-        self.set_state(qpos, qvel, layout).unwrap()
-    }
-    fn exact_step(&mut self, action: &[f32]) -> ExactStep {
-        self.step_exact(action)
-    }
-    fn positions(&self) -> &[f64] {
-        self.qpos()
-    }
-    fn velocities(&self) -> &[f64] {
-        self.qvel()
-    }
-}
+exact_env!(Locomotion, |self, qpos, qvel, _params| self
+    .set_state(qpos, qvel));
+exact_env!(AntMaze, |self, qpos, qvel, goal| self.set_state(
+    qpos,
+    qvel,
+    [goal[0], goal[1]]
+));
+exact_env!(Adroit, |self, qpos, qvel, layout| self
+    .set_state(qpos, qvel, layout));
 
 /// Where a replay may differ from Gymnasium, in units in the last place (ULPs).
 struct Ulps {

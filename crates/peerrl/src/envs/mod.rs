@@ -200,31 +200,28 @@ pub const ADROIT_ENVS: &[&str] = &[
     "AdroitHandRelocate-v1",
 ];
 
-/// The environment names [`make_env`] accepts.
-#[cfg(feature = "mujoco")]
-pub const KNOWN_ENVS: &[&str] = &[
-    "lineworld",
-    "gridworld",
-    "Hopper-v5",
-    "HalfCheetah-v5",
-    "Walker2d-v5",
-    "Ant-v5",
-    "AntMaze_UMaze-v5",
-    "AntMaze_Medium-v5",
-    "AntMaze_Large-v5",
-    "antmaze-umaze",
-    "antmaze-medium",
-    "antmaze-large",
-    "AntGoal",
-    "AdroitHandPen-v1",
-    "AdroitHandDoor-v1",
-    "AdroitHandHammer-v1",
-    "AdroitHandRelocate-v1",
-];
+/// The environment names [`make_env`] accepts: the toy tasks, and with the `mujoco` feature
+/// every MuJoCo task.
+pub fn known_envs() -> Vec<&'static str> {
+    let mut names = vec!["lineworld", "gridworld"];
+    if cfg!(feature = "mujoco") {
+        names.extend_from_slice(LOCOMOTION_ENVS);
+        names.extend_from_slice(ANT_MAZE_ENVS);
+        names.push(ANT_GOAL_ENV);
+        names.extend_from_slice(ADROIT_ENVS);
+    }
+    names
+}
 
-/// The environment names [`make_env`] accepts.
-#[cfg(not(feature = "mujoco"))]
-pub const KNOWN_ENVS: &[&str] = &["lineworld", "gridworld"];
+impl EnvError {
+    /// [`EnvError::UnknownEnv`] for `name`, listing [`known_envs`].
+    pub fn unknown_env(name: &str) -> Self {
+        Self::UnknownEnv {
+            name: name.to_owned(),
+            known: known_envs().join(", "),
+        }
+    }
+}
 
 /// The dataset names [`make_builtin_dataset`] accepts.
 pub const BUILTIN_DATASETS: &[&str] = &[
@@ -235,7 +232,7 @@ pub const BUILTIN_DATASETS: &[&str] = &[
     "gridworld",
 ];
 
-/// Make the environment called `name` (one of [`KNOWN_ENVS`]); gridworld uses its default map,
+/// Make the environment called `name` (one of [`known_envs`]); gridworld uses its default map,
 /// the MuJoCo tasks Gymnasium's default parameters.
 pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
     match name {
@@ -261,10 +258,7 @@ pub fn make_env(name: &str) -> Result<Box<dyn Env>, EnvError> {
                 name: name.to_owned(),
             })
         }
-        _ => Err(EnvError::UnknownEnv {
-            name: name.to_owned(),
-            known: KNOWN_ENVS.join(", "),
-        }),
+        _ => Err(EnvError::unknown_env(name)),
     }
 }
 
@@ -385,10 +379,10 @@ mod tests {
             err,
             Some(format!(
                 "unknown environment `hopper-medium`; known environments: {}",
-                KNOWN_ENVS.join(", ")
+                known_envs().join(", ")
             ))
         );
-        assert!(KNOWN_ENVS.starts_with(&["lineworld", "gridworld"]));
+        assert!(known_envs().starts_with(&["lineworld", "gridworld"]));
     }
 
     #[cfg(not(feature = "mujoco"))]
@@ -405,7 +399,7 @@ mod tests {
     #[test]
     fn every_locomotion_env_is_known_and_made() {
         for &name in LOCOMOTION_ENVS {
-            assert!(KNOWN_ENVS.contains(&name), "{name}");
+            assert!(known_envs().contains(&name), "{name}");
             assert_eq!(make_env(name).unwrap().max_episode_steps(), 1000, "{name}");
         }
     }

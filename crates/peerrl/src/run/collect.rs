@@ -541,22 +541,32 @@ fn collect_random(config: &CollectConfig) -> Result<CollectedDataset, RunError> 
     )
 }
 
-fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+/// The `--policy` checkpoint, which must act in `env` (its observation and action sizes), and
+/// the metadata attributes naming it.
+fn load_policy(
+    config: &CollectConfig,
+    env: &str,
+) -> Result<(super::analysis::LoadedAgent, Vec<(&'static str, String)>), RunError> {
     let path = config
         .policy
         .as_deref()
         .ok_or_else(|| RunError::Config("no --policy".into()))?;
-    let mut agent = load_agent(path)?;
-    let env = envs::make_env(&config.env)?;
+    let agent = load_agent(path)?;
+    let made = envs::make_env(env)?;
     let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
-    if (obs_dim, act_dim) != (env.obs_dim(), env.act_dim()) {
+    if (obs_dim, act_dim) != (made.obs_dim(), made.act_dim()) {
+        let trained_on = if env == config.env {
+            String::new()
+        } else {
+            format!(" (--kind {} steers a policy trained there)", config.kind)
+        };
         return Err(RunError::Checkpoint {
             path: agent.path.clone(),
             reason: format!(
-                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{}` has obs_dim {} and act_dim {}",
-                config.env,
-                env.obs_dim(),
-                env.act_dim()
+                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{env}` \
+                 has obs_dim {} and act_dim {}{trained_on}",
+                made.obs_dim(),
+                made.act_dim()
             ),
         });
     }
@@ -565,6 +575,11 @@ fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunEr
         ("algorithm", agent.sidecar.algorithm.clone()),
         ("policy_step", agent.sidecar.step.to_string()),
     ];
+    Ok((agent, attributes))
+}
+
+fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
+    let (mut agent, attributes) = load_policy(config, &config.env)?;
     let normalizer = agent.sidecar.normalizer.clone();
     roll_out_policy(config, agent.algorithm.as_mut(), &normalizer, attributes)
 }
@@ -572,25 +587,7 @@ fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunEr
 #[cfg(feature = "mujoco")]
 fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
     use super::ant_maze_data::{self, Commands};
-    let path = config
-        .policy
-        .as_deref()
-        .ok_or_else(|| RunError::Config("no --policy".into()))?;
-    let mut agent = load_agent(path)?;
-    let goal_env = envs::make_env(envs::ANT_GOAL_ENV)?;
-    let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
-    if (obs_dim, act_dim) != (goal_env.obs_dim(), goal_env.act_dim()) {
-        return Err(RunError::Checkpoint {
-            path: agent.path.clone(),
-            reason: format!(
-                "its policy has obs_dim {obs_dim} and act_dim {act_dim}; the AntMaze kinds need \
-                 a policy trained on {} (obs_dim {}, act_dim {})",
-                envs::ANT_GOAL_ENV,
-                goal_env.obs_dim(),
-                goal_env.act_dim()
-            ),
-        });
-    }
+    let (mut agent, attributes) = load_policy(config, envs::ANT_GOAL_ENV)?;
     let commands = match config.kind {
         DatasetKind::Goal => Commands::Goal,
         DatasetKind::Play => Commands::Play,
@@ -606,11 +603,6 @@ fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError
         config.seed,
     )?;
     let (parts, physics) = buffer.to_parts();
-    let attributes = vec![
-        ("policy", agent.path.display().to_string()),
-        ("algorithm", agent.sidecar.algorithm.clone()),
-        ("policy_step", agent.sidecar.step.to_string()),
-    ];
     Ok(CollectedDataset {
         dataset: Dataset::new(parts)?,
         physics,

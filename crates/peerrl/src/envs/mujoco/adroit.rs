@@ -299,10 +299,7 @@ impl Adroit {
 
     /// One of [`ADROIT_ENVS`](crate::envs::ADROIT_ENVS) with its parameters.
     pub fn by_name(name: &str) -> Result<Self, EnvError> {
-        let config = AdroitConfig::by_name(name).ok_or_else(|| EnvError::UnknownEnv {
-            name: name.to_owned(),
-            known: crate::envs::KNOWN_ENVS.join(", "),
-        })?;
+        let config = AdroitConfig::by_name(name).ok_or_else(|| EnvError::unknown_env(name))?;
         Ok(Self::new(config)?)
     }
 
@@ -739,14 +736,7 @@ impl Env for Adroit {
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
-        let step = self.step_exact(action);
-        Step {
-            observation: to_f32(&step.observation),
-            reward: step.reward as f32,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            success: step.success,
-        }
+        self.step_exact(action).rounded()
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {
@@ -764,13 +754,7 @@ mod tests {
 
     #[test]
     fn dimensions_match_gymnasium_robotics() {
-        let dims: Vec<_> = ADROIT_ENVS
-            .iter()
-            .map(|id| {
-                let env = Adroit::by_name(id).unwrap();
-                (env.obs_dim(), env.act_dim(), env.max_episode_steps())
-            })
-            .collect();
+        let dims = super::super::dimensions(ADROIT_ENVS, |id| Adroit::by_name(id).unwrap());
         assert_eq!(
             dims,
             [(45, 24, 200), (39, 28, 200), (46, 26, 200), (39, 30, 200)]

@@ -158,14 +158,7 @@ impl Env for AntGoal {
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
-        let step = self.step_exact(action);
-        Step {
-            observation: to_f32(&step.observation),
-            reward: step.reward as f32,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            success: step.success,
-        }
+        self.step_exact(action).rounded()
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {

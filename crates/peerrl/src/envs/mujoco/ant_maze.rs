@@ -385,10 +385,7 @@ impl AntMaze {
             .iter()
             .find(|&&id| id == name)
             .and_then(|&id| Some((id, AntMazeConfig::by_name(id)?)))
-            .ok_or_else(|| EnvError::UnknownEnv {
-                name: name.to_owned(),
-                known: crate::envs::KNOWN_ENVS.join(", "),
-            })?;
+            .ok_or_else(|| EnvError::unknown_env(name))?;
         Ok(Self::new(id, config)?)
     }
 
@@ -557,14 +554,7 @@ impl Env for AntMaze {
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
-        let step = self.step_exact(action);
-        Step {
-            observation: to_f32(&step.observation),
-            reward: step.reward as f32,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            success: step.success,
-        }
+        self.step_exact(action).rounded()
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {
@@ -578,13 +568,7 @@ mod tests {
 
     #[test]
     fn dimensions_and_time_limits_match_gymnasium_robotics() {
-        let dims: Vec<_> = ANT_MAZE_ENVS
-            .iter()
-            .map(|id| {
-                let env = AntMaze::by_name(id).unwrap();
-                (env.obs_dim(), env.act_dim(), env.max_episode_steps())
-            })
-            .collect();
+        let dims = super::super::dimensions(ANT_MAZE_ENVS, |id| AntMaze::by_name(id).unwrap());
         assert_eq!(
             dims,
             [

@@ -383,6 +383,19 @@ pub struct ExactStep {
     pub success: bool,
 }
 
+impl ExactStep {
+    /// The step as [`Env::step`] returns it: the observation and reward rounded to f32.
+    pub fn rounded(self) -> Step {
+        Step {
+            observation: to_f32(&self.observation),
+            reward: self.reward as f32,
+            terminated: self.terminated,
+            truncated: self.truncated,
+            success: self.success,
+        }
+    }
+}
+
 /// A MuJoCo locomotion environment: one task, one simulation state, its step count.
 pub struct Locomotion {
     task: LocomotionTask,
@@ -431,10 +444,7 @@ impl Locomotion {
 
     /// The environment with Gymnasium's default parameters for the id `name`.
     pub fn by_name(name: &str) -> Result<Self, EnvError> {
-        let task = LocomotionTask::by_name(name).ok_or_else(|| EnvError::UnknownEnv {
-            name: name.to_owned(),
-            known: super::KNOWN_ENVS.join(", "),
-        })?;
+        let task = LocomotionTask::by_name(name).ok_or_else(|| EnvError::unknown_env(name))?;
         Ok(Self::new(task)?)
     }
 
@@ -546,19 +556,23 @@ impl Env for Locomotion {
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
-        let step = self.step_exact(action);
-        Step {
-            observation: to_f32(&step.observation),
-            reward: step.reward as f32,
-            terminated: step.terminated,
-            truncated: step.truncated,
-            success: false,
-        }
+        self.step_exact(action).rounded()
     }
 }
 
 fn to_f32(values: &[f64]) -> Vec<f32> {
     values.iter().map(|&x| x as f32).collect()
+}
+
+/// (obs_dim, act_dim, max_episode_steps) of the environments `make` makes for `ids`.
+#[cfg(test)]
+fn dimensions<E: Env>(ids: &[&str], make: impl Fn(&str) -> E) -> Vec<(usize, usize, usize)> {
+    ids.iter()
+        .map(|id| {
+            let env = make(id);
+            (env.obs_dim(), env.act_dim(), env.max_episode_steps())
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -569,13 +583,7 @@ mod tests {
 
     #[test]
     fn dimensions_match_gymnasium() {
-        let dims: Vec<_> = IDS
-            .iter()
-            .map(|id| {
-                let env = Locomotion::by_name(id).unwrap();
-                (env.obs_dim(), env.act_dim(), env.max_episode_steps())
-            })
-            .collect();
+        let dims = dimensions(&IDS, |id| Locomotion::by_name(id).unwrap());
         assert_eq!(
             dims,
             [(11, 3, 1000), (17, 6, 1000), (17, 6, 1000), (105, 8, 1000)]
