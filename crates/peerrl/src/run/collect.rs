@@ -541,12 +541,15 @@ fn collect_random(config: &CollectConfig) -> Result<CollectedDataset, RunError> 
     )
 }
 
+/// Metadata attributes of a collected file: name, value.
+type Attributes = Vec<(&'static str, String)>;
+
 /// The `--policy` checkpoint, which must act in `env` (its observation and action sizes), and
 /// the metadata attributes naming it.
 fn load_policy(
     config: &CollectConfig,
     env: &str,
-) -> Result<(super::analysis::LoadedAgent, Vec<(&'static str, String)>), RunError> {
+) -> Result<(super::analysis::LoadedAgent, Attributes), RunError> {
     let path = config
         .policy
         .as_deref()
