@@ -56,6 +56,9 @@ enum Command {
         /// Run directories (each with a summary.json).
         #[arg(required = true)]
         runs: Vec<PathBuf>,
+        /// Tabulate the evaluations logged at this step instead (eval.csv), finished or not.
+        #[arg(long, value_name = "STEP")]
+        at_step: Option<u64>,
     },
 }
 
@@ -277,11 +280,18 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench_command(args),
         Command::Plot(args) => plot_command(args),
         Command::Inspect { run } => inspect_command(&run),
-        Command::Report { runs } => {
-            let summary = report::summarize(&runs)?;
+        Command::Report { runs, at_step } => {
+            let summary = match at_step {
+                Some(step) => report::summarize_at_step(&runs, step)?,
+                None => report::summarize(&runs)?,
+            };
             print!("{}", report::to_markdown(&summary.rows));
+            let why = match at_step {
+                Some(step) => format!("no evaluation at step {step}"),
+                None => "no summary.json".to_string(),
+            };
             for dir in &summary.unfinished {
-                eprintln!("not finished yet (no summary.json): {}", dir.display());
+                eprintln!("not counted ({why}): {}", dir.display());
             }
             Ok(())
         }
