@@ -1,4 +1,5 @@
-"""Gymnasium's environment steps per second, timed as peerrl's `run::bench::env_speed` times its own.
+"""Gymnasium's (and Gymnasium-Robotics') environment steps per second, timed as peerrl's
+`run::bench::env_speed` times its own.
 
 Usage: bench_envs.py STEPS SEED ENV_ID [ENV_ID ...]
 
@@ -12,7 +13,10 @@ import sys
 import time
 
 import gymnasium as gym
+import gymnasium_robotics
 import numpy as np
+
+gym.register_envs(gymnasium_robotics)
 
 
 def steps_per_second(env_id: str, steps: int, seed: int) -> float:

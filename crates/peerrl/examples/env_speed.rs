@@ -10,7 +10,7 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use peerrl::envs::{LOCOMOTION_ENVS, known_envs};
+use peerrl::envs::{ADROIT_ENVS, ANT_MAZE_ENVS, LOCOMOTION_ENVS, known_envs};
 use peerrl::run::bench::env_speed;
 
 const SEED: u64 = 0;
@@ -25,7 +25,11 @@ fn main() -> Result<(), Box<dyn Error>> {
     println!("|---|---:|---:|---:|");
     for name in known_envs() {
         let rust = env_speed(name, steps, SEED)?;
-        if !LOCOMOTION_ENVS.contains(&name) {
+        // The D4RL evaluation variants (antmaze-*) and AntGoal have no Gymnasium twin.
+        let twin = LOCOMOTION_ENVS.contains(&name)
+            || ADROIT_ENVS.contains(&name)
+            || (ANT_MAZE_ENVS.contains(&name) && name.starts_with("AntMaze_"));
+        if !twin {
             println!("| {name} | {rust:.0} | | |");
             continue;
         }
