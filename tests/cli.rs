@@ -830,10 +830,14 @@ fn online_and_collect_errors_name_the_problem() {
         "--policy",
         policy,
     ]);
-    assert_fails_with(
-        &output,
-        "environment `AntGoal` has obs_dim 29 and act_dim 8",
-    );
+    if cfg!(feature = "mujoco") {
+        assert_fails_with(
+            &output,
+            "environment `AntGoal` has obs_dim 29 and act_dim 8",
+        );
+    } else {
+        assert_fails_with(&output, "needs MuJoCo");
+    }
     assert!(!Path::new(&out).exists(), "nothing written on error");
 }
 
