@@ -325,6 +325,10 @@ fn bench_reports_every_algorithm() {
         "1",
         "--set",
         "td3.hidden=[32, 32]",
+        "--env",
+        "lineworld",
+        "--env-steps",
+        "500",
     ]);
     assert_success(&output);
     let text = stdout(&output);
@@ -335,6 +339,10 @@ fn bench_reports_every_algorithm() {
         "{text}"
     );
     assert!(text.contains("peer index build"), "{text}");
+    assert!(
+        text.contains("| environment | steps/s |\n|---|---:|\n| lineworld | "),
+        "{text}"
+    );
 }
 
 #[test]

@@ -235,6 +235,12 @@ struct BenchArgs {
     /// Also write the report as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also time this environment's steps (repeatable), e.g. --env Hopper-v5.
+    #[arg(long = "env")]
+    envs: Vec<String>,
+    /// Steps timed per environment.
+    #[arg(long, default_value_t = 20_000)]
+    env_steps: usize,
 }
 
 #[derive(Args)]
@@ -582,6 +588,8 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         warmup: args.warmup,
         algos,
         train: TrainConfig::resolve(None, &args.overrides)?,
+        envs: args.envs,
+        env_steps: args.env_steps,
         ..BenchConfig::default()
     };
     let report = bench(&config, &TrainOptions { progress: true })?;

@@ -1,5 +1,6 @@
 //! `peerrl bench`: update steps per second of each algorithm on a synthetic dataset of the
-//! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions), and the peer-index build time.
+//! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions), the peer-index build time, and
+//! the evaluation environments' steps per second.
 //! The synthetic datasets also serve the examples.
 //!
 //! The data are random, so the numbers measure the code, not learning. Ratios between rows of
@@ -37,6 +38,16 @@ pub struct BenchConfig {
     pub algos: Vec<AlgoName>,
     /// Base configuration (batch size, hidden sizes, K, ...).
     pub train: TrainConfig,
+    /// Environments whose steps to time (random actions, one thread; [`env_speed`]).
+    #[serde(default)]
+    pub envs: Vec<String>,
+    /// Steps timed per environment.
+    #[serde(default = "default_env_steps")]
+    pub env_steps: usize,
+}
+
+fn default_env_steps() -> usize {
+    20_000
 }
 
 impl Default for BenchConfig {
@@ -50,6 +61,8 @@ impl Default for BenchConfig {
             warmup: 50,
             algos: AlgoName::ALL.to_vec(),
             train: TrainConfig::default(),
+            envs: Vec::new(),
+            env_steps: default_env_steps(),
         }
     }
 }
@@ -120,6 +133,9 @@ pub struct BenchReport {
     pub threads: usize,
     /// One row per algorithm.
     pub rows: Vec<BenchRow>,
+    /// Steps per second of each environment asked for, in order.
+    #[serde(default)]
+    pub env_rows: Vec<(String, f64)>,
 }
 
 /// How synthetic states are laid out.
@@ -243,6 +259,16 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
             networks: networks_of(&train, algo),
         });
     }
+    let env_rows = config
+        .envs
+        .iter()
+        .map(|env| {
+            Ok((
+                env.clone(),
+                env_speed(env, config.env_steps, config.train.seed)?,
+            ))
+        })
+        .collect::<Result<_, RunError>>()?;
     Ok(BenchReport {
         config: config.clone(),
         peer_index_seconds,
@@ -251,6 +277,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         peer_index_peak_rss_bytes,
         threads: rayon::current_num_threads(),
         rows,
+        env_rows,
     })
 }
 
@@ -290,6 +317,16 @@ impl BenchReport {
                 "| {} | {} | {:.3} | {:.1} |\n",
                 row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
             );
+        }
+        if !self.env_rows.is_empty() {
+            out += &format!(
+                "\n{} random-action steps per environment, one thread, resets included\n\n\
+                 | environment | steps/s |\n|---|---:|\n",
+                c.env_steps
+            );
+            for (env, speed) in &self.env_rows {
+                out += &format!("| {env} | {speed:.0} |\n");
+            }
         }
         out
     }
