@@ -107,7 +107,8 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct OnlineArgs {
-    /// The environment to act in: lineworld, gridworld, Hopper-v5, …, AntGoal, AdroitHandPen-v1, … (an unknown name lists them all).
+    /// The environment to act in: lineworld, gridworld, Hopper-v5, …, AntGoal,
+    /// AdroitHandPen-v1, … (an unknown name lists them all).
     #[arg(long, required_unless_present = "resume")]
     env: Option<String>,
     /// Algorithm [default: sac].

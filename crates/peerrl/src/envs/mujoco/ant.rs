@@ -2,11 +2,12 @@
 //!
 //! Observation (105): `qpos[2..]` (height, orientation, joint angles), `qvel`, then the
 //! external contact forces `cfrc_ext` of every body but the world, clipped to the contact force
-//! range (27 without them). Reward: `forward_reward_weight · ẋ + healthy_reward · healthy − (ctrl_cost +
-//! contact_cost)`, with ẋ the velocity of the torso frame (`xpos` of body 1), the control cost
-//! `ctrl_cost_weight · Σ a²` in f32 (the action's type, as NumPy computes it) and the contact
-//! cost `contact_cost_weight · Σ clip(cfrc_ext)²` over all bodies, the world included, in f64.
-//! Terminates when unhealthy: a non-finite state, or torso height outside the closed z range.
+//! range (27 without them). Reward: `forward_reward_weight · ẋ + healthy_reward · healthy −
+//! (ctrl_cost + contact_cost)`, with ẋ the velocity of the torso frame (`xpos` of body 1), the
+//! control cost `ctrl_cost_weight · Σ a²` in f32 (the action's type, as NumPy computes it) and
+//! the contact cost `contact_cost_weight · Σ clip(cfrc_ext)²` over all bodies, the world
+//! included, in f64. Terminates when unhealthy: a non-finite state, or torso height outside the
+//! closed z range.
 
 use super::Data;
 use super::numpy_sum::{pairwise_sum, sum_of_squares_f32};

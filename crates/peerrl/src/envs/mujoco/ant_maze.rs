@@ -7,8 +7,8 @@
 //! dictionary flattened as peerrl flattens Minari's goal observations: `achieved_goal` (the
 //! torso's x, y), `observation` (Ant's: height, orientation, joint angles, velocities and,
 //! unless left out, contact forces), `desired_goal` (the goal's x, y) — so that without contact
-//! forces and goal it is D4RL's antmaze state, `qpos` then `qvel`. Reward: 1 within `goal_threshold` of the
-//! goal, else 0 (`sparse`), or `exp(−distance)` (`dense`). A continuing task never terminates
+//! forces and goal it is D4RL's antmaze state, `qpos` then `qvel`. Reward: 1 within
+//! `goal_threshold` of the goal, else 0 (`sparse`), or `exp(−distance)` (`dense`). A continuing task never terminates
 //! (a new goal is drawn on arrival when `reset_target` is set); otherwise arrival terminates.
 //! Episodes are cut at 700 steps (u-maze) or 1000.
 //!
@@ -604,7 +604,8 @@ mod tests {
         for seed in 0..20 {
             let observation = env.reset(seed);
             let (x, y) = (f64::from(observation[0]), f64::from(observation[1]));
-            // Cell (1, 1) is centred at (−10, 10), cell (6, 6) at (10, −10); noise ±1 each way.
+            // Cell (1, 1) is centred at (−10, 10), cell (6, 6) at (10, −10); noise ±1 each
+            // way.
             assert!(
                 (x + 10.0).abs() <= 1.0 && (y - 10.0).abs() <= 1.0,
                 "start {x}, {y}"
