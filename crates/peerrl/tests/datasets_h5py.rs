@@ -12,7 +12,7 @@ use std::process::Command;
 
 use peerrl::data::{
     D4rlMetadata, DataError, Dataset, DatasetFormat, DatasetParts, DatasetStats, SimulatorStates,
-    dataset_format, read_d4rl, read_d4rl_metadata, read_d4rl_states, read_dataset,
+    StateColumn, dataset_format, read_d4rl, read_d4rl_metadata, read_d4rl_states, read_dataset,
     read_dataset_metadata, read_minari, read_minari_metadata, write_d4rl_with_states,
 };
 use serde_json::Value;
@@ -260,6 +260,18 @@ fn ant_maze_and_adroit_files_read_in_their_published_layouts() {
             Ok(env),
             "{name}"
         );
+        if name.starts_with("d4rl") {
+            let states = read_d4rl_states(&fixtures.path(name))
+                .unwrap()
+                .expect("infos");
+            let extras: Vec<&str> = states.extras.iter().map(|c| c.name.as_str()).collect();
+            let expected: &[&str] = if name.contains("antmaze") {
+                &["goal"]
+            } else {
+                &["desired_orien"]
+            };
+            assert_eq!(extras, expected, "{name}: the infos beside qpos and qvel");
+        }
         #[cfg(feature = "mujoco")]
         if name.starts_with("d4rl") {
             let made = peerrl::envs::make_env(env).unwrap();
@@ -424,6 +436,11 @@ fn written_d4rl_file_is_read_by_h5py_in_the_d4rl_layout() {
         nv,
         qpos: (0..rows * nq).map(|v| (v as f64).sqrt() / 3.0).collect(),
         qvel: (0..rows * nv).map(|v| -(v as f64) * 1e-3).collect(),
+        extras: vec![StateColumn {
+            name: "desired_orien".into(),
+            width: 4,
+            values: (0..rows * 4).map(|v| (v as f64 * 0.1).cos()).collect(),
+        }],
     };
     let mut metadata =
         D4rlMetadata::collected("Hopper-v5", "expert", 11, Some("runs/sac/step_1000000"));
@@ -468,7 +485,11 @@ fn written_d4rl_file_is_read_by_h5py_in_the_d4rl_layout() {
     );
 
     let infos = &dump["groups"]["infos"]["datasets"];
-    for (key, values, width) in [("qpos", &states.qpos, nq), ("qvel", &states.qvel, nv)] {
+    for (key, values, width) in [
+        ("qpos", &states.qpos, nq),
+        ("qvel", &states.qvel, nv),
+        ("desired_orien", &states.extras[0].values, 4),
+    ] {
         assert_eq!(infos[key]["dtype"], "float64", "{key}");
         assert_eq!(infos[key]["shape"], serde_json::json!([rows, width]));
         assert_eq!(&doubles(&infos[key]["bits"]), values, "infos/{key}");
@@ -493,4 +514,5 @@ fn written_d4rl_file_is_read_by_h5py_in_the_d4rl_layout() {
         "runs/sac/step_1000000"
     );
     assert_eq!(read_d4rl_metadata(&path).unwrap(), metadata);
+    assert_eq!(read_d4rl_states(&path).unwrap(), Some(states));
 }

@@ -105,7 +105,9 @@ impl D4rlMetadata {
 }
 
 /// The simulator state behind each transition, as D4RL's `infos/qpos` and `infos/qvel`:
-/// row `i` is the MuJoCo state whose observation is `observations[i]`.
+/// row `i` is the MuJoCo state whose observation is `observations[i]`; and the further
+/// per-row values D4RL keeps beside them under `infos/` (AntMaze's `goal`, an Adroit task's
+/// layout such as `desired_orien`).
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct SimulatorStates {
     /// Generalised coordinates per row (MuJoCo's `nq`).
@@ -116,17 +118,66 @@ pub struct SimulatorStates {
     pub qpos: Vec<f64>,
     /// Row-major `[n, nv]` velocities.
     pub qvel: Vec<f64>,
+    /// The further `infos/<name>` columns, by name.
+    pub extras: Vec<StateColumn>,
+}
+
+/// One further per-row value of [`SimulatorStates`], written as `infos/<name>`.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct StateColumn {
+    /// The key below `infos/`.
+    pub name: String,
+    /// Values per row.
+    pub width: usize,
+    /// Row-major `[n, width]` values.
+    pub values: Vec<f64>,
 }
 
 impl SimulatorStates {
-    /// No rows yet, with the given widths.
+    /// No rows yet, with the given widths and no further columns.
     pub fn empty(nq: usize, nv: usize) -> Self {
         Self {
             nq,
             nv,
-            qpos: Vec::new(),
-            qvel: Vec::new(),
+            ..Self::default()
         }
+    }
+
+    /// The same, with empty further columns of these names and widths.
+    pub fn with_extras<'a>(mut self, columns: impl IntoIterator<Item = (&'a str, usize)>) -> Self {
+        self.extras = columns
+            .into_iter()
+            .map(|(name, width)| StateColumn {
+                name: name.to_owned(),
+                width,
+                values: Vec::new(),
+            })
+            .collect();
+        self
+    }
+
+    /// Whether `other` has the same widths and the same further columns.
+    pub fn same_columns(&self, other: &SimulatorStates) -> bool {
+        (self.nq, self.nv) == (other.nq, other.nv)
+            && self.extras.len() == other.extras.len()
+            && self
+                .extras
+                .iter()
+                .zip(&other.extras)
+                .all(|(a, b)| (&a.name, a.width) == (&b.name, b.width))
+    }
+
+    /// Appends `other`'s rows when it has the same widths and columns; `None` otherwise.
+    pub fn append(mut self, other: SimulatorStates) -> Option<Self> {
+        if !self.same_columns(&other) {
+            return None;
+        }
+        self.qpos.extend(other.qpos);
+        self.qvel.extend(other.qvel);
+        for (column, more) in self.extras.iter_mut().zip(other.extras) {
+            column.values.extend(more.values);
+        }
+        Some(self)
     }
 
     /// Number of rows.
@@ -347,7 +398,51 @@ pub fn read_d4rl_states(path: &Path) -> Result<Option<SimulatorStates>, DataErro
         });
     };
     reader.check_rows(QVEL_KEY, qvel_rows, QPOS_KEY, rows)?;
-    Ok(Some(SimulatorStates { nq, nv, qpos, qvel }))
+    Ok(Some(SimulatorStates {
+        nq,
+        nv,
+        qpos,
+        qvel,
+        extras: read_state_columns(&file, &reader, path, rows)?,
+    }))
+}
+
+/// The other numeric `infos/*` arrays with one row (or one value) per state, by name: D4RL's
+/// task values (AntMaze's `goal`, …) and whatever else a file keeps there
+/// (`action_log_probs`, …).
+fn read_state_columns(
+    file: &H5File,
+    reader: &KeyReader,
+    path: &Path,
+    rows: usize,
+) -> Result<Vec<StateColumn>, DataError> {
+    let group = guarded(path, "infos", || file.root_group().group("infos"))?;
+    let mut names = guarded(path, "infos", || group.dataset_names())?;
+    names.sort();
+    let mut columns = Vec::new();
+    for name in names {
+        let key = format!("infos/{name}");
+        if key == QPOS_KEY || key == QVEL_KEY {
+            continue;
+        }
+        let Some(dataset) = reader.dataset(&key)? else {
+            continue;
+        };
+        let width = match dataset.shape()[..] {
+            [n] if n == rows => 1,
+            [n, width] if n == rows && width > 0 => width,
+            _ => continue,
+        };
+        let Ok(values) = guarded(path, &key, || dataset.read_numeric_as::<f64>()) else {
+            continue;
+        };
+        columns.push(StateColumn {
+            name,
+            width,
+            values,
+        });
+    }
+    Ok(columns)
 }
 
 /// Writes `dataset` to `path` in the D4RL layout, with `metadata` in the `metadata` group.
@@ -406,6 +501,16 @@ pub fn write_d4rl_with_states(
 }
 
 fn check_states(states: &SimulatorStates, rows: usize) -> Result<(), DataError> {
+    for column in &states.extras {
+        if column.width == 0 || column.values.len() != rows * column.width {
+            return Err(DataError::InvalidStateColumn {
+                name: column.name.clone(),
+                rows,
+                width: column.width,
+                found: column.values.len(),
+            });
+        }
+    }
     for (field, width, found) in [
         (QPOS_KEY, states.nq, states.qpos.len()),
         (QVEL_KEY, states.nv, states.qvel.len()),
@@ -468,6 +573,10 @@ fn write_file(
         let infos = guarded(path, "infos", || file.create_group("infos"))?;
         write_f64_matrix(&infos, path, QPOS_KEY, &states.qpos, rows, states.nq)?;
         write_f64_matrix(&infos, path, QVEL_KEY, &states.qvel, rows, states.nv)?;
+        for column in &states.extras {
+            let key = format!("infos/{}", column.name);
+            write_f64_matrix(&infos, path, &key, &column.values, rows, column.width)?;
+        }
     }
     write_metadata(&file, path, metadata)?;
     guarded(path, "<file>", || file.close())
@@ -740,6 +849,11 @@ mod tests {
                 .map(|v| (v as f64).sqrt() * 1e-9 + 0.1)
                 .collect(),
             qvel: (0..rows * 5).map(|v| -(v as f64) / 7.0).collect(),
+            extras: vec![StateColumn {
+                name: "goal".into(),
+                width: 2,
+                values: (0..rows * 2).map(|v| v as f64 * 0.25).collect(),
+            }],
         };
         let mut metadata =
             D4rlMetadata::collected("Hopper-v5", "medium", 11, Some("runs/sac/step_100000"));
@@ -755,6 +869,30 @@ mod tests {
         assert_eq!(seed.read_numeric_as::<i64>().unwrap(), vec![11]);
         let padded = file.dataset("metadata/padded").unwrap();
         assert_eq!(padded.read_strings().unwrap(), vec!["007".to_string()]);
+    }
+
+    #[test]
+    fn a_further_state_column_of_the_wrong_length_is_rejected_before_writing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("short_goal.hdf5");
+        let dataset = varied_dataset();
+        let states = SimulatorStates {
+            qpos: vec![0.0; dataset.len()],
+            qvel: vec![0.0; dataset.len()],
+            ..SimulatorStates::empty(1, 1)
+        }
+        .with_extras([("goal", 2)]);
+        let error =
+            write_d4rl_with_states(&dataset, Some(&states), &path, &D4rlMetadata::default())
+                .unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            format!(
+                "infos/goal has 0 values, expected {} rows x 2 (width at least 1)",
+                dataset.len()
+            )
+        );
+        assert!(!path.exists());
     }
 
     #[test]
@@ -775,6 +913,7 @@ mod tests {
             nv: 1,
             qpos: vec![0.0; 2 * dataset.len()],
             qvel: vec![0.0; dataset.len() - 1],
+            extras: Vec::new(),
         };
         let error =
             write_d4rl_with_states(&dataset, Some(&states), &path, &D4rlMetadata::default())

@@ -20,8 +20,8 @@ mod stats;
 use std::path::PathBuf;
 
 pub use d4rl::{
-    D4rlMetadata, SimulatorStates, read_d4rl, read_d4rl_metadata, read_d4rl_states, write_d4rl,
-    write_d4rl_with_states,
+    D4rlMetadata, SimulatorStates, StateColumn, read_d4rl, read_d4rl_metadata, read_d4rl_states,
+    write_d4rl, write_d4rl_with_states,
 };
 pub use dataset::{Dataset, DatasetParts};
 pub use format::{
@@ -29,7 +29,7 @@ pub use format::{
 };
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
-pub use replay::{ReplayBuffer, ReplayState, Transition};
+pub use replay::{ReplayBuffer, ReplayState, StateRow, Transition};
 pub use sampler::Batch;
 pub use stats::{DatasetStats, Summary};
 
@@ -65,6 +65,18 @@ pub enum DataError {
         width: usize,
         /// `rows * width`.
         expected: usize,
+        /// The length found.
+        found: usize,
+    },
+    /// A further simulator-state column without one row of its width per transition.
+    #[error("infos/{name} has {found} values, expected {rows} rows x {width} (width at least 1)")]
+    InvalidStateColumn {
+        /// The key below `infos/`.
+        name: String,
+        /// Number of transitions.
+        rows: usize,
+        /// Values per row.
+        width: usize,
         /// The length found.
         found: usize,
     },

@@ -7,7 +7,7 @@
 //! [`ReplayBuffer::to_parts`] gives them oldest first, the order a D4RL replay file lists them.
 
 use super::DataError;
-use super::d4rl::SimulatorStates;
+use super::d4rl::{SimulatorStates, StateColumn};
 use super::dataset::DatasetParts;
 use super::sampler::{Batch, TransitionRows, sample_rows_into};
 use crate::rng::Rng;
@@ -27,8 +27,20 @@ pub struct Transition<'a> {
     pub terminal: bool,
     /// The episode was truncated by its time limit after this step (bootstrapping continues).
     pub timeout: bool,
-    /// The simulator state behind `observation` as (qpos, qvel), for buffers that keep it.
-    pub physics: Option<(&'a [f64], &'a [f64])>,
+    /// The simulator state behind `observation`, for buffers that keep it.
+    pub physics: Option<StateRow<'a>>,
+}
+
+/// One simulator state as a transition carries it: `qpos`, `qvel` and the further named
+/// values (see [`SimulatorStates`]), in the buffer's column order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateRow<'a> {
+    /// Generalised positions.
+    pub qpos: &'a [f64],
+    /// Generalised velocities.
+    pub qvel: &'a [f64],
+    /// The further values, by name.
+    pub extras: &'a [(&'static str, Vec<f64>)],
 }
 
 /// A bounded store of transitions (see the module documentation).
@@ -67,16 +79,33 @@ impl ReplayBuffer {
         })
     }
 
-    /// The same buffer keeping the simulator state (`nq` positions, `nv` velocities) of every
-    /// transition too.
-    pub fn with_physics(mut self, nq: usize, nv: usize) -> Self {
-        self.physics = Some(SimulatorStates::empty(nq, nv));
+    /// The same buffer keeping the simulator state of every transition too, in the columns of
+    /// `columns` (its rows, if any, are dropped).
+    pub fn with_physics(mut self, columns: SimulatorStates) -> Self {
+        let mut columns = columns;
+        columns.qpos.clear();
+        columns.qvel.clear();
+        for column in &mut columns.extras {
+            column.values.clear();
+        }
+        self.physics = Some(columns);
         self
     }
 
     /// The most transitions it holds.
     pub fn capacity(&self) -> usize {
         self.capacity
+    }
+
+    /// Whether `other` stores transitions of the same dimensions and the same simulator-state
+    /// columns.
+    pub fn same_columns(&self, other: &ReplayBuffer) -> bool {
+        (self.rows.obs_dim, self.rows.act_dim) == (other.rows.obs_dim, other.rows.act_dim)
+            && match (&self.physics, &other.physics) {
+                (Some(a), Some(b)) => a.same_columns(b),
+                (None, None) => true,
+                _ => false,
+            }
     }
 
     /// Transitions held now (at most the capacity).
@@ -119,12 +148,21 @@ impl ReplayBuffer {
             obs_dim,
             "next observation length"
         );
-        match (&mut self.physics, transition.physics) {
-            (Some(columns), Some((qpos, qvel))) => {
+        match (&self.physics, transition.physics) {
+            (Some(columns), Some(state)) => {
                 assert_eq!(
-                    (qpos.len(), qvel.len()),
+                    (state.qpos.len(), state.qvel.len()),
                     (columns.nq, columns.nv),
                     "qpos/qvel"
+                );
+                assert!(
+                    columns.extras.len() == state.extras.len()
+                        && columns
+                            .extras
+                            .iter()
+                            .zip(state.extras)
+                            .all(|(c, (name, values))| c.name == *name && c.width == values.len()),
+                    "the transition's further state values do not match the buffer's columns"
                 );
             }
             (None, None) => {}
@@ -140,9 +178,12 @@ impl ReplayBuffer {
                 transition.terminal,
                 transition.timeout,
             );
-            if let (Some(columns), Some((qpos, qvel))) = (&mut self.physics, transition.physics) {
-                columns.qpos.extend_from_slice(qpos);
-                columns.qvel.extend_from_slice(qvel);
+            if let (Some(columns), Some(state)) = (&mut self.physics, transition.physics) {
+                columns.qpos.extend_from_slice(state.qpos);
+                columns.qvel.extend_from_slice(state.qvel);
+                for (column, (_, values)) in columns.extras.iter_mut().zip(state.extras) {
+                    column.values.extend_from_slice(values);
+                }
             }
             return;
         }
@@ -157,10 +198,14 @@ impl ReplayBuffer {
             .copy_from_slice(transition.next_observation);
         rows.terminals[slot] = transition.terminal;
         rows.timeouts[slot] = transition.timeout;
-        if let (Some(columns), Some((qpos, qvel))) = (&mut self.physics, transition.physics) {
+        if let (Some(columns), Some(state)) = (&mut self.physics, transition.physics) {
             let (nq, nv) = (columns.nq, columns.nv);
-            columns.qpos[slot * nq..(slot + 1) * nq].copy_from_slice(qpos);
-            columns.qvel[slot * nv..(slot + 1) * nv].copy_from_slice(qvel);
+            columns.qpos[slot * nq..(slot + 1) * nq].copy_from_slice(state.qpos);
+            columns.qvel[slot * nv..(slot + 1) * nv].copy_from_slice(state.qvel);
+            for (column, (_, values)) in columns.extras.iter_mut().zip(state.extras) {
+                let width = column.width;
+                column.values[slot * width..(slot + 1) * width].copy_from_slice(values);
+            }
         }
     }
 
@@ -210,6 +255,15 @@ impl ReplayBuffer {
                 nv: columns.nv,
                 qpos: rotate(&columns.qpos, columns.nq),
                 qvel: rotate(&columns.qvel, columns.nv),
+                extras: columns
+                    .extras
+                    .iter()
+                    .map(|c| StateColumn {
+                        name: c.name.clone(),
+                        width: c.width,
+                        values: rotate(&c.values, c.width),
+                    })
+                    .collect(),
             }
         });
         (parts, physics)
@@ -268,7 +322,12 @@ impl ReplayBuffer {
             ));
         }
         if let Some(columns) = &physics
-            && (columns.qpos.len() != held * columns.nq || columns.qvel.len() != held * columns.nv)
+            && (columns.qpos.len() != held * columns.nq
+                || columns.qvel.len() != held * columns.nv
+                || columns
+                    .extras
+                    .iter()
+                    .any(|c| c.values.len() != held * c.width))
         {
             return invalid(format!("simulator states for other than {held} rows"));
         }
@@ -334,6 +393,7 @@ mod tests {
             let action = [if i % 2 == 0 { -1.0 } else { 1.0 }];
             let qpos = [v as f64; 2];
             let qvel = [-(v as f64)];
+            let extras = [("goal", vec![10.0 * v as f64, 1.0])];
             buffer.push(&Transition {
                 observation: &[v, -v],
                 action: &action,
@@ -341,7 +401,11 @@ mod tests {
                 next_observation: &[v + 0.5, -v + 0.5],
                 terminal: i % 7 == 6,
                 timeout: i % 5 == 4,
-                physics: buffer.physics.as_ref().map(|_| (&qpos[..], &qvel[..])),
+                physics: buffer.physics.as_ref().map(|p| StateRow {
+                    qpos: &qpos,
+                    qvel: &qvel,
+                    extras: &extras[..p.extras.len()],
+                }),
             });
         }
     }
@@ -400,7 +464,8 @@ mod tests {
 
     #[test]
     fn physics_columns_stay_with_their_rows() {
-        let mut buffer = ReplayBuffer::new(2, 1, 3).unwrap().with_physics(2, 1);
+        let columns = SimulatorStates::empty(2, 1).with_extras([("goal", 2)]);
+        let mut buffer = ReplayBuffer::new(2, 1, 3).unwrap().with_physics(columns);
         push_rows(&mut buffer, 0..5);
         let (parts, physics) = buffer.to_parts();
         let physics = physics.expect("kept");
@@ -408,6 +473,11 @@ mod tests {
         assert_eq!(physics.len(), 3);
         assert_eq!(physics.qpos, vec![2.0, 2.0, 3.0, 3.0, 4.0, 4.0]);
         assert_eq!(physics.qvel, vec![-2.0, -3.0, -4.0]);
+        assert_eq!(physics.extras[0].name, "goal");
+        assert_eq!(
+            physics.extras[0].values,
+            vec![20.0, 1.0, 30.0, 1.0, 40.0, 1.0]
+        );
     }
 
     #[test]

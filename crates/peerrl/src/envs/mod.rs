@@ -21,7 +21,7 @@ pub mod lineworld;
 pub mod mujoco;
 pub mod scores;
 
-use crate::data::DatasetParts;
+use crate::data::{DatasetParts, SimulatorStates, StateRow};
 use gridworld::{DEFAULT_KEEP_LAST, DEFAULT_TOTAL_STEPS, GridLayout, Gridworld, gridworld_dataset};
 use lineworld::{Lineworld, LineworldVariant, lineworld_dataset};
 
@@ -155,7 +155,8 @@ pub trait Env: Send {
     /// of unknown origin check them first with [`check_action`].
     fn step(&mut self, action: &[f32]) -> Step;
     /// The simulator state behind the current observation, for environments that have one
-    /// (MuJoCo); dataset collection stores it as D4RL's `infos/qpos` and `infos/qvel`.
+    /// (MuJoCo); dataset collection stores it as D4RL's `infos/qpos`, `infos/qvel` and
+    /// `infos/<name>` for each further value.
     /// Environments without a simulator return `None`.
     fn physics_state(&self) -> Option<PhysicsState> {
         None
@@ -163,13 +164,33 @@ pub trait Env: Send {
 }
 
 /// A physics simulator's full state: generalised positions and velocities (MuJoCo's `qpos`
-/// and `qvel`), from which the observation can be recomputed.
+/// and `qvel`), from which the observation can be recomputed, and what else a reset drew into
+/// the task (AntMaze's goal, an Adroit task's layout), named as D4RL names it under `infos/`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhysicsState {
     /// Generalised positions, `[nq]`.
     pub qpos: Vec<f64>,
     /// Generalised velocities, `[nv]`.
     pub qvel: Vec<f64>,
+    /// The further values, by name (empty for the locomotion tasks).
+    pub extras: Vec<(&'static str, Vec<f64>)>,
+}
+
+impl PhysicsState {
+    /// The state as a transition carries it.
+    pub fn row(&self) -> StateRow<'_> {
+        StateRow {
+            qpos: &self.qpos,
+            qvel: &self.qvel,
+            extras: &self.extras,
+        }
+    }
+
+    /// Empty columns of this state's widths and names, to collect states like it.
+    pub fn columns(&self) -> SimulatorStates {
+        SimulatorStates::empty(self.qpos.len(), self.qvel.len())
+            .with_extras(self.extras.iter().map(|(name, v)| (*name, v.len())))
+    }
 }
 
 /// Gymnasium's MuJoCo locomotion tasks, which [`make_env`] makes when built with the `mujoco`

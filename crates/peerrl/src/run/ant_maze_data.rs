@@ -121,8 +121,11 @@ pub fn collect(
         Commands::Diverse => any(rng),
     };
     let (obs_dim, act_dim) = (maze.obs_dim(), maze.act_dim());
-    let mut buffer = ReplayBuffer::new(obs_dim, act_dim, transitions)?
-        .with_physics(maze.qpos().len(), maze.qvel().len());
+    let columns = maze
+        .physics_state()
+        .expect("AntMaze has a simulator state")
+        .columns();
+    let mut buffer = ReplayBuffer::new(obs_dim, act_dim, transitions)?.with_physics(columns);
     let mut observation = Vec::new();
     let mut target = [0.0; 2];
     let mut policy_input = vec![0.0f32; obs_dim];
@@ -166,7 +169,7 @@ pub fn collect(
             next_observation: &after,
             terminal: false,
             timeout: (t + 1) % EPISODE_STEPS == 0 || t + 1 == transitions,
-            physics: Some((&state.qpos, &state.qvel)),
+            physics: Some(state.row()),
         });
         observation = step.observation;
     }
@@ -215,7 +218,15 @@ mod tests {
             .unwrap();
             let (parts, physics) = buffer.to_parts();
             assert_eq!((parts.len(), parts.obs_dim), (2100, 29));
-            assert!(physics.is_some());
+            let physics = physics.expect("simulator states");
+            // D4RL's infos/goal: the evaluation goal, near the goal cell (−4, −4) of the U.
+            let goal = &physics.extras[0];
+            assert_eq!((goal.name.as_str(), goal.width), ("goal", 2));
+            assert!(
+                goal.values
+                    .chunks(2)
+                    .all(|g| (g[0] + 4.0).abs() <= 1.0 && (g[1] + 4.0).abs() <= 1.0)
+            );
             let timeouts: Vec<usize> = (0..2100).filter(|&i| parts.timeouts[i]).collect();
             assert_eq!(timeouts, [999, 1999, 2099], "{commands:?}");
             assert!(parts.terminals.iter().all(|&t| !t));

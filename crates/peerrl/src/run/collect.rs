@@ -414,7 +414,7 @@ impl EnvRunner {
     pub fn new_buffer(&self, capacity: usize) -> Result<ReplayBuffer, RunError> {
         let buffer = ReplayBuffer::new(self.obs_dim(), self.act_dim(), capacity)?;
         Ok(match &self.physics {
-            Some(state) => buffer.with_physics(state.qpos.len(), state.qvel.len()),
+            Some(state) => buffer.with_physics(state.columns()),
             None => buffer,
         })
     }
@@ -448,10 +448,7 @@ impl EnvRunner {
             next_observation: &step.observation,
             terminal: step.terminated,
             timeout: step.truncated && !step.terminated,
-            physics: self
-                .physics
-                .as_ref()
-                .map(|s| (s.qpos.as_slice(), s.qvel.as_slice())),
+            physics: self.physics.as_ref().map(PhysicsState::row),
         });
         self.episode_return += f64::from(step.reward);
         self.episode_length += 1;
@@ -647,13 +644,9 @@ fn concatenate(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
                 all.next_observations.extend(parts.next_observations);
                 all.terminals.extend(parts.terminals);
                 all.timeouts.extend(parts.timeouts);
-                // The joined file keeps simulator states only if every part has them.
+                // The joined file keeps simulator states only if every part has them alike.
                 *all_physics = match (all_physics.take(), physics) {
-                    (Some(mut a), Some(b)) if (a.nq, a.nv) == (b.nq, b.nv) => {
-                        a.qpos.extend(b.qpos);
-                        a.qvel.extend(b.qvel);
-                        Some(a)
-                    }
+                    (Some(a), Some(b)) => a.append(b),
                     _ => None,
                 };
             }
@@ -799,6 +792,7 @@ mod tests {
             Some(PhysicsState {
                 qpos: vec![self.position, -self.position],
                 qvel: vec![self.velocity],
+                extras: Vec::new(),
             })
         }
     }

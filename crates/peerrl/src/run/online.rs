@@ -31,7 +31,9 @@ use serde::{Deserialize, Serialize};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 use crate::algos::Algorithm;
-use crate::data::{Batch, D4rlMetadata, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates};
+use crate::data::{
+    Batch, D4rlMetadata, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates, StateColumn,
+};
 use crate::envs;
 use crate::rng::{self, Rng};
 
@@ -219,6 +221,17 @@ fn run_online(
                 state.episode_seed,
                 state.runner_steps,
             );
+            let fresh = runner.new_buffer(config.replay_capacity)?;
+            if !point.buffer.same_columns(&fresh) {
+                return Err(RunError::Checkpoint {
+                    path: point.checkpoint_path.clone(),
+                    reason: format!(
+                        "its replay buffer holds other columns (simulator state, dimensions) \
+                         than {} gives now; it was written by another version of peerrl",
+                        config.env
+                    ),
+                });
+            }
             let log = MetricsLog::reopen(out_dir, state.step)?;
             (runner, point.buffer, state, log)
         }
@@ -494,6 +507,15 @@ fn encode_replay(buffer: &ReplayBuffer, dir: &Path) -> Result<Vec<u8>, RunError>
             rows.timeouts.len(),
         ),
     ];
+    let extra_names: Vec<String> = state
+        .physics
+        .map(|p| {
+            p.extras
+                .iter()
+                .map(|c| format!("extra:{}", c.name))
+                .collect()
+        })
+        .unwrap_or_default();
     if let Some(physics) = state.physics {
         tensors.push((
             "qpos",
@@ -507,6 +529,14 @@ fn encode_replay(buffer: &ReplayBuffer, dir: &Path) -> Result<Vec<u8>, RunError>
             f64_bytes(&physics.qvel),
             physics.qvel.len(),
         ));
+        for (column, name) in physics.extras.iter().zip(&extra_names) {
+            tensors.push((
+                name,
+                Dtype::F64,
+                f64_bytes(&column.values),
+                column.values.len(),
+            ));
+        }
     }
     let mut metadata = std::collections::HashMap::new();
     for (key, value) in [
@@ -520,6 +550,16 @@ fn encode_replay(buffer: &ReplayBuffer, dir: &Path) -> Result<Vec<u8>, RunError>
     ] {
         metadata.insert(key.to_string(), value.to_string());
     }
+    let columns: Vec<String> = state
+        .physics
+        .map(|p| {
+            p.extras
+                .iter()
+                .map(|c| format!("{}:{}", c.name, c.width))
+                .collect()
+        })
+        .unwrap_or_default();
+    metadata.insert("extras".to_string(), columns.join(","));
     let bad = |e: safetensors::SafeTensorError| RunError::Checkpoint {
         path: dir.to_path_buf(),
         reason: format!("encoding the replay buffer: {e}"),
@@ -585,11 +625,25 @@ fn decode_replay(path: &Path) -> Result<ReplayBuffer, RunError> {
     };
     let (nq, nv) = (number("nq")?, number("nv")?);
     let physics = if nq + nv > 0 {
+        let mut extras = Vec::new();
+        let listed = metadata.get("extras").map_or("", String::as_str);
+        for entry in listed.split(',').filter(|e| !e.is_empty()) {
+            let (name, width) = entry
+                .rsplit_once(':')
+                .and_then(|(n, w)| Some((n, w.parse().ok()?)))
+                .ok_or_else(|| bad(format!("malformed `extras` entry `{entry}`")))?;
+            extras.push(StateColumn {
+                name: name.to_string(),
+                width,
+                values: f64s(&format!("extra:{name}"))?,
+            });
+        }
         Some(SimulatorStates {
             nq,
             nv,
             qpos: f64s("qpos")?,
             qvel: f64s("qvel")?,
+            extras,
         })
     } else {
         None

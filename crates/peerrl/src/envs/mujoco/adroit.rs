@@ -740,9 +740,21 @@ impl Env for Adroit {
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {
+        let layout = self.layout();
+        // D4RL's names for what a reset drew (hand_dapg's `get_env_state`).
+        let extras = match self.config.task {
+            AdroitTask::Pen => vec![("desired_orien", layout)],
+            AdroitTask::Door => vec![("door_body_pos", layout)],
+            AdroitTask::Hammer => vec![("board_pos", layout)],
+            AdroitTask::Relocate => vec![
+                ("obj_pos", layout[..3].to_vec()),
+                ("target_pos", layout[3..].to_vec()),
+            ],
+        };
         Some(PhysicsState {
             qpos: self.qpos().to_vec(),
             qvel: self.qvel().to_vec(),
+            extras,
         })
     }
 }
@@ -770,6 +782,21 @@ mod tests {
         assert_eq!(env.reset(4), first);
         env.reset(5);
         assert_ne!(env.layout(), layout);
+    }
+
+    #[test]
+    fn the_simulator_state_carries_the_layout_under_d4rl_names() {
+        let mut env = Adroit::by_name("AdroitHandRelocate-v1").unwrap();
+        env.reset(2);
+        let state = env.physics_state().unwrap();
+        let layout = env.layout();
+        assert_eq!(
+            state.extras,
+            [
+                ("obj_pos", layout[..3].to_vec()),
+                ("target_pos", layout[3..].to_vec())
+            ]
+        );
     }
 
     #[test]

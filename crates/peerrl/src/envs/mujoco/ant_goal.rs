@@ -162,7 +162,9 @@ impl Env for AntGoal {
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {
-        self.ant.physics_state()
+        let mut state = self.ant.physics_state()?;
+        state.extras.push(("goal", self.goal.to_vec()));
+        Some(state)
     }
 }
 

@@ -531,6 +531,7 @@ impl Env for Locomotion {
         Some(PhysicsState {
             qpos: self.qpos().to_vec(),
             qvel: self.qvel().to_vec(),
+            extras: Vec::new(),
         })
     }
 
