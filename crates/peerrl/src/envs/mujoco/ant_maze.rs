@@ -558,9 +558,7 @@ impl Env for AntMaze {
     }
 
     fn physics_state(&self) -> Option<PhysicsState> {
-        let mut state = self.ant.physics_state()?;
-        state.extras.push(("goal", self.goal.to_vec()));
-        Some(state)
+        Some(self.ant.state_with_goal(self.goal))
     }
 }
 

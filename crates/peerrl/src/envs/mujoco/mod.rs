@@ -463,6 +463,15 @@ impl Locomotion {
         self.data.qvel()
     }
 
+    /// The simulator state with a goal beside it, as D4RL's goal tasks store it (`infos/goal`).
+    fn state_with_goal(&self, goal: [f64; 2]) -> PhysicsState {
+        PhysicsState {
+            qpos: self.qpos().to_vec(),
+            qvel: self.qvel().to_vec(),
+            extras: vec![("goal", goal.to_vec())],
+        }
+    }
+
     /// The model's initial positions (`qpos0`), Gymnasium's `init_qpos`.
     fn initial_qpos(&self) -> Vec<f64> {
         self.data.model().qpos0().to_vec()
