@@ -4,11 +4,13 @@
 # antmaze-umaze-v2 once they are trained, then TD3+BC, IQL, PIC-TD3 and EPIC on both
 # (scripts/d4rl_compare.sh, 3 seeds). Every stage skips what is already done, so rerunning the
 # script after an interruption continues where it stopped. BIN names the peerrl binary; STEPS
-# the offline steps per run (default 50000); PEN_STEPS and ANTGOAL_STEPS the online steps.
+# the offline steps per run (default 50000); PEN_STEPS and ANTGOAL_STEPS the online steps;
+# TRANSITIONS the size of each dataset (default 1000000).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${BIN:-./target/release/peerrl}"
 steps="${STEPS:-50000}"
+transitions="${TRANSITIONS:-1000000}"
 
 # Trains (or resumes) an online SAC run into $2 on environment $1 for $3 steps.
 online() {
@@ -31,10 +33,10 @@ online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}"
 mkdir -p runs/datasets
 [ -f runs/datasets/pen-expert-v1.hdf5 ] ||
   "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy runs/sac-pen/s0 \
-    --out runs/datasets/pen-expert-v1.hdf5
+    --transitions "$transitions" --out runs/datasets/pen-expert-v1.hdf5
 [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
   "$bin" datasets collect --env antmaze-umaze --kind goal --policy runs/sac-antgoal/s0 \
-    --out runs/datasets/antmaze-umaze-v2.hdf5
+    --transitions "$transitions" --out runs/datasets/antmaze-umaze-v2.hdf5
 
 algos="td3-bc iql pic-td3 epic"
 BIN="$bin" DATASET=runs/datasets/pen-expert-v1.hdf5 TASK=pen-expert-v1 ALGOS="$algos" \
