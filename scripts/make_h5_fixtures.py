@@ -43,6 +43,8 @@ minari_antmaze/         Minari's D4RL/antmaze/umaze-v1 layout: dict observations
 minari_pen/             Minari's D4RL/pen/human-v2 layout: flat 45-value observations,
                         metadata.json naming AdroitHandPen-v1.
 bad_*.hdf5              Malformed files, one fault each.
+huge_infos.hdf5         Valid transitions, but an infos/goal that declares 10^9 values a row
+                        and stores none.
 """
 
 import json
@@ -519,9 +521,20 @@ def write_malformed(out):
     }
 
 
+def write_sparse_huge_infos(path):
+    """A valid D4RL file whose infos/goal declares 8 rows of 10^9 values but stores none (an
+    unwritten chunked dataset): a few kilobytes that would make a reader allocate 64 GB."""
+    write_plain_d4rl(path)
+    with h5py.File(path, "a") as f:
+        f.create_dataset("infos/qpos", data=np.zeros((8, 2)))
+        f.create_dataset("infos/qvel", data=np.zeros((8, 1)))
+        f.create_dataset("infos/goal", shape=(8, 10**9), chunks=(1, 4096), dtype="f8")
+
+
 def write_all(out):
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(2024)
+    write_sparse_huge_infos(out / "huge_infos.hdf5")
     expected = {
         "valid": {
             "d4rl_next_obs.hdf5": write_d4rl_next_obs(out / "d4rl_next_obs.hdf5", rng),

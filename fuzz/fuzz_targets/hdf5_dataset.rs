@@ -1,5 +1,6 @@
-//! Any bytes, read as an HDF5 dataset file by each loader (D4RL, Minari, and the format sniffing
-//! that picks between them), give a dataset or an error, never a panic.
+//! Any bytes, read as an HDF5 dataset file by each loader (D4RL's transitions and simulator
+//! states, Minari, and the format sniffing that picks between them), give a dataset or an
+//! error, never a panic.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -19,6 +20,7 @@ fuzz_target!(|bytes: &[u8]| {
     let path = scratch_file();
     std::fs::write(&path, bytes).expect("the scratch file is writable");
     let _ = peerrl::data::read_d4rl(&path);
+    let _ = peerrl::data::read_d4rl_states(&path);
     let _ = peerrl::data::read_minari(&path);
     let _ = peerrl::data::read_dataset(&path);
 });

@@ -284,6 +284,18 @@ fn ant_maze_and_adroit_files_read_in_their_published_layouts() {
     }
 }
 
+/// A file a few kilobytes long whose `infos/goal` declares 8 × 10^9 float64 values (an
+/// unwritten chunked dataset) is refused before anything is allocated for it.
+#[test]
+fn a_state_column_declaring_more_than_the_file_holds_is_refused() {
+    let fixtures = Fixtures::write();
+    let path = fixtures.path("huge_infos.hdf5");
+    assert!(std::fs::metadata(&path).unwrap().len() < 100_000);
+    assert_eq!(read_d4rl(&path).unwrap().len(), 8);
+    let message = read_d4rl_states(&path).unwrap_err().to_string();
+    assert!(message.contains("infos/goal") && message.contains("declares"), "{message}");
+}
+
 #[test]
 fn read_dataset_finds_each_layout() {
     let fixtures = Fixtures::write();

@@ -374,6 +374,7 @@ pub fn read_d4rl_states(path: &Path) -> Result<Option<SimulatorStates>, DataErro
         };
     };
     let read = |key: &str, dataset: &rust_hdf5::H5Dataset| {
+        reader.check_declared_size(key, dataset)?;
         guarded(path, key, || {
             Ok((dataset.shape(), dataset.read_numeric_as::<f64>()?))
         })
@@ -433,6 +434,7 @@ fn read_state_columns(
             [n, width] if n == rows && width > 0 => width,
             _ => continue,
         };
+        reader.check_declared_size(&key, &dataset)?;
         let Ok(values) = guarded(path, &key, || dataset.read_numeric_as::<f64>()) else {
             continue;
         };

@@ -248,7 +248,11 @@ impl KeyReader<'_> {
     /// Refuses a key whose shape declares more values than the file could hold compressed
     /// [`MAX_COMPRESSION`]-fold: a corrupt header would otherwise have the decoder allocate and
     /// fill gigabytes (a fuzzed 219 kB file asked for 6 GB) before it finds the data missing.
-    fn check_declared_size(&self, key: &str, dataset: &H5Dataset) -> Result<(), DataError> {
+    pub(crate) fn check_declared_size(
+        &self,
+        key: &str,
+        dataset: &H5Dataset,
+    ) -> Result<(), DataError> {
         let shape = guarded(self.path, key, || Ok(dataset.shape()))?;
         let values = shape
             .iter()
