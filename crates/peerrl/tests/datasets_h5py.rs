@@ -293,7 +293,10 @@ fn a_state_column_declaring_more_than_the_file_holds_is_refused() {
     assert!(std::fs::metadata(&path).unwrap().len() < 100_000);
     assert_eq!(read_d4rl(&path).unwrap().len(), 8);
     let message = read_d4rl_states(&path).unwrap_err().to_string();
-    assert!(message.contains("infos/goal") && message.contains("declares"), "{message}");
+    assert!(
+        message.contains("infos/goal") && message.contains("declares"),
+        "{message}"
+    );
 }
 
 #[test]
