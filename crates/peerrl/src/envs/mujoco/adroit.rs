@@ -157,16 +157,19 @@ enum Parts {
     },
 }
 
+/// The id of the model element `name` of `kind`, or a clear error naming the model file.
+fn element_id(model: &MjModel, file: &str, kind: MjtObj, name: &str) -> Result<usize, MujocoError> {
+    model
+        .name_to_id(kind, name)
+        .ok_or_else(|| MujocoError::BadModel {
+            path: file.to_owned(),
+            reason: format!("no {kind:?} named {name}"),
+        })
+}
+
 impl Parts {
     fn find(task: AdroitTask, model: &MjModel) -> Result<Self, MujocoError> {
-        let id = |kind: MjtObj, name: &str| {
-            model
-                .name_to_id(kind, name)
-                .ok_or_else(|| MujocoError::BadModel {
-                    path: task.xml_file().to_owned(),
-                    reason: format!("no {kind:?} named {name}"),
-                })
-        };
+        let id = |kind: MjtObj, name: &str| element_id(model, task.xml_file(), kind, name);
         let body = |name| id(MjtObj::mjOBJ_BODY, name);
         let site = |name| id(MjtObj::mjOBJ_SITE, name);
         Ok(match task {
@@ -210,14 +213,8 @@ fn load_model(task: AdroitTask) -> Result<Arc<MjModel>, MujocoError> {
     cached_model(&path.display().to_string(), || {
         let mut model = read_model_file(&path)?;
         for (first, last, gain) in [("A_WRJ1", "A_WRJ0", 10.0), ("A_FFJ3", "A_THJ0", 1.0)] {
-            let actuator = |name: &str| {
-                model
-                    .name_to_id(MjtObj::mjOBJ_ACTUATOR, name)
-                    .ok_or_else(|| MujocoError::BadModel {
-                        path: path.display().to_string(),
-                        reason: format!("no actuator named {name}"),
-                    })
-            };
+            let file = path.display().to_string();
+            let actuator = |name: &str| element_id(&model, &file, MjtObj::mjOBJ_ACTUATOR, name);
             let (first, last) = (actuator(first)?, actuator(last)?);
             // SAFETY: only parameter values change; no size, address or count does.
             let raw = unsafe { model.ffi_mut() };
