@@ -1,6 +1,6 @@
 # peerrl: `make demo` sets up and trains the embedded default; `make test` runs the whole suite.
 # MuJoCo support is on by default; `make test FEATURES=` builds and tests without it.
-.PHONY: demo test setup lint bench bench-reference results env-speed
+.PHONY: demo test test-slurm setup lint bench bench-reference results env-speed
 
 CARGO ?= cargo
 FEATURES ?= --features mujoco
@@ -13,6 +13,12 @@ demo: setup
 
 test: setup
 	$(CARGO) test --release --locked --workspace $(FEATURES)
+	bash scripts/slurm_sweep_test.sh
+
+# A sweep through sbatch on a single-node Slurm cluster started on localhost (root or sudo).
+test-slurm:
+	$(CARGO) build --release --locked $(FEATURES)
+	bash scripts/slurm_sweep_test.sh
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -1350,3 +1350,124 @@ fn inputs_the_fuzzers_found_are_clear_errors() {
         regressions.display()
     );
 }
+
+fn peerrl_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_peerrl"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the peerrl binary runs")
+}
+
+#[test]
+fn a_sweep_runs_resumes_reports_and_emits_a_slurm_array() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = r#"
+        name = "small"
+        algos = ["bc", "pic-td3"]
+        datasets = ["lineworld-easy"]
+        seeds = [0, 1]
+        steps = 60
+        set = ["batch_size=16", "eval_every=30", "eval_episodes=1", "checkpoint_every=30",
+               "td3.hidden=[8,8]", "bc.hidden=[8,8]"]
+    "#;
+    std::fs::write(dir.path().join("plan.toml"), plan).unwrap();
+    let sweep_dir = dir.path().join("runs/sweeps/small");
+
+    let first = peerrl_in(dir.path(), &["sweep", "plan.toml", "--parallel", "2"]);
+    assert_success(&first);
+    assert!(stdout(&first).contains("4 runs finished now, 0 finished before, 0 failed"));
+    let run = sweep_dir.join("lineworld-easy/pic-td3/s1");
+    assert!(run.join("summary.json").exists());
+
+    std::fs::remove_file(run.join("summary.json")).unwrap();
+    let dry = peerrl_in(dir.path(), &["sweep", "runs/sweeps/small", "--dry-run"]);
+    assert_success(&dry);
+    let listing = stdout(&dry);
+    let states: Vec<&str> = listing
+        .lines()
+        .map(|l| l.rsplit('\t').next().unwrap())
+        .collect();
+    assert_eq!(states, ["finished", "finished", "finished", "resumable"]);
+
+    let again = peerrl_in(dir.path(), &["sweep", "plan.toml"]);
+    assert_success(&again);
+    assert!(stdout(&again).contains("1 runs finished now, 3 finished before, 0 failed"));
+    assert!(stderr(&again).contains("resuming in"), "{}", stderr(&again));
+
+    let report = peerrl_in(dir.path(), &["report", "runs/sweeps/small", "--timing"]);
+    assert_success(&report);
+    let table = stdout(&report);
+    assert!(
+        table.starts_with("| dataset (score) | bc | pic-td3 |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| lineworld-easy | pic-td3 | 2 | 60 |"),
+        "{table}"
+    );
+    assert!(sweep_dir.join("plots/lineworld-easy.png").exists());
+
+    let emit = peerrl_in(
+        dir.path(),
+        &[
+            "sweep",
+            "plan.toml",
+            "--emit",
+            "slurm",
+            "--sbatch=--time=00:05:00",
+        ],
+    );
+    assert_success(&emit);
+    let script = std::fs::read_to_string(sweep_dir.join("sweep.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=0-3\n"), "{script}");
+    assert!(script.contains("#SBATCH --time=00:05:00\n"), "{script}");
+    assert!(
+        script.contains(" --task \"$SLURM_ARRAY_TASK_ID\""),
+        "{script}"
+    );
+
+    let task = peerrl_in(
+        dir.path(),
+        &["sweep", "runs/sweeps/small/manifest.json", "--task", "0"],
+    );
+    assert_success(&task);
+    assert!(
+        stderr(&task).contains("finished already"),
+        "{}",
+        stderr(&task)
+    );
+    assert_fails_with(
+        &peerrl_in(dir.path(), &["sweep", "runs/sweeps/small", "--task", "4"]),
+        "there is no run 4",
+    );
+
+    std::fs::write(
+        dir.path().join("plan.toml"),
+        plan.replace("steps = 60", "steps = 90"),
+    )
+    .unwrap();
+    let manifest_before = std::fs::read(sweep_dir.join("manifest.json")).unwrap();
+    assert_fails_with(
+        &peerrl_in(dir.path(), &["sweep", "plan.toml"]),
+        "holds a run of another configuration",
+    );
+    assert_eq!(
+        std::fs::read(sweep_dir.join("manifest.json")).unwrap(),
+        manifest_before,
+        "a refused plan leaves the manifest as it was"
+    );
+    assert_fails_with(
+        &peerrl_in(dir.path(), &["sweep", "plan.toml", "--emit", "pbs"]),
+        "knows one engine, slurm",
+    );
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "algos = [\"bc\"]\nseeds = [0]\n",
+    )
+    .unwrap();
+    assert_fails_with(
+        &peerrl_in(dir.path(), &["sweep", "bad.toml"]),
+        "missing field `datasets`",
+    );
+}

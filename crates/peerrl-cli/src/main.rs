@@ -15,6 +15,7 @@ use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::evaluate::EvalResult;
 use peerrl::run::online::{resume_online, train_online};
+use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
@@ -51,15 +52,49 @@ enum Command {
         /// A run directory or checkpoint sidecar.
         run: PathBuf,
     },
-    /// Tabulate the final evaluations of finished runs, mean over seeds per dataset and algorithm.
+    /// Tabulate the final evaluations of finished runs, mean over seeds per dataset and algorithm;
+    /// given a sweep directory, its Table-1 layout with IQM and its training-curve plots.
     Report {
-        /// Run directories (each with a summary.json).
+        /// Run directories (each with a summary.json), or one sweep directory.
         #[arg(required = true)]
         runs: Vec<PathBuf>,
         /// Tabulate the evaluations logged at this step instead (eval.csv), finished or not.
         #[arg(long, value_name = "STEP")]
         at_step: Option<u64>,
+        /// For a sweep: also the training time of each cell (the paper's Fig. 11).
+        #[arg(long)]
+        timing: bool,
     },
+    /// Run a sweep plan (algorithms × datasets × seeds × settings), resumable, here or as a
+    /// Slurm job array.
+    Sweep(SweepArgs),
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    /// A plan (TOML, see presets/studies/), or a sweep's manifest.json or directory.
+    plan: PathBuf,
+    /// The sweep directory [default: the plan's `out`, else runs/sweeps/<name>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at once [default: the plan's `parallel`, else the number of cores].
+    #[arg(long)]
+    parallel: Option<usize>,
+    /// Run only the run with this index of the manifest (what each Slurm array task does).
+    #[arg(long, value_name = "INDEX", conflicts_with_all = ["emit", "dry_run"])]
+    task: Option<usize>,
+    /// Write the manifest and a job script for this engine instead of running (slurm).
+    #[arg(long, value_name = "ENGINE")]
+    emit: Option<String>,
+    /// With --emit slurm: an extra #SBATCH option (repeatable), e.g. --sbatch=--time=04:00:00.
+    #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
+    sbatch_options: Vec<String>,
+    /// With --emit slurm: the peerrl binary the cluster runs [default: this one].
+    #[arg(long)]
+    binary: Option<PathBuf>,
+    /// List the runs and where each stands, and run nothing.
+    #[arg(long)]
+    dry_run: bool,
 }
 
 #[derive(Args)]
@@ -287,7 +322,23 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench_command(args),
         Command::Plot(args) => plot_command(args),
         Command::Inspect { run } => inspect_command(&run),
-        Command::Report { runs, at_step } => {
+        Command::Sweep(args) => sweep_command(args),
+        Command::Report {
+            runs,
+            at_step,
+            timing,
+        } => {
+            if let [dir] = runs.as_slice()
+                && dir.join(sweep::MANIFEST_FILE).exists()
+            {
+                if at_step.is_some() {
+                    bail!("--at-step tabulates run directories, not a sweep directory");
+                }
+                return sweep_report_command(dir, timing);
+            }
+            if timing {
+                bail!("--timing reads a sweep directory (one with a manifest.json)");
+            }
             let summary = match at_step {
                 Some(step) => report::summarize_at_step(&runs, step)?,
                 None => report::summarize(&runs)?,
@@ -376,6 +427,140 @@ fn train_command(args: TrainArgs) -> Result<()> {
     let summary = train(&config, &out, &options)
         .with_context(|| format!("training into {}", out.display()))?;
     print_summary(&summary);
+    Ok(())
+}
+
+fn sweep_command(args: SweepArgs) -> Result<()> {
+    if let Some(engine) = args.emit.as_deref().filter(|e| *e != "slurm") {
+        bail!("--emit knows one engine, slurm, not `{engine}`");
+    }
+    let from_plan = args.plan.extension().is_some_and(|e| e == "toml");
+    let manifest = if from_plan {
+        let plan = SweepPlan::read(&args.plan)?;
+        let manifest = plan.expand(args.out.as_deref())?;
+        if args.task.is_none() {
+            sweep::refuse_changed_runs(&manifest)?;
+            let written = manifest.write()?;
+            eprintln!(
+                "sweep {}: {} runs, manifest {}",
+                manifest.name,
+                manifest.runs.len(),
+                written.display()
+            );
+        }
+        manifest
+    } else {
+        if args.out.is_some() {
+            bail!("--out names the directory of a plan's sweep; a manifest already has one");
+        }
+        SweepManifest::read(&args.plan)?
+    };
+    let total = manifest.runs.len();
+    let describe_run = |run: &sweep::SweepRun| {
+        format!(
+            "[{}/{total}] {} / {} / s{}",
+            run.index + 1,
+            run.dataset,
+            run.cell,
+            run.seed
+        )
+    };
+    let on_event = |event: SweepEvent| match event {
+        SweepEvent::Skipped(run) => eprintln!("{} finished already", describe_run(run)),
+        SweepEvent::Started { run, resumed } => eprintln!(
+            "{} {} in {}",
+            describe_run(run),
+            if resumed { "resuming" } else { "starting" },
+            run.dir.display()
+        ),
+        SweepEvent::Finished(run, summary) => eprintln!(
+            "{} done in {:.0} s: {}",
+            describe_run(run),
+            summary.seconds,
+            summary
+                .final_eval
+                .as_ref()
+                .map_or("no evaluation".to_string(), describe)
+        ),
+        SweepEvent::Failed(run, error) => eprintln!("{} failed: {error}", describe_run(run)),
+    };
+    if let Some(index) = args.task {
+        let run = manifest.run(index)?;
+        sweep::run_one(run, &TrainOptions { progress: false }, &on_event).with_context(|| {
+            format!(
+                "run {index} of sweep {} ({})",
+                manifest.name,
+                run.dir.display()
+            )
+        })?;
+        return Ok(());
+    }
+    if args.dry_run {
+        for run in &manifest.runs {
+            let state = match sweep::run_state(run) {
+                Ok(state) => format!("{state:?}").to_lowercase(),
+                Err(error) => format!("refused: {error}"),
+            };
+            println!("{}\t{}\t{state}", describe_run(run), run.dir.display());
+        }
+        return Ok(());
+    }
+    let parallel = args.parallel.or(manifest.parallel);
+    if parallel == Some(0) {
+        bail!("--parallel must be at least 1");
+    }
+    if args.emit.is_some() {
+        let binary = match args.binary {
+            Some(path) => path,
+            None => {
+                std::env::current_exe().context("finding this peerrl binary for the job script")?
+            }
+        };
+        let options = SlurmOptions {
+            binary,
+            workdir: std::env::current_dir().context("reading the working directory")?,
+            parallel,
+            sbatch_options: args.sbatch_options,
+        };
+        let script = sweep::emit_slurm(&manifest, &options)?;
+        println!("{}", script.display());
+        eprintln!("submit with: sbatch {}", script.display());
+        return Ok(());
+    }
+    let parallel =
+        parallel.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let outcome = sweep::run_sweep(&manifest, parallel, &on_event);
+    println!(
+        "sweep {}: {} runs finished now, {} finished before, {} failed",
+        manifest.name,
+        outcome.finished,
+        outcome.skipped,
+        outcome.failed.len()
+    );
+    if !outcome.failed.is_empty() {
+        let indices: Vec<String> = outcome.failed.iter().map(|(i, _)| i.to_string()).collect();
+        bail!(
+            "runs {} failed (see above); run the sweep again to retry them",
+            indices.join(", ")
+        );
+    }
+    Ok(())
+}
+
+fn sweep_report_command(dir: &Path, timing: bool) -> Result<()> {
+    let manifest = SweepManifest::read(dir)?;
+    let summary = report::summarize_sweep(&manifest)?;
+    print!("{}", report::sweep_to_markdown(&summary));
+    if timing {
+        println!();
+        print!("{}", report::timing_to_markdown(&summary));
+    }
+    for path in report::plot_sweep_curves(&manifest, &summary)? {
+        eprintln!("curves: {}", path.display());
+    }
+    for dir in &summary.unfinished {
+        eprintln!("not counted (no summary.json): {}", dir.display());
+    }
     Ok(())
 }
 

@@ -17,6 +17,7 @@ pub mod metrics_log;
 pub mod online;
 pub mod plots;
 pub mod report;
+pub mod sweep;
 pub mod train;
 
 use std::path::PathBuf;

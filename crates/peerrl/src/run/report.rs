@@ -2,12 +2,16 @@
 //! algorithm, as mean ± std over seeds. Run directories without a summary yet (still running, or
 //! stopped and waiting for `--resume`) are listed apart rather than failing the report.
 //! [`summarize_at_step`] tabulates the evaluation each run logged at one step instead, so runs of
-//! different lengths compare at equal steps.
+//! different lengths compare at equal steps. A sweep's report ([`summarize_sweep`]) reads its
+//! manifest instead and adds the IQM, training curves with bands and the time each run took.
 
 use std::collections::BTreeMap;
+use std::fs;
 use std::path::{Path, PathBuf};
 
 use super::RunError;
+use super::plots::{Curve, plot_curves};
+use super::sweep::{SweepManifest, SweepRun};
 use super::train::TrainSummary;
 
 /// One (dataset, algorithm) cell over its seeds.
@@ -190,6 +194,319 @@ pub fn to_markdown(rows: &[ReportRow]) -> String {
     out
 }
 
+/// Which number a sweep table shows for a dataset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ScoreKind {
+    /// The D4RL-normalised score (every run of the dataset has one).
+    Normalized,
+    /// The mean evaluation return (the dataset's task has no reference returns).
+    Return,
+}
+
+impl ScoreKind {
+    /// The `eval.csv` column holding it.
+    fn column(self) -> &'static str {
+        match self {
+            ScoreKind::Normalized => "normalized_score",
+            ScoreKind::Return => "mean_return",
+        }
+    }
+
+    /// Its name in tables and plots.
+    pub fn label(self) -> &'static str {
+        match self {
+            ScoreKind::Normalized => "normalised score",
+            ScoreKind::Return => "return",
+        }
+    }
+}
+
+/// One cell of a sweep's table: a dataset and an algorithm (with its variant and grid point),
+/// over the seeds that finished.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepCell {
+    /// The dataset's name.
+    pub dataset: String,
+    /// The algorithm, variant and grid point.
+    pub cell: String,
+    /// What `scores` are.
+    pub kind: ScoreKind,
+    /// The seeds that finished, in order.
+    pub seeds: Vec<u64>,
+    /// Gradient steps (the largest, if they differ).
+    pub steps: u64,
+    /// The final score of each finished seed, in seed order.
+    pub scores: Vec<f64>,
+    /// Mean over seeds.
+    pub mean: f64,
+    /// Population std over seeds.
+    pub std: f64,
+    /// Interquartile mean over seeds (see [`interquartile_mean`]).
+    pub iqm: f64,
+    /// Mean wall-clock seconds of a whole run.
+    pub seconds: f64,
+    /// Mean gradient steps per second.
+    pub steps_per_second: f64,
+    /// Mean seconds spent building the peer index, for PIC algorithms.
+    pub peer_index_seconds: Option<f64>,
+}
+
+/// A sweep's cells, in the manifest's order, and its runs not finished yet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepReport {
+    /// The sweep's name.
+    pub name: String,
+    /// One per (dataset, cell) with at least one finished run.
+    pub cells: Vec<SweepCell>,
+    /// Run directories without a `summary.json` yet.
+    pub unfinished: Vec<PathBuf>,
+}
+
+/// The interquartile mean of rliable (Agarwal et al. 2021): the mean of what remains after
+/// ⌊n/4⌋ values are cut from each end of the sorted values (SciPy's `trim_mean(x, 0.25)`), so
+/// 3 seeds give their mean and 5 seeds the mean of the middle three.
+pub fn interquartile_mean(values: &[f64]) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cut = sorted.len() / 4;
+    mean_std(&sorted[cut..sorted.len() - cut]).0
+}
+
+/// The final evaluation of every finished run of a sweep, grouped into cells.
+pub fn summarize_sweep(manifest: &SweepManifest) -> Result<SweepReport, RunError> {
+    let mut finished: Vec<(&SweepRun, TrainSummary)> = Vec::new();
+    let mut unfinished = Vec::new();
+    for run in &manifest.runs {
+        if run.dir.join("summary.json").exists() {
+            finished.push((run, read_summary(&run.dir)?));
+        } else {
+            unfinished.push(run.dir.clone());
+        }
+    }
+    let kind_of = |dataset: &str| {
+        let mut evals = finished
+            .iter()
+            .filter(|(run, _)| run.dataset == dataset)
+            .filter_map(|(_, summary)| summary.final_eval.as_ref());
+        if evals.all(|eval| eval.normalized_score.is_some()) {
+            ScoreKind::Normalized
+        } else {
+            ScoreKind::Return
+        }
+    };
+    let mut order: Vec<(String, String)> = Vec::new();
+    for run in &manifest.runs {
+        let key = (run.dataset.clone(), run.cell.clone());
+        if !order.contains(&key) {
+            order.push(key);
+        }
+    }
+    let mut cells = Vec::new();
+    for (dataset, cell) in order {
+        let kind = kind_of(&dataset);
+        let mut runs: Vec<&(&SweepRun, TrainSummary)> = finished
+            .iter()
+            .filter(|(run, s)| run.dataset == dataset && run.cell == cell && s.final_eval.is_some())
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        runs.sort_by_key(|(run, _)| run.seed);
+        let scores: Vec<f64> = runs
+            .iter()
+            .filter_map(|(_, s)| s.final_eval.as_ref())
+            .map(|eval| match kind {
+                ScoreKind::Normalized => eval.normalized_score.unwrap_or(f64::NAN),
+                ScoreKind::Return => eval.mean_return,
+            })
+            .collect();
+        let (mean, std) = mean_std(&scores);
+        let summaries: Vec<&TrainSummary> = runs.iter().map(|(_, s)| s).collect();
+        let average = |f: &dyn Fn(&TrainSummary) -> f64| {
+            mean_std(&summaries.iter().map(|s| f(s)).collect::<Vec<_>>()).0
+        };
+        let peer: Vec<f64> = summaries
+            .iter()
+            .filter_map(|s| s.peer_index_seconds)
+            .collect();
+        cells.push(SweepCell {
+            dataset,
+            cell,
+            kind,
+            seeds: runs.iter().map(|(run, _)| run.seed).collect(),
+            steps: summaries.iter().map(|s| s.steps).max().unwrap_or(0),
+            iqm: interquartile_mean(&scores),
+            scores,
+            mean,
+            std,
+            seconds: average(&|s| s.seconds),
+            steps_per_second: average(&|s| s.steps_per_second),
+            peer_index_seconds: (!peer.is_empty()).then(|| mean_std(&peer).0),
+        });
+    }
+    Ok(SweepReport {
+        name: manifest.name.clone(),
+        cells,
+        unfinished,
+    })
+}
+
+/// Distinct values in first-seen order.
+fn first_seen<'a>(values: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut seen: Vec<&str> = Vec::new();
+    for value in values {
+        if !seen.contains(&value) {
+            seen.push(value);
+        }
+    }
+    seen
+}
+
+/// A sweep's final scores in the layout of the paper's Table 1: one row per dataset, one
+/// column per algorithm (with variant and grid point), `mean ± std` over seeds with the IQM in
+/// brackets; a cell no run of which finished is `—`.
+pub fn sweep_to_markdown(report: &SweepReport) -> String {
+    let datasets = first_seen(report.cells.iter().map(|c| c.dataset.as_str()));
+    let columns = first_seen(report.cells.iter().map(|c| c.cell.as_str()));
+    let mut out = format!("| dataset (score) | {} |\n|---|", columns.join(" | "));
+    out += &"---:|".repeat(columns.len());
+    out.push('\n');
+    for dataset in datasets {
+        let kind = report
+            .cells
+            .iter()
+            .find(|c| c.dataset == dataset)
+            .map_or(ScoreKind::Return, |c| c.kind);
+        out += &format!("| {dataset} ({}) |", kind.label());
+        for column in &columns {
+            let entry = report
+                .cells
+                .iter()
+                .find(|c| c.dataset == dataset && c.cell == *column)
+                .map_or("—".to_string(), |c| {
+                    format!(
+                        "{:.1} ± {:.1} [{:.1}] ({} seeds)",
+                        c.mean,
+                        c.std,
+                        c.iqm,
+                        c.seeds.len()
+                    )
+                });
+            out += &format!(" {entry} |");
+        }
+        out.push('\n');
+    }
+    out += "\nmean ± std over seeds [IQM]; final evaluation of each run; steps: ";
+    let steps: Vec<String> = report.cells.iter().map(|c| c.steps.to_string()).collect();
+    out += &first_seen(steps.iter().map(String::as_str)).join(", ");
+    out.push('\n');
+    out
+}
+
+/// Training time per cell (the paper's Fig. 11), from the runs' own summaries.
+pub fn timing_to_markdown(report: &SweepReport) -> String {
+    let mut out = String::from(
+        "| dataset | algorithm | runs | steps | wall-clock per run (s) | steps/s | peer index (s) |\n|---|---|---:|---:|---:|---:|---:|\n",
+    );
+    for c in &report.cells {
+        let peer = c
+            .peer_index_seconds
+            .map_or("—".to_string(), |s| format!("{s:.2}"));
+        out += &format!(
+            "| {} | {} | {} | {} | {:.1} | {:.0} | {peer} |\n",
+            c.dataset,
+            c.cell,
+            c.seeds.len(),
+            c.steps,
+            c.seconds,
+            c.steps_per_second
+        );
+    }
+    out
+}
+
+/// Draws each dataset's training curves, one line per cell with a mean ± std band over its
+/// seeds (the paper's Fig. 16), into `SWEEP_DIR/plots/<dataset>.png`. A cell's curve holds the
+/// steps every one of its runs evaluated at; runs still going count up to where they are.
+pub fn plot_sweep_curves(
+    manifest: &SweepManifest,
+    report: &SweepReport,
+) -> Result<Vec<PathBuf>, RunError> {
+    let plots = manifest.out.join("plots");
+    fs::create_dir_all(&plots).map_err(|e| RunError::io(&plots, e))?;
+    let mut written = Vec::new();
+    for dataset in first_seen(manifest.runs.iter().map(|r| r.dataset.as_str())) {
+        let kind = report
+            .cells
+            .iter()
+            .find(|c| c.dataset == dataset)
+            .map_or(ScoreKind::Return, |c| c.kind);
+        let mut curves = Vec::new();
+        let cells = first_seen(
+            manifest
+                .runs
+                .iter()
+                .filter(|r| r.dataset == dataset)
+                .map(|r| r.cell.as_str()),
+        );
+        for cell in cells {
+            let mut per_run: Vec<BTreeMap<u64, f64>> = Vec::new();
+            for run in manifest
+                .runs
+                .iter()
+                .filter(|r| r.dataset == dataset && r.cell == cell)
+            {
+                let path = run.dir.join("eval.csv");
+                if !path.exists() {
+                    continue;
+                }
+                let (columns, rows) = super::metrics_log::read_csv(&path)?;
+                let (Some(step), Some(value)) = (
+                    columns.iter().position(|c| c == "step"),
+                    columns.iter().position(|c| c == kind.column()),
+                ) else {
+                    continue;
+                };
+                per_run.push(rows.iter().map(|r| (r[step] as u64, r[value])).collect());
+            }
+            let Some(first) = per_run.first() else {
+                continue;
+            };
+            let mut points = Vec::new();
+            let mut band = Vec::new();
+            for &step in first.keys() {
+                let values: Option<Vec<f64>> =
+                    per_run.iter().map(|run| run.get(&step).copied()).collect();
+                if let Some(values) = values.filter(|v| v.iter().all(|x| x.is_finite())) {
+                    let (mean, std) = mean_std(&values);
+                    points.push((step as f64, mean));
+                    band.push((step as f64, mean - std, mean + std));
+                }
+            }
+            if !points.is_empty() {
+                curves.push(Curve {
+                    label: format!("{cell} ({} seeds)", per_run.len()),
+                    points,
+                    band: Some(band),
+                });
+            }
+        }
+        if curves.is_empty() {
+            continue;
+        }
+        let path = plots.join(format!("{dataset}.png"));
+        plot_curves(
+            &path,
+            &format!("{} on {dataset}: mean ± std over seeds", report.name),
+            "gradient step",
+            kind.label(),
+            &curves,
+        )?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 fn read_summary(dir: &Path) -> Result<TrainSummary, RunError> {
     let path = dir.join("summary.json");
     let text = std::fs::read(&path).map_err(|e| RunError::io(&path, e))?;
@@ -256,5 +573,91 @@ mod tests {
 
         let beyond = summarize_at_step(&runs, 45).unwrap();
         assert_eq!((beyond.rows.len(), beyond.unfinished.len()), (0, 3));
+    }
+
+    #[test]
+    fn interquartile_mean_cuts_a_quarter_of_the_seeds_from_each_end() {
+        assert_eq!(interquartile_mean(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(interquartile_mean(&[100.0, 1.0, 2.0, 3.0, -50.0]), 2.0);
+        assert_eq!(interquartile_mean(&[8.0, 1.0, 2.0, 4.0]), 3.0);
+        assert_eq!(interquartile_mean(&[5.0]), 5.0);
+    }
+
+    #[test]
+    fn a_sweep_report_is_a_table_1_layout_with_iqm_timing_and_curves() {
+        use crate::run::sweep::{SweepPlan, run_sweep};
+        let dir = tempfile::tempdir().unwrap();
+        let plan: SweepPlan = toml::from_str(
+            r#"
+            name = "tiny"
+            algos = ["td3-bc", "pic-td3"]
+            datasets = ["lineworld-easy", "lineworld-hard"]
+            seeds = [0, 1]
+            steps = 40
+            set = ["batch_size=16", "eval_every=20", "eval_episodes=1", "td3.hidden=[8,8]"]
+        "#,
+        )
+        .unwrap();
+        let manifest = plan.expand(Some(dir.path())).unwrap();
+        let mut partial = manifest.clone();
+        partial
+            .runs
+            .retain(|r| !(r.dataset == "lineworld-hard" && r.cell == "pic-td3"));
+        assert!(run_sweep(&partial, 2, &|_| {}).failed.is_empty());
+
+        let report = summarize_sweep(&manifest).unwrap();
+        assert_eq!(report.unfinished.len(), 2);
+        let cells: Vec<(&str, &str)> = report
+            .cells
+            .iter()
+            .map(|c| (c.dataset.as_str(), c.cell.as_str()))
+            .collect();
+        assert_eq!(
+            cells,
+            [
+                ("lineworld-easy", "td3-bc"),
+                ("lineworld-easy", "pic-td3"),
+                ("lineworld-hard", "td3-bc")
+            ]
+        );
+        let easy = &report.cells[1];
+        assert_eq!(
+            (easy.kind, easy.seeds.as_slice(), easy.steps),
+            (ScoreKind::Return, &[0, 1][..], 40)
+        );
+        let returns: Vec<f64> = manifest.runs[2..4]
+            .iter()
+            .map(|r| {
+                read_summary(&r.dir)
+                    .unwrap()
+                    .final_eval
+                    .unwrap()
+                    .mean_return
+            })
+            .collect();
+        assert_eq!(easy.scores, returns);
+        assert_eq!(easy.mean, (returns[0] + returns[1]) / 2.0);
+        assert!(easy.peer_index_seconds.is_some() && report.cells[0].peer_index_seconds.is_none());
+
+        let table = sweep_to_markdown(&report);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines[0], "| dataset (score) | td3-bc | pic-td3 |");
+        assert!(
+            lines[2].starts_with("| lineworld-easy (return) | "),
+            "{table}"
+        );
+        assert!(lines[3].ends_with("(2 seeds) | — |"), "{table}");
+        let timing = timing_to_markdown(&report);
+        assert_eq!(timing.lines().count(), 2 + 3, "{timing}");
+
+        let plots = plot_sweep_curves(&manifest, &report).unwrap();
+        assert_eq!(
+            plots,
+            [
+                dir.path().join("plots/lineworld-easy.png"),
+                dir.path().join("plots/lineworld-hard.png")
+            ]
+        );
+        assert!(plots.iter().all(|p| fs::metadata(p).unwrap().len() > 1000));
     }
 }
