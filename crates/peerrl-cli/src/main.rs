@@ -80,6 +80,10 @@ struct SweepArgs {
     /// Runs at once [default: the plan's `parallel`, else the number of cores].
     #[arg(long)]
     parallel: Option<usize>,
+    /// A setting of every run, after the plan's own (repeatable), e.g. --set steps=20000;
+    /// give such a sweep its own --out.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
     /// Run only the run with this index of the manifest (what each Slurm array task does).
     #[arg(long, value_name = "INDEX", conflicts_with_all = ["emit", "dry_run"])]
     task: Option<usize>,
@@ -436,7 +440,8 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
     }
     let from_plan = args.plan.extension().is_some_and(|e| e == "toml");
     let manifest = if from_plan {
-        let plan = SweepPlan::read(&args.plan)?;
+        let mut plan = SweepPlan::read(&args.plan)?;
+        plan.set.extend(args.overrides.iter().cloned());
         let manifest = plan.expand(args.out.as_deref())?;
         if args.task.is_none() {
             sweep::refuse_changed_runs(&manifest)?;
@@ -450,8 +455,8 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
         }
         manifest
     } else {
-        if args.out.is_some() {
-            bail!("--out names the directory of a plan's sweep; a manifest already has one");
+        if args.out.is_some() || !args.overrides.is_empty() {
+            bail!("--out and --set apply to a plan; a manifest's runs are already resolved");
         }
         SweepManifest::read(&args.plan)?
     };

@@ -7,6 +7,7 @@
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
+use super::pic::CriticAggregation;
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
@@ -67,6 +68,24 @@ pub(crate) fn min_over_critics(
             *o = o.min(qi);
         }
     }
+}
+
+/// PIC's score of `n` rows `[s, a]`: `aggregation` over the critics `chosen`, into `out[..n]`.
+pub(crate) fn score_over_critics(
+    critics: &[Mlp],
+    workspaces: &mut [MlpWorkspace],
+    inputs: &[f32],
+    n: usize,
+    aggregation: CriticAggregation,
+    chosen: &[usize],
+    out: &mut [f32],
+) {
+    let outputs: Vec<&[f32]> = critics
+        .par_iter()
+        .zip(workspaces.par_iter_mut())
+        .map(|(critic, ws)| critic.forward(inputs, n, ws))
+        .collect();
+    aggregation.aggregate(chosen, |i| outputs[i], &mut out[..n]);
 }
 
 /// min over the members of an ensemble critic of Q(s, a) for `rows` pairs, into `out[..rows]`:

@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
-    min_over_critics,
+    min_over_critics, score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -187,6 +187,8 @@ struct Scratch {
     critics: Vec<MlpWorkspace>,
     critic_targets: Vec<MlpWorkspace>,
     pic: PicWorkspace,
+    /// The critics that score PIC candidates this step (see `pic.aggregation`).
+    scoring_critics: Vec<usize>,
     /// `[s, a]` rows of the batch, `[batch, obs_dim + act_dim]`.
     state_actions: Vec<f32>,
     /// y = r + γ·(1 − done)·V(s′), `[batch]`.
@@ -286,6 +288,7 @@ impl Iql {
             critics: critics.iter().map(|c| c.workspace(1)).collect(),
             critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
             pic: PicWorkspace::default(),
+            scoring_critics: (0..critics.len()).collect(),
             state_actions: Vec::new(),
             q_target: Vec::new(),
             advantage: Vec::new(),
@@ -330,8 +333,14 @@ impl Iql {
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let targets = &self.critic_targets;
         let target_ws = &mut self.scratch.critic_targets;
+        let aggregation = self
+            .config
+            .pic
+            .as_ref()
+            .map_or_else(Default::default, |p| p.aggregation);
+        let chosen = &self.scratch.scoring_critics;
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            min_over_critics(targets, target_ws, inputs, n, out);
+            score_over_critics(targets, target_ws, inputs, n, aggregation, chosen, out);
         };
         best_candidates(
             &batch.observations,
@@ -555,13 +564,16 @@ impl Algorithm for Iql {
     }
 
     /// One IQL step in CORL's order (V, Q, target, actor), with a* chosen first for PIC-IQL.
-    fn update(&mut self, batch: &Batch, _rng: &mut Rng) -> Result<Metrics, AlgoError> {
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
         self.iterations += 1;
         let mut metrics = Metrics::default();
 
         // PIC: candidates from peer states, a* by min(Q̂1, Q̂2), before the critics move.
-        if self.config.pic.is_some() {
+        if let Some(pic) = &self.config.pic {
             let candidates = self.candidates.clone().ok_or(AlgoError::MissingPeerIndex)?;
+            let chosen = &mut self.scratch.scoring_critics;
+            pic.aggregation
+                .scoring_critics(self.critic_targets.len(), rng, chosen);
             self.select_a_star(batch, &candidates);
         }
 

@@ -17,9 +17,11 @@
 //! own actions first, so a tie prefers the state's own behaviour action; the `squared` distance is
 //! an ablation the paper does not run.
 
+use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use crate::peers::PeerIndex;
+use crate::rng::Rng;
 
 /// Writes min over the critics of Q for `n` rows `[s, a]` (`inputs`) into `out[..n]`.
 pub type MinQ<'a> = dyn FnMut(&[f32], usize, &mut [f32]) + 'a;
@@ -33,6 +35,77 @@ pub enum PicDistance {
     L2,
     /// ‖π(s) − a*‖², an ablation shaped like TD3+BC's behaviour-cloning term.
     Squared,
+}
+
+/// How the critics score a candidate when a* is chosen. The paper's method takes the minimum
+/// (Eq. 6, Eq. 11); its Fig. 15 compares the other two on hopper-medium.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticAggregation {
+    /// min over every critic.
+    #[default]
+    Min,
+    /// min over two critics drawn anew (without replacement) each time a* is chosen; all of
+    /// them when there are at most two.
+    RandomDoubleQ,
+    /// The mean over every critic.
+    Mean,
+}
+
+impl CriticAggregation {
+    /// The critics that score candidates this time, into `chosen`. Only `RandomDoubleQ` with
+    /// more than two critics draws from `rng`, so the other rules leave a run's random stream
+    /// as it was.
+    pub fn scoring_critics(self, num_critics: usize, rng: &mut Rng, chosen: &mut Vec<usize>) {
+        chosen.clear();
+        if self == CriticAggregation::RandomDoubleQ && num_critics > 2 {
+            let first = rng.random_range(0..num_critics);
+            let mut second = rng.random_range(0..num_critics - 1);
+            if second >= first {
+                second += 1;
+            }
+            chosen.extend([first, second]);
+        } else {
+            chosen.extend(0..num_critics);
+        }
+    }
+
+    /// Scores `out.len()` rows over the critics `chosen`, `critic(i)` being critic i's values
+    /// of the rows. The minimum passes a NaN through, so a diverged critic cannot hide behind
+    /// the others.
+    pub fn aggregate<'a>(
+        self,
+        chosen: &[usize],
+        critic: impl Fn(usize) -> &'a [f32],
+        out: &mut [f32],
+    ) {
+        let n = out.len();
+        let (&first, rest) = chosen.split_first().expect("at least one critic scores");
+        out.copy_from_slice(&critic(first)[..n]);
+        match self {
+            CriticAggregation::Min | CriticAggregation::RandomDoubleQ => {
+                for &i in rest {
+                    for (o, &v) in out.iter_mut().zip(critic(i)) {
+                        if v < *o || v.is_nan() {
+                            *o = v;
+                        }
+                    }
+                }
+            }
+            CriticAggregation::Mean => {
+                let mut sums: Vec<f64> = out.iter().map(|&v| f64::from(v)).collect();
+                for &i in rest {
+                    for (sum, &v) in sums.iter_mut().zip(critic(i)) {
+                        *sum += f64::from(v);
+                    }
+                }
+                let count = chosen.len() as f64;
+                for (o, sum) in out.iter_mut().zip(sums) {
+                    *o = (sum / count) as f32;
+                }
+            }
+        }
+    }
 }
 
 /// The knobs of the Peer-Influenced Constraint.
@@ -49,6 +122,9 @@ pub struct PicConfig {
     pub max_candidates: usize,
     /// Distance between π(s) and a* (Eq. 5 uses the Euclidean norm).
     pub distance: PicDistance,
+    /// How the critics score candidates for a* (`min`, as the paper; `random_double_q`,
+    /// `mean`: Fig. 15).
+    pub aggregation: CriticAggregation,
 }
 
 impl PicConfig {
@@ -77,6 +153,7 @@ impl Default for PicConfig {
             k: 10,
             max_candidates: 64,
             distance: PicDistance::L2,
+            aggregation: CriticAggregation::Min,
         }
     }
 }
@@ -389,5 +466,39 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn critic_aggregations_score_as_named_and_only_random_double_q_draws() {
+        let critics = [vec![1.0f32, 5.0], vec![3.0, -2.0], vec![2.0, f32::NAN]];
+        let critic = |i: usize| critics[i].as_slice();
+        let mut out = [0.0f32; 2];
+        CriticAggregation::Min.aggregate(&[0, 1], critic, &mut out);
+        assert_eq!(out, [1.0, -2.0]);
+        CriticAggregation::Mean.aggregate(&[0, 1], critic, &mut out);
+        assert_eq!(out, [2.0, 1.5]);
+        CriticAggregation::Min.aggregate(&[0, 1, 2], critic, &mut out);
+        assert!(
+            out[0] == 1.0 && out[1].is_nan(),
+            "a NaN critic shows: {out:?}"
+        );
+
+        let mut rng = crate::rng::seeded(4);
+        let untouched = rng.clone();
+        let mut chosen = Vec::new();
+        for aggregation in [CriticAggregation::Min, CriticAggregation::Mean] {
+            aggregation.scoring_critics(10, &mut rng, &mut chosen);
+            assert_eq!(chosen, (0..10).collect::<Vec<_>>());
+        }
+        CriticAggregation::RandomDoubleQ.scoring_critics(2, &mut rng, &mut chosen);
+        assert_eq!((chosen.as_slice(), &rng), (&[0, 1][..], &untouched));
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..400 {
+            CriticAggregation::RandomDoubleQ.scoring_critics(5, &mut rng, &mut chosen);
+            assert_eq!(chosen.len(), 2);
+            assert_ne!(chosen[0], chosen[1]);
+            seen.insert((chosen[0].min(chosen[1]), chosen[0].max(chosen[1])));
+        }
+        assert_eq!(seen.len(), 10, "every pair of 5 critics is drawn");
     }
 }

@@ -208,12 +208,8 @@ impl SacNConfig {
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("sac_n.tau", self.tau.to_string(), "in (0, 1]");
         }
-        if self.num_critics < 2 {
-            return bad(
-                "sac_n.num_critics",
-                self.num_critics.to_string(),
-                ">= 2 (the ES term and the Q spread need two critics)",
-            );
+        if self.num_critics == 0 {
+            return bad("sac_n.num_critics", "0".into(), ">= 1");
         }
         if let Some(fixed) = self.variant.fixed_num_critics()
             && self.num_critics != fixed
@@ -257,6 +253,8 @@ struct Scratch {
     /// The critics on the PIC candidate rows.
     candidates: EnsembleWorkspace,
     pic: PicWorkspace,
+    /// The critics that score PIC candidates this step (see `pic.aggregation`).
+    scoring_critics: Vec<usize>,
     /// ε of ã′, `[batch, act_dim]`.
     target_noise: Vec<f32>,
     /// ε of ã, `[batch, act_dim]`.
@@ -354,6 +352,7 @@ impl SacN {
             critic_targets: critics.workspace(1),
             candidates: critics.workspace(1),
             pic: PicWorkspace::default(),
+            scoring_critics: (0..critics.num_members()).collect(),
             target_noise: Vec::new(),
             actor_noise: Vec::new(),
             state_actions: Vec::new(),
@@ -409,14 +408,15 @@ impl SacN {
         }
     }
 
-    /// a* for the batch from the current critics (Eq. 11: min over all N members), without
-    /// gradient.
+    /// a* for the batch from the current critics (Eq. 11: min over all N members, or another
+    /// `pic.aggregation` over the members of `scoring_critics`), without gradient.
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let critics = &self.critics;
         let ws = &mut self.scratch.candidates;
+        let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
             let q = critics.forward(inputs, n, ws); // [N, n]
-            min_over_members(q, critics.num_members(), &mut out[..n]);
+            aggregation.aggregate(chosen, |i| &q[i * n..(i + 1) * n], &mut out[..n]);
         };
         best_candidates(
             &batch.observations,
@@ -487,14 +487,17 @@ impl SacN {
             }
         }
         let q_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / (n * b) as f64;
-        s.q_row.resize(b, 0.0);
-        std_over_members(q, n, &mut s.q_row);
-        let q_std = s.q_row.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        // One critic has no spread (the sample std is undefined) and no pairs for the ES term.
+        let q_std = (n > 1).then(|| {
+            s.q_row.resize(b, 0.0);
+            std_over_members(q, n, &mut s.q_row);
+            s.q_row.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64
+        });
 
         self.critics
             .backward(&mut s.critics, &s.d_q, &mut s.critic_grads);
         let mut critic_loss = td_loss;
-        if self.config.variant.diversity() {
+        if self.config.variant.diversity() && n > 1 {
             let es = self.critics.diversity_loss_and_grad(
                 &mut s.critics,
                 act_dim,
@@ -508,7 +511,9 @@ impl SacN {
             .step(self.critics.params_mut(), &s.critic_grads);
         metrics.push("critic_loss", critic_loss);
         metrics.push("q_mean", q_mean);
-        metrics.push("q_std", q_std);
+        if let Some(q_std) = q_std {
+            metrics.push("q_std", q_std);
+        }
     }
 
     /// L1 = E[α_ent·log π(ã|s) − min_i Q_i(s, ã)] (Eq. 3 with SAC's entropy term); with PIC,
@@ -640,6 +645,12 @@ impl Algorithm for SacN {
         // Algorithm 1: find the peer states, build A′, select a* by min over all N critics.
         if self.config.variant.uses_pic() {
             let candidates = self.candidates.clone().ok_or(AlgoError::MissingPeerIndex)?;
+            let members = self.critics.num_members();
+            let chosen = &mut self.scratch.scoring_critics;
+            self.config
+                .pic
+                .aggregation
+                .scoring_critics(members, rng, chosen);
             self.select_a_star(batch, &candidates);
         }
 
@@ -1302,37 +1313,63 @@ mod tests {
     }
 
     #[test]
-    fn a_star_is_the_brute_force_argmax_of_the_min_over_all_members() {
-        let mut sac = trained_agent(SacVariant::Epic, 11);
-        let rows: Vec<usize> = (0..DATASET_ROWS).step_by(3).collect();
-        let batch = batch(&rows);
-        let candidates = sac.candidates.clone().expect("candidates");
-        sac.select_a_star(&batch, &candidates);
-        let nets = members(&sac.critics);
-        assert_eq!(nets.len(), 3);
-        let mut from_peers = 0;
-        for (b, &row) in rows.iter().enumerate() {
-            let state = &batch.observations[b * OBS..(b + 1) * OBS];
-            let mut best: Option<(f64, usize)> = None;
-            for &c in candidates.index().candidates(row) {
-                let value = min_of(&member_qs(&nets, state, candidates.action(c as usize)));
-                if best.is_none_or(|(v, _)| value > v) {
-                    best = Some((value, c as usize));
-                }
-            }
-            let (value, best_row) = best.expect("every state has candidates");
+    fn a_star_is_the_brute_force_argmax_of_each_critic_aggregation() {
+        use crate::algos::pic::CriticAggregation;
+        let mut rng = crate::rng::seeded(5);
+        for aggregation in [
+            CriticAggregation::Min,
+            CriticAggregation::Mean,
+            CriticAggregation::RandomDoubleQ,
+        ] {
+            let mut sac = trained_agent(SacVariant::Epic, 11);
+            sac.config.pic.aggregation = aggregation;
+            aggregation.scoring_critics(3, &mut rng, &mut sac.scratch.scoring_critics);
+            let chosen = sac.scratch.scoring_critics.clone();
             assert_eq!(
-                &sac.scratch.pic.a_star()[b * ACT..(b + 1) * ACT],
-                candidates.action(best_row),
-                "state {b}"
+                chosen.len(),
+                if aggregation == CriticAggregation::RandomDoubleQ {
+                    2
+                } else {
+                    3
+                }
             );
-            assert!((f64::from(sac.scratch.pic.q_star()[b]) - value).abs() < 1e-5);
-            from_peers += usize::from(best_row != row);
+            let score = |qs: &[f64]| {
+                let picked: Vec<f64> = chosen.iter().map(|&i| qs[i]).collect();
+                match aggregation {
+                    CriticAggregation::Mean => picked.iter().sum::<f64>() / picked.len() as f64,
+                    _ => min_of(&picked),
+                }
+            };
+            let rows: Vec<usize> = (0..DATASET_ROWS).step_by(3).collect();
+            let batch = batch(&rows);
+            let candidates = sac.candidates.clone().expect("candidates");
+            sac.select_a_star(&batch, &candidates);
+            let nets = members(&sac.critics);
+            assert_eq!(nets.len(), 3);
+            let mut from_peers = 0;
+            for (b, &row) in rows.iter().enumerate() {
+                let state = &batch.observations[b * OBS..(b + 1) * OBS];
+                let mut best: Option<(f64, usize)> = None;
+                for &c in candidates.index().candidates(row) {
+                    let value = score(&member_qs(&nets, state, candidates.action(c as usize)));
+                    if best.is_none_or(|(v, _)| value > v) {
+                        best = Some((value, c as usize));
+                    }
+                }
+                let (value, best_row) = best.expect("every state has candidates");
+                assert_eq!(
+                    &sac.scratch.pic.a_star()[b * ACT..(b + 1) * ACT],
+                    candidates.action(best_row),
+                    "{aggregation:?}, state {b}"
+                );
+                assert!((f64::from(sac.scratch.pic.q_star()[b]) - value).abs() < 1e-5);
+                from_peers += usize::from(best_row != row);
+            }
+            assert!(
+                from_peers > 0,
+                "some a* come from peers, so the test can fail"
+            );
         }
-        assert!(
-            from_peers > 0,
-            "some a* come from peers, so the test can fail"
-        );
     }
 
     #[test]
@@ -1465,6 +1502,26 @@ mod tests {
     }
 
     #[test]
+    fn one_critic_epic_has_no_es_term_and_no_spread_and_trains() {
+        let config = SacNConfig {
+            num_critics: 1,
+            ..small_config(SacVariant::Epic)
+        };
+        let mut sac = agent_with(config, 3);
+        let mut rng = crate::rng::seeded(3);
+        let rows: Vec<usize> = (0..DATASET_ROWS).collect();
+        for _ in 0..20 {
+            let metrics = sac.update(&batch(&rows), &mut rng).expect("update");
+            assert_eq!((metrics.get("es_loss"), metrics.get("q_std")), (None, None));
+            let loss = metrics.get("critic_loss").expect("critic loss");
+            assert!(loss.is_finite() && metrics.get("pic_loss").is_some_and(f64::is_finite));
+        }
+        let mut with_es = agent_with(small_config(SacVariant::Epic), 3);
+        let metrics = with_es.update(&batch(&rows), &mut rng).expect("update");
+        assert!(metrics.get("es_loss").is_some() && metrics.get("q_std").is_some());
+    }
+
+    #[test]
     fn bad_configurations_are_rejected_with_their_field() {
         let reject = |config: SacNConfig, field: &str| {
             let err = config.validate().unwrap_err().to_string();
@@ -1473,7 +1530,7 @@ mod tests {
         let base = small_config(SacVariant::Edac);
         reject(
             SacNConfig {
-                num_critics: 1,
+                num_critics: 0,
                 ..base.clone()
             },
             "sac_n.num_critics",

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, min_over_critics,
+    load_critics, score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -168,6 +168,8 @@ struct Scratch {
     critics: Vec<MlpWorkspace>,
     critic_targets: Vec<MlpWorkspace>,
     pic: PicWorkspace,
+    /// The critics that score PIC candidates this step (see `pic.aggregation`).
+    scoring_critics: Vec<usize>,
     /// π(s) or a′, `[batch, act_dim]`.
     actions: Vec<f32>,
     /// `[s, a]` rows for the critics, `[batch, obs_dim + act_dim]`.
@@ -244,6 +246,7 @@ impl Td3 {
             critics: critics.iter().map(|c| c.workspace(1)).collect(),
             critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
             pic: PicWorkspace::default(),
+            scoring_critics: (0..critics.len()).collect(),
             actions: Vec::new(),
             state_actions: Vec::new(),
             q_target: Vec::new(),
@@ -304,8 +307,9 @@ impl Td3 {
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let critics = &self.critics;
         let critic_ws = &mut self.scratch.critics;
+        let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            min_over_critics(critics, critic_ws, inputs, n, out);
+            score_over_critics(critics, critic_ws, inputs, n, aggregation, chosen, out);
         };
         best_candidates(
             &batch.observations,
@@ -451,6 +455,11 @@ impl Algorithm for Td3 {
         // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
         if actor_step && self.config.constraint == Constraint::Pic {
             let candidates = self.candidates.clone().ok_or(AlgoError::MissingPeerIndex)?;
+            let chosen = &mut self.scratch.scoring_critics;
+            self.config
+                .pic
+                .aggregation
+                .scoring_critics(self.critics.len(), rng, chosen);
             self.select_a_star(batch, &candidates);
         }
 

@@ -842,6 +842,32 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_study_plans_expand_to_their_grids() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let expected = [
+            ("aggregation", 3 * 4 * 3),
+            ("delta", 7 * 3),
+            ("k", 2 * 5 * 3),
+            ("min-ensemble", 3 * 4 * 3),
+            ("n", 6 * 3 * 3),
+        ];
+        for (name, runs) in expected {
+            let mut plan = SweepPlan::read(&root.join(format!("presets/studies/{name}.toml")))
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            plan.preset = plan.preset.map(|p| root.join(p).display().to_string());
+            let manifest = plan.expand(None).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!((manifest.name.as_str(), manifest.runs.len()), (name, runs));
+            assert!(manifest.runs.iter().all(|r| r.config.steps == 1_000_000));
+        }
+        let studies = fs::read_dir(root.join("presets/studies")).unwrap().count();
+        assert_eq!(
+            studies,
+            expected.len(),
+            "every shipped plan is checked here"
+        );
+    }
+
+    #[test]
     fn names_and_labels() {
         assert_eq!(
             dataset_name("runs/datasets/hopper-medium.hdf5"),
