@@ -1471,3 +1471,65 @@ fn a_sweep_runs_resumes_reports_and_emits_a_slurm_array() {
         "missing field `datasets`",
     );
 }
+
+#[test]
+fn analyze_in_distribution_writes_the_ratio_of_every_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_arg = run.to_str().unwrap();
+    let trained = peerrl(&[
+        "train",
+        "--algo",
+        "bc",
+        "--dataset",
+        "lineworld-medium",
+        "--steps",
+        "200",
+        "--checkpoint-every",
+        "100",
+        "--keep-checkpoints",
+        "0",
+        "--set",
+        "bc.hidden=[16,16]",
+        "--set",
+        "eval_every=200",
+        "--set",
+        "eval_episodes=1",
+        "--out",
+        run_arg,
+        "--quiet",
+    ]);
+    assert_success(&trained);
+    let out = dir.path().join("analysis");
+    let analysed = peerrl(&[
+        "analyze",
+        "in-distribution",
+        run_arg,
+        "--states",
+        "300",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_success(&analysed);
+    let table = stdout(&analysed);
+    assert!(table.starts_with("τ_a = "), "{table}");
+    assert_eq!(
+        table
+            .lines()
+            .filter(|l| l.starts_with("| bc (seed 0) |"))
+            .count(),
+        2,
+        "{table}"
+    );
+    let csv = std::fs::read_to_string(out.join("in_distribution.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(out.join("in_distribution.png").exists());
+    assert_fails_with(
+        &peerrl(&["analyze", "in-distribution", run_arg, "--states", "0"]),
+        "states and neighbours must be at least 1",
+    );
+    assert_fails_with(
+        &peerrl(&["analyze", "in-distribution", "/no/such/run"]),
+        "/no/such/run",
+    );
+}

@@ -14,6 +14,7 @@ use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::evaluate::EvalResult;
+use peerrl::run::in_distribution::{self, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
@@ -68,6 +69,46 @@ enum Command {
     /// Run a sweep plan (algorithms × datasets × seeds × settings), resumable, here or as a
     /// Slurm job array.
     Sweep(SweepArgs),
+    /// The paper's analyses of trained agents.
+    Analyze {
+        #[command(subcommand)]
+        command: AnalyzeCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum AnalyzeCommand {
+    /// The share of a policy's actions within τ_a of the nearest dataset action, for every
+    /// checkpoint of each run (Appendix F.1, Fig. 9).
+    InDistribution(InDistributionArgs),
+}
+
+#[derive(Args)]
+struct InDistributionArgs {
+    /// Run directories (every checkpoint of each) or checkpoint sidecars.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// The dataset τ_a and the nearest actions come from [default: the first run's].
+    #[arg(long)]
+    dataset: Option<String>,
+    /// The environment to roll out in [default: each checkpoint's].
+    #[arg(long)]
+    env: Option<String>,
+    /// Policy states sampled per checkpoint.
+    #[arg(long, default_value_t = 10_000)]
+    states: usize,
+    /// Nearest dataset states whose actions set τ_a.
+    #[arg(long, default_value_t = 5)]
+    neighbours: usize,
+    /// Percentile of the per-state minimum action gaps that is τ_a.
+    #[arg(long, default_value_t = 90.0)]
+    percentile: f64,
+    /// Seed of the rollouts and the sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where in_distribution.csv and in_distribution.png go.
+    #[arg(long, default_value = "runs/analysis")]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -327,6 +368,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Plot(args) => plot_command(args),
         Command::Inspect { run } => inspect_command(&run),
         Command::Sweep(args) => sweep_command(args),
+        Command::Analyze { command } => match command {
+            AnalyzeCommand::InDistribution(args) => in_distribution_command(args),
+        },
         Command::Report {
             runs,
             at_step,
@@ -549,6 +593,39 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
             indices.join(", ")
         );
     }
+    Ok(())
+}
+
+fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
+    let config = InDistributionConfig {
+        neighbours: args.neighbours,
+        percentile: args.percentile,
+        states: args.states,
+        seed: args.seed,
+    };
+    let report = in_distribution::analyze_in_distribution(
+        &args.runs,
+        args.dataset.as_deref(),
+        args.env.as_deref(),
+        &config,
+    )?;
+    println!("τ_a = {:.6} on {}", report.tau, report.dataset);
+    println!(
+        "| checkpoint | step | in-distribution ratio | mean distance | return |\n|---|---:|---:|---:|---:|"
+    );
+    for p in &report.points {
+        println!(
+            "| {} | {} | {:.3} | {:.4} | {:.2} |",
+            p.label, p.step, p.ratio, p.mean_distance, p.mean_return
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let csv = args.out.join("in_distribution.csv");
+    std::fs::write(&csv, report.to_csv()).with_context(|| format!("writing {}", csv.display()))?;
+    let png = args.out.join("in_distribution.png");
+    report.plot(&png)?;
+    eprintln!("wrote {} and {}", csv.display(), png.display());
     Ok(())
 }
 

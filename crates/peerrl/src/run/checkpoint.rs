@@ -282,6 +282,23 @@ fn sidecars(folder: &Path) -> Result<Vec<PathBuf>, RunError> {
     Ok(found)
 }
 
+/// Every checkpoint sidecar of a run directory (or its `checkpoints/` folder), oldest step
+/// first; a sidecar path names just itself.
+pub fn all(path: &Path) -> Result<Vec<PathBuf>, RunError> {
+    if !path.is_dir() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let folder = checkpoint_folder(path);
+    let found = sidecars(&folder)?;
+    if found.is_empty() {
+        return Err(RunError::Checkpoint {
+            path: folder,
+            reason: "no checkpoint (step_*.json) in this directory".to_string(),
+        });
+    }
+    Ok(found)
+}
+
 /// The newest checkpoint sidecar in a run directory (or its `checkpoints/` folder).
 pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
     let folder = checkpoint_folder(dir);

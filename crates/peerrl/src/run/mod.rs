@@ -13,6 +13,7 @@ pub mod collect;
 pub mod config;
 pub mod datasets;
 pub mod evaluate;
+pub mod in_distribution;
 pub mod metrics_log;
 pub mod online;
 pub mod plots;

@@ -1,0 +1,404 @@
+//! The in-distribution ratio of a policy (the paper's Appendix F.1, Fig. 9): the share of the
+//! states a policy visits at which its action lies within τ_a of the nearest dataset action.
+//!
+//! τ_a is the dataset's own scale of action variation: for every dataset state, the smallest
+//! distance from its action to the actions of its `neighbours` nearest other states (found by
+//! the peer index, the state itself excluded by index), and τ_a the `percentile`-th percentile
+//! of those minima. The policy is then rolled out in its environment, `states` of the states it
+//! visits are drawn at random, and at each the distance from the policy's action to the nearest
+//! of all dataset actions is compared with τ_a (at most τ_a counts as inside, so a policy that
+//! repeats dataset actions exactly is inside even where τ_a is 0).
+
+use std::path::{Path, PathBuf};
+
+use rand::seq::index::sample;
+use serde::Serialize;
+
+use super::RunError;
+use super::analysis::{LoadedAgent, load_agent};
+use super::checkpoint;
+use super::datasets;
+use super::evaluate::episodes;
+use super::plots::{Curve, plot_curves};
+use crate::data::Dataset;
+use crate::peers::{NearestPoints, PeerConfig, PeerIndex};
+
+/// The settings of the analysis (the paper's values are the defaults).
+#[derive(Clone, Debug, PartialEq)]
+pub struct InDistributionConfig {
+    /// Nearest dataset states whose actions τ_a compares with (5).
+    pub neighbours: usize,
+    /// The percentile of the per-state minima that is τ_a (90).
+    pub percentile: f64,
+    /// Policy states sampled per checkpoint (10 000).
+    pub states: usize,
+    /// Seed of the rollouts' resets and of the sampling.
+    pub seed: u64,
+}
+
+impl Default for InDistributionConfig {
+    fn default() -> Self {
+        Self {
+            neighbours: 5,
+            percentile: 90.0,
+            states: 10_000,
+            seed: 0,
+        }
+    }
+}
+
+/// The `p`-th percentile of `values` with linear interpolation between order statistics
+/// (NumPy's default).
+pub fn percentile(values: &[f64], p: f64) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let position = p / 100.0 * (sorted.len() - 1) as f64;
+    let (low, high) = (position.floor() as usize, position.ceil() as usize);
+    sorted[low] + (sorted[high] - sorted[low]) * (position - low as f64)
+}
+
+fn distance(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// τ_a of `dataset` (see the module documentation).
+pub fn action_threshold(dataset: &Dataset, config: &InDistributionConfig) -> Result<f64, RunError> {
+    let peers = PeerConfig {
+        k: config.neighbours,
+        max_candidates: usize::MAX,
+        ..PeerConfig::default()
+    };
+    let index = PeerIndex::build(
+        dataset.observations(),
+        dataset.obs_dim(),
+        dataset.actions(),
+        dataset.act_dim(),
+        &peers,
+        &|_| {},
+    )?;
+    let action = |row: usize| dataset.action(row);
+    let minima: Vec<f64> = (0..dataset.len())
+        .filter_map(|row| {
+            index
+                .candidates(row)
+                .iter()
+                .map(|&c| c as usize)
+                .filter(|&c| c != row)
+                .map(|c| distance(action(row), action(c)))
+                .min_by(f64::total_cmp)
+        })
+        .collect();
+    if minima.is_empty() {
+        return Err(RunError::Config(
+            "the dataset has no state with a neighbour to compare actions with".to_string(),
+        ));
+    }
+    Ok(percentile(&minima, config.percentile))
+}
+
+/// The in-distribution ratio of one checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct InDistributionPoint {
+    /// The checkpoint sidecar.
+    pub checkpoint: PathBuf,
+    /// Its algorithm and seed.
+    pub label: String,
+    /// Its training step.
+    pub step: u64,
+    /// States sampled from its rollouts.
+    pub states: usize,
+    /// Share of them whose action is within τ_a of the nearest dataset action.
+    pub ratio: f64,
+    /// Mean distance from the policy action to the nearest dataset action.
+    pub mean_distance: f64,
+    /// Mean return of the rollouts the states came from.
+    pub mean_return: f64,
+}
+
+/// Rolls out `agent` in `env` until at least `config.states` states are visited, samples that
+/// many, and measures them against the dataset actions in `actions` with threshold `tau`.
+pub fn in_distribution_ratio(
+    agent: &LoadedAgent,
+    env: &str,
+    actions: &NearestPoints,
+    tau: f64,
+    config: &InDistributionConfig,
+) -> Result<InDistributionPoint, RunError> {
+    let policy = agent.algorithm.policy();
+    let normalizer = agent.normalizer();
+    let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
+    let mut visited: Vec<f32> = Vec::new();
+    let mut returns = Vec::new();
+    let mut next_seed = config.seed;
+    while visited.len() / obs_dim < config.states {
+        let batch = rayon::current_num_threads().max(1);
+        for episode in episodes(policy.as_ref(), normalizer, env, batch, next_seed)? {
+            // The last observation is where the episode ended; no action is taken there.
+            let acted = episode.observations.len() - obs_dim;
+            visited.extend_from_slice(&episode.observations[..acted]);
+            returns.push(episode.episode_return);
+        }
+        next_seed += batch as u64;
+    }
+    let total = visited.len() / obs_dim;
+    let mut rng = crate::rng::seeded(config.seed);
+    let chosen = sample(&mut rng, total, config.states);
+    let mut normalized = vec![0.0; obs_dim];
+    let mut action = vec![0.0; act_dim];
+    let (mut inside, mut distance_sum) = (0usize, 0.0f64);
+    for i in chosen.iter() {
+        normalizer.normalize(&visited[i * obs_dim..(i + 1) * obs_dim], &mut normalized);
+        policy.act(&normalized, 1, &mut action);
+        let nearest = actions.nearest(&action).squared_distance.sqrt();
+        distance_sum += nearest;
+        inside += usize::from(nearest <= tau);
+    }
+    Ok(InDistributionPoint {
+        checkpoint: agent.path.clone(),
+        label: agent.label(),
+        step: agent.sidecar.step,
+        states: config.states,
+        ratio: inside as f64 / config.states as f64,
+        mean_distance: distance_sum / config.states as f64,
+        mean_return: returns.iter().sum::<f64>() / returns.len() as f64,
+    })
+}
+
+/// τ_a of a dataset and the ratio of every checkpoint analysed against it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct InDistributionReport {
+    /// The dataset spec.
+    pub dataset: String,
+    /// τ_a.
+    pub tau: f64,
+    /// One per checkpoint, runs in the order given, steps in order.
+    pub points: Vec<InDistributionPoint>,
+}
+
+/// Analyses every checkpoint of every run (a run directory stands for all its checkpoints, a
+/// sidecar for itself) against `dataset` [default: the dataset the first run trained on],
+/// rolled out in `env` [default: the environment each checkpoint was trained for].
+pub fn analyze_in_distribution(
+    runs: &[PathBuf],
+    dataset: Option<&str>,
+    env: Option<&str>,
+    config: &InDistributionConfig,
+) -> Result<InDistributionReport, RunError> {
+    if config.states == 0 || config.neighbours == 0 || !(0.0..=100.0).contains(&config.percentile) {
+        return Err(RunError::Config(
+            "states and neighbours must be at least 1 and the percentile in [0, 100]".to_string(),
+        ));
+    }
+    let mut checkpoints = Vec::new();
+    for run in runs {
+        checkpoints.extend(checkpoint::all(run)?);
+    }
+    let first = checkpoints
+        .first()
+        .ok_or_else(|| RunError::Config("no runs to analyse".to_string()))?;
+    let spec = match dataset {
+        Some(spec) => spec.to_string(),
+        None => checkpoint::load(first)?.1.sidecar.config.dataset,
+    };
+    let loaded = datasets::load(&spec, 0)?;
+    let data = loaded.dataset;
+    let tau = action_threshold(&data, config)?;
+    let actions = NearestPoints::build(data.actions(), data.act_dim())?;
+    let mut points = Vec::new();
+    for path in &checkpoints {
+        let agent = load_agent(path)?;
+        let env_name = env
+            .map(str::to_string)
+            .or_else(|| agent.sidecar.env.clone())
+            .or_else(|| loaded.env.clone())
+            .ok_or_else(|| no_env(path))?;
+        if agent.sidecar.act_dim != data.act_dim() {
+            return Err(RunError::Config(format!(
+                "{} acts in {} dimensions, the dataset's actions have {}",
+                path.display(),
+                agent.sidecar.act_dim,
+                data.act_dim()
+            )));
+        }
+        points.push(in_distribution_ratio(
+            &agent, &env_name, &actions, tau, config,
+        )?);
+    }
+    Ok(InDistributionReport {
+        dataset: spec,
+        tau,
+        points,
+    })
+}
+
+/// The run directory of a checkpoint sidecar (`RUN/checkpoints/step_*.json` or `RUN/step_*.json`).
+fn run_of(sidecar: &Path) -> PathBuf {
+    let folder = sidecar.parent().unwrap_or(Path::new("."));
+    if folder.file_name().is_some_and(|n| n == "checkpoints") {
+        folder.parent().unwrap_or(folder).to_path_buf()
+    } else {
+        folder.to_path_buf()
+    }
+}
+
+fn no_env(path: &Path) -> RunError {
+    RunError::Config(format!(
+        "{} names no environment to roll out in; pass --env",
+        path.display()
+    ))
+}
+
+impl InDistributionReport {
+    /// Draws the ratio over training steps, one line per run, into the PNG at `path` (Fig. 9).
+    pub fn plot(&self, path: &Path) -> Result<(), RunError> {
+        let mut curves: Vec<Curve> = Vec::new();
+        for point in &self.points {
+            let run = run_of(&point.checkpoint);
+            let label = format!("{} — {}", point.label, run.display());
+            match curves.iter_mut().find(|c| c.label == label) {
+                Some(curve) => curve.points.push((point.step as f64, point.ratio)),
+                None => curves.push(Curve {
+                    label,
+                    points: vec![(point.step as f64, point.ratio)],
+                    band: None,
+                }),
+            }
+        }
+        plot_curves(
+            path,
+            &format!(
+                "in-distribution ratio on {} (τ_a = {:.4})",
+                self.dataset, self.tau
+            ),
+            "gradient step",
+            "in-distribution ratio",
+            &curves,
+        )?;
+        Ok(())
+    }
+
+    /// The points as CSV (`checkpoint,label,step,states,ratio,mean_distance,mean_return`).
+    pub fn to_csv(&self) -> String {
+        let mut out =
+            String::from("checkpoint,label,step,states,ratio,mean_distance,mean_return\n");
+        for p in &self.points {
+            out += &format!(
+                "{},{},{},{},{},{},{}\n",
+                p.checkpoint.display(),
+                p.label,
+                p.step,
+                p.states,
+                p.ratio,
+                p.mean_distance,
+                p.mean_return
+            );
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::DatasetParts;
+    use crate::run::TrainConfig;
+    use crate::run::train::{TrainOptions, train};
+
+    #[test]
+    fn percentile_interpolates_as_numpy() {
+        let values = [4.0, 1.0, 3.0, 2.0];
+        assert_eq!(percentile(&values, 0.0), 1.0);
+        assert_eq!(percentile(&values, 100.0), 4.0);
+        assert_eq!(percentile(&values, 50.0), 2.5);
+        assert!((percentile(&values, 90.0) - 3.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tau_is_the_percentile_of_each_states_nearest_neighbour_action_gap() {
+        // States on a line whose actions step by 0.1, except a jump of 1.0 from state 2 to 3.
+        let observations = vec![0.0, 1.0, 2.0, 3.0, 4.0];
+        let actions = vec![-0.8, -0.7, -0.6, 0.4, 0.5];
+        let dataset = Dataset::new(DatasetParts {
+            obs_dim: 1,
+            act_dim: 1,
+            observations: observations.clone(),
+            actions,
+            rewards: vec![0.0; 5],
+            next_observations: observations,
+            terminals: vec![false; 5],
+            timeouts: vec![false; 5],
+        })
+        .unwrap();
+        let config = InDistributionConfig {
+            neighbours: 1,
+            percentile: 100.0,
+            ..InDistributionConfig::default()
+        };
+        // K = 1, equally near neighbours going to the earlier state: the gaps are 0.1 (0→1),
+        // 0.1 (1→0), 0.1 (2→1), 1.0 (3→2) and 0.1 (4→3).
+        let tau = action_threshold(&dataset, &config).unwrap();
+        assert!((tau - 1.0).abs() < 1e-6, "{tau}");
+        let median = action_threshold(
+            &dataset,
+            &InDistributionConfig {
+                percentile: 50.0,
+                ..config.clone()
+            },
+        )
+        .unwrap();
+        assert!((median - 0.1).abs() < 1e-6, "{median}");
+    }
+
+    #[test]
+    fn a_policy_far_from_every_dataset_action_is_out_of_distribution() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = TrainConfig::resolve(
+            None,
+            &[
+                "algo=\"bc\"".to_string(),
+                "dataset=\"lineworld-easy\"".to_string(),
+                "steps=300".to_string(),
+                "batch_size=32".to_string(),
+                "eval_every=300".to_string(),
+                "eval_episodes=1".to_string(),
+                "checkpoint_every=150".to_string(),
+                "bc.hidden=[16,16]".to_string(),
+            ],
+        )
+        .unwrap();
+        let run = dir.path().join("bc");
+        train(&config, &run, &TrainOptions { progress: false }).unwrap();
+        let settings = InDistributionConfig {
+            states: 200,
+            ..InDistributionConfig::default()
+        };
+        let report = analyze_in_distribution(&[run.clone()], None, None, &settings).unwrap();
+        assert_eq!(
+            report.points.iter().map(|p| p.step).collect::<Vec<_>>(),
+            [150, 300]
+        );
+        let last = report.points.last().unwrap();
+        assert_eq!(last.states, 200);
+        assert!((0.0..=1.0).contains(&last.ratio));
+
+        // The same rollouts against a dataset whose actions all sit at 5: nothing is within τ_a.
+        let loaded = datasets::load("lineworld-easy", 0).unwrap().dataset;
+        let far: Vec<f32> = vec![5.0; loaded.actions().len()];
+        let actions = NearestPoints::build(&far, 1).unwrap();
+        let agent = load_agent(&run).unwrap();
+        let point = in_distribution_ratio(&agent, "lineworld", &actions, 0.5, &settings).unwrap();
+        assert_eq!(point.ratio, 0.0);
+        assert!(point.mean_distance >= 3.9, "{}", point.mean_distance);
+        let near = in_distribution_ratio(&agent, "lineworld", &actions, 10.0, &settings).unwrap();
+        assert_eq!(near.ratio, 1.0);
+        assert!(report.to_csv().lines().count() == 3);
+        let picture = dir.path().join("ratio.png");
+        report.plot(&picture).unwrap();
+        assert!(std::fs::metadata(&picture).unwrap().len() > 1000);
+        assert_eq!(run_of(&report.points[0].checkpoint), run);
+    }
+}
