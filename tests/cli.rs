@@ -1533,3 +1533,72 @@ fn analyze_in_distribution_writes_the_ratio_of_every_checkpoint() {
         "/no/such/run",
     );
 }
+
+#[test]
+fn analyze_coupling_reads_a_sweep_and_draws_its_heatmaps() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = r#"
+        algos = ["epic"]
+        datasets = ["lineworld-easy"]
+        seeds = [0]
+        steps = 40
+        set = ["batch_size=16", "eval_every=40", "eval_episodes=1", "sac_n.hidden=[8,8]"]
+        [grid]
+        "pic.delta" = [0.0, 1.0]
+    "#;
+    std::fs::write(dir.path().join("coupling.toml"), plan).unwrap();
+    assert_success(&peerrl_in(dir.path(), &["sweep", "coupling.toml"]));
+    let analysed = peerrl_in(
+        dir.path(),
+        &[
+            "analyze",
+            "coupling",
+            "runs/sweeps/coupling",
+            "--pairs",
+            "50",
+            "--out",
+            "an",
+        ],
+    );
+    assert_success(&analysed);
+    let rows: Vec<String> = stdout(&analysed)
+        .lines()
+        .filter(|l| l.starts_with("| epic | 10 |"))
+        .map(str::to_string)
+        .collect();
+    assert_eq!(rows.len(), 2, "{}", stdout(&analysed));
+    for metric in ["q_min", "q_std", "q_clip"] {
+        assert!(
+            dir.path()
+                .join(format!("an/coupling_{metric}.png"))
+                .exists()
+        );
+    }
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("an/coupling.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+    assert_fails_with(
+        &peerrl_in(
+            dir.path(),
+            &[
+                "analyze",
+                "coupling",
+                "runs/sweeps/coupling",
+                "--actions",
+                "best",
+            ],
+        ),
+        "policy, dataset or uniform",
+    );
+    assert_fails_with(
+        &peerrl_in(
+            dir.path(),
+            &["analyze", "coupling", "runs/sweeps/coupling", "--step", "7"],
+        ),
+        "no checkpoint at step 7",
+    );
+}

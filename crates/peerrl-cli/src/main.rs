@@ -13,6 +13,7 @@ use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
+use peerrl::run::coupling::{self, CouplingConfig};
 use peerrl::run::evaluate::EvalResult;
 use peerrl::run::in_distribution::{self, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
@@ -81,6 +82,31 @@ enum AnalyzeCommand {
     /// The share of a policy's actions within τ_a of the nearest dataset action, for every
     /// checkpoint of each run (Appendix F.1, Fig. 9).
     InDistribution(InDistributionArgs),
+    /// Q_min, Q_std and Q_clip of trained ensembles over sampled state-action pairs, as CSV and
+    /// N × δ heatmaps (§3.3, Fig. 3 c–d, Appendix F.1, Fig. 7–8).
+    Coupling(CouplingArgs),
+}
+
+#[derive(Args)]
+struct CouplingArgs {
+    /// Run directories or sweep directories (every run of each).
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// The training step to analyse (each run needs its checkpoint) [default: each run's newest].
+    #[arg(long)]
+    step: Option<u64>,
+    /// State-action pairs per run.
+    #[arg(long, default_value_t = 10_000)]
+    pairs: usize,
+    /// The pairs' actions: policy (π(s)), dataset, or uniform.
+    #[arg(long, default_value = "policy")]
+    actions: String,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where coupling.csv and the heatmaps go.
+    #[arg(long, default_value = "runs/analysis")]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -370,6 +396,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sweep(args) => sweep_command(args),
         Command::Analyze { command } => match command {
             AnalyzeCommand::InDistribution(args) => in_distribution_command(args),
+            AnalyzeCommand::Coupling(args) => coupling_command(args),
         },
         Command::Report {
             runs,
@@ -626,6 +653,34 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
     let png = args.out.join("in_distribution.png");
     report.plot(&png)?;
     eprintln!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}
+
+fn coupling_command(args: CouplingArgs) -> Result<()> {
+    let config = CouplingConfig {
+        pairs: args.pairs,
+        actions: args.actions.parse()?,
+        step: args.step,
+        seed: args.seed,
+    };
+    let report = coupling::analyze_coupling(&args.runs, &config)?;
+    println!(
+        "| algorithm | N | δ | seed | step | Q_min | Q_std | Q_clip |\n|---|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for p in &report.points {
+        println!(
+            "| {} | {} | {} | {} | {} | {:.3} | {:.3} | {:.3} |",
+            p.algorithm, p.num_critics, p.delta, p.seed, p.step, p.q_min, p.q_std, p.q_clip
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let csv = args.out.join("coupling.csv");
+    std::fs::write(&csv, report.to_csv()).with_context(|| format!("writing {}", csv.display()))?;
+    eprintln!("wrote {}", csv.display());
+    for path in report.plot_heatmaps(&args.out)? {
+        eprintln!("wrote {}", path.display());
+    }
     Ok(())
 }
 

@@ -261,6 +261,18 @@ pub trait Algorithm: Send {
     /// min over the critics of Q(s, a) for `rows` pairs (`observations` normalised), into `out`;
     /// NaN for an algorithm without critics (see [`Algorithm::has_critic`]).
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]);
+    /// Q(s, a) of every critic for `rows` pairs (`observations` normalised), critic-major
+    /// `[num_critics, rows]`, for analyses of an ensemble's spread; `None` where the algorithm
+    /// does not expose its critics one by one.
+    fn critic_values(
+        &self,
+        observations: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Option<Vec<f32>> {
+        let _ = (observations, actions, rows);
+        None
+    }
     /// Whether the algorithm learns a critic, i.e. whether `min_q` means anything (BC: no).
     fn has_critic(&self) -> bool {
         true

@@ -681,6 +681,25 @@ impl Algorithm for SacN {
         actions.copy_from_slice(sampled);
     }
 
+    fn critic_values(
+        &self,
+        observations: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Option<Vec<f32>> {
+        let mut inputs = Vec::new();
+        fill_state_actions(
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            &mut inputs,
+        );
+        let mut ws = self.critics.workspace(rows);
+        Some(self.critics.forward(&inputs, rows, &mut ws).to_vec())
+    }
+
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
         ensemble_min_q(
             &self.critics,

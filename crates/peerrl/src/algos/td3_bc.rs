@@ -494,6 +494,29 @@ impl Algorithm for Td3 {
         add_clipped_gaussian_noise(actions, self.config.exploration_noise, rng);
     }
 
+    fn critic_values(
+        &self,
+        observations: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Option<Vec<f32>> {
+        let mut inputs = Vec::new();
+        fill_state_actions(
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            &mut inputs,
+        );
+        let mut values = Vec::with_capacity(self.critics.len() * rows);
+        for critic in &self.critics {
+            let mut ws = critic.workspace(rows);
+            values.extend_from_slice(critic.forward(&inputs, rows, &mut ws));
+        }
+        Some(values)
+    }
+
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
         let mut inputs = Vec::new();
         fill_state_actions(

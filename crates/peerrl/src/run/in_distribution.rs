@@ -376,7 +376,8 @@ mod tests {
             states: 200,
             ..InDistributionConfig::default()
         };
-        let report = analyze_in_distribution(&[run.clone()], None, None, &settings).unwrap();
+        let report =
+            analyze_in_distribution(std::slice::from_ref(&run), None, None, &settings).unwrap();
         assert_eq!(
             report.points.iter().map(|p| p.step).collect::<Vec<_>>(),
             [150, 300]

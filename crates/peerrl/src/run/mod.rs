@@ -11,6 +11,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod collect;
 pub mod config;
+pub mod coupling;
 pub mod datasets;
 pub mod evaluate;
 pub mod in_distribution;

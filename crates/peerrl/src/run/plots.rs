@@ -279,6 +279,110 @@ pub fn plot_gridworld(path: &Path, title: &str, grid: &GridworldPlot) -> Result<
     root.present().map_err(&draw)
 }
 
+/// A labelled grid of numbers: `values[row * columns.len() + column]`, `None` for an empty
+/// cell. Drawn by [`plot_heatmap`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heatmap<'a> {
+    /// The label of each row, top row first.
+    pub rows: &'a [String],
+    /// The label of each column, left first.
+    pub columns: &'a [String],
+    /// What the rows are.
+    pub row_title: &'a str,
+    /// What the columns are.
+    pub column_title: &'a str,
+    /// The cells, row-major.
+    pub values: &'a [Option<f64>],
+}
+
+/// Draws a heatmap (white at the smallest value, dark blue at the largest) with each cell's
+/// value written in it, into the PNG at `path` (the paper's Fig. 3 c–d and Fig. 7).
+pub fn plot_heatmap<'a>(path: &Path, title: &str, map: &Heatmap<'a>) -> Result<(), PlotError> {
+    let (rows, columns) = (map.rows.len(), map.columns.len());
+    if rows == 0 || columns == 0 {
+        return Err(PlotError::NoData {
+            what: "a heatmap without rows or columns".to_string(),
+        });
+    }
+    if map.values.len() != rows * columns {
+        return Err(PlotError::LengthMismatch {
+            what: "the heatmap's values".to_string(),
+            expected: rows * columns,
+            got: map.values.len(),
+        });
+    }
+    let present: Vec<f64> = map.values.iter().flatten().copied().collect();
+    for &v in &present {
+        check_finite(|| "a heatmap value".to_string(), v)?;
+    }
+    let low = present.iter().copied().fold(f64::INFINITY, f64::min);
+    let high = present.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    check_font()?;
+    let draw = drawing_error(path);
+    let root = BitMapBackend::new(path, (200 + 110 * columns as u32, 160 + 70 * rows as u32))
+        .into_drawing_area();
+    root.fill(&WHITE).map_err(&draw)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, LABEL_SIZE + 3))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(-0.5..columns as f64 - 0.5, -0.5..rows as f64 - 0.5)
+        .map_err(&draw)?;
+    let label = |labels: &'a [String]| {
+        move |v: &f64| {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 {
+                labels.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        }
+    };
+    let row_label = |v: &f64| label(map.rows)(&(rows as f64 - 1.0 - v));
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(columns)
+        .y_labels(rows)
+        .x_label_formatter(&label(map.columns))
+        .y_label_formatter(&row_label)
+        .x_desc(map.column_title)
+        .y_desc(map.row_title)
+        .label_style((FONT, LABEL_SIZE))
+        .draw()
+        .map_err(&draw)?;
+    for r in 0..rows {
+        for c in 0..columns {
+            let y = (rows - 1 - r) as f64;
+            let corners = [(c as f64 - 0.5, y - 0.5), (c as f64 + 0.5, y + 0.5)];
+            let (fill, text) = match map.values[r * columns + c] {
+                Some(v) => {
+                    let level = if high > low {
+                        (v - low) / (high - low)
+                    } else {
+                        0.5
+                    };
+                    (blend(WHITE, VISITED, level), tick_label(v))
+                }
+                None => (RGBColor(235, 235, 235), "—".to_string()),
+            };
+            let ink = if luminance(fill) < 0.5 { WHITE } else { BLACK };
+            chart
+                .draw_series([Rectangle::new(corners, fill.filled())])
+                .map_err(&draw)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    text,
+                    (c as f64, y),
+                    text_style(LABEL_SIZE, HPos::Center).color(&ink),
+                )))
+                .map_err(&draw)?;
+        }
+    }
+    root.present().map_err(&draw)
+}
+
 type GridChart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 

@@ -846,6 +846,7 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let expected = [
             ("aggregation", 3 * 4 * 3),
+            ("coupling", 4 * 5 * 3),
             ("delta", 7 * 3),
             ("k", 2 * 5 * 3),
             ("min-ensemble", 3 * 4 * 3),
