@@ -48,6 +48,33 @@ pub(crate) fn fill_state_actions(
     concat_columns(observations, obs_dim, actions, act_dim, rows, out);
 }
 
+/// The `[s, a]` rows of `rows` pairs, `[rows, obs_dim + act_dim]`.
+pub(crate) fn state_action_rows(
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+) -> Vec<f32> {
+    let mut inputs = Vec::new();
+    fill_state_actions(observations, obs_dim, actions, act_dim, rows, &mut inputs);
+    inputs
+}
+
+/// Every critic's Q for `n` rows `inputs`, the critics in parallel, each on its own workspace.
+fn critic_outputs<'w>(
+    critics: &[Mlp],
+    workspaces: &'w mut [MlpWorkspace],
+    inputs: &[f32],
+    n: usize,
+) -> Vec<&'w [f32]> {
+    critics
+        .par_iter()
+        .zip(workspaces.par_iter_mut())
+        .map(|(critic, ws)| critic.forward(inputs, n, ws))
+        .collect()
+}
+
 /// min over `critics` of Q for `n` rows `inputs` (`[n, obs_dim + act_dim]`), into `out[..n]`.
 /// The critics run in parallel, each on its own workspace, and are combined in critic order.
 pub(crate) fn min_over_critics(
@@ -57,11 +84,7 @@ pub(crate) fn min_over_critics(
     n: usize,
     out: &mut [f32],
 ) {
-    let outputs: Vec<&[f32]> = critics
-        .par_iter()
-        .zip(workspaces.par_iter_mut())
-        .map(|(critic, ws)| critic.forward(inputs, n, ws))
-        .collect();
+    let outputs = critic_outputs(critics, workspaces, inputs, n);
     out[..n].fill(f32::INFINITY);
     for q in outputs {
         for (o, &qi) in out[..n].iter_mut().zip(q) {
@@ -80,11 +103,7 @@ pub(crate) fn score_over_critics(
     chosen: &[usize],
     out: &mut [f32],
 ) {
-    let outputs: Vec<&[f32]> = critics
-        .par_iter()
-        .zip(workspaces.par_iter_mut())
-        .map(|(critic, ws)| critic.forward(inputs, n, ws))
-        .collect();
+    let outputs = critic_outputs(critics, workspaces, inputs, n);
     aggregation.aggregate(chosen, |i| outputs[i], &mut out[..n]);
 }
 
@@ -99,8 +118,7 @@ pub(crate) fn ensemble_min_q(
     rows: usize,
     out: &mut [f32],
 ) {
-    let mut inputs = Vec::new();
-    fill_state_actions(observations, obs_dim, actions, act_dim, rows, &mut inputs);
+    let inputs = state_action_rows(observations, obs_dim, actions, act_dim, rows);
     let mut ws = critics.workspace(rows);
     let q = critics.forward(&inputs, rows, &mut ws);
     min_over_members(q, critics.num_members(), &mut out[..rows]);

@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
-    min_over_critics, score_over_critics,
+    min_over_critics, score_over_critics, state_action_rows,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -624,15 +624,7 @@ impl Algorithm for Iql {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut inputs = Vec::new();
-        fill_state_actions(
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            &mut inputs,
-        );
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
         let mut ws: Vec<MlpWorkspace> = self.critics.iter().map(|c| c.workspace(rows)).collect();
         min_over_critics(&self.critics, &mut ws, &inputs, rows, out);
     }

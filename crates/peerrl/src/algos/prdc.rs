@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::bc::mse_and_gradient;
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, validate_hidden,
+    load_critics, state_action_rows, validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
@@ -518,15 +518,7 @@ impl Algorithm for Prdc {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut inputs = Vec::new();
-        fill_state_actions(
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            &mut inputs,
-        );
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
         out[..rows].fill(f32::INFINITY);
         for critic in &self.critics {
             let mut ws = critic.workspace(rows);

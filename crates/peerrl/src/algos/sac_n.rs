@@ -47,7 +47,7 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{
     CheckpointReader, TanhMeanPolicy, ensemble_min_q, fill_state_actions, layer_sizes,
-    validate_hidden,
+    state_action_rows, validate_hidden,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
@@ -687,15 +687,7 @@ impl Algorithm for SacN {
         actions: &[f32],
         rows: usize,
     ) -> Option<Vec<f32>> {
-        let mut inputs = Vec::new();
-        fill_state_actions(
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            &mut inputs,
-        );
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
         let mut ws = self.critics.workspace(rows);
         Some(self.critics.forward(&inputs, rows, &mut ws).to_vec())
     }

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, score_over_critics,
+    load_critics, score_over_critics, state_action_rows,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -500,15 +500,7 @@ impl Algorithm for Td3 {
         actions: &[f32],
         rows: usize,
     ) -> Option<Vec<f32>> {
-        let mut inputs = Vec::new();
-        fill_state_actions(
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            &mut inputs,
-        );
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
         let mut values = Vec::with_capacity(self.critics.len() * rows);
         for critic in &self.critics {
             let mut ws = critic.workspace(rows);
@@ -518,15 +510,7 @@ impl Algorithm for Td3 {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let mut inputs = Vec::new();
-        fill_state_actions(
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            &mut inputs,
-        );
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
         out[..rows].fill(f32::INFINITY);
         for critic in &self.critics {
             let mut ws = critic.workspace(rows);

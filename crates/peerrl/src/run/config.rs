@@ -717,9 +717,10 @@ mod tests {
         while let Some(dir) = dirs.pop() {
             for entry in std::fs::read_dir(&dir).unwrap() {
                 let path = entry.unwrap().path();
-                if path.is_dir() {
+                // presets/studies/ holds sweep plans, which the sweep tests check.
+                if path.is_dir() && !path.ends_with("studies") {
                     dirs.push(path);
-                } else if path.extension().is_some_and(|e| e == "toml") {
+                } else if path.is_file() && path.extension().is_some_and(|e| e == "toml") {
                     files.push(path);
                 }
             }
