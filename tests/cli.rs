@@ -1602,3 +1602,45 @@ fn analyze_coupling_reads_a_sweep_and_draws_its_heatmaps() {
         "no checkpoint at step 7",
     );
 }
+
+#[test]
+fn every_peer_metric_trains_and_an_unknown_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    for metric in ["raw", "norm", "pca", "embed"] {
+        let out = dir.path().join(metric);
+        let trained = peerrl(&[
+            "train",
+            "--algo",
+            "pic-td3",
+            "--dataset",
+            "gridworld",
+            "--peer-metric",
+            metric,
+            "--steps",
+            "50",
+            "--set",
+            "td3.hidden=[8,8]",
+            "--set",
+            "pic.embed_steps=50",
+            "--set",
+            "pic.embed_hidden=16",
+            "--set",
+            "eval_every=50",
+            "--set",
+            "eval_episodes=1",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_success(&trained);
+        let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+        assert!(
+            config.contains(&format!("metric = \"{metric}\"")),
+            "{config}"
+        );
+    }
+    assert_fails_with(
+        &peerrl(&["train", "--peer-metric", "cosine", "--steps", "10"]),
+        "unknown peer metric `cosine`",
+    );
+}

@@ -11,6 +11,7 @@ use clap::{Args, Parser, Subcommand};
 
 use peerrl::algos::AlgoName;
 use peerrl::envs::BUILTIN_DATASETS;
+use peerrl::peers::PeerMetric;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::coupling::{self, CouplingConfig};
@@ -187,6 +188,10 @@ struct TrainArgs {
     /// lineworld-hard preset.
     #[arg(long)]
     preset: Option<PathBuf>,
+    /// The state space of the peer search: raw, norm, pca or embed (sets pic.metric)
+    /// [default: the preset's, else raw].
+    #[arg(long)]
+    peer_metric: Option<String>,
     /// Override any setting, e.g. --set pic.delta=2 (repeatable; applied last).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
@@ -203,7 +208,7 @@ struct TrainArgs {
     /// config.toml, to its configured steps (bit-identical to an uninterrupted run).
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
         "algo", "dataset", "steps", "seed", "preset", "overrides", "out",
-        "checkpoint_every", "keep_checkpoints",
+        "checkpoint_every", "keep_checkpoints", "peer_metric",
     ])]
     resume: Option<PathBuf>,
     /// No progress bars.
@@ -481,6 +486,10 @@ fn train_command(args: TrainArgs) -> Result<()> {
     }
     if let Some(keep) = args.keep_checkpoints {
         overrides.push(format!("keep_checkpoints={keep}"));
+    }
+    if let Some(metric) = &args.peer_metric {
+        metric.parse::<PeerMetric>()?;
+        overrides.push(format!("pic.metric=\"{metric}\""));
     }
     overrides.extend(args.overrides.iter().cloned());
     let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;

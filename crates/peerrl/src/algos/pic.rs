@@ -20,7 +20,7 @@
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use crate::peers::PeerIndex;
+use crate::peers::{MetricConfig, PeerIndex, PeerMetric};
 use crate::rng::Rng;
 
 /// Writes min over the critics of Q for `n` rows `[s, a]` (`inputs`) into `out[..n]`.
@@ -125,6 +125,18 @@ pub struct PicConfig {
     /// How the critics score candidates for a* (`min`, as the paper; `random_double_q`,
     /// `mean`: Fig. 15).
     pub aggregation: CriticAggregation,
+    /// The state space the peer search measures distances in: `raw` (the paper's method),
+    /// `norm`, `pca` or `embed` (Table 8).
+    pub metric: PeerMetric,
+    /// `pca`: the share of the standardised states' variance the kept components explain.
+    pub pca_variance: f64,
+    /// `embed`: the width of the learned code.
+    pub embed_dim: usize,
+    /// `embed`: the width of the autoencoder's hidden layers.
+    pub embed_hidden: usize,
+    /// `embed`: Adam steps (batch 256, learning rate 1e-3) the autoencoder trains for before the
+    /// index is built.
+    pub embed_steps: usize,
 }
 
 impl PicConfig {
@@ -142,6 +154,20 @@ impl PicConfig {
         if self.max_candidates == 0 {
             return bad("pic.max_candidates", "0".into(), ">= 1");
         }
+        if !(self.pca_variance > 0.0 && self.pca_variance <= 1.0) {
+            return bad(
+                "pic.pca_variance",
+                self.pca_variance.to_string(),
+                "in (0, 1]",
+            );
+        }
+        if self.embed_dim == 0 || self.embed_hidden == 0 {
+            return bad(
+                "pic.embed_dim",
+                self.embed_dim.to_string(),
+                ">= 1, as embed_hidden",
+            );
+        }
         Ok(())
     }
 }
@@ -154,6 +180,26 @@ impl Default for PicConfig {
             max_candidates: 64,
             distance: PicDistance::L2,
             aggregation: CriticAggregation::Min,
+            metric: PeerMetric::Raw,
+            pca_variance: 0.99,
+            embed_dim: 64,
+            embed_hidden: 256,
+            embed_steps: 5_000,
+        }
+    }
+}
+
+impl PicConfig {
+    /// The peer metric's settings for building the index of a run with `seed`.
+    pub fn metric_config(&self, seed: u64) -> MetricConfig {
+        MetricConfig {
+            metric: self.metric,
+            pca_variance: self.pca_variance,
+            embed_dim: self.embed_dim,
+            embed_hidden: self.embed_hidden,
+            embed_steps: self.embed_steps,
+            seed,
+            ..MetricConfig::default()
         }
     }
 }

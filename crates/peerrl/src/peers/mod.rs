@@ -40,9 +40,11 @@
 mod candidates;
 mod grouping;
 mod kdtree;
+mod metric;
 mod nearest;
 mod search;
 
+pub use metric::{MetricConfig, PeerMetric, peer_keys, symmetric_eigen};
 pub use nearest::{Nearest, NearestPoints};
 
 use rayon::prelude::*;
@@ -133,6 +135,12 @@ pub enum PeerError {
         /// Values per action.
         act_dim: usize,
     },
+    /// A peer metric name that is not one of raw, norm, pca, embed.
+    #[error("unknown peer metric `{0}`; use raw, norm, pca or embed")]
+    UnknownMetric(String),
+    /// A setting of the peer metric that cannot be used.
+    #[error("{0}")]
+    BadMetricSetting(String),
     /// More rows than 32-bit row numbers can hold.
     #[error("the dataset has {rows} rows; the peer index supports fewer than 2^32 - 1")]
     TooManyRows {

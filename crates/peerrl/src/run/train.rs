@@ -25,7 +25,7 @@ use crate::algos::td3_bc::Td3;
 use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
-use crate::peers::{PeerConfig, PeerIndex};
+use crate::peers::{PeerConfig, PeerIndex, peer_keys};
 use crate::rng;
 
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
@@ -185,7 +185,8 @@ pub fn build_algorithm(
     })
 }
 
-/// Builds the PIC peer index over the raw dataset states, with a progress bar.
+/// Builds the PIC peer index over the dataset states in the space of `pic.metric` (the raw
+/// states by default), with a progress bar.
 pub fn build_candidates(
     dataset: &Dataset,
     config: &TrainConfig,
@@ -197,10 +198,15 @@ pub fn build_candidates(
         seed: config.seed,
         keep_peer_lists: false,
     };
-    let bar = progress_bar(options, dataset.len() as u64, "peer index");
-    let index = PeerIndex::build(
+    let (keys, key_dim) = peer_keys(
         dataset.observations(),
         dataset.obs_dim(),
+        &config.pic.metric_config(config.seed),
+    )?;
+    let bar = progress_bar(options, dataset.len() as u64, "peer index");
+    let index = PeerIndex::build(
+        &keys,
+        key_dim,
         dataset.actions(),
         dataset.act_dim(),
         &peer_config,
