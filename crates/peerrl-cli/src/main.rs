@@ -93,9 +93,13 @@ struct CouplingArgs {
     /// Run directories or sweep directories (every run of each).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
-    /// The training step to analyse (each run needs its checkpoint) [default: each run's newest].
+    /// A training step to analyse (repeatable; each run needs its checkpoint) [default: each
+    /// run's newest].
+    #[arg(long = "step", conflicts_with = "every_checkpoint")]
+    steps: Vec<u64>,
+    /// Analyse every checkpoint of each run (the metrics over training, Fig. 8).
     #[arg(long)]
-    step: Option<u64>,
+    every_checkpoint: bool,
     /// State-action pairs per run.
     #[arg(long, default_value_t = 10_000)]
     pairs: usize,
@@ -669,7 +673,8 @@ fn coupling_command(args: CouplingArgs) -> Result<()> {
     let config = CouplingConfig {
         pairs: args.pairs,
         actions: args.actions.parse()?,
-        step: args.step,
+        steps: args.steps,
+        every_checkpoint: args.every_checkpoint,
         seed: args.seed,
     };
     let report = coupling::analyze_coupling(&args.runs, &config)?;
@@ -687,7 +692,11 @@ fn coupling_command(args: CouplingArgs) -> Result<()> {
     let csv = args.out.join("coupling.csv");
     std::fs::write(&csv, report.to_csv()).with_context(|| format!("writing {}", csv.display()))?;
     eprintln!("wrote {}", csv.display());
-    for path in report.plot_heatmaps(&args.out)? {
+    for path in report
+        .plot_heatmaps(&args.out)?
+        .into_iter()
+        .chain(report.plot_over_steps(&args.out)?)
+    {
         eprintln!("wrote {}", path.display());
     }
     Ok(())

@@ -20,7 +20,7 @@ use super::RunError;
 use super::analysis::{LoadedAgent, load_agent};
 use super::checkpoint;
 use super::datasets;
-use super::plots::{Heatmap, plot_heatmap};
+use super::plots::{Curve, Heatmap, plot_curves, plot_heatmap};
 use super::sweep::{MANIFEST_FILE, SweepManifest};
 use crate::data::Dataset;
 
@@ -58,8 +58,11 @@ pub struct CouplingConfig {
     pub pairs: usize,
     /// Their actions.
     pub actions: PairActions,
-    /// The training step analysed (its checkpoint must exist) [default: each run's newest].
-    pub step: Option<u64>,
+    /// The training steps analysed (each run needs their checkpoints) [default: each run's
+    /// newest].
+    pub steps: Vec<u64>,
+    /// Analyse every checkpoint of each run instead (Fig. 8's metrics over training).
+    pub every_checkpoint: bool,
     /// Seed of the sampling.
     pub seed: u64,
 }
@@ -69,7 +72,8 @@ impl Default for CouplingConfig {
         Self {
             pairs: 10_000,
             actions: PairActions::Policy,
-            step: None,
+            steps: Vec::new(),
+            every_checkpoint: false,
             seed: 0,
         }
     }
@@ -200,6 +204,13 @@ pub fn measure(
 /// One metric of a [`CouplingPoint`].
 type Metric = fn(&CouplingPoint) -> f64;
 
+/// The metrics the heatmaps and curves show, by name.
+const METRICS: [(&str, Metric); 3] = [
+    ("q_min", |p| p.q_min),
+    ("q_std", |p| p.q_std),
+    ("q_clip", |p| p.q_clip),
+];
+
 /// The metrics laid out for heatmaps by [`CouplingReport::grids`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct CouplingGrids {
@@ -231,27 +242,37 @@ fn run_dirs(path: &Path) -> Result<Vec<PathBuf>, RunError> {
     }
 }
 
-/// The checkpoint of `run` at `step` (its newest when `None`).
-fn checkpoint_at(run: &Path, step: Option<u64>) -> Result<PathBuf, RunError> {
+/// The checkpoints of `run` that `config` asks for, oldest first.
+fn checkpoints_of(run: &Path, config: &CouplingConfig) -> Result<Vec<PathBuf>, RunError> {
     let all = checkpoint::all(run)?;
-    match step {
-        None => Ok(all.last().cloned().expect("checkpoint::all is never empty")),
-        Some(step) => {
+    if config.every_checkpoint {
+        return Ok(all);
+    }
+    if config.steps.is_empty() {
+        return Ok(vec![
+            all.last().cloned().expect("checkpoint::all is never empty"),
+        ]);
+    }
+    config
+        .steps
+        .iter()
+        .map(|step| {
             let name = format!("step_{step:09}.json");
-            all.into_iter()
+            all.iter()
                 .find(|p| p.file_name().is_some_and(|n| n == name.as_str()))
+                .cloned()
                 .ok_or_else(|| RunError::Checkpoint {
                     path: run.to_path_buf(),
                     reason: format!(
                         "no checkpoint at step {step} (set keep_checkpoints = 0 to keep them all)"
                     ),
                 })
-        }
-    }
+        })
+        .collect()
 }
 
-/// Measures every run (or every run of a sweep directory) at `config.step`, each on the
-/// dataset it trained on.
+/// Measures every run (or every run of a sweep directory) at the checkpoints `config` names,
+/// each on the dataset it trained on.
 pub fn analyze_coupling(
     paths: &[PathBuf],
     config: &CouplingConfig,
@@ -266,13 +287,15 @@ pub fn analyze_coupling(
     let mut loaded: BTreeMap<String, Dataset> = BTreeMap::new();
     let mut points = Vec::new();
     for run in &runs {
-        let agent = load_agent(&checkpoint_at(run, config.step)?)?;
-        let spec = agent.sidecar.config.dataset.clone();
-        if !loaded.contains_key(&spec) {
-            let dataset = datasets::load(&spec, agent.sidecar.config.seed)?.dataset;
-            loaded.insert(spec.clone(), dataset);
+        for sidecar in checkpoints_of(run, config)? {
+            let agent = load_agent(&sidecar)?;
+            let spec = agent.sidecar.config.dataset.clone();
+            if !loaded.contains_key(&spec) {
+                let dataset = datasets::load(&spec, agent.sidecar.config.seed)?.dataset;
+                loaded.insert(spec.clone(), dataset);
+            }
+            points.push(measure(&agent, &loaded[&spec], config)?);
         }
-        points.push(measure(&agent, &loaded[&spec], config)?);
     }
     Ok(CouplingReport { points })
 }
@@ -301,30 +324,30 @@ impl CouplingReport {
         out
     }
 
-    /// Each metric's mean over seeds in an N × δ grid, N ascending down the rows, δ ascending
-    /// across.
+    /// The largest step analysed.
+    pub fn last_step(&self) -> u64 {
+        self.points.iter().map(|p| p.step).max().unwrap_or(0)
+    }
+
+    /// Each metric's mean over seeds at [`CouplingReport::last_step`] in an N × δ grid, N
+    /// ascending down the rows, δ ascending across.
     pub fn grids(&self) -> CouplingGrids {
+        let last = self.last_step();
+        let at_last = || self.points.iter().filter(move |p| p.step == last);
         let mut ns: Vec<usize> = self.points.iter().map(|p| p.num_critics).collect();
         ns.sort_unstable();
         ns.dedup();
         let mut deltas: Vec<f64> = self.points.iter().map(|p| p.delta).collect();
         deltas.sort_by(f64::total_cmp);
         deltas.dedup();
-        let metrics: [(&'static str, Metric); 3] = [
-            ("q_min", |p| p.q_min),
-            ("q_std", |p| p.q_std),
-            ("q_clip", |p| p.q_clip),
-        ];
-        let grids = metrics
+        let grids = METRICS
             .iter()
             .map(|(name, metric)| {
                 let cells = ns
                     .iter()
                     .flat_map(|&n| deltas.iter().map(move |&d| (n, d)))
                     .map(|(n, d)| {
-                        let values: Vec<f64> = self
-                            .points
-                            .iter()
+                        let values: Vec<f64> = at_last()
                             .filter(|p| p.num_critics == n && p.delta == d)
                             .map(metric)
                             .filter(|v| v.is_finite())
@@ -353,18 +376,12 @@ impl CouplingReport {
         } = self.grids();
         let rows: Vec<String> = ns.iter().map(|n| n.to_string()).collect();
         let columns: Vec<String> = deltas.iter().map(|d| d.to_string()).collect();
-        let steps: Vec<String> = {
-            let mut s: Vec<u64> = self.points.iter().map(|p| p.step).collect();
-            s.sort_unstable();
-            s.dedup();
-            s.iter().map(|s| s.to_string()).collect()
-        };
         let mut written = Vec::new();
         for (name, values) in &grids {
             let path = dir.join(format!("coupling_{name}.png"));
             plot_heatmap(
                 &path,
-                &format!("{name} (mean over seeds) at step {}", steps.join(", ")),
+                &format!("{name} (mean over seeds) at step {}", self.last_step()),
                 &Heatmap {
                     rows: &rows,
                     columns: &columns,
@@ -372,6 +389,62 @@ impl CouplingReport {
                     column_title: "δ (PIC strength)",
                     values,
                 },
+            )?;
+            written.push(path);
+        }
+        Ok(written)
+    }
+
+    /// With more than one step analysed: each metric over the steps, one line per (N, δ), mean
+    /// over seeds (Fig. 8), into `dir/coupling_<metric>_steps.png`.
+    pub fn plot_over_steps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
+        let mut steps: Vec<u64> = self.points.iter().map(|p| p.step).collect();
+        steps.sort_unstable();
+        steps.dedup();
+        if steps.len() < 2 {
+            return Ok(Vec::new());
+        }
+        std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
+        let grids = self.grids();
+        let mut written = Vec::new();
+        for (name, metric) in METRICS {
+            let mut curves = Vec::new();
+            for &n in &grids.num_critics {
+                for &d in &grids.deltas {
+                    let points: Vec<(f64, f64)> = steps
+                        .iter()
+                        .filter_map(|&step| {
+                            let values: Vec<f64> = self
+                                .points
+                                .iter()
+                                .filter(|p| p.step == step && p.num_critics == n && p.delta == d)
+                                .map(metric)
+                                .filter(|v| v.is_finite())
+                                .collect();
+                            (!values.is_empty()).then(|| {
+                                (
+                                    step as f64,
+                                    values.iter().sum::<f64>() / values.len() as f64,
+                                )
+                            })
+                        })
+                        .collect();
+                    if !points.is_empty() {
+                        curves.push(Curve {
+                            label: format!("N = {n}, δ = {d}"),
+                            points,
+                            band: None,
+                        });
+                    }
+                }
+            }
+            let path = dir.join(format!("coupling_{name}_steps.png"));
+            plot_curves(
+                &path,
+                &format!("{name} over training (mean over seeds)"),
+                "gradient step",
+                name,
+                &curves,
             )?;
             written.push(path);
         }
@@ -419,7 +492,7 @@ mod tests {
         assert!(run_sweep(&manifest, 2, &|_| {}).failed.is_empty());
         let config = CouplingConfig {
             pairs: 64,
-            step: Some(20),
+            steps: vec![20],
             ..CouplingConfig::default()
         };
         let report = analyze_coupling(&[dir.path().to_path_buf()], &config).unwrap();
@@ -454,7 +527,7 @@ mod tests {
         let missing = analyze_coupling(
             &[dir.path().to_path_buf()],
             &CouplingConfig {
-                step: Some(30),
+                steps: vec![30],
                 ..config.clone()
             },
         )
@@ -472,5 +545,36 @@ mod tests {
         )
         .unwrap();
         assert_ne!(dataset_pairs.points[0].q_min, report.points[0].q_min);
+
+        let over_training = analyze_coupling(
+            &[dir.path().to_path_buf()],
+            &CouplingConfig {
+                every_checkpoint: true,
+                pairs: 64,
+                ..CouplingConfig::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(
+            over_training.points.len(),
+            4 * 2,
+            "checkpoints at 20 and 40"
+        );
+        assert_eq!(over_training.last_step(), 40);
+        let at_20 = over_training.points.iter().find(|p| p.step == 20).unwrap();
+        assert_eq!(
+            at_20.q_min, report.points[0].q_min,
+            "the same pairs, the same step"
+        );
+        let curves = over_training
+            .plot_over_steps(&dir.path().join("steps"))
+            .unwrap();
+        assert_eq!(curves.len(), 3);
+        assert!(
+            report
+                .plot_over_steps(&dir.path().join("none"))
+                .unwrap()
+                .is_empty()
+        );
     }
 }

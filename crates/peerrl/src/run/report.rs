@@ -403,23 +403,33 @@ pub fn sweep_to_markdown(report: &SweepReport) -> String {
     out
 }
 
-/// Training time per cell (the paper's Fig. 11), from the runs' own summaries.
+/// Training time per cell beside its score (the paper's Fig. 11), from the runs' own summaries;
+/// "× TD3+BC" is the time per gradient step over that of the dataset's `td3-bc` cell, if the
+/// sweep has one.
 pub fn timing_to_markdown(report: &SweepReport) -> String {
     let mut out = String::from(
-        "| dataset | algorithm | runs | steps | wall-clock per run (s) | steps/s | peer index (s) |\n|---|---|---:|---:|---:|---:|---:|\n",
+        "| dataset | algorithm | runs | steps | wall-clock per run (s) | steps/s | × TD3+BC per step | peer index (s) | score |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for c in &report.cells {
         let peer = c
             .peer_index_seconds
             .map_or("—".to_string(), |s| format!("{s:.2}"));
+        let relative = report
+            .cells
+            .iter()
+            .find(|r| r.dataset == c.dataset && r.cell == "td3-bc")
+            .map_or("—".to_string(), |r| {
+                format!("{:.2}", r.steps_per_second / c.steps_per_second)
+            });
         out += &format!(
-            "| {} | {} | {} | {} | {:.1} | {:.0} | {peer} |\n",
+            "| {} | {} | {} | {} | {:.1} | {:.0} | {relative} | {peer} | {:.1} |\n",
             c.dataset,
             c.cell,
             c.seeds.len(),
             c.steps,
             c.seconds,
-            c.steps_per_second
+            c.steps_per_second,
+            c.mean
         );
     }
     out
@@ -649,6 +659,12 @@ mod tests {
         assert!(lines[3].ends_with("(2 seeds) | — |"), "{table}");
         let timing = timing_to_markdown(&report);
         assert_eq!(timing.lines().count(), 2 + 3, "{timing}");
+        let td3_bc_row = timing.lines().nth(2).unwrap();
+        assert!(
+            td3_bc_row.starts_with("| lineworld-easy | td3-bc | 2 | 40 |"),
+            "{timing}"
+        );
+        assert!(td3_bc_row.contains("| 1.00 | — |"), "{timing}");
 
         let plots = plot_sweep_curves(&manifest, &report).unwrap();
         assert_eq!(

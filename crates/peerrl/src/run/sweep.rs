@@ -851,6 +851,7 @@ mod tests {
             ("k", 2 * 5 * 3),
             ("min-ensemble", 3 * 4 * 3),
             ("n", 6 * 3 * 3),
+            ("peer-metric", 4 * 3),
         ];
         for (name, runs) in expected {
             let mut plan = SweepPlan::read(&root.join(format!("presets/studies/{name}.toml")))
