@@ -1644,3 +1644,70 @@ fn every_peer_metric_trains_and_an_unknown_one_is_refused() {
         "unknown peer metric `cosine`",
     );
 }
+
+#[test]
+fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("offline");
+    let run_arg = run.to_str().unwrap();
+    assert_success(&peerrl(&[
+        "train",
+        "--algo",
+        "pic-td3",
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        "100",
+        "--set",
+        "td3.hidden=[16,16]",
+        "--set",
+        "eval_every=100",
+        "--set",
+        "eval_episodes=1",
+        "--out",
+        run_arg,
+        "--quiet",
+    ]));
+    let out = dir.path().join("online");
+    let tuned = peerrl(&[
+        "finetune",
+        run_arg,
+        "--steps",
+        "120",
+        "--eval-every",
+        "60",
+        "--eval-episodes",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_success(&tuned);
+    let text = stdout(&tuned);
+    assert!(
+        text.contains("pic-td3 in lineworld: 100 offline steps, then 120 online steps"),
+        "{text}"
+    );
+    assert!(
+        text.contains("offline: return") && text.contains("online:  return"),
+        "{text}"
+    );
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("\"online_steps\": 120"), "{summary}");
+    assert!(out.join("checkpoints/step_000000120.json").exists());
+    let evaluated = peerrl(&["eval", out.to_str().unwrap(), "--episodes", "1"]);
+    assert_success(&evaluated);
+    assert_fails_with(
+        &peerrl(&[
+            "finetune",
+            run_arg,
+            "--env",
+            "gridworld",
+            "--steps",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        "gridworld has",
+    );
+}

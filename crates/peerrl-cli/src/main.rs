@@ -16,6 +16,7 @@ use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::coupling::{self, CouplingConfig};
 use peerrl::run::evaluate::EvalResult;
+use peerrl::run::finetune::{self, FinetuneConfig};
 use peerrl::run::in_distribution::{self, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
@@ -71,11 +72,47 @@ enum Command {
     /// Run a sweep plan (algorithms × datasets × seeds × settings), resumable, here or as a
     /// Slurm job array.
     Sweep(SweepArgs),
+    /// Fine-tune an offline-trained agent online, its dataset in the replay buffer (CORL's
+    /// offline-to-online protocol; the paper's Table 10).
+    Finetune(FinetuneArgs),
     /// The paper's analyses of trained agents.
     Analyze {
         #[command(subcommand)]
         command: AnalyzeCommand,
     },
+}
+
+#[derive(Args)]
+struct FinetuneArgs {
+    /// The offline agent: a checkpoint sidecar or a run directory (its newest checkpoint).
+    checkpoint: PathBuf,
+    /// The environment [default: the one the agent was trained for].
+    #[arg(long)]
+    env: Option<String>,
+    /// Online environment steps, one update each.
+    #[arg(long, default_value_t = 1_000_000)]
+    steps: u64,
+    /// Evaluate every this many steps (and before the first and after the last).
+    #[arg(long, default_value_t = 5_000)]
+    eval_every: u64,
+    /// Episodes per evaluation.
+    #[arg(long, default_value_t = 10)]
+    eval_episodes: usize,
+    /// Write a checkpoint every this many steps (and after the last).
+    #[arg(long, default_value_t = 50_000)]
+    checkpoint_every: u64,
+    /// Mini-batch size [default: the offline run's].
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Seed of the online phase [default: the offline run's].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory [default: runs/finetune-<algo>-<env>-s<seed>].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -403,6 +440,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Plot(args) => plot_command(args),
         Command::Inspect { run } => inspect_command(&run),
         Command::Sweep(args) => sweep_command(args),
+        Command::Finetune(args) => finetune_command(args),
         Command::Analyze { command } => match command {
             AnalyzeCommand::InDistribution(args) => in_distribution_command(args),
             AnalyzeCommand::Coupling(args) => coupling_command(args),
@@ -666,6 +704,58 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
     let png = args.out.join("in_distribution.png");
     report.plot(&png)?;
     eprintln!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}
+
+fn finetune_command(args: FinetuneArgs) -> Result<()> {
+    let config = FinetuneConfig {
+        env: args.env,
+        online_steps: args.steps,
+        eval_every: args.eval_every,
+        eval_episodes: args.eval_episodes,
+        checkpoint_every: args.checkpoint_every,
+        batch_size: args.batch_size,
+        seed: args.seed,
+        ..FinetuneConfig::default()
+    };
+    let out = match args.out {
+        Some(out) => out,
+        None => {
+            let agent = analysis::load_agent(&args.checkpoint)?;
+            let env = config
+                .env
+                .clone()
+                .or(agent.sidecar.env.clone())
+                .unwrap_or_else(|| "env".to_string());
+            let seed = config.seed.unwrap_or(agent.sidecar.seed);
+            PathBuf::from("runs").join(format!(
+                "finetune-{}-{env}-s{seed}",
+                agent.sidecar.algorithm
+            ))
+        }
+    };
+    eprintln!(
+        "fine-tuning {} online for {} steps into {}",
+        args.checkpoint.display(),
+        config.online_steps,
+        out.display()
+    );
+    let summary = finetune::finetune(
+        &args.checkpoint,
+        &config,
+        &out,
+        &TrainOptions {
+            progress: !args.quiet,
+        },
+    )
+    .with_context(|| format!("fine-tuning into {}", out.display()))?;
+    println!(
+        "{} in {}: {} offline steps, then {} online steps in {:.1} s",
+        summary.algo, summary.env, summary.offline_steps, summary.online_steps, summary.seconds
+    );
+    println!("offline: {}", describe(&summary.offline_eval));
+    println!("online:  {}", describe(&summary.final_eval));
+    println!("checkpoint: {}", summary.checkpoint.display());
     Ok(())
 }
 

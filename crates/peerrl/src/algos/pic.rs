@@ -17,6 +17,8 @@
 //! own actions first, so a tie prefers the state's own behaviour action; the `squared` distance is
 //! an ablation the paper does not run.
 
+use std::sync::RwLock;
+
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
@@ -204,12 +206,25 @@ impl PicConfig {
     }
 }
 
-/// The dataset side of PIC: the peer index and the dataset actions its candidate rows point to.
-#[derive(Clone, Debug)]
+/// The dataset side of PIC: the peer index and the dataset actions its candidate rows point to,
+/// and, while fine-tuning online, the rows added after the dataset's.
+///
+/// An online row (numbered from `index.len()` on, in the order added) has no peers of its own:
+/// its candidates are its own action followed by the candidate set of the dataset state nearest
+/// to it (that state's own actions and its K peers'), the row it is *anchored* to.
+#[derive(Debug)]
 pub struct CandidateActions {
     index: PeerIndex,
     actions: Vec<f32>,
     act_dim: usize,
+    online: RwLock<OnlineRows>,
+}
+
+/// The rows added online: their actions and the dataset row each is anchored to.
+#[derive(Debug, Default)]
+struct OnlineRows {
+    actions: Vec<f32>,
+    anchors: Vec<u32>,
 }
 
 impl CandidateActions {
@@ -227,6 +242,7 @@ impl CandidateActions {
             index,
             actions,
             act_dim,
+            online: RwLock::new(OnlineRows::default()),
         }
     }
 
@@ -243,6 +259,30 @@ impl CandidateActions {
     /// The dataset action of `row`.
     pub fn action(&self, row: usize) -> &[f32] {
         &self.actions[row * self.act_dim..(row + 1) * self.act_dim]
+    }
+
+    /// Adds the next online row: its action and the dataset row nearest to its state.
+    ///
+    /// # Panics
+    /// If `action` is not `act_dim` long or `anchor` is not a dataset row.
+    pub fn push_online(&self, action: &[f32], anchor: usize) {
+        assert_eq!(action.len(), self.act_dim, "online action length");
+        assert!(
+            anchor < self.index.len(),
+            "anchor {anchor} is not a dataset row"
+        );
+        let mut online = self.online.write().unwrap_or_else(|p| p.into_inner());
+        online.actions.extend_from_slice(action);
+        online.anchors.push(anchor as u32);
+    }
+
+    /// Rows added online so far.
+    pub fn online_rows(&self) -> usize {
+        self.online
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .anchors
+            .len()
     }
 }
 
@@ -306,16 +346,31 @@ pub fn best_candidates(
     let width = obs_dim + act_dim;
     debug_assert_eq!(states.len(), batch * obs_dim);
 
+    let online = candidates.online.read().unwrap_or_else(|p| p.into_inner());
+    let dataset_rows = candidates.index.len();
+    // Rows past the dataset's are online rows (see `CandidateActions`).
+    let action_of = |row: usize| match row.checked_sub(dataset_rows) {
+        None => candidates.action(row),
+        Some(i) => &online.actions[i * act_dim..(i + 1) * act_dim],
+    };
     ws.inputs.clear();
     ws.candidate_rows.clear();
     ws.offsets.clear();
     for (b, &row) in rows.iter().enumerate() {
         ws.offsets.push(ws.candidate_rows.len());
         let state = &states[b * obs_dim..(b + 1) * obs_dim];
-        for &candidate in candidates.index.candidates(row) {
+        let dataset_row = match row.checked_sub(dataset_rows) {
+            None => row,
+            Some(i) => {
+                ws.inputs.extend_from_slice(state);
+                ws.inputs.extend_from_slice(action_of(row));
+                ws.candidate_rows.push(row as u32);
+                online.anchors[i] as usize
+            }
+        };
+        for &candidate in candidates.index.candidates(dataset_row) {
             ws.inputs.extend_from_slice(state);
-            ws.inputs
-                .extend_from_slice(candidates.action(candidate as usize));
+            ws.inputs.extend_from_slice(action_of(candidate as usize));
             ws.candidate_rows.push(candidate);
         }
     }
@@ -338,9 +393,13 @@ pub fn best_candidates(
             }
         }
         let best_row = ws.candidate_rows[best] as usize;
-        ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(candidates.action(best_row));
+        ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(action_of(best_row));
         ws.q_star[b] = ws.q_min[best];
-        ws.from_peer[b] = candidates.index.group_of(best_row) != candidates.index.group_of(row);
+        ws.from_peer[b] = if row >= dataset_rows || best_row >= dataset_rows {
+            best_row != row
+        } else {
+            candidates.index.group_of(best_row) != candidates.index.group_of(row)
+        };
     }
 }
 
@@ -546,5 +605,34 @@ mod tests {
             seen.insert((chosen[0].min(chosen[1]), chosen[0].max(chosen[1])));
         }
         assert_eq!(seen.len(), 10, "every pair of 5 critics is drawn");
+    }
+
+    #[test]
+    fn an_online_row_scores_its_own_action_and_its_anchors_candidates() {
+        let candidates = line_candidates();
+        // Online row 4 holds action 0.55 and is anchored to state 3 (own 1.0, peer 0.5).
+        candidates.push_online(&[0.55], 3);
+        candidates.push_online(&[-0.9], 0);
+        assert_eq!(candidates.online_rows(), 2);
+        let mut ws = PicWorkspace::default();
+        let mut seen = Vec::new();
+        let mut recording = |inputs: &[f32], n: usize, out: &mut [f32]| {
+            seen = (0..n).map(|i| inputs[2 * i + 1]).collect();
+            hand_made_min_q(inputs, n, out);
+        };
+        best_candidates(
+            &[3.1, 0.2],
+            1,
+            &[4, 5],
+            &candidates,
+            &mut recording,
+            &mut ws,
+        );
+        // Row 4: 0.55, then state 3's 1.0 and 0.5; row 5: −0.9, then state 0's −1 and −0.5.
+        assert_eq!(seen, [0.55, 1.0, 0.5, -0.9, -1.0, -0.5]);
+        // min(Q1, Q2) is −0.0225 at 0.55 and −0.01 at 0.5, so row 4 takes its anchor's peer
+        // action; row 5 takes −0.5 (−0.81) over its own −0.9 (−1.69).
+        assert_eq!(ws.a_star(), &[0.5, -0.5]);
+        assert_eq!(ws.peer_action_share(), 1.0);
     }
 }

@@ -14,6 +14,7 @@ pub mod config;
 pub mod coupling;
 pub mod datasets;
 pub mod evaluate;
+pub mod finetune;
 pub mod in_distribution;
 pub mod metrics_log;
 pub mod online;

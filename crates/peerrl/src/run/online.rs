@@ -24,7 +24,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
@@ -42,7 +41,7 @@ use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
-use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm};
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, progress_bar};
 use super::{RunError, TrainConfig};
 
 /// Training episodes whose mean return `train.csv` reports.
@@ -717,23 +716,9 @@ impl Saver<'_> {
     }
 }
 
-fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
-    if !options.progress {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template(
-        "{prefix:>10} {bar:30} {pos}/{len} env steps {per_sec:>12} eta {eta} {msg}",
-    ) {
-        bar.set_style(style);
-    }
-    bar.set_prefix(label.to_string());
-    bar
-}
-
 /// Sums of the update metrics over one logging window.
 #[derive(Default)]
-struct MetricWindow {
+pub(crate) struct MetricWindow {
     sums: Vec<(String, f64, u64)>,
 }
 
@@ -758,7 +743,7 @@ impl MetricWindow {
             .collect()
     }
 
-    fn add(&mut self, metrics: &crate::algos::Metrics) {
+    pub(crate) fn add(&mut self, metrics: &crate::algos::Metrics) {
         for &(name, value) in metrics.values() {
             match self.sums.iter_mut().find(|(n, _, _)| n == name) {
                 Some(entry) => {
@@ -775,7 +760,7 @@ impl MetricWindow {
     }
 
     /// The window's means, which it then forgets; a non-finite mean is a divergence at `step`.
-    fn take_means(&mut self, step: u64) -> Result<Vec<(String, f64)>, RunError> {
+    pub(crate) fn take_means(&mut self, step: u64) -> Result<Vec<(String, f64)>, RunError> {
         self.sums
             .drain(..)
             .map(|(name, sum, count)| {

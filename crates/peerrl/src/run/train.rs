@@ -466,7 +466,8 @@ fn check_env_matches(name: &str, obs_dim: usize, act_dim: usize) -> Result<(), R
     Ok(())
 }
 
-fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
+/// A progress bar of `len` steps on stderr, or a hidden one without `options.progress`.
+pub(crate) fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
     if !options.progress {
         return ProgressBar::hidden();
     }

@@ -1,0 +1,449 @@
+//! Offline-to-online fine-tuning (the paper's Appendix F.7, Table 10), following CORL's
+//! protocol: an agent trained offline keeps training online, one update per environment step,
+//! from a replay buffer that starts as the whole offline dataset, with every new transition
+//! appended (nothing is evicted). The offline run's state normaliser and reward transform stay as
+//! they were; the agent acts with its own exploration (`Algorithm::explore`) from the first
+//! step, with no warm-up.
+//!
+//! PIC algorithms (EPIC, PIC-TD3, PIC-IQL) keep their constraint online. A new transition has no
+//! peers in the offline peer index, so its candidate set is its own action followed by the
+//! candidate set of the dataset state nearest to it (raw states, exact search): the peers of the
+//! state it landed next to.
+//!
+//! Run directory: `finetune.toml` (these settings and the source checkpoint), `train.csv`,
+//! `eval.csv` (step 0 is the offline agent, before any online step), `metrics.jsonl`,
+//! `checkpoints/`, `summary.json` with the offline and the final evaluation.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::RunError;
+use super::checkpoint::{self, RunInfo, write_atomically};
+use super::collect::STREAM_ACTIONS;
+use super::datasets;
+use super::evaluate::{EvalResult, evaluate, evaluation_seed};
+use super::metrics_log::MetricsLog;
+use super::online::MetricWindow;
+use super::train::{
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates, progress_bar,
+};
+use crate::data::{Batch, ReplayBuffer, Transition};
+use crate::envs;
+use crate::peers::NearestPoints;
+use crate::rng;
+
+/// The settings of a fine-tuning run; the agent's own come from its checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FinetuneConfig {
+    /// The environment [default: the one the checkpoint was trained for].
+    pub env: Option<String>,
+    /// Online environment steps (CORL: 1M), one update each.
+    pub online_steps: u64,
+    /// Evaluate every this many online steps (and at step 0 and the last).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Average and log the update metrics every this many steps.
+    pub log_every: u64,
+    /// Write a checkpoint every this many steps (and after the last).
+    pub checkpoint_every: u64,
+    /// Mini-batch size [default: the offline run's].
+    pub batch_size: Option<usize>,
+    /// Seed of the online phase's draws [default: the offline run's].
+    pub seed: Option<u64>,
+}
+
+impl Default for FinetuneConfig {
+    fn default() -> Self {
+        Self {
+            env: None,
+            online_steps: 1_000_000,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            log_every: 1_000,
+            checkpoint_every: 50_000,
+            batch_size: None,
+            seed: None,
+        }
+    }
+}
+
+/// What a fine-tuning run returns (also written to `summary.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FinetuneSummary {
+    /// The algorithm.
+    pub algo: String,
+    /// The environment.
+    pub env: String,
+    /// The checkpoint fine-tuned.
+    pub source: PathBuf,
+    /// Its offline gradient steps.
+    pub offline_steps: u64,
+    /// Online environment steps done.
+    pub online_steps: u64,
+    /// The offline agent's evaluation, before any online step.
+    pub offline_eval: EvalResult,
+    /// The last evaluation.
+    pub final_eval: EvalResult,
+    /// Wall-clock seconds of the run.
+    pub seconds: f64,
+    /// The last checkpoint written.
+    pub checkpoint: PathBuf,
+}
+
+/// Fine-tunes the agent of `source` (a sidecar or a run directory's newest checkpoint) online.
+pub fn finetune(
+    source: &Path,
+    config: &FinetuneConfig,
+    out_dir: &Path,
+    options: &TrainOptions,
+) -> Result<FinetuneSummary, RunError> {
+    let started = Instant::now();
+    if config.online_steps == 0 || config.eval_every == 0 || config.log_every == 0 {
+        return Err(RunError::Config(
+            "online_steps, eval_every and log_every must be at least 1".to_string(),
+        ));
+    }
+    if out_dir.join("finetune.toml").exists() {
+        return Err(RunError::Config(format!(
+            "{} already holds a fine-tuning run; give another directory rather than overwrite it",
+            out_dir.display()
+        )));
+    }
+    let (source, checkpoint) = checkpoint::load(source)?;
+    let sidecar = &checkpoint.sidecar;
+    if sidecar.resume.is_none() {
+        return Err(RunError::Checkpoint {
+            path: source.clone(),
+            reason: "is not an offline run's checkpoint (it holds no training-loop state); \
+                     fine-tuning starts from an agent `peerrl train` made"
+                .to_string(),
+        });
+    }
+    let mut train_config = sidecar.config.clone();
+    if let Some(batch_size) = config.batch_size {
+        train_config.batch_size = batch_size;
+    }
+    let seed = config.seed.unwrap_or(train_config.seed);
+    let env_name = config
+        .env
+        .clone()
+        .or_else(|| sidecar.env.clone())
+        .ok_or_else(|| {
+            RunError::Config(format!(
+                "{} names no environment; pass --env",
+                source.display()
+            ))
+        })?;
+    let mut env = envs::make_env(&env_name)?;
+    let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
+    if (env.obs_dim(), env.act_dim()) != (obs_dim, act_dim) {
+        return Err(RunError::Config(format!(
+            "{env_name} has {}-dimensional states and {}-dimensional actions, the agent {obs_dim} \
+             and {act_dim}",
+            env.obs_dim(),
+            env.act_dim()
+        )));
+    }
+
+    let dataset = datasets::load(&train_config.dataset, train_config.seed)?.dataset;
+    let normalizer = sidecar.normalizer.clone();
+    let candidates = if train_config.algo.uses_peers() {
+        Some(Arc::new(build_candidates(
+            &dataset,
+            &train_config,
+            options,
+        )?))
+    } else {
+        None
+    };
+    let anchors = match &candidates {
+        Some(_) => Some(NearestPoints::build(dataset.observations(), obs_dim)?),
+        None => None,
+    };
+    let offline_rows = dataset.len();
+    let train_data = dataset
+        .with_normalized_observations(&normalizer)
+        .with_transformed_rewards(train_config.reward_scale, train_config.reward_shift);
+    let mut algorithm = build_algorithm(
+        &train_config,
+        obs_dim,
+        act_dim,
+        candidates.clone(),
+        Some(&train_data),
+    )?;
+    checkpoint.restore_into(algorithm.as_mut(), &source)?;
+
+    let capacity = offline_rows + config.online_steps as usize;
+    let mut buffer = ReplayBuffer::new(obs_dim, act_dim, capacity)?;
+    for i in 0..offline_rows {
+        buffer.push(&Transition {
+            observation: train_data.observation(i),
+            action: train_data.action(i),
+            reward: train_data.rewards()[i],
+            next_observation: train_data.next_observation(i),
+            terminal: train_data.terminals()[i],
+            timeout: train_data.timeouts()[i],
+            physics: None,
+        });
+    }
+    drop(train_data);
+
+    fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+    let settings = toml::to_string(&FinetuneRecord {
+        source: source.clone(),
+        finetune: config.clone(),
+    })
+    .map_err(|e| RunError::Config(e.to_string()))?;
+    write_atomically(&out_dir.join("finetune.toml"), settings.as_bytes())?;
+    let mut log = MetricsLog::create(out_dir)?;
+    let info = RunInfo {
+        config: &train_config,
+        normalizer: &normalizer,
+        obs_dim,
+        act_dim,
+        env: Some(&env_name),
+    };
+    let checkpoints = out_dir.join("checkpoints");
+    let evaluate_now = |algorithm: &dyn crate::algos::Algorithm, step: u64| {
+        let policy = algorithm.policy();
+        evaluate(
+            policy.as_ref(),
+            &normalizer,
+            &env_name,
+            config.eval_episodes,
+            evaluation_seed(seed, step),
+        )
+    };
+    let offline_eval = evaluate_now(algorithm.as_ref(), 0)?;
+    log.eval(&offline_eval.log_row(0))?;
+    let mut final_eval = offline_eval.clone();
+    let mut last_checkpoint = PathBuf::new();
+
+    let mut action_rng = rng::stream(seed, STREAM_ACTIONS);
+    let mut batch_rng = rng::stream(seed, STREAM_BATCHES);
+    let mut noise_rng = rng::stream(seed, STREAM_NOISE);
+    let mut batch = Batch::new(train_config.batch_size, obs_dim, act_dim);
+    let mut window = MetricWindow::default();
+    let mut episodes = 0u64;
+    let mut observation = env.reset(seed);
+    let mut normalized = vec![0.0; obs_dim];
+    let mut next_normalized = vec![0.0; obs_dim];
+    let mut action = vec![0.0; act_dim];
+    let mut episode_return = 0.0;
+    let mut recent_returns: Vec<f64> = Vec::new();
+    let bar = progress_bar(options, config.online_steps, "finetune");
+    for step in 1..=config.online_steps {
+        normalizer.normalize(&observation, &mut normalized);
+        algorithm.explore(&normalized, 1, &mut action_rng, &mut action);
+        let outcome = env.step(&action);
+        episode_return += f64::from(outcome.reward);
+        normalizer.normalize(&outcome.observation, &mut next_normalized);
+        buffer.push(&Transition {
+            observation: &normalized,
+            action: &action,
+            reward: train_config.reward_scale * outcome.reward + train_config.reward_shift,
+            next_observation: &next_normalized,
+            terminal: outcome.terminated,
+            timeout: outcome.truncated && !outcome.terminated,
+            physics: None,
+        });
+        if let (Some(candidates), Some(anchors)) = (&candidates, &anchors) {
+            candidates.push_online(&action, anchors.nearest(&observation).row);
+        }
+        if outcome.terminated || outcome.truncated {
+            episodes += 1;
+            recent_returns.push(episode_return);
+            episode_return = 0.0;
+            observation = env.reset(seed.wrapping_add(episodes));
+        } else {
+            observation = outcome.observation;
+        }
+
+        buffer.sample_into(&mut batch_rng, &mut batch);
+        window.add(&algorithm.update(&batch, &mut noise_rng)?);
+        bar.inc(1);
+
+        if step % config.log_every == 0 || step == config.online_steps {
+            let train_return = if recent_returns.is_empty() {
+                f64::NAN
+            } else {
+                recent_returns.iter().sum::<f64>() / recent_returns.len() as f64
+            };
+            recent_returns.clear();
+            let mut row = vec![
+                ("step".to_string(), step as f64),
+                ("episodes".to_string(), episodes as f64),
+                ("train_return".to_string(), train_return),
+            ];
+            row.extend(window.take_means(step)?);
+            log.train(&row)?;
+        }
+        if step % config.eval_every == 0 || step == config.online_steps {
+            final_eval = evaluate_now(algorithm.as_ref(), step)?;
+            log.eval(&final_eval.log_row(step))?;
+            bar.set_message(format!("return {:.2}", final_eval.mean_return));
+        }
+        if (config.checkpoint_every > 0 && step % config.checkpoint_every == 0)
+            || step == config.online_steps
+        {
+            last_checkpoint =
+                checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, None)?;
+        }
+    }
+    bar.finish_and_clear();
+
+    let summary = FinetuneSummary {
+        algo: train_config.algo.to_string(),
+        env: env_name,
+        source,
+        offline_steps: sidecar.step,
+        online_steps: config.online_steps,
+        offline_eval,
+        final_eval,
+        seconds: started.elapsed().as_secs_f64(),
+        checkpoint: last_checkpoint,
+    };
+    let json = serde_json::to_string_pretty(&summary)
+        .map_err(|e| RunError::Config(format!("summary: {e}")))?;
+    write_atomically(&out_dir.join("summary.json"), json.as_bytes())?;
+    Ok(summary)
+}
+
+/// What `finetune.toml` records.
+#[derive(Serialize)]
+struct FinetuneRecord {
+    source: PathBuf,
+    finetune: FinetuneConfig,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::TrainConfig;
+    use crate::run::train::train;
+
+    fn offline(dir: &Path, algo: &str) -> PathBuf {
+        let config = TrainConfig::resolve(
+            None,
+            &[
+                format!("algo=\"{algo}\""),
+                "dataset=\"lineworld-easy\"".to_string(),
+                "steps=200".to_string(),
+                "batch_size=32".to_string(),
+                "eval_every=200".to_string(),
+                "eval_episodes=1".to_string(),
+                "td3.hidden=[16,16]".to_string(),
+                "iql.hidden=[16,16]".to_string(),
+                "sac_n.hidden=[16,16]".to_string(),
+                "sac_n.num_critics=3".to_string(),
+            ],
+        )
+        .unwrap();
+        let run = dir.join(algo);
+        train(&config, &run, &TrainOptions { progress: false }).unwrap();
+        run
+    }
+
+    fn settings() -> FinetuneConfig {
+        FinetuneConfig {
+            online_steps: 150,
+            eval_every: 100,
+            eval_episodes: 1,
+            log_every: 50,
+            checkpoint_every: 0,
+            ..FinetuneConfig::default()
+        }
+    }
+
+    #[test]
+    fn finetuning_continues_from_the_offline_agent_and_logs_offline_then_online() {
+        let dir = tempfile::tempdir().unwrap();
+        for algo in ["td3-bc", "iql", "epic"] {
+            let run = offline(dir.path(), algo);
+            let out = dir.path().join(format!("{algo}-online"));
+            let summary = finetune(&run, &settings(), &out, &TrainOptions::default()).unwrap();
+            assert_eq!(
+                (summary.offline_steps, summary.online_steps),
+                (200, 150),
+                "{algo}"
+            );
+            let offline_summary: crate::run::train::TrainSummary =
+                serde_json::from_slice(&fs::read(run.join("summary.json")).unwrap()).unwrap();
+            let offline_eval = offline_summary.final_eval.unwrap();
+            assert_eq!(
+                summary.offline_eval.returns.len(),
+                1,
+                "{algo}: the step-0 evaluation is the offline agent's"
+            );
+            let (_, rows) = crate::run::metrics_log::read_csv(&out.join("eval.csv")).unwrap();
+            assert_eq!(
+                rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>(),
+                [0, 100, 150],
+                "{algo}"
+            );
+            assert!(offline_eval.mean_return.is_finite());
+            let (columns, train_rows) =
+                crate::run::metrics_log::read_csv(&out.join("train.csv")).unwrap();
+            assert_eq!(train_rows.len(), 3, "{algo}: logged at 50, 100, 150");
+            if algo == "epic" {
+                assert!(columns.iter().any(|c| c == "pic_loss"), "{columns:?}");
+            }
+            let reloaded = crate::run::analysis::load_agent(&summary.checkpoint).unwrap();
+            assert_eq!(reloaded.sidecar.step, 150);
+        }
+    }
+
+    #[test]
+    fn an_online_run_or_a_bad_setting_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = offline(dir.path(), "td3-bc");
+        let zero = FinetuneConfig {
+            online_steps: 0,
+            ..settings()
+        };
+        let error = finetune(&run, &zero, &dir.path().join("x"), &TrainOptions::default());
+        assert!(error.unwrap_err().to_string().contains("online_steps"));
+        let done = dir.path().join("done");
+        finetune(&run, &settings(), &done, &TrainOptions::default()).unwrap();
+        let before = fs::read(done.join("summary.json")).unwrap();
+        let again = finetune(&run, &settings(), &done, &TrainOptions::default()).unwrap_err();
+        assert!(
+            again
+                .to_string()
+                .contains("already holds a fine-tuning run"),
+            "{again}"
+        );
+        assert_eq!(fs::read(done.join("summary.json")).unwrap(), before);
+        let online = crate::run::OnlineConfig::resolve(&[
+            "env=\"lineworld\"".to_string(),
+            "steps=60".to_string(),
+            "warmup_steps=20".to_string(),
+            "batch_size=16".to_string(),
+            "eval_every=60".to_string(),
+            "eval_episodes=1".to_string(),
+            "td3.hidden=[8,8]".to_string(),
+            "algo=\"td3\"".to_string(),
+        ])
+        .unwrap();
+        let online_dir = dir.path().join("online");
+        crate::run::online::train_online(&online, &online_dir, &TrainOptions::default()).unwrap();
+        let refused = finetune(
+            &online_dir,
+            &settings(),
+            &dir.path().join("y"),
+            &TrainOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            refused.contains("not an offline run's checkpoint"),
+            "{refused}"
+        );
+    }
+}
