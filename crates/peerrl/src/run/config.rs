@@ -224,6 +224,9 @@ pub enum SaveReplay {
     Checkpoints,
 }
 
+/// The `dataset` an online run's checkpoints name: this prefix and the environment.
+pub const ONLINE_DATASET_PREFIX: &str = "online:";
+
 /// Everything an online run (act in the environment, store, update) needs to be reproduced.
 ///
 /// Separate from [`TrainConfig`] because the loop is different (environment steps, a replay
@@ -326,7 +329,7 @@ impl OnlineConfig {
     pub fn train_config(&self) -> TrainConfig {
         TrainConfig {
             algo: self.algo,
-            dataset: format!("online:{}", self.env),
+            dataset: format!("{ONLINE_DATASET_PREFIX}{}", self.env),
             env: Some(self.env.clone()),
             seed: self.seed,
             steps: self.steps,

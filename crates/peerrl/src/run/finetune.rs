@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::RunError;
 use super::checkpoint::{self, RunInfo, write_atomically};
 use super::collect::STREAM_ACTIONS;
+use super::config::ONLINE_DATASET_PREFIX;
 use super::datasets;
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
@@ -117,11 +118,11 @@ pub fn finetune(
     }
     let (source, checkpoint) = checkpoint::load(source)?;
     let sidecar = &checkpoint.sidecar;
-    if sidecar.resume.is_none() {
+    if sidecar.config.dataset.starts_with(ONLINE_DATASET_PREFIX) {
         return Err(RunError::Checkpoint {
             path: source.clone(),
-            reason: "is not an offline run's checkpoint (it holds no training-loop state); \
-                     fine-tuning starts from an agent `peerrl train` made"
+            reason: "is an online run's checkpoint; fine-tuning starts from an agent \
+                     `peerrl train` made on a dataset"
                 .to_string(),
         });
     }
@@ -442,7 +443,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            refused.contains("not an offline run's checkpoint"),
+            refused.contains("is an online run's checkpoint"),
             "{refused}"
         );
     }
