@@ -366,8 +366,60 @@ impl CouplingReport {
         }
     }
 
-    /// Draws one heatmap per metric into `dir/coupling_<metric>.png` and returns their paths.
+    /// The points split by algorithm, algorithms in first-seen order.
+    fn by_algorithm(&self) -> Vec<(String, CouplingReport)> {
+        let mut parts: Vec<(String, CouplingReport)> = Vec::new();
+        for point in &self.points {
+            match parts.iter_mut().find(|(a, _)| *a == point.algorithm) {
+                Some((_, part)) => part.points.push(point.clone()),
+                None => parts.push((
+                    point.algorithm.clone(),
+                    CouplingReport {
+                        points: vec![point.clone()],
+                    },
+                )),
+            }
+        }
+        parts
+    }
+
+    /// The file stem of a plot: `coupling_<metric>`, with the algorithm's name after
+    /// `coupling_` when the report holds several (their grids are drawn apart).
+    fn plot_stem(&self, algorithm: &str, metric: &str) -> String {
+        if self.by_algorithm().len() > 1 {
+            format!("coupling_{algorithm}_{metric}")
+        } else {
+            format!("coupling_{metric}")
+        }
+    }
+
+    /// Draws one heatmap per metric (per algorithm, if there are several) into
+    /// `dir/coupling_[<algorithm>_]<metric>.png` and returns their paths.
     pub fn plot_heatmaps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
+        let mut written = Vec::new();
+        for (algorithm, part) in self.by_algorithm() {
+            written.extend(part.draw_heatmaps(dir, &algorithm, |m| self.plot_stem(&algorithm, m))?);
+        }
+        Ok(written)
+    }
+
+    /// With more than one step analysed: each metric over the steps, one line per (N, δ), mean
+    /// over seeds (Fig. 8), per algorithm, into `dir/coupling_[<algorithm>_]<metric>_steps.png`.
+    pub fn plot_over_steps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
+        let mut written = Vec::new();
+        for (algorithm, part) in self.by_algorithm() {
+            written
+                .extend(part.draw_over_steps(dir, &algorithm, |m| self.plot_stem(&algorithm, m))?);
+        }
+        Ok(written)
+    }
+
+    fn draw_heatmaps(
+        &self,
+        dir: &Path,
+        algorithm: &str,
+        stem: impl Fn(&str) -> String,
+    ) -> Result<Vec<PathBuf>, RunError> {
         std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
         let CouplingGrids {
             num_critics: ns,
@@ -378,10 +430,13 @@ impl CouplingReport {
         let columns: Vec<String> = deltas.iter().map(|d| d.to_string()).collect();
         let mut written = Vec::new();
         for (name, values) in &grids {
-            let path = dir.join(format!("coupling_{name}.png"));
+            let path = dir.join(format!("{}.png", stem(name)));
             plot_heatmap(
                 &path,
-                &format!("{name} (mean over seeds) at step {}", self.last_step()),
+                &format!(
+                    "{algorithm}: {name} (mean over seeds) at step {}",
+                    self.last_step()
+                ),
                 &Heatmap {
                     rows: &rows,
                     columns: &columns,
@@ -395,9 +450,12 @@ impl CouplingReport {
         Ok(written)
     }
 
-    /// With more than one step analysed: each metric over the steps, one line per (N, δ), mean
-    /// over seeds (Fig. 8), into `dir/coupling_<metric>_steps.png`.
-    pub fn plot_over_steps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
+    fn draw_over_steps(
+        &self,
+        dir: &Path,
+        algorithm: &str,
+        stem: impl Fn(&str) -> String,
+    ) -> Result<Vec<PathBuf>, RunError> {
         let mut steps: Vec<u64> = self.points.iter().map(|p| p.step).collect();
         steps.sort_unstable();
         steps.dedup();
@@ -438,10 +496,10 @@ impl CouplingReport {
                     }
                 }
             }
-            let path = dir.join(format!("coupling_{name}_steps.png"));
+            let path = dir.join(format!("{}_steps.png", stem(name)));
             plot_curves(
                 &path,
-                &format!("{name} over training (mean over seeds)"),
+                &format!("{algorithm}: {name} over training (mean over seeds)"),
                 "gradient step",
                 name,
                 &curves,
@@ -575,6 +633,53 @@ mod tests {
                 .plot_over_steps(&dir.path().join("none"))
                 .unwrap()
                 .is_empty()
+        );
+    }
+
+    #[test]
+    fn several_algorithms_get_their_own_heatmaps() {
+        let point = |algorithm: &str, num_critics: usize, q_min: f64| CouplingPoint {
+            checkpoint: PathBuf::from("x"),
+            algorithm: algorithm.to_string(),
+            seed: 0,
+            step: 10,
+            num_critics,
+            delta: 0.0,
+            q_min,
+            q_mean: q_min + 1.0,
+            q_std: 0.5,
+            q_clip: 1.0,
+        };
+        let report = CouplingReport {
+            points: vec![
+                point("edac", 10, 3.0),
+                point("sac-n", 10, 900.0),
+                point("edac", 5, 2.0),
+            ],
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let names: Vec<String> = report
+            .plot_heatmaps(dir.path())
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "coupling_edac_q_min.png",
+                "coupling_edac_q_std.png",
+                "coupling_edac_q_clip.png",
+                "coupling_sac-n_q_min.png",
+                "coupling_sac-n_q_std.png",
+                "coupling_sac-n_q_clip.png"
+            ]
+        );
+        let (_, edac) = &report.by_algorithm()[0];
+        assert_eq!(
+            edac.grids().metrics[0].1,
+            [Some(2.0), Some(3.0)],
+            "sac-n's 900 stays out"
         );
     }
 }
