@@ -61,6 +61,17 @@ pub(crate) fn state_action_rows(
     inputs
 }
 
+/// Every critic's Q for `rows` rows `inputs`, critic-major `[critics, rows]` (what
+/// `Algorithm::critic_values` returns).
+pub(crate) fn critic_values(critics: &[Mlp], inputs: &[f32], rows: usize) -> Vec<f32> {
+    let mut values = Vec::with_capacity(critics.len() * rows);
+    for critic in critics {
+        let mut ws = critic.workspace(rows);
+        values.extend_from_slice(critic.forward(inputs, rows, &mut ws));
+    }
+    values
+}
+
 /// Every critic's Q for `n` rows `inputs`, the critics in parallel, each on its own workspace.
 fn critic_outputs<'w>(
     critics: &[Mlp],

@@ -36,8 +36,8 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, fill_state_actions, layer_sizes, load_critics,
-    min_over_critics, score_over_critics, state_action_rows,
+    ActorPolicy, CheckpointReader, CriticSet, critic_values, fill_state_actions, layer_sizes,
+    load_critics, min_over_critics, score_over_critics, state_action_rows,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -621,6 +621,16 @@ impl Algorithm for Iql {
             }
             None => add_clipped_gaussian_noise(actions, self.config.exploration_noise, rng),
         }
+    }
+
+    fn critic_values(
+        &self,
+        observations: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Option<Vec<f32>> {
+        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
+        Some(critic_values(&self.critics, &inputs, rows))
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {

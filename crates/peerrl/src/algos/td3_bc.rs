@@ -24,8 +24,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, score_over_critics, state_action_rows,
+    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, critic_values, fill_state_actions,
+    layer_sizes, load_critics, score_over_critics, state_action_rows,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -501,12 +501,7 @@ impl Algorithm for Td3 {
         rows: usize,
     ) -> Option<Vec<f32>> {
         let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
-        let mut values = Vec::with_capacity(self.critics.len() * rows);
-        for critic in &self.critics {
-            let mut ws = critic.workspace(rows);
-            values.extend_from_slice(critic.forward(&inputs, rows, &mut ws));
-        }
-        Some(values)
+        Some(critic_values(&self.critics, &inputs, rows))
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {

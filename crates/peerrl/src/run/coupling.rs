@@ -174,7 +174,8 @@ pub fn measure(
         .ok_or_else(|| {
             RunError::Config(format!(
                 "{} ({}) does not expose its critics one by one; the coupling analysis reads \
-                 the SAC-N family (sac-n, edac, epic, pic-sac) and TD3 (td3-bc, pic-td3)",
+                 the SAC-N family (sac-n, edac, epic, pic-sac), TD3 (td3-bc, pic-td3) and IQL \
+                 (iql, pic-iql)",
                 agent.path.display(),
                 agent.sidecar.algorithm
             ))
