@@ -674,6 +674,14 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
     Ok(())
 }
 
+/// Writes `text` to `dir/name`, creating `dir`, and returns the file's path.
+fn write_into(dir: &Path, name: &str, text: &str) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = dir.join(name);
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
 fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
     let config = InDistributionConfig {
         neighbours: args.neighbours,
@@ -697,10 +705,7 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
             p.label, p.step, p.ratio, p.mean_distance, p.mean_return
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let csv = args.out.join("in_distribution.csv");
-    std::fs::write(&csv, report.to_csv()).with_context(|| format!("writing {}", csv.display()))?;
+    let csv = write_into(&args.out, "in_distribution.csv", &report.to_csv())?;
     let png = args.out.join("in_distribution.png");
     report.plot(&png)?;
     eprintln!("wrote {} and {}", csv.display(), png.display());
@@ -777,10 +782,7 @@ fn coupling_command(args: CouplingArgs) -> Result<()> {
             p.algorithm, p.num_critics, p.delta, p.seed, p.step, p.q_min, p.q_std, p.q_clip
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let csv = args.out.join("coupling.csv");
-    std::fs::write(&csv, report.to_csv()).with_context(|| format!("writing {}", csv.display()))?;
+    let csv = write_into(&args.out, "coupling.csv", &report.to_csv())?;
     eprintln!("wrote {}", csv.display());
     for path in report
         .plot_heatmaps(&args.out)?
