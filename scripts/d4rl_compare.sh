@@ -11,6 +11,10 @@
 # presets' convention, for the algorithms that take presets/table4.toml).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# One thread per run: several runs share the cores, and a run's parallel critic passes then
+# wait on one another (a 64-64 SAC-N run took 2.8x as long with two threads as with one on a
+# loaded 2-core machine). RAYON_NUM_THREADS overrides it.
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 bin="${BIN:-./target/release/peerrl}"
 dataset="${DATASET:?DATASET=path/to/file.hdf5}"
 task="${TASK:?TASK=name, e.g. hopper-medium-v2}"

@@ -9,6 +9,10 @@
 # defaults.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# One thread per run: several runs share the cores, and a run's parallel critic passes then
+# wait on one another (a 64-64 SAC-N run took 2.8x as long with two threads as with one on a
+# loaded 2-core machine). RAYON_NUM_THREADS overrides it.
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 bin="${BIN:-./target/release/peerrl}"
 algos="${ALGOS:-td3-bc pic-td3 sac-n edac epic pic-sac iql pic-iql cql prdc bc bear}"
 datasets="${DATASETS:-lineworld-easy lineworld-random lineworld-medium lineworld-hard gridworld}"
