@@ -1701,13 +1701,26 @@ fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
         &peerrl(&[
             "finetune",
             run_arg,
-            "--env",
-            "gridworld",
             "--steps",
             "5",
             "--out",
             out.to_str().unwrap(),
         ]),
+        "already holds a fine-tuning run",
+    );
+    let elsewhere = dir.path().join("elsewhere");
+    assert_fails_with(
+        &peerrl(&[
+            "finetune",
+            run_arg,
+            "--env",
+            "gridworld",
+            "--steps",
+            "5",
+            "--out",
+            elsewhere.to_str().unwrap(),
+        ]),
         "gridworld has",
     );
+    assert!(!elsewhere.exists(), "a refused run writes nothing");
 }
