@@ -654,9 +654,9 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
         eprintln!("submit with: sbatch {}", script.display());
         return Ok(());
     }
-    let parallel =
-        parallel.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let outcome = sweep::run_sweep(&manifest, parallel, &on_event);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let parallel = parallel.unwrap_or(cores);
+    let outcome = sweep::run_sweep(&manifest, parallel, cores / parallel, &on_event);
     println!(
         "sweep {}: {} runs finished now, {} finished before, {} failed",
         manifest.name,

@@ -548,7 +548,7 @@ mod tests {
         .unwrap();
         let manifest = plan.expand(Some(dir.path())).unwrap();
         manifest.write().unwrap();
-        assert!(run_sweep(&manifest, 2, &|_| {}).failed.is_empty());
+        assert!(run_sweep(&manifest, 2, 1, &|_| {}).failed.is_empty());
         let config = CouplingConfig {
             pairs: 64,
             steps: vec![20],

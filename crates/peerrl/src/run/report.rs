@@ -613,7 +613,7 @@ mod tests {
         partial
             .runs
             .retain(|r| !(r.dataset == "lineworld-hard" && r.cell == "pic-td3"));
-        assert!(run_sweep(&partial, 2, &|_| {}).failed.is_empty());
+        assert!(run_sweep(&partial, 2, 1, &|_| {}).failed.is_empty());
 
         let report = summarize_sweep(&manifest).unwrap();
         assert_eq!(report.unfinished.len(), 2);

@@ -477,9 +477,15 @@ pub fn run_one(
 
 /// Runs every run of the manifest not yet finished, `parallel` at a time, in manifest order. A
 /// run that fails (or panics) is reported and counted, and the others go on.
+///
+/// Each of the `parallel` workers runs its runs in a thread pool of its own, of
+/// `threads_per_run` threads (at least 1): runs sharing one pool wait on one another's parallel
+/// critic passes (two runs in one shared pool took 3× as long as in one-thread pools of their
+/// own; docs/benchmarks.md).
 pub fn run_sweep(
     manifest: &SweepManifest,
     parallel: usize,
+    threads_per_run: usize,
     on_event: &(dyn Fn(SweepEvent) + Sync),
 ) -> SweepOutcome {
     let next = AtomicUsize::new(0);
@@ -488,9 +494,16 @@ pub fn run_sweep(
     std::thread::scope(|scope| {
         for _ in 0..parallel.clamp(1, manifest.runs.len().max(1)) {
             scope.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads_per_run.max(1))
+                    .build();
                 while let Some(run) = manifest.runs.get(next.fetch_add(1, Ordering::SeqCst)) {
                     let result = catch_unwind(AssertUnwindSafe(|| {
-                        run_one(run, &options, on_event).map_err(|e| e.to_string())
+                        match &pool {
+                            Ok(pool) => pool.install(|| run_one(run, &options, on_event)),
+                            Err(_) => run_one(run, &options, on_event),
+                        }
+                        .map_err(|e| e.to_string())
                     }))
                     .unwrap_or_else(|panic| Err(panic_text(panic.as_ref())));
                     let mut outcome = outcome.lock().unwrap_or_else(|p| p.into_inner());
@@ -742,7 +755,7 @@ mod tests {
             };
             events.lock().unwrap().push(text);
         };
-        let first = run_sweep(&manifest, 2, &record);
+        let first = run_sweep(&manifest, 2, 1, &record);
         assert_eq!(
             (first.finished, first.skipped, first.failed.len()),
             (4, 0, 0)
@@ -763,7 +776,7 @@ mod tests {
             .unwrap();
         }
         events.lock().unwrap().clear();
-        let second = run_sweep(&manifest, 1, &record);
+        let second = run_sweep(&manifest, 1, 1, &record);
         assert_eq!((second.finished, second.skipped), (1, 3));
         let log = events.lock().unwrap().clone();
         assert_eq!(
@@ -787,12 +800,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut manifest = plan(TINY).expand(Some(dir.path())).unwrap();
         manifest.runs.truncate(2);
-        run_sweep(&manifest, 1, &|_| {});
+        run_sweep(&manifest, 1, 1, &|_| {});
         let mut changed = manifest.clone();
         changed.runs[0].config.pic.delta = 3.0;
         changed.runs[1].config.dataset = "/no/such/file.hdf5".to_string();
         fs::remove_dir_all(&changed.runs[1].dir).unwrap();
-        let outcome = run_sweep(&changed, 2, &|_| {});
+        let outcome = run_sweep(&changed, 2, 1, &|_| {});
         assert_eq!((outcome.finished, outcome.skipped), (0, 0));
         assert_eq!(outcome.failed.len(), 2);
         assert!(
