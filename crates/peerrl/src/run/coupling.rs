@@ -384,22 +384,12 @@ impl CouplingReport {
         parts
     }
 
-    /// The file stem of a plot: `coupling_<metric>`, with the algorithm's name after
-    /// `coupling_` when the report holds several (their grids are drawn apart).
-    fn plot_stem(&self, algorithm: &str, metric: &str) -> String {
-        if self.by_algorithm().len() > 1 {
-            format!("coupling_{algorithm}_{metric}")
-        } else {
-            format!("coupling_{metric}")
-        }
-    }
-
     /// Draws one heatmap per metric (per algorithm, if there are several) into
     /// `dir/coupling_[<algorithm>_]<metric>.png` and returns their paths.
     pub fn plot_heatmaps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
         let mut written = Vec::new();
-        for (algorithm, part) in self.by_algorithm() {
-            written.extend(part.draw_heatmaps(dir, &algorithm, |m| self.plot_stem(&algorithm, m))?);
+        for (algorithm, part, prefix) in self.parts_with_prefixes() {
+            written.extend(part.draw_heatmaps(dir, &algorithm, &prefix)?);
         }
         Ok(written)
     }
@@ -408,18 +398,35 @@ impl CouplingReport {
     /// over seeds (Fig. 8), per algorithm, into `dir/coupling_[<algorithm>_]<metric>_steps.png`.
     pub fn plot_over_steps(&self, dir: &Path) -> Result<Vec<PathBuf>, RunError> {
         let mut written = Vec::new();
-        for (algorithm, part) in self.by_algorithm() {
-            written
-                .extend(part.draw_over_steps(dir, &algorithm, |m| self.plot_stem(&algorithm, m))?);
+        for (algorithm, part, prefix) in self.parts_with_prefixes() {
+            written.extend(part.draw_over_steps(dir, &algorithm, &prefix)?);
         }
         Ok(written)
+    }
+
+    /// The points by algorithm, each with the prefix of its plot files: `coupling_`, and the
+    /// algorithm's name after it when the report holds several (their grids are drawn apart).
+    fn parts_with_prefixes(&self) -> Vec<(String, CouplingReport, String)> {
+        let parts = self.by_algorithm();
+        let several = parts.len() > 1;
+        parts
+            .into_iter()
+            .map(|(algorithm, part)| {
+                let prefix = if several {
+                    format!("coupling_{algorithm}_")
+                } else {
+                    "coupling_".to_string()
+                };
+                (algorithm, part, prefix)
+            })
+            .collect()
     }
 
     fn draw_heatmaps(
         &self,
         dir: &Path,
         algorithm: &str,
-        stem: impl Fn(&str) -> String,
+        prefix: &str,
     ) -> Result<Vec<PathBuf>, RunError> {
         std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
         let CouplingGrids {
@@ -431,7 +438,7 @@ impl CouplingReport {
         let columns: Vec<String> = deltas.iter().map(|d| d.to_string()).collect();
         let mut written = Vec::new();
         for (name, values) in &grids {
-            let path = dir.join(format!("{}.png", stem(name)));
+            let path = dir.join(format!("{prefix}{name}.png"));
             plot_heatmap(
                 &path,
                 &format!(
@@ -455,7 +462,7 @@ impl CouplingReport {
         &self,
         dir: &Path,
         algorithm: &str,
-        stem: impl Fn(&str) -> String,
+        prefix: &str,
     ) -> Result<Vec<PathBuf>, RunError> {
         let mut steps: Vec<u64> = self.points.iter().map(|p| p.step).collect();
         steps.sort_unstable();
@@ -497,7 +504,7 @@ impl CouplingReport {
                     }
                 }
             }
-            let path = dir.join(format!("{}_steps.png", stem(name)));
+            let path = dir.join(format!("{prefix}{name}_steps.png"));
             plot_curves(
                 &path,
                 &format!("{algorithm}: {name} over training (mean over seeds)"),
