@@ -61,13 +61,21 @@ pub(crate) fn state_action_rows(
     inputs
 }
 
-/// Every critic's Q for `rows` rows `inputs`, critic-major `[critics, rows]` (what
-/// `Algorithm::critic_values` returns).
-pub(crate) fn critic_values(critics: &[Mlp], inputs: &[f32], rows: usize) -> Vec<f32> {
+/// Every critic's Q(s, a) for `rows` pairs, critic-major `[critics, rows]`: the
+/// `Algorithm::critic_values` of every algorithm whose critics are separate networks.
+pub(crate) fn critic_values(
+    critics: &[Mlp],
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+) -> Vec<f32> {
+    let inputs = state_action_rows(observations, obs_dim, actions, act_dim, rows);
     let mut values = Vec::with_capacity(critics.len() * rows);
     for critic in critics {
         let mut ws = critic.workspace(rows);
-        values.extend_from_slice(critic.forward(inputs, rows, &mut ws));
+        values.extend_from_slice(critic.forward(&inputs, rows, &mut ws));
     }
     values
 }

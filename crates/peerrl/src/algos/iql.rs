@@ -629,8 +629,14 @@ impl Algorithm for Iql {
         actions: &[f32],
         rows: usize,
     ) -> Option<Vec<f32>> {
-        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
-        Some(critic_values(&self.critics, &inputs, rows))
+        Some(critic_values(
+            &self.critics,
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+        ))
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
