@@ -1723,4 +1723,39 @@ fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
         "gridworld has",
     );
     assert!(!elsewhere.exists(), "a refused run writes nothing");
+
+    let resumable = dir.path().join("resumable");
+    let resumable_arg = resumable.to_str().unwrap();
+    assert_success(&peerrl(&[
+        "finetune",
+        run_arg,
+        "--steps",
+        "500",
+        "--eval-every",
+        "250",
+        "--eval-episodes",
+        "1",
+        "--resume-every",
+        "100",
+        "--out",
+        resumable_arg,
+        "--quiet",
+    ]));
+    let eval_csv = std::fs::read_to_string(resumable.join("eval.csv")).unwrap();
+    std::fs::remove_file(resumable.join("summary.json")).unwrap();
+    let resumed = peerrl(&["finetune", "--resume", resumable_arg, "--quiet"]);
+    assert_success(&resumed);
+    assert!(
+        stdout(&resumed).contains("100 offline steps, then 500 online steps"),
+        "{}",
+        stdout(&resumed)
+    );
+    assert_eq!(
+        std::fs::read_to_string(resumable.join("eval.csv")).unwrap(),
+        eval_csv
+    );
+    assert_fails_with(
+        &peerrl(&["finetune", "--resume", resumable_arg]),
+        "has finished",
+    );
 }

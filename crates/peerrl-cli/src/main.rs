@@ -85,7 +85,8 @@ enum Command {
 #[derive(Args)]
 struct FinetuneArgs {
     /// The offline agent: a checkpoint sidecar or a run directory (its newest checkpoint).
-    checkpoint: PathBuf,
+    #[arg(required_unless_present = "resume")]
+    checkpoint: Option<PathBuf>,
     /// The environment [default: the one the agent was trained for].
     #[arg(long)]
     env: Option<String>,
@@ -101,6 +102,9 @@ struct FinetuneArgs {
     /// Write a checkpoint every this many steps (and after the last).
     #[arg(long, default_value_t = 50_000)]
     checkpoint_every: u64,
+    /// Keep a resume point at the first episode start after every this many steps, 0 for none.
+    #[arg(long, default_value_t = 50_000)]
+    resume_every: u64,
     /// Mini-batch size [default: the offline run's].
     #[arg(long)]
     batch_size: Option<usize>,
@@ -110,6 +114,13 @@ struct FinetuneArgs {
     /// Run directory [default: runs/finetune-<algo>-<env>-s<seed>].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Continue the fine-tuning run in this directory from its newest resume point, with its
+    /// own finetune.toml, to its configured steps (bit-identical to an uninterrupted run).
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "checkpoint", "env", "steps", "eval_every", "eval_episodes", "checkpoint_every",
+        "resume_every", "batch_size", "seed", "out",
+    ])]
+    resume: Option<PathBuf>,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -713,12 +724,30 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
 }
 
 fn finetune_command(args: FinetuneArgs) -> Result<()> {
+    let options = TrainOptions {
+        progress: !args.quiet,
+    };
+    if let Some(run_dir) = &args.resume {
+        eprintln!("resuming the fine-tuning run in {}", run_dir.display());
+        let (summary, skipped) = finetune::resume_finetune(run_dir, &options)
+            .with_context(|| format!("resuming {}", run_dir.display()))?;
+        for path in skipped {
+            eprintln!(
+                "warning: skipped an unreadable resume point: {}",
+                path.display()
+            );
+        }
+        print_finetune_summary(&summary);
+        return Ok(());
+    }
+    let checkpoint = args.checkpoint.unwrap_or_default();
     let config = FinetuneConfig {
         env: args.env,
         online_steps: args.steps,
         eval_every: args.eval_every,
         eval_episodes: args.eval_episodes,
         checkpoint_every: args.checkpoint_every,
+        resume_every: args.resume_every,
         batch_size: args.batch_size,
         seed: args.seed,
         ..FinetuneConfig::default()
@@ -726,7 +755,7 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     let out = match args.out {
         Some(out) => out,
         None => {
-            let agent = analysis::load_agent(&args.checkpoint)?;
+            let agent = analysis::load_agent(&checkpoint)?;
             let env = config
                 .env
                 .clone()
@@ -741,19 +770,17 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     };
     eprintln!(
         "fine-tuning {} online for {} steps into {}",
-        args.checkpoint.display(),
+        checkpoint.display(),
         config.online_steps,
         out.display()
     );
-    let summary = finetune::finetune(
-        &args.checkpoint,
-        &config,
-        &out,
-        &TrainOptions {
-            progress: !args.quiet,
-        },
-    )
-    .with_context(|| format!("fine-tuning into {}", out.display()))?;
+    let summary = finetune::finetune(&checkpoint, &config, &out, &options)
+        .with_context(|| format!("fine-tuning into {}", out.display()))?;
+    print_finetune_summary(&summary);
+    Ok(())
+}
+
+fn print_finetune_summary(summary: &finetune::FinetuneSummary) {
     println!(
         "{} in {}: {} offline steps, then {} online steps in {:.1} s",
         summary.algo, summary.env, summary.offline_steps, summary.online_steps, summary.seconds
@@ -761,7 +788,6 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     println!("offline: {}", describe(&summary.offline_eval));
     println!("online:  {}", describe(&summary.final_eval));
     println!("checkpoint: {}", summary.checkpoint.display());
-    Ok(())
 }
 
 fn coupling_command(args: CouplingArgs) -> Result<()> {

@@ -276,6 +276,16 @@ impl CandidateActions {
         online.anchors.push(anchor as u32);
     }
 
+    /// The dataset row each online row is anchored to, in the order they were added: with the
+    /// online actions, what [`push_online`](Self::push_online) needs to rebuild them.
+    pub fn online_anchors(&self) -> Vec<u32> {
+        self.online
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .anchors
+            .clone()
+    }
+
     /// Rows added online so far.
     pub fn online_rows(&self) -> usize {
         self.online

@@ -270,6 +270,50 @@ impl ReplayBuffer {
     }
 }
 
+impl ReplayBuffer {
+    /// The newest `count` transitions (all of them when fewer are held), oldest first, in a
+    /// buffer of their own that holds exactly them: what a loop that seeds its buffer with a
+    /// dataset needs to keep of it.
+    pub fn newest(&self, count: usize) -> ReplayBuffer {
+        let (parts, physics) = self.to_parts();
+        let held = parts.len();
+        let start = held - count.min(held);
+        let tail_f32 = |values: &[f32], width: usize| values[start * width..].to_vec();
+        let rows = DatasetParts {
+            obs_dim: parts.obs_dim,
+            act_dim: parts.act_dim,
+            observations: tail_f32(&parts.observations, parts.obs_dim),
+            actions: tail_f32(&parts.actions, parts.act_dim),
+            rewards: tail_f32(&parts.rewards, 1),
+            next_observations: tail_f32(&parts.next_observations, parts.obs_dim),
+            terminals: parts.terminals[start..].to_vec(),
+            timeouts: parts.timeouts[start..].to_vec(),
+        };
+        let physics = physics.map(|columns| SimulatorStates {
+            nq: columns.nq,
+            nv: columns.nv,
+            qpos: columns.qpos[start * columns.nq..].to_vec(),
+            qvel: columns.qvel[start * columns.nv..].to_vec(),
+            extras: columns
+                .extras
+                .into_iter()
+                .map(|c| StateColumn {
+                    values: c.values[start * c.width..].to_vec(),
+                    ..c
+                })
+                .collect(),
+        });
+        let kept = held - start;
+        ReplayBuffer {
+            capacity: kept.max(1),
+            next: 0,
+            pushed: kept as u64,
+            rows,
+            physics,
+        }
+    }
+}
+
 /// A buffer's whole state in its own slot order, to save it and restore it exactly (the same
 /// slots, so the same batches are drawn afterwards).
 #[derive(Clone, Copy, Debug)]
@@ -477,6 +521,37 @@ mod tests {
         assert_eq!(
             physics.extras[0].values,
             vec![20.0, 1.0, 30.0, 1.0, 40.0, 1.0]
+        );
+    }
+
+    #[test]
+    fn the_newest_rows_come_oldest_first_with_their_states_even_across_the_ring_seam() {
+        let columns = SimulatorStates::empty(2, 1).with_extras([("goal", 2)]);
+        let mut buffer = ReplayBuffer::new(2, 1, 5).unwrap().with_physics(columns);
+        push_rows(&mut buffer, 0..8);
+        let newest = buffer.newest(3);
+        assert_eq!(
+            (newest.len(), newest.capacity(), newest.total_pushed()),
+            (3, 3, 3)
+        );
+        let (parts, physics) = newest.to_parts();
+        assert_eq!(parts.rewards, vec![5.0, 6.0, 7.0]);
+        assert_eq!(parts.observations, vec![5.0, -5.0, 6.0, -6.0, 7.0, -7.0]);
+        assert_eq!(parts.next_observation(2), &[7.5, -6.5]);
+        assert_eq!(parts.actions, vec![1.0, -1.0, 1.0]);
+        assert_eq!(parts.terminals, vec![false, true, false]);
+        assert_eq!(parts.timeouts, vec![false, false, false]);
+        let physics = physics.expect("kept");
+        assert_eq!(physics.qvel, vec![-5.0, -6.0, -7.0]);
+        assert_eq!(
+            physics.extras[0].values,
+            vec![50.0, 1.0, 60.0, 1.0, 70.0, 1.0]
+        );
+        let (all, _) = buffer.newest(99).to_parts();
+        assert_eq!(
+            all.rewards,
+            vec![3.0, 4.0, 5.0, 6.0, 7.0],
+            "asking for more gives all"
         );
     }
 

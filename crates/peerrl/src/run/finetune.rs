@@ -12,7 +12,9 @@
 //!
 //! Run directory: `finetune.toml` (these settings and the source checkpoint), `train.csv`,
 //! `eval.csv` (step 0 is the offline agent, before any online step), `metrics.jsonl`,
-//! `checkpoints/`, `summary.json` with the offline and the final evaluation.
+//! `checkpoints/`, `resume/` (the newest resume point: the loop state, the agent and the online
+//! transitions only, since the offline part of the buffer is the dataset again), `summary.json`
+//! with the offline and the final evaluation.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -22,20 +24,21 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
-use super::checkpoint::{self, RunInfo, write_atomically};
+use super::checkpoint::{self, RunInfo, WindowSum, write_atomically};
 use super::collect::STREAM_ACTIONS;
 use super::config::ONLINE_DATASET_PREFIX;
 use super::datasets;
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
+use super::resume_point::{self, RESUME_DIR, ResumePoint};
 use super::train::{
     STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates, progress_bar,
 };
 use crate::data::{Batch, ReplayBuffer, Transition};
 use crate::envs;
 use crate::peers::NearestPoints;
-use crate::rng;
+use crate::rng::{self, Rng};
 
 /// The settings of a fine-tuning run; the agent's own come from its checkpoint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,6 +56,9 @@ pub struct FinetuneConfig {
     pub log_every: u64,
     /// Write a checkpoint every this many steps (and after the last).
     pub checkpoint_every: u64,
+    /// Keep a resume point at the first episode start after every this many steps, 0 for none
+    /// (a run resumes bit for bit from its newest: `peerrl finetune --resume`).
+    pub resume_every: u64,
     /// Mini-batch size [default: the offline run's].
     pub batch_size: Option<usize>,
     /// Seed of the online phase's draws [default: the offline run's].
@@ -68,6 +74,7 @@ impl Default for FinetuneConfig {
             eval_episodes: 10,
             log_every: 1_000,
             checkpoint_every: 50_000,
+            resume_every: 50_000,
             batch_size: None,
             seed: None,
         }
@@ -104,18 +111,90 @@ pub fn finetune(
     out_dir: &Path,
     options: &TrainOptions,
 ) -> Result<FinetuneSummary, RunError> {
-    let started = Instant::now();
-    if config.online_steps == 0 || config.eval_every == 0 || config.log_every == 0 {
-        return Err(RunError::Config(
-            "online_steps, eval_every and log_every must be at least 1".to_string(),
-        ));
-    }
-    if out_dir.join("finetune.toml").exists() {
+    config.validate()?;
+    if out_dir.join(SETTINGS_FILE).exists() {
         return Err(RunError::Config(format!(
-            "{} already holds a fine-tuning run; give another directory rather than overwrite it",
+            "{} already holds a fine-tuning run; give another directory rather than overwrite it \
+             (or resume it)",
             out_dir.display()
         )));
     }
+    run_finetune(source, config, out_dir, options, None)
+}
+
+/// Continues the fine-tuning run in `run_dir` from its newest resume point that reads back
+/// whole, to its configured steps; the logs are cut back to that point first. Returns the
+/// summary and the resume points skipped as unreadable (newest first).
+pub fn resume_finetune(
+    run_dir: &Path,
+    options: &TrainOptions,
+) -> Result<(FinetuneSummary, Vec<PathBuf>), RunError> {
+    let settings_path = run_dir.join(SETTINGS_FILE);
+    let text = fs::read_to_string(&settings_path).map_err(|e| RunError::io(&settings_path, e))?;
+    let record: FinetuneRecord = toml::from_str(&text)
+        .map_err(|e| RunError::Config(format!("{}: {e}", settings_path.display())))?;
+    record.finetune.validate()?;
+    if run_dir.join("summary.json").exists() {
+        return Err(RunError::Config(format!(
+            "{} has finished (it has a summary.json); there is nothing to resume",
+            run_dir.display()
+        )));
+    }
+    let (point, skipped) = resume_point::newest(&run_dir.join(RESUME_DIR))?;
+    let summary = run_finetune(
+        &record.source,
+        &record.finetune,
+        run_dir,
+        options,
+        Some(point),
+    )?;
+    Ok((summary, skipped))
+}
+
+impl FinetuneConfig {
+    fn validate(&self) -> Result<(), RunError> {
+        if self.online_steps == 0 || self.eval_every == 0 || self.log_every == 0 {
+            return Err(RunError::Config(
+                "online_steps, eval_every and log_every must be at least 1".to_string(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The file of a fine-tuning run that records its settings and source.
+const SETTINGS_FILE: &str = "finetune.toml";
+
+/// The loop's state besides the algorithm and the online transitions, as a resume point keeps
+/// it; the buffer's offline part is the dataset again.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct LoopState {
+    /// The last online step completed.
+    step: u64,
+    action_rng: Rng,
+    batch_rng: Rng,
+    noise_rng: Rng,
+    episodes: u64,
+    /// Wall-clock seconds of the run up to this point.
+    seconds: f64,
+    /// Returns of the episodes finished since the last `train.csv` row.
+    recent_returns: Vec<f64>,
+    window: Vec<WindowSum>,
+    offline_eval: EvalResult,
+    final_eval: EvalResult,
+    last_checkpoint: PathBuf,
+    /// The dataset row each online row's PIC candidates come from (empty without PIC).
+    online_anchors: Vec<u32>,
+}
+
+fn run_finetune(
+    source: &Path,
+    config: &FinetuneConfig,
+    out_dir: &Path,
+    options: &TrainOptions,
+    resume_from: Option<ResumePoint<LoopState>>,
+) -> Result<FinetuneSummary, RunError> {
+    let started = Instant::now();
     let (source, checkpoint) = checkpoint::load(source)?;
     let sidecar = &checkpoint.sidecar;
     if sidecar.config.dataset.starts_with(ONLINE_DATASET_PREFIX) {
@@ -178,7 +257,6 @@ pub fn finetune(
         candidates.clone(),
         Some(&train_data),
     )?;
-    checkpoint.restore_into(algorithm.as_mut(), &source)?;
 
     let capacity = offline_rows + config.online_steps as usize;
     let mut buffer = ReplayBuffer::new(obs_dim, act_dim, capacity)?;
@@ -195,14 +273,6 @@ pub fn finetune(
     }
     drop(train_data);
 
-    fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
-    let settings = toml::to_string(&FinetuneRecord {
-        source: source.clone(),
-        finetune: config.clone(),
-    })
-    .map_err(|e| RunError::Config(e.to_string()))?;
-    write_atomically(&out_dir.join("finetune.toml"), settings.as_bytes())?;
-    let mut log = MetricsLog::create(out_dir)?;
     let info = RunInfo {
         config: &train_config,
         normalizer: &normalizer,
@@ -210,7 +280,6 @@ pub fn finetune(
         act_dim,
         env: Some(&env_name),
     };
-    let checkpoints = out_dir.join("checkpoints");
     let evaluate_now = |algorithm: &dyn crate::algos::Algorithm, step: u64| {
         let policy = algorithm.policy();
         evaluate(
@@ -221,27 +290,107 @@ pub fn finetune(
             evaluation_seed(seed, step),
         )
     };
-    let offline_eval = evaluate_now(algorithm.as_ref(), 0)?;
-    log.eval(&offline_eval.log_row(0))?;
-    let mut final_eval = offline_eval.clone();
-    let mut last_checkpoint = PathBuf::new();
+    let (mut state, mut log) = match resume_from {
+        None => {
+            checkpoint.restore_into(algorithm.as_mut(), &source)?;
+            fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+            let settings = toml::to_string(&FinetuneRecord {
+                source: source.clone(),
+                finetune: config.clone(),
+            })
+            .map_err(|e| RunError::Config(e.to_string()))?;
+            write_atomically(&out_dir.join(SETTINGS_FILE), settings.as_bytes())?;
+            let mut log = MetricsLog::create(out_dir)?;
+            let offline_eval = evaluate_now(algorithm.as_ref(), 0)?;
+            log.eval(&offline_eval.log_row(0))?;
+            let state = LoopState {
+                step: 0,
+                action_rng: rng::stream(seed, STREAM_ACTIONS),
+                batch_rng: rng::stream(seed, STREAM_BATCHES),
+                noise_rng: rng::stream(seed, STREAM_NOISE),
+                episodes: 0,
+                seconds: 0.0,
+                recent_returns: Vec::new(),
+                window: Vec::new(),
+                final_eval: offline_eval.clone(),
+                offline_eval,
+                last_checkpoint: PathBuf::new(),
+                online_anchors: Vec::new(),
+            };
+            (state, log)
+        }
+        Some(point) => {
+            point
+                .checkpoint
+                .restore_into(algorithm.as_mut(), &point.checkpoint_path)?;
+            let state = point.state;
+            let (online, _) = point.buffer.to_parts();
+            let bad = |reason: String| RunError::Checkpoint {
+                path: point.checkpoint_path.clone(),
+                reason,
+            };
+            if (online.obs_dim, online.act_dim) != (obs_dim, act_dim)
+                || online.len() as u64 != state.step
+            {
+                return Err(bad(format!(
+                    "its buffer holds {} online rows of {}-dimensional states and \
+                     {}-dimensional actions, not {} of {obs_dim} and {act_dim}",
+                    online.len(),
+                    online.obs_dim,
+                    online.act_dim,
+                    state.step
+                )));
+            }
+            if let Some(candidates) = &candidates {
+                if state.online_anchors.len() != online.len()
+                    || state
+                        .online_anchors
+                        .iter()
+                        .any(|&a| a as usize >= offline_rows)
+                {
+                    return Err(bad(format!(
+                        "its {} PIC anchors do not match its {} online rows of a {offline_rows}-row \
+                         dataset",
+                        state.online_anchors.len(),
+                        online.len()
+                    )));
+                }
+                for (i, &anchor) in state.online_anchors.iter().enumerate() {
+                    candidates.push_online(online.action(i), anchor as usize);
+                }
+            }
+            for i in 0..online.len() {
+                buffer.push(&Transition {
+                    observation: online.observation(i),
+                    action: online.action(i),
+                    reward: online.rewards[i],
+                    next_observation: online.next_observation(i),
+                    terminal: online.terminals[i],
+                    timeout: online.timeouts[i],
+                    physics: None,
+                });
+            }
+            let log = MetricsLog::reopen(out_dir, state.step)?;
+            (state, log)
+        }
+    };
 
-    let mut action_rng = rng::stream(seed, STREAM_ACTIONS);
-    let mut batch_rng = rng::stream(seed, STREAM_BATCHES);
-    let mut noise_rng = rng::stream(seed, STREAM_NOISE);
-    let mut batch = Batch::new(train_config.batch_size, obs_dim, act_dim);
-    let mut window = MetricWindow::default();
-    let mut episodes = 0u64;
-    let mut observation = env.reset(seed);
+    let checkpoints = out_dir.join("checkpoints");
+    let seconds_before = state.seconds;
+    let mut window = MetricWindow::from_sums(&state.window);
+    let mut recent_returns = std::mem::take(&mut state.recent_returns);
+    // A run starts, and resumes, at an episode start: the episode is a function of its seed.
+    let mut observation = env.reset(seed.wrapping_add(state.episodes));
     let mut normalized = vec![0.0; obs_dim];
     let mut next_normalized = vec![0.0; obs_dim];
     let mut action = vec![0.0; act_dim];
+    let mut batch = Batch::new(train_config.batch_size, obs_dim, act_dim);
     let mut episode_return = 0.0;
-    let mut recent_returns: Vec<f64> = Vec::new();
     let bar = progress_bar(options, config.online_steps, "finetune");
-    for step in 1..=config.online_steps {
+    bar.inc(state.step);
+    for step in state.step + 1..=config.online_steps {
         normalizer.normalize(&observation, &mut normalized);
-        algorithm.explore(&normalized, 1, &mut action_rng, &mut action);
+        algorithm.explore(&normalized, 1, &mut state.action_rng, &mut action);
         let outcome = env.step(&action);
         episode_return += f64::from(outcome.reward);
         normalizer.normalize(&outcome.observation, &mut next_normalized);
@@ -257,17 +406,18 @@ pub fn finetune(
         if let (Some(candidates), Some(anchors)) = (&candidates, &anchors) {
             candidates.push_online(&action, anchors.nearest(&observation).row);
         }
-        if outcome.terminated || outcome.truncated {
-            episodes += 1;
+        let episode_ended = outcome.terminated || outcome.truncated;
+        if episode_ended {
+            state.episodes += 1;
             recent_returns.push(episode_return);
             episode_return = 0.0;
-            observation = env.reset(seed.wrapping_add(episodes));
+            observation = env.reset(seed.wrapping_add(state.episodes));
         } else {
             observation = outcome.observation;
         }
 
-        buffer.sample_into(&mut batch_rng, &mut batch);
-        window.add(&algorithm.update(&batch, &mut noise_rng)?);
+        buffer.sample_into(&mut state.batch_rng, &mut batch);
+        window.add(&algorithm.update(&batch, &mut state.noise_rng)?);
         bar.inc(1);
 
         if step % config.log_every == 0 || step == config.online_steps {
@@ -279,22 +429,45 @@ pub fn finetune(
             recent_returns.clear();
             let mut row = vec![
                 ("step".to_string(), step as f64),
-                ("episodes".to_string(), episodes as f64),
+                ("episodes".to_string(), state.episodes as f64),
                 ("train_return".to_string(), train_return),
             ];
             row.extend(window.take_means(step)?);
             log.train(&row)?;
         }
         if step % config.eval_every == 0 || step == config.online_steps {
-            final_eval = evaluate_now(algorithm.as_ref(), step)?;
-            log.eval(&final_eval.log_row(step))?;
-            bar.set_message(format!("return {:.2}", final_eval.mean_return));
+            state.final_eval = evaluate_now(algorithm.as_ref(), step)?;
+            log.eval(&state.final_eval.log_row(step))?;
+            bar.set_message(format!("return {:.2}", state.final_eval.mean_return));
         }
         if (config.checkpoint_every > 0 && step % config.checkpoint_every == 0)
             || step == config.online_steps
         {
-            last_checkpoint =
+            state.last_checkpoint =
                 checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, None)?;
+        }
+
+        let due = config.resume_every > 0
+            && step < config.online_steps
+            && step / config.resume_every > state.step / config.resume_every;
+        if due && episode_ended {
+            state.step = step;
+            state.seconds = seconds_before + started.elapsed().as_secs_f64();
+            state.recent_returns.clone_from(&recent_returns);
+            state.window = window.sums();
+            state.online_anchors = candidates
+                .as_ref()
+                .map(|c| c.online_anchors())
+                .unwrap_or_default();
+            resume_point::save(
+                &out_dir.join(RESUME_DIR),
+                step,
+                &state,
+                algorithm.as_ref(),
+                &info,
+                &buffer.newest(step as usize),
+            )
+            .inspect_err(|_| bar.abandon())?;
         }
     }
     bar.finish_and_clear();
@@ -305,10 +478,10 @@ pub fn finetune(
         source,
         offline_steps: sidecar.step,
         online_steps: config.online_steps,
-        offline_eval,
-        final_eval,
-        seconds: started.elapsed().as_secs_f64(),
-        checkpoint: last_checkpoint,
+        offline_eval: state.offline_eval,
+        final_eval: state.final_eval,
+        seconds: seconds_before + started.elapsed().as_secs_f64(),
+        checkpoint: state.last_checkpoint,
     };
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| RunError::Config(format!("summary: {e}")))?;
@@ -317,7 +490,7 @@ pub fn finetune(
 }
 
 /// What `finetune.toml` records.
-#[derive(Serialize)]
+#[derive(Serialize, Deserialize)]
 struct FinetuneRecord {
     source: PathBuf,
     finetune: FinetuneConfig,
@@ -398,6 +571,79 @@ mod tests {
             let reloaded = crate::run::analysis::load_agent(&summary.checkpoint).unwrap();
             assert_eq!(reloaded.sidecar.step, 150);
         }
+    }
+
+    /// A finished fine-tune with its summary and last weights removed must resume from its
+    /// resume point and redo the rest exactly, PIC's online candidates included.
+    #[test]
+    fn a_resumed_finetune_is_the_uninterrupted_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let quiet = TrainOptions { progress: false };
+        let config = FinetuneConfig {
+            online_steps: 600,
+            eval_every: 200,
+            resume_every: 150,
+            ..settings()
+        };
+        for algo in ["td3-bc", "epic"] {
+            let run = offline(dir.path(), algo);
+            let (whole, cut) = (
+                dir.path().join(format!("{algo}-whole")),
+                dir.path().join(format!("{algo}-cut")),
+            );
+            let expected = finetune(&run, &config, &whole, &quiet).unwrap();
+            finetune(&run, &config, &cut, &quiet).unwrap();
+            let (point, _) = resume_point::newest::<LoopState>(&cut.join(RESUME_DIR)).unwrap();
+            assert!(
+                point.state.step >= 150 && point.state.step < 600,
+                "{algo}: resume point at {}",
+                point.state.step
+            );
+            assert_eq!(
+                point.buffer.len() as u64,
+                point.state.step,
+                "online rows only"
+            );
+            if algo == "epic" {
+                assert_eq!(point.state.online_anchors.len() as u64, point.state.step);
+            }
+            fs::remove_file(cut.join("summary.json")).unwrap();
+            let final_weights = expected.checkpoint.with_extension("safetensors");
+            let cut_weights = cut.join(final_weights.strip_prefix(&whole).unwrap());
+            fs::remove_file(&cut_weights).unwrap();
+            let (resumed, skipped) = resume_finetune(&cut, &quiet).unwrap();
+            assert!(skipped.is_empty());
+            for file in ["train.csv", "eval.csv"] {
+                let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
+                assert_eq!(read(&cut), read(&whole), "{algo}: {file}");
+            }
+            assert_eq!(
+                fs::read(&cut_weights).unwrap(),
+                fs::read(&final_weights).unwrap(),
+                "{algo}: final weights"
+            );
+            assert_eq!(resumed.final_eval, expected.final_eval, "{algo}");
+            assert_eq!(resumed.offline_eval, expected.offline_eval, "{algo}");
+            let again = resume_finetune(&cut, &quiet).unwrap_err().to_string();
+            assert!(again.contains("has finished"), "{again}");
+        }
+    }
+
+    #[test]
+    fn resuming_needs_a_resume_point() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = offline(dir.path(), "td3-bc");
+        let out = dir.path().join("online");
+        finetune(&run, &settings(), &out, &TrainOptions::default()).unwrap();
+        fs::remove_file(out.join("summary.json")).unwrap();
+        let message = resume_finetune(&out, &TrainOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("no resume point was written"), "{message}");
+        let missing = resume_finetune(&dir.path().join("nothing"), &TrainOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(missing.contains("finetune.toml"), "{missing}");
     }
 
     #[test]

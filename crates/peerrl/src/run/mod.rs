@@ -20,6 +20,7 @@ pub mod metrics_log;
 pub mod online;
 pub mod plots;
 pub mod report;
+mod resume_point;
 pub mod sweep;
 pub mod train;
 

@@ -27,12 +27,8 @@ use std::time::Instant;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-
 use crate::algos::Algorithm;
-use crate::data::{
-    Batch, D4rlMetadata, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates, StateColumn,
-};
+use crate::data::{Batch, D4rlMetadata, Normalizer, ReplayBuffer};
 use crate::envs;
 use crate::rng::{self, Rng};
 
@@ -41,6 +37,8 @@ use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::metrics_log::MetricsLog;
+pub use super::resume_point::RESUME_DIR;
+use super::resume_point::{self, ResumePoint};
 use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, progress_bar};
 use super::{RunError, TrainConfig};
 
@@ -119,7 +117,7 @@ pub fn resume_online(
             run_dir.display()
         )));
     }
-    let (point, skipped) = newest_resume_point(&run_dir.join(RESUME_DIR))?;
+    let (point, skipped) = resume_point::newest(&run_dir.join(RESUME_DIR))?;
     let summary = run_online(&config, run_dir, options, Some(point))?;
     Ok((summary, skipped))
 }
@@ -149,22 +147,11 @@ struct LoopState {
     window: Vec<WindowSum>,
 }
 
-/// A resume point read back: the loop state, the algorithm's checkpoint and the buffer.
-struct ResumePoint {
-    state: LoopState,
-    checkpoint_path: PathBuf,
-    checkpoint: checkpoint::Checkpoint,
-    buffer: ReplayBuffer,
-}
-
-/// The directory of a run's resume points.
-pub const RESUME_DIR: &str = "resume";
-
 fn run_online(
     config: &OnlineConfig,
     out_dir: &Path,
     options: &TrainOptions,
-    resume_from: Option<ResumePoint>,
+    resume_from: Option<ResumePoint<LoopState>>,
 ) -> Result<OnlineSummary, RunError> {
     let started = Instant::now();
     let env = envs::make_env(&config.env)?;
@@ -334,11 +321,12 @@ fn run_online(
             state.seconds = seconds_before + started.elapsed().as_secs_f64();
             state.recent_returns = recent_returns.iter().copied().collect();
             state.window = window.sums();
-            save_resume_point(
+            resume_point::save(
                 &out_dir.join(RESUME_DIR),
+                state.step,
                 &state,
                 algorithm.as_ref(),
-                &saver,
+                &saver.info(),
                 &buffer,
             )
             .inspect_err(|_| bar.abandon())?;
@@ -374,289 +362,6 @@ fn run_online(
     Ok(summary)
 }
 
-/// Writes the resume point of `state.step` into `dir` — the replay buffer, the loop state,
-/// then the algorithm's checkpoint, whose sidecar completes it — and removes older ones.
-fn save_resume_point(
-    dir: &Path,
-    state: &LoopState,
-    algorithm: &dyn Algorithm,
-    saver: &Saver<'_>,
-    buffer: &ReplayBuffer,
-) -> Result<(), RunError> {
-    fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
-    let stem = format!("step_{:09}", state.step);
-    checkpoint::write_atomically(
-        &dir.join(format!("{stem}.replay.safetensors")),
-        &encode_replay(buffer, dir)?,
-    )?;
-    let json = serde_json::to_vec(state).map_err(|e| RunError::Config(e.to_string()))?;
-    checkpoint::write_atomically(&dir.join(format!("{stem}.loop.json")), &json)?;
-    let info = RunInfo {
-        config: saver.train_config,
-        normalizer: saver.normalizer,
-        obs_dim: saver.obs_dim,
-        act_dim: saver.act_dim,
-        env: Some(&saver.config.env),
-    };
-    checkpoint::save(dir, state.step, algorithm, &info, None)?;
-    for entry in fs::read_dir(dir).map_err(|e| RunError::io(dir, e))? {
-        let path = entry.map_err(|e| RunError::io(dir, e))?.path();
-        let name = path
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or_default();
-        if name.starts_with("step_") && !name.starts_with(&stem) {
-            fs::remove_file(&path).map_err(|e| RunError::io(&path, e))?;
-        }
-    }
-    Ok(())
-}
-
-/// The newest resume point in `dir` whose three files read back whole, and the newer ones
-/// skipped.
-fn newest_resume_point(dir: &Path) -> Result<(ResumePoint, Vec<PathBuf>), RunError> {
-    let mut stems: Vec<String> = fs::read_dir(dir)
-        .map_err(|e| RunError::io(dir, e))?
-        .filter_map(|entry| {
-            let name = entry.ok()?.file_name().into_string().ok()?;
-            name.strip_suffix(".loop.json").map(str::to_owned)
-        })
-        .collect();
-    stems.sort_unstable_by(|a, b| b.cmp(a));
-    let mut skipped = Vec::new();
-    for stem in stems {
-        let loop_path = dir.join(format!("{stem}.loop.json"));
-        let read = || -> Result<ResumePoint, RunError> {
-            let text = fs::read(&loop_path).map_err(|e| RunError::io(&loop_path, e))?;
-            let state: LoopState =
-                serde_json::from_slice(&text).map_err(|e| RunError::Checkpoint {
-                    path: loop_path.clone(),
-                    reason: format!("not a resume point's loop state: {e}"),
-                })?;
-            let (checkpoint_path, checkpoint) =
-                checkpoint::load(&dir.join(format!("{stem}.json")))?;
-            let buffer = decode_replay(&dir.join(format!("{stem}.replay.safetensors")))?;
-            Ok(ResumePoint {
-                state,
-                checkpoint_path,
-                checkpoint,
-                buffer,
-            })
-        };
-        match read() {
-            Ok(point) => return Ok((point, skipped)),
-            Err(_) => skipped.push(loop_path),
-        }
-    }
-    Err(RunError::Checkpoint {
-        path: dir.to_path_buf(),
-        reason: format!(
-            "no resume point reads back whole{}; the run cannot be resumed",
-            if skipped.is_empty() {
-                " (none was written: resume_every = 0, or the run stopped before its first)"
-            } else {
-                ""
-            }
-        ),
-    })
-}
-
-/// The buffer's slots, bit for bit, as safetensors; its counters in the metadata.
-fn encode_replay(buffer: &ReplayBuffer, dir: &Path) -> Result<Vec<u8>, RunError> {
-    let state = buffer.state();
-    let rows = state.rows;
-    let f32_bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let f64_bytes = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let flags = |v: &[bool]| v.iter().map(|&b| u8::from(b)).collect::<Vec<u8>>();
-    let mut tensors: Vec<(&str, Dtype, Vec<u8>, usize)> = vec![
-        (
-            "observations",
-            Dtype::F32,
-            f32_bytes(&rows.observations),
-            rows.observations.len(),
-        ),
-        (
-            "actions",
-            Dtype::F32,
-            f32_bytes(&rows.actions),
-            rows.actions.len(),
-        ),
-        (
-            "rewards",
-            Dtype::F32,
-            f32_bytes(&rows.rewards),
-            rows.rewards.len(),
-        ),
-        (
-            "next_observations",
-            Dtype::F32,
-            f32_bytes(&rows.next_observations),
-            rows.next_observations.len(),
-        ),
-        (
-            "terminals",
-            Dtype::U8,
-            flags(&rows.terminals),
-            rows.terminals.len(),
-        ),
-        (
-            "timeouts",
-            Dtype::U8,
-            flags(&rows.timeouts),
-            rows.timeouts.len(),
-        ),
-    ];
-    let extra_names: Vec<String> = state
-        .physics
-        .map(|p| {
-            p.extras
-                .iter()
-                .map(|c| format!("extra:{}", c.name))
-                .collect()
-        })
-        .unwrap_or_default();
-    if let Some(physics) = state.physics {
-        tensors.push((
-            "qpos",
-            Dtype::F64,
-            f64_bytes(&physics.qpos),
-            physics.qpos.len(),
-        ));
-        tensors.push((
-            "qvel",
-            Dtype::F64,
-            f64_bytes(&physics.qvel),
-            physics.qvel.len(),
-        ));
-        for (column, name) in physics.extras.iter().zip(&extra_names) {
-            tensors.push((
-                name,
-                Dtype::F64,
-                f64_bytes(&column.values),
-                column.values.len(),
-            ));
-        }
-    }
-    let mut metadata = std::collections::HashMap::new();
-    for (key, value) in [
-        ("capacity", state.capacity as u64),
-        ("next", state.next as u64),
-        ("pushed", state.pushed),
-        ("obs_dim", rows.obs_dim as u64),
-        ("act_dim", rows.act_dim as u64),
-        ("nq", state.physics.map_or(0, |p| p.nq as u64)),
-        ("nv", state.physics.map_or(0, |p| p.nv as u64)),
-    ] {
-        metadata.insert(key.to_string(), value.to_string());
-    }
-    let columns: Vec<String> = state
-        .physics
-        .map(|p| {
-            p.extras
-                .iter()
-                .map(|c| format!("{}:{}", c.name, c.width))
-                .collect()
-        })
-        .unwrap_or_default();
-    metadata.insert("extras".to_string(), columns.join(","));
-    let bad = |e: safetensors::SafeTensorError| RunError::Checkpoint {
-        path: dir.to_path_buf(),
-        reason: format!("encoding the replay buffer: {e}"),
-    };
-    let views = tensors
-        .iter()
-        .map(|(name, dtype, bytes, len)| {
-            TensorView::new(*dtype, vec![*len], bytes).map(|view| (name.to_string(), view))
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(bad)?;
-    safetensors::tensor::serialize(views, Some(metadata)).map_err(bad)
-}
-
-/// The buffer [`encode_replay`] wrote to `path`.
-fn decode_replay(path: &Path) -> Result<ReplayBuffer, RunError> {
-    let bytes = fs::read(path).map_err(|e| RunError::io(path, e))?;
-    let bad = |reason: String| RunError::Checkpoint {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let (_, header) =
-        SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a saved buffer: {e}")))?;
-    let tensors =
-        SafeTensors::deserialize(&bytes).map_err(|e| bad(format!("not a saved buffer: {e}")))?;
-    let metadata = header.metadata().clone().unwrap_or_default();
-    let number = |key: &str| -> Result<usize, RunError> {
-        metadata
-            .get(key)
-            .and_then(|v| v.parse().ok())
-            .ok_or_else(|| bad(format!("no `{key}` in its metadata")))
-    };
-    let raw = |name: &str| -> Result<Vec<u8>, RunError> {
-        tensors
-            .tensor(name)
-            .map(|t| t.data().to_vec())
-            .map_err(|e| bad(format!("tensor `{name}`: {e}")))
-    };
-    let f32s = |name: &str| -> Result<Vec<f32>, RunError> {
-        Ok(raw(name)?
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
-    };
-    let f64s = |name: &str| -> Result<Vec<f64>, RunError> {
-        Ok(raw(name)?
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
-            .collect())
-    };
-    let flags = |name: &str| -> Result<Vec<bool>, RunError> {
-        Ok(raw(name)?.into_iter().map(|b| b != 0).collect())
-    };
-    let rows = DatasetParts {
-        obs_dim: number("obs_dim")?,
-        act_dim: number("act_dim")?,
-        observations: f32s("observations")?,
-        actions: f32s("actions")?,
-        rewards: f32s("rewards")?,
-        next_observations: f32s("next_observations")?,
-        terminals: flags("terminals")?,
-        timeouts: flags("timeouts")?,
-    };
-    let (nq, nv) = (number("nq")?, number("nv")?);
-    let physics = if nq + nv > 0 {
-        let mut extras = Vec::new();
-        let listed = metadata.get("extras").map_or("", String::as_str);
-        for entry in listed.split(',').filter(|e| !e.is_empty()) {
-            let (name, width) = entry
-                .rsplit_once(':')
-                .and_then(|(n, w)| Some((n, w.parse().ok()?)))
-                .ok_or_else(|| bad(format!("malformed `extras` entry `{entry}`")))?;
-            extras.push(StateColumn {
-                name: name.to_string(),
-                width,
-                values: f64s(&format!("extra:{name}"))?,
-            });
-        }
-        Some(SimulatorStates {
-            nq,
-            nv,
-            qpos: f64s("qpos")?,
-            qvel: f64s("qvel")?,
-            extras,
-        })
-    } else {
-        None
-    };
-    ReplayBuffer::from_state(
-        number("capacity")?,
-        number("next")?,
-        number("pushed")? as u64,
-        rows,
-        physics,
-    )
-    .map_err(|e| bad(e.to_string()))
-}
-
 /// Writes checkpoints (and replay files beside them) in the run's format.
 struct Saver<'a> {
     config: &'a OnlineConfig,
@@ -668,6 +373,17 @@ struct Saver<'a> {
 }
 
 impl Saver<'_> {
+    /// What every checkpoint of the run records about it.
+    fn info(&self) -> RunInfo<'_> {
+        RunInfo {
+            config: self.train_config,
+            normalizer: self.normalizer,
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            env: Some(&self.config.env),
+        }
+    }
+
     /// Saves `algorithm` at `step` into `dir`, and the replay buffer beside it when asked to.
     fn save(
         &self,
@@ -676,14 +392,7 @@ impl Saver<'_> {
         algorithm: &dyn Algorithm,
         buffer: &ReplayBuffer,
     ) -> Result<PathBuf, RunError> {
-        let info = RunInfo {
-            config: self.train_config,
-            normalizer: self.normalizer,
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            env: Some(&self.config.env),
-        };
-        let sidecar = checkpoint::save(dir, step, algorithm, &info, None)?;
+        let sidecar = checkpoint::save(dir, step, algorithm, &self.info(), None)?;
         if self.config.save_replay == SaveReplay::Checkpoints {
             self.write_replay(buffer, &sidecar.with_extension("replay.hdf5"))?;
         }
@@ -723,7 +432,7 @@ pub(crate) struct MetricWindow {
 }
 
 impl MetricWindow {
-    fn from_sums(sums: &[WindowSum]) -> Self {
+    pub(crate) fn from_sums(sums: &[WindowSum]) -> Self {
         Self {
             sums: sums
                 .iter()
@@ -732,7 +441,7 @@ impl MetricWindow {
         }
     }
 
-    fn sums(&self) -> Vec<WindowSum> {
+    pub(crate) fn sums(&self) -> Vec<WindowSum> {
         self.sums
             .iter()
             .map(|(name, sum, count)| WindowSum {
@@ -825,7 +534,7 @@ mod tests {
         let points: Vec<_> = fs::read_dir(cut.join(RESUME_DIR)).unwrap().collect();
         assert_eq!(points.len(), 4, "one resume point, its four files");
         let point_step = {
-            let (point, _) = newest_resume_point(&cut.join(RESUME_DIR)).unwrap();
+            let (point, _) = resume_point::newest::<LoopState>(&cut.join(RESUME_DIR)).unwrap();
             point.state.step
         };
         assert!(point_step > 0 && point_step < config.steps);
