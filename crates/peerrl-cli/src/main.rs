@@ -731,12 +731,7 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
         eprintln!("resuming the fine-tuning run in {}", run_dir.display());
         let (summary, skipped) = finetune::resume_finetune(run_dir, &options)
             .with_context(|| format!("resuming {}", run_dir.display()))?;
-        for path in skipped {
-            eprintln!(
-                "warning: skipped an unreadable resume point: {}",
-                path.display()
-            );
-        }
+        warn_skipped(&skipped);
         print_finetune_summary(&summary);
         return Ok(());
     }
@@ -778,6 +773,16 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
         .with_context(|| format!("fine-tuning into {}", out.display()))?;
     print_finetune_summary(&summary);
     Ok(())
+}
+
+/// Names the resume points a resume passed over because they did not read back.
+fn warn_skipped(skipped: &[PathBuf]) {
+    for path in skipped {
+        eprintln!(
+            "warning: skipped an unreadable resume point: {}",
+            path.display()
+        );
+    }
 }
 
 fn print_finetune_summary(summary: &finetune::FinetuneSummary) {
@@ -865,12 +870,7 @@ fn online_command(args: OnlineArgs) -> Result<()> {
         eprintln!("resuming the online run in {}", run_dir.display());
         let (summary, skipped) = resume_online(run_dir, &options)
             .with_context(|| format!("resuming {}", run_dir.display()))?;
-        for path in skipped {
-            eprintln!(
-                "warning: skipped an unreadable resume point: {}",
-                path.display()
-            );
-        }
+        warn_skipped(&skipped);
         print_online_summary(&summary);
         return Ok(());
     }

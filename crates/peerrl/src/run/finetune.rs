@@ -607,21 +607,18 @@ mod tests {
             if algo == "epic" {
                 assert_eq!(point.state.online_anchors.len() as u64, point.state.step);
             }
-            fs::remove_file(cut.join("summary.json")).unwrap();
-            let final_weights = expected.checkpoint.with_extension("safetensors");
-            let cut_weights = cut.join(final_weights.strip_prefix(&whole).unwrap());
-            fs::remove_file(&cut_weights).unwrap();
-            let (resumed, skipped) = resume_finetune(&cut, &quiet).unwrap();
-            assert!(skipped.is_empty());
-            for file in ["train.csv", "eval.csv"] {
-                let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
-                assert_eq!(read(&cut), read(&whole), "{algo}: {file}");
-            }
-            assert_eq!(
-                fs::read(&cut_weights).unwrap(),
-                fs::read(&final_weights).unwrap(),
-                "{algo}: final weights"
+            let mut resumed = None;
+            resume_point::testing::assert_resume_redoes_the_run(
+                &whole,
+                &cut,
+                &expected.checkpoint,
+                || {
+                    let (summary, skipped) = resume_finetune(&cut, &quiet).unwrap();
+                    resumed = Some(summary);
+                    skipped
+                },
             );
+            let resumed = resumed.expect("resumed");
             assert_eq!(resumed.final_eval, expected.final_eval, "{algo}");
             assert_eq!(resumed.offline_eval, expected.offline_eval, "{algo}");
             let again = resume_finetune(&cut, &quiet).unwrap_err().to_string();

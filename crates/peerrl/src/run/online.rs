@@ -538,20 +538,18 @@ mod tests {
             point.state.step
         };
         assert!(point_step > 0 && point_step < config.steps);
-        fs::remove_file(cut.join("summary.json")).unwrap();
-        let final_weights = expected.checkpoint.with_extension("safetensors");
-        let cut_weights = cut.join(final_weights.strip_prefix(&whole).unwrap());
-        fs::remove_file(&cut_weights).unwrap();
-        let (resumed, skipped) = resume_online(&cut, &quiet).unwrap();
-        assert!(skipped.is_empty());
-        for file in ["train.csv", "eval.csv"] {
-            let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
-            assert_eq!(read(&cut), read(&whole), "{file}");
-        }
-        assert_eq!(
-            fs::read(cut_weights).unwrap(),
-            fs::read(final_weights).unwrap()
+        let mut resumed = None;
+        resume_point::testing::assert_resume_redoes_the_run(
+            &whole,
+            &cut,
+            &expected.checkpoint,
+            || {
+                let (summary, skipped) = resume_online(&cut, &quiet).unwrap();
+                resumed = Some(summary);
+                skipped
+            },
         );
+        let resumed = resumed.expect("resumed");
         assert_eq!(
             (resumed.updates, resumed.episodes, &resumed.final_eval),
             (expected.updates, expected.episodes, &expected.final_eval)

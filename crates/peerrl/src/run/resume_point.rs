@@ -317,3 +317,37 @@ fn decode_replay(path: &Path) -> Result<ReplayBuffer, RunError> {
     )
     .map_err(|e| bad(e.to_string()))
 }
+
+/// What the resume tests of each loop share.
+#[cfg(test)]
+pub(super) mod testing {
+    use std::fs;
+    use std::path::{Path, PathBuf};
+
+    /// Stops the finished run `cut` — a copy of `whole`, whose last checkpoint is
+    /// `final_checkpoint` — by removing its summary and final weights, resumes it with `resume`
+    /// (which returns the resume points it skipped), and checks that it redid the rest exactly:
+    /// the same logs and the same final weights as `whole`.
+    pub(in crate::run) fn assert_resume_redoes_the_run(
+        whole: &Path,
+        cut: &Path,
+        final_checkpoint: &Path,
+        resume: impl FnOnce() -> Vec<PathBuf>,
+    ) {
+        fs::remove_file(cut.join("summary.json")).unwrap();
+        let final_weights = final_checkpoint.with_extension("safetensors");
+        let cut_weights = cut.join(final_weights.strip_prefix(whole).unwrap());
+        fs::remove_file(&cut_weights).unwrap();
+        assert!(resume().is_empty(), "no resume point skipped");
+        for file in ["train.csv", "eval.csv"] {
+            let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
+            assert_eq!(read(cut), read(whole), "{file} of {}", cut.display());
+        }
+        assert_eq!(
+            fs::read(&cut_weights).unwrap(),
+            fs::read(&final_weights).unwrap(),
+            "final weights of {}",
+            cut.display()
+        );
+    }
+}
