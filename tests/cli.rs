@@ -1390,6 +1390,24 @@ fn a_sweep_runs_resumes_reports_and_emits_a_slurm_array() {
         .collect();
     assert_eq!(states, ["finished", "finished", "finished", "resumable"]);
 
+    let cut = peerrl_in(
+        dir.path(),
+        &[
+            "sweep",
+            "plan.toml",
+            "--plan",
+            r#"algos=["bc"]"#,
+            "--plan",
+            "seeds=[1]",
+            "--out",
+            "runs/sweeps/cut",
+            "--dry-run",
+        ],
+    );
+    assert_success(&cut);
+    assert_eq!(stdout(&cut).lines().count(), 1, "{}", stdout(&cut));
+    assert!(stdout(&cut).contains("bc"), "{}", stdout(&cut));
+
     let again = peerrl_in(dir.path(), &["sweep", "plan.toml"]);
     assert_success(&again);
     assert!(stdout(&again).contains("1 runs finished now, 3 finished before, 0 failed"));

@@ -204,6 +204,10 @@ struct SweepArgs {
     /// give such a sweep its own --out.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
+    /// Replace a key of the plan itself (repeatable), e.g. --plan 'algos=["pic-td3"]'
+    /// --plan 'seeds=[0]'; give such a sweep its own --out.
+    #[arg(long = "plan", value_name = "KEY=VALUE")]
+    plan_overrides: Vec<String>,
     /// Run only the run with this index of the manifest (what each Slurm array task does).
     #[arg(long, value_name = "INDEX", conflicts_with_all = ["emit", "dry_run"])]
     task: Option<usize>,
@@ -573,7 +577,7 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
     }
     let from_plan = args.plan.extension().is_some_and(|e| e == "toml");
     let manifest = if from_plan {
-        let mut plan = SweepPlan::read(&args.plan)?;
+        let mut plan = SweepPlan::read_with(&args.plan, &args.plan_overrides)?;
         plan.set.extend(args.overrides.iter().cloned());
         let manifest = plan.expand(args.out.as_deref())?;
         if args.task.is_none() {
@@ -588,8 +592,10 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
         }
         manifest
     } else {
-        if args.out.is_some() || !args.overrides.is_empty() {
-            bail!("--out and --set apply to a plan; a manifest's runs are already resolved");
+        if args.out.is_some() || !args.overrides.is_empty() || !args.plan_overrides.is_empty() {
+            bail!(
+                "--out, --set and --plan apply to a plan; a manifest's runs are already resolved"
+            );
         }
         SweepManifest::read(&args.plan)?
     };

@@ -117,9 +117,27 @@ pub struct PlanVariant {
 impl SweepPlan {
     /// Reads a plan file.
     pub fn read(path: &Path) -> Result<Self, RunError> {
+        Self::read_with(path, &[])
+    }
+
+    /// Reads a plan file with some of its own keys replaced: each override is `key=value`, a
+    /// top-level key of the plan and a TOML value, e.g. `algos=["pic-td3"]`, `seeds=[0]` or
+    /// `grid={"pic.k"=[1, 10]}` (a shipped study cut down to what a machine can run).
+    pub fn read_with(path: &Path, overrides: &[String]) -> Result<Self, RunError> {
         let text = fs::read_to_string(path).map_err(|e| RunError::io(path, e))?;
-        let mut plan: SweepPlan = toml::from_str(&text)
-            .map_err(|e| RunError::Config(format!("sweep plan {}: {e}", path.display())))?;
+        let bad = |what: String| RunError::Config(format!("sweep plan {}: {what}", path.display()));
+        let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        for spec in overrides {
+            let (key, value) = spec
+                .split_once('=')
+                .map(|(k, v)| (k.trim(), v.trim()))
+                .filter(|(k, v)| !k.is_empty() && !v.is_empty())
+                .ok_or_else(|| bad(format!("`{spec}` is not key=value")))?;
+            let parsed: toml::Table = toml::from_str(&format!("value = {value}"))
+                .map_err(|e| bad(format!("`{spec}`: {value} is not a TOML value ({e})")))?;
+            table.insert(key.to_string(), parsed["value"].clone());
+        }
+        let mut plan: SweepPlan = table.try_into().map_err(|e| bad(e.to_string()))?;
         if plan.name.is_none() {
             plan.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
         }
@@ -880,6 +898,37 @@ mod tests {
             expected.len(),
             "every shipped plan is checked here"
         );
+    }
+
+    #[test]
+    fn a_shipped_study_cut_down_by_plan_overrides() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let path = root.join("presets/studies/k.toml");
+        let plan = SweepPlan::read_with(
+            &path,
+            &[
+                r#"algos=["pic-td3"]"#.to_string(),
+                "seeds = [0]".to_string(),
+                r#"grid={"pic.k"=[1, 10]}"#.to_string(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(plan.algos, ["pic-td3"]);
+        assert_eq!(plan.seeds, [0]);
+        assert_eq!(plan.grid.keys().collect::<Vec<_>>(), ["pic.k"]);
+        assert_eq!(plan.grid["pic.k"].len(), 2);
+        assert_eq!(plan.name.as_deref(), Some("k"), "the rest is the file's");
+        for (spec, message) in [
+            ("algos", "is not key=value"),
+            ("seeds=[0", "is not a TOML value"),
+            ("sedes=[0]", "unknown field `sedes`"),
+            ("seeds=\"zero\"", "invalid type"),
+        ] {
+            let error = SweepPlan::read_with(&path, &[spec.to_string()])
+                .unwrap_err()
+                .to_string();
+            assert!(error.contains(message), "{spec}: {error}");
+        }
     }
 
     #[test]
