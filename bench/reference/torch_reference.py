@@ -78,20 +78,20 @@ def pic_a_star(data, rows, obs, q_min_fn, k):
     """a* = argmax over each state's candidates of min over the critics, without gradient."""
     candidates = data["candidates"][rows]  # [B, K+1]
     cand_actions = data["act"][candidates]  # [B, K+1, A]
-    b = obs.shape[0]
-    states = obs[:, None, :].expand(b, k + 1, OBS).reshape(-1, OBS)
-    q = q_min_fn(states, cand_actions.reshape(-1, ACT)).reshape(b, k + 1)
+    b, obs_dim = obs.shape
+    states = obs[:, None, :].expand(b, k + 1, obs_dim).reshape(-1, obs_dim)
+    q = q_min_fn(states, cand_actions.reshape(-1, cand_actions.shape[2])).reshape(b, k + 1)
     best = q.argmax(dim=1)
     return cand_actions[torch.arange(b), best]
 
 
 class Td3:
-    def __init__(self, pic, k, hidden=256, delta=1.0, alpha=2.5):
-        self.actor = mlp([OBS, hidden, hidden, ACT], nn.Tanh())
-        self.actor_target = mlp([OBS, hidden, hidden, ACT], nn.Tanh())
+    def __init__(self, pic, k, hidden=256, delta=1.0, alpha=2.5, obs_dim=OBS, act_dim=ACT):
+        self.actor = mlp([obs_dim, hidden, hidden, act_dim], nn.Tanh())
+        self.actor_target = mlp([obs_dim, hidden, hidden, act_dim], nn.Tanh())
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critics = [mlp([OBS + ACT, hidden, hidden, 1]) for _ in range(2)]
-        self.targets = [mlp([OBS + ACT, hidden, hidden, 1]) for _ in range(2)]
+        self.critics = [mlp([obs_dim + act_dim, hidden, hidden, 1]) for _ in range(2)]
+        self.targets = [mlp([obs_dim + act_dim, hidden, hidden, 1]) for _ in range(2)]
         for t, c in zip(self.targets, self.critics):
             t.load_state_dict(c.state_dict())
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4)

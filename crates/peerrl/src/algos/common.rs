@@ -80,6 +80,22 @@ pub(crate) fn critic_values(
     values
 }
 
+/// min over `critics` of Q(s, a) for `rows` pairs, into `out[..rows]`: the `Algorithm::min_q`
+/// of every algorithm whose critics are separate networks.
+pub(crate) fn critics_min_q(
+    critics: &[Mlp],
+    observations: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    let inputs = state_action_rows(observations, obs_dim, actions, act_dim, rows);
+    let mut workspaces: Vec<MlpWorkspace> = critics.iter().map(|c| c.workspace(rows)).collect();
+    min_over_critics(critics, &mut workspaces, &inputs, rows, out);
+}
+
 /// Every critic's Q for `n` rows `inputs`, the critics in parallel, each on its own workspace.
 fn critic_outputs<'w>(
     critics: &[Mlp],
@@ -255,6 +271,62 @@ pub(crate) fn load_critics(
         checkpoint.restore_adam(&format!("critic_{i}"), optimizer)?;
     }
     Ok(())
+}
+
+/// The checkpointed parts of a TD3-style agent (TD3+BC / PIC-TD3, PRDC): a deterministic actor
+/// with its target and Adam (`actor`, `actor_target`, `actor_adam_{m,v,t}`), the critics of a
+/// [`CriticSet`], and the update count (`iterations`).
+pub(crate) struct Td3Parts<'a> {
+    pub(crate) actor: &'a Mlp,
+    pub(crate) actor_target: &'a Mlp,
+    pub(crate) actor_optimizer: &'a Adam,
+    pub(crate) critics: CriticSet<'a>,
+    pub(crate) iterations: u64,
+}
+
+impl Td3Parts<'_> {
+    /// The `Algorithm::tensors` of the agent.
+    pub(crate) fn tensors(&self) -> Vec<NamedTensor> {
+        let mut tensors = vec![
+            NamedTensor::new("actor", self.actor.params()),
+            NamedTensor::new("actor_target", self.actor_target.params()),
+            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
+            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
+        ];
+        self.critics.push_tensors(&mut tensors);
+        tensors
+    }
+
+    /// The `Algorithm::counters` of the agent.
+    pub(crate) fn counters(&self) -> Vec<(String, u64)> {
+        let mut counters = vec![
+            ("iterations".to_string(), self.iterations),
+            (
+                "actor_adam_t".to_string(),
+                self.actor_optimizer.step_count(),
+            ),
+        ];
+        self.critics.push_counters(&mut counters);
+        counters
+    }
+}
+
+/// Restores what [`Td3Parts`] saved into the networks and optimisers given; returns the update
+/// count.
+pub(crate) fn load_td3_parts(
+    checkpoint: &CheckpointReader<'_>,
+    actor: &mut Mlp,
+    actor_target: &mut Mlp,
+    actor_optimizer: &mut Adam,
+    critics: &mut [Mlp],
+    critic_targets: &mut [Mlp],
+    critic_optimizers: &mut [Adam],
+) -> Result<u64, AlgoError> {
+    actor.set_params(&checkpoint.tensor("actor")?)?;
+    actor_target.set_params(&checkpoint.tensor("actor_target")?)?;
+    checkpoint.restore_adam("actor", actor_optimizer)?;
+    load_critics(checkpoint, critics, critic_targets, critic_optimizers)?;
+    checkpoint.counter("iterations")
 }
 
 /// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step

@@ -36,8 +36,8 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, critic_values, fill_state_actions, layer_sizes,
-    load_critics, min_over_critics, score_over_critics, state_action_rows,
+    ActorPolicy, CheckpointReader, CriticSet, critic_values, critics_min_q, fill_state_actions,
+    layer_sizes, load_critics, min_over_critics, score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -640,9 +640,15 @@ impl Algorithm for Iql {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
-        let mut ws: Vec<MlpWorkspace> = self.critics.iter().map(|c| c.workspace(rows)).collect();
-        min_over_critics(&self.critics, &mut ws, &inputs, rows, out);
+        critics_min_q(
+            &self.critics,
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            out,
+        );
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {

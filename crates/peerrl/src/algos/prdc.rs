@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use super::bc::mse_and_gradient;
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, fill_state_actions, layer_sizes,
-    load_critics, state_action_rows, validate_hidden,
+    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, Td3Parts, critics_min_q,
+    fill_state_actions, layer_sizes, load_td3_parts, validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
@@ -470,11 +470,18 @@ impl Prdc {
 }
 
 impl Prdc {
-    fn critic_set(&self) -> CriticSet<'_> {
-        CriticSet {
-            critics: &self.critics,
-            targets: &self.critic_targets,
-            optimizers: &self.critic_optimizers,
+    /// What a checkpoint holds of the agent.
+    fn td3_parts(&self) -> Td3Parts<'_> {
+        Td3Parts {
+            actor: &self.actor,
+            actor_target: &self.actor_target,
+            actor_optimizer: &self.actor_optimizer,
+            critics: CriticSet {
+                critics: &self.critics,
+                targets: &self.critic_targets,
+                optimizers: &self.critic_optimizers,
+            },
+            iterations: self.iterations,
         }
     }
 }
@@ -518,38 +525,23 @@ impl Algorithm for Prdc {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
-        out[..rows].fill(f32::INFINITY);
-        for critic in &self.critics {
-            let mut ws = critic.workspace(rows);
-            let q = critic.forward(&inputs, rows, &mut ws);
-            for (o, &qi) in out[..rows].iter_mut().zip(q) {
-                *o = o.min(qi);
-            }
-        }
+        critics_min_q(
+            &self.critics,
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            out,
+        );
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        let mut tensors = vec![
-            NamedTensor::new("actor", self.actor.params()),
-            NamedTensor::new("actor_target", self.actor_target.params()),
-            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
-            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
-        ];
-        self.critic_set().push_tensors(&mut tensors);
-        tensors
+        self.td3_parts().tensors()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
-        let mut counters = vec![
-            ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
-        ];
-        self.critic_set().push_counters(&mut counters);
-        counters
+        self.td3_parts().counters()
     }
 
     fn load(
@@ -557,18 +549,15 @@ impl Algorithm for Prdc {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let checkpoint = CheckpointReader::new(tensor, counter);
-        self.actor.set_params(&checkpoint.tensor("actor")?)?;
-        self.actor_target
-            .set_params(&checkpoint.tensor("actor_target")?)?;
-        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
-        load_critics(
-            &checkpoint,
+        self.iterations = load_td3_parts(
+            &CheckpointReader::new(tensor, counter),
+            &mut self.actor,
+            &mut self.actor_target,
+            &mut self.actor_optimizer,
             &mut self.critics,
             &mut self.critic_targets,
             &mut self.critic_optimizers,
         )?;
-        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
 }

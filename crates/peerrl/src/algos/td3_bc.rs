@@ -24,8 +24,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, critic_values, fill_state_actions,
-    layer_sizes, load_critics, score_over_critics, state_action_rows,
+    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, Td3Parts, critic_values, critics_min_q,
+    fill_state_actions, layer_sizes, load_td3_parts, score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -428,11 +428,18 @@ impl Td3 {
 }
 
 impl Td3 {
-    fn critic_set(&self) -> CriticSet<'_> {
-        CriticSet {
-            critics: &self.critics,
-            targets: &self.critic_targets,
-            optimizers: &self.critic_optimizers,
+    /// What a checkpoint holds of the agent.
+    fn td3_parts(&self) -> Td3Parts<'_> {
+        Td3Parts {
+            actor: &self.actor,
+            actor_target: &self.actor_target,
+            actor_optimizer: &self.actor_optimizer,
+            critics: CriticSet {
+                critics: &self.critics,
+                targets: &self.critic_targets,
+                optimizers: &self.critic_optimizers,
+            },
+            iterations: self.iterations,
         }
     }
 }
@@ -511,38 +518,23 @@ impl Algorithm for Td3 {
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        let inputs = state_action_rows(observations, self.obs_dim, actions, self.act_dim, rows);
-        out[..rows].fill(f32::INFINITY);
-        for critic in &self.critics {
-            let mut ws = critic.workspace(rows);
-            let q = critic.forward(&inputs, rows, &mut ws);
-            for (o, &qi) in out[..rows].iter_mut().zip(q) {
-                *o = o.min(qi);
-            }
-        }
+        critics_min_q(
+            &self.critics,
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            out,
+        );
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        let mut tensors = vec![
-            NamedTensor::new("actor", self.actor.params()),
-            NamedTensor::new("actor_target", self.actor_target.params()),
-            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
-            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
-        ];
-        self.critic_set().push_tensors(&mut tensors);
-        tensors
+        self.td3_parts().tensors()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
-        let mut counters = vec![
-            ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
-        ];
-        self.critic_set().push_counters(&mut counters);
-        counters
+        self.td3_parts().counters()
     }
 
     fn load(
@@ -550,18 +542,15 @@ impl Algorithm for Td3 {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        let checkpoint = CheckpointReader::new(tensor, counter);
-        self.actor.set_params(&checkpoint.tensor("actor")?)?;
-        self.actor_target
-            .set_params(&checkpoint.tensor("actor_target")?)?;
-        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
-        load_critics(
-            &checkpoint,
+        self.iterations = load_td3_parts(
+            &CheckpointReader::new(tensor, counter),
+            &mut self.actor,
+            &mut self.actor_target,
+            &mut self.actor_optimizer,
             &mut self.critics,
             &mut self.critic_targets,
             &mut self.critic_optimizers,
         )?;
-        self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
 }
