@@ -1777,3 +1777,50 @@ fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
         "has finished",
     );
 }
+
+#[test]
+fn a_run_directory_in_use_by_a_live_process_is_refused_and_left_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_arg = run.to_str().unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--algo",
+            "bc",
+            "--dataset",
+            "lineworld-easy",
+            "--steps",
+            "40",
+            "--set",
+            "bc.hidden=[8,8]",
+            "--set",
+            "eval_every=40",
+            "--set",
+            "eval_episodes=1",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        peerrl(&args)
+    };
+    assert_success(&train(&["--out", run_arg]));
+    assert!(!run.join("run.lock").exists(), "released at the end");
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    std::fs::write(
+        run.join("run.lock"),
+        format!("{} {}\n", std::process::id(), host.trim()),
+    )
+    .unwrap();
+    assert_fails_with(
+        &train(&["--out", run_arg, "--seed", "3"]),
+        &format!("is in use by peerrl process {}", std::process::id()),
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        config,
+        "the running run's configuration is not overwritten"
+    );
+    std::fs::remove_file(run.join("summary.json")).unwrap();
+    assert_fails_with(&peerrl(&["train", "--resume", run_arg]), "is in use");
+}

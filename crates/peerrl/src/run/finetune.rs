@@ -29,6 +29,7 @@ use super::collect::STREAM_ACTIONS;
 use super::config::ONLINE_DATASET_PREFIX;
 use super::datasets;
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
+use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
 use super::resume_point::{self, RESUME_DIR, ResumePoint};
@@ -140,6 +141,7 @@ pub fn resume_finetune(
             run_dir.display()
         )));
     }
+    let _lock = RunLock::acquire(run_dir)?;
     let (point, skipped) = resume_point::newest(&run_dir.join(RESUME_DIR))?;
     let summary = run_finetune(
         &record.source,
@@ -290,10 +292,12 @@ fn run_finetune(
             evaluation_seed(seed, step),
         )
     };
-    let (mut state, mut log) = match resume_from {
+    // A resumed run's lock is taken by `resume_finetune`; a new one's once its directory exists.
+    let (mut state, mut log, _lock) = match resume_from {
         None => {
             checkpoint.restore_into(algorithm.as_mut(), &source)?;
             fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+            let lock = RunLock::acquire(out_dir)?;
             let settings = toml::to_string(&FinetuneRecord {
                 source: source.clone(),
                 finetune: config.clone(),
@@ -317,7 +321,7 @@ fn run_finetune(
                 last_checkpoint: PathBuf::new(),
                 online_anchors: Vec::new(),
             };
-            (state, log)
+            (state, log, Some(lock))
         }
         Some(point) => {
             point
@@ -371,7 +375,7 @@ fn run_finetune(
                 });
             }
             let log = MetricsLog::reopen(out_dir, state.step)?;
-            (state, log)
+            (state, log, None)
         }
     };
 

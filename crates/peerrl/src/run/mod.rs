@@ -16,6 +16,7 @@ pub mod datasets;
 pub mod evaluate;
 pub mod finetune;
 pub mod in_distribution;
+pub mod lock;
 pub mod metrics_log;
 pub mod online;
 pub mod plots;

@@ -36,6 +36,7 @@ use super::checkpoint::{self, RunInfo, WindowSum};
 use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
+use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
@@ -95,6 +96,7 @@ pub fn train_online(
 ) -> Result<OnlineSummary, RunError> {
     config.validate()?;
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+    let _lock = RunLock::acquire(out_dir)?;
     checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
     run_online(config, out_dir, options, None)
 }
@@ -117,6 +119,7 @@ pub fn resume_online(
             run_dir.display()
         )));
     }
+    let _lock = RunLock::acquire(run_dir)?;
     let (point, skipped) = resume_point::newest(&run_dir.join(RESUME_DIR))?;
     let summary = run_online(&config, run_dir, options, Some(point))?;
     Ok((summary, skipped))

@@ -31,6 +31,7 @@ use crate::rng;
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
 use super::datasets::{self, LoadedDataset};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
+use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::{RunError, TrainConfig};
 
@@ -251,6 +252,7 @@ fn run_loop(
     config.validate()?;
     let started = Instant::now();
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
+    let _lock = RunLock::acquire(out_dir)?;
     if resume_from.is_none() {
         checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
     }
