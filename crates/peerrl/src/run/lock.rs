@@ -37,10 +37,7 @@ impl RunLock {
                     return Ok(RunLock { path });
                 }
                 Err(e) if e.kind() == ErrorKind::AlreadyExists => {
-                    let holder = fs::read_to_string(&path).unwrap_or_default();
-                    let mut fields = holder.split_whitespace();
-                    let pid = fields.next().and_then(|p| p.parse::<u32>().ok());
-                    let holder_host = fields.next().unwrap_or_default();
+                    let (pid, holder_host) = read_holder(&path);
                     match pid {
                         Some(pid) if holder_host == host && !process_runs(pid) => {
                             fs::remove_file(&path).map_err(|e| RunError::io(&path, e))?;
@@ -54,7 +51,7 @@ impl RunLock {
                                 if holder_host.is_empty() {
                                     "?"
                                 } else {
-                                    holder_host
+                                    &holder_host
                                 },
                                 path.display()
                             )));
@@ -70,6 +67,27 @@ impl RunLock {
             path.display()
         )))
     }
+}
+
+/// Whether a running process holds the lock of `dir` (or one on another host, which cannot be
+/// checked from here and so counts as running).
+pub fn is_held(dir: &Path) -> bool {
+    let path = dir.join(LOCK_FILE);
+    if !path.exists() {
+        return false;
+    }
+    match read_holder(&path) {
+        (Some(pid), host) if host == host_name() => process_runs(pid),
+        _ => true,
+    }
+}
+
+/// The process id and host a lock file names (`None` and empty where it names none).
+fn read_holder(path: &Path) -> (Option<u32>, String) {
+    let text = fs::read_to_string(path).unwrap_or_default();
+    let mut fields = text.split_whitespace();
+    let pid = fields.next().and_then(|p| p.parse().ok());
+    (pid, fields.next().unwrap_or_default().to_string())
 }
 
 impl Drop for RunLock {
@@ -113,8 +131,10 @@ mod tests {
             refused.contains(&format!("in use by peerrl process {}", std::process::id())),
             "{refused}"
         );
+        assert!(is_held(dir.path()));
         drop(lock);
         assert!(!dir.path().join(LOCK_FILE).exists());
+        assert!(!is_held(dir.path()));
         RunLock::acquire(dir.path()).unwrap();
     }
 
@@ -126,6 +146,7 @@ mod tests {
         child.wait().unwrap();
         let path = dir.path().join(LOCK_FILE);
         fs::write(&path, format!("{ended} {}\n", host_name())).unwrap();
+        assert!(!is_held(dir.path()), "its process has ended");
         let lock = RunLock::acquire(dir.path()).unwrap();
         assert!(
             fs::read_to_string(&path)
@@ -135,6 +156,7 @@ mod tests {
         drop(lock);
 
         fs::write(&path, format!("{ended} another-host\n")).unwrap();
+        assert!(is_held(dir.path()), "cannot be checked, so counts as held");
         let refused = RunLock::acquire(dir.path()).unwrap_err().to_string();
         assert!(refused.contains("on another-host"), "{refused}");
         fs::write(&path, "not a lock").unwrap();

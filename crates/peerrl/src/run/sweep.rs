@@ -396,6 +396,8 @@ impl SweepManifest {
 pub enum RunState {
     /// It has a `summary.json`.
     Finished,
+    /// A live process trains it now (it holds the run's lock).
+    Running,
     /// It has checkpoints to continue from.
     Resumable,
     /// Nothing of it exists yet, or it stopped before its first checkpoint.
@@ -420,6 +422,9 @@ pub fn run_state(run: &SweepRun) -> Result<RunState, RunError> {
     }
     if run.dir.join("summary.json").exists() {
         return Ok(RunState::Finished);
+    }
+    if super::lock::is_held(&run.dir) {
+        return Ok(RunState::Running);
     }
     let checkpoints = run.dir.join("checkpoints");
     let has_checkpoint = fs::read_dir(&checkpoints)
@@ -481,6 +486,13 @@ pub fn run_one(
     if state == RunState::Finished {
         on_event(SweepEvent::Skipped(run));
         return Ok(None);
+    }
+    if state == RunState::Running {
+        return Err(RunError::Config(format!(
+            "{} is being trained by another process now (it holds {})",
+            run.dir.display(),
+            super::lock::LOCK_FILE
+        )));
     }
     let resumed = state == RunState::Resumable;
     on_event(SweepEvent::Started { run, resumed });
@@ -811,6 +823,21 @@ mod tests {
             finished_summary
         );
         assert_eq!(SweepManifest::read(dir.path()).unwrap(), manifest);
+
+        // A run another live process holds is reported running and not touched.
+        fs::remove_file(stopped.dir.join("summary.json")).unwrap();
+        let lock = super::super::lock::RunLock::acquire(&stopped.dir).unwrap();
+        assert_eq!(run_state(stopped).unwrap(), RunState::Running);
+        let third = run_sweep(&manifest, 1, 1, &|_| {});
+        assert_eq!((third.finished, third.skipped), (0, 3));
+        assert_eq!(third.failed.len(), 1);
+        assert!(
+            third.failed[0]
+                .1
+                .contains("is being trained by another process")
+        );
+        drop(lock);
+        assert_eq!(run_state(stopped).unwrap(), RunState::Resumable);
     }
 
     #[test]
