@@ -40,7 +40,10 @@ use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
-use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, progress_bar};
+use super::train::{
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, progress_bar,
+    refuse_a_run_made_already,
+};
 use super::{RunError, TrainConfig};
 
 /// Training episodes whose mean return `train.csv` reports.
@@ -97,6 +100,7 @@ pub fn train_online(
     config.validate()?;
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;
+    refuse_a_run_made_already(out_dir)?;
     checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
     run_online(config, out_dir, options, None)
 }

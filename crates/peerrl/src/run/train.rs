@@ -241,6 +241,28 @@ pub fn train_on(
     run_loop(config, loaded, out_dir, options, None)
 }
 
+/// Refuses to start a new run in a directory that holds a finished run or a checkpoint of one:
+/// training there would overwrite it. A directory whose run stopped before its first
+/// checkpoint holds nothing to lose and is started again.
+pub(super) fn refuse_a_run_made_already(out_dir: &Path) -> Result<(), RunError> {
+    let finished = out_dir.join("summary.json").exists();
+    let has_checkpoint = fs::read_dir(out_dir.join("checkpoints"))
+        .map(|mut entries| entries.next().is_some())
+        .unwrap_or(false);
+    let dir = out_dir.display();
+    if finished {
+        return Err(RunError::Config(format!(
+            "{dir} already holds a finished run; give another --out (or move it away)"
+        )));
+    }
+    if has_checkpoint {
+        return Err(RunError::Config(format!(
+            "{dir} already holds a run with checkpoints; continue it with `--resume {dir}`, or              give another --out"
+        )));
+    }
+    Ok(())
+}
+
 /// The training loop, from step 0 or from the checkpoint `resume_from`.
 fn run_loop(
     config: &TrainConfig,
@@ -254,6 +276,7 @@ fn run_loop(
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;
     if resume_from.is_none() {
+        refuse_a_run_made_already(out_dir)?;
         checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
     }
 
@@ -636,6 +659,33 @@ mod tests {
                 "000000040"
             ]
         );
+    }
+
+    #[test]
+    fn a_new_run_never_overwrites_a_finished_or_checkpointed_one() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let run = root.path().join("run");
+        let config = tiny_config(AlgoName::Bc);
+        train(&config, &run, &TrainOptions::default()).expect("trains");
+        let summary = fs::read(run.join("summary.json")).unwrap();
+        let message = train(&config, &run, &TrainOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("already holds a finished run"),
+            "{message}"
+        );
+        assert_eq!(fs::read(run.join("summary.json")).unwrap(), summary);
+
+        fs::remove_file(run.join("summary.json")).unwrap();
+        let message = train(&config, &run, &TrainOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("continue it with `--resume"), "{message}");
+
+        fs::remove_dir_all(run.join("checkpoints")).unwrap();
+        train(&config, &run, &TrainOptions::default())
+            .expect("a run stopped before its first checkpoint starts again");
     }
 
     fn copy_dir(from: &Path, to: &Path) {
