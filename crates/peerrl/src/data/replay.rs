@@ -275,35 +275,46 @@ impl ReplayBuffer {
     /// buffer of their own that holds exactly them: what a loop that seeds its buffer with a
     /// dataset needs to keep of it.
     pub fn newest(&self, count: usize) -> ReplayBuffer {
-        let (parts, physics) = self.to_parts();
-        let held = parts.len();
-        let start = held - count.min(held);
-        let tail_f32 = |values: &[f32], width: usize| values[start * width..].to_vec();
+        let held = self.rows.len();
+        let kept = count.min(held);
+        // Slot of the oldest held row; the newest `kept` rows are the logical rows
+        // held - kept..held, at most two runs of slots either side of the ring's seam.
+        let oldest = if held < self.capacity { 0 } else { self.next };
+        let first = (oldest + held - kept) % held.max(1);
+        let runs = if first + kept <= held {
+            [first..first + kept, 0..0]
+        } else {
+            [first..held, 0..first + kept - held]
+        };
+        let take = |values: &[f32], width: usize| rows_of_runs(values, width, &runs);
+        let take_f64 = |values: &[f64], width: usize| rows_of_runs(values, width, &runs);
+        let take_bool = |values: &[bool]| rows_of_runs(values, 1, &runs);
+        let parts = &self.rows;
         let rows = DatasetParts {
             obs_dim: parts.obs_dim,
             act_dim: parts.act_dim,
-            observations: tail_f32(&parts.observations, parts.obs_dim),
-            actions: tail_f32(&parts.actions, parts.act_dim),
-            rewards: tail_f32(&parts.rewards, 1),
-            next_observations: tail_f32(&parts.next_observations, parts.obs_dim),
-            terminals: parts.terminals[start..].to_vec(),
-            timeouts: parts.timeouts[start..].to_vec(),
+            observations: take(&parts.observations, parts.obs_dim),
+            actions: take(&parts.actions, parts.act_dim),
+            rewards: take(&parts.rewards, 1),
+            next_observations: take(&parts.next_observations, parts.obs_dim),
+            terminals: take_bool(&parts.terminals),
+            timeouts: take_bool(&parts.timeouts),
         };
-        let physics = physics.map(|columns| SimulatorStates {
+        let physics = self.physics.as_ref().map(|columns| SimulatorStates {
             nq: columns.nq,
             nv: columns.nv,
-            qpos: columns.qpos[start * columns.nq..].to_vec(),
-            qvel: columns.qvel[start * columns.nv..].to_vec(),
+            qpos: take_f64(&columns.qpos, columns.nq),
+            qvel: take_f64(&columns.qvel, columns.nv),
             extras: columns
                 .extras
-                .into_iter()
+                .iter()
                 .map(|c| StateColumn {
-                    values: c.values[start * c.width..].to_vec(),
-                    ..c
+                    name: c.name.clone(),
+                    width: c.width,
+                    values: take_f64(&c.values, c.width),
                 })
                 .collect(),
         });
-        let kept = held - start;
         ReplayBuffer {
             capacity: kept.max(1),
             next: 0,
@@ -312,6 +323,14 @@ impl ReplayBuffer {
             physics,
         }
     }
+}
+
+/// The rows of `values` (`width` values each) in the slot ranges `runs`, one after another.
+fn rows_of_runs<T: Copy>(values: &[T], width: usize, runs: &[std::ops::Range<usize>]) -> Vec<T> {
+    runs.iter()
+        .flat_map(|r| &values[r.start * width..r.end * width])
+        .copied()
+        .collect()
 }
 
 /// A buffer's whole state in its own slot order, to save it and restore it exactly (the same
@@ -553,6 +572,21 @@ mod tests {
             vec![3.0, 4.0, 5.0, 6.0, 7.0],
             "asking for more gives all"
         );
+        let (straddling, physics) = buffer.newest(4).to_parts();
+        assert_eq!(
+            straddling.rewards,
+            vec![4.0, 5.0, 6.0, 7.0],
+            "slots 4, 0, 1, 2"
+        );
+        assert_eq!(straddling.next_observation(0), &[4.5, -3.5]);
+        assert_eq!(
+            physics.expect("kept").qpos,
+            vec![4.0, 4.0, 5.0, 5.0, 6.0, 6.0, 7.0, 7.0]
+        );
+        let mut filling = ReplayBuffer::new(2, 1, 10).unwrap();
+        push_rows(&mut filling, 0..4);
+        assert_eq!(filling.newest(2).to_parts().0.rewards, vec![2.0, 3.0]);
+        assert!(filling.newest(0).is_empty());
     }
 
     #[test]
