@@ -385,11 +385,11 @@ pub fn sweep_to_markdown(report: &SweepReport) -> String {
                 .find(|c| c.dataset == dataset && c.cell == *column)
                 .map_or("—".to_string(), |c| {
                     format!(
-                        "{:.1} ± {:.1} [{:.1}] ({} seeds)",
+                        "{:.1} ± {:.1} [{:.1}] ({})",
                         c.mean,
                         c.std,
                         c.iqm,
-                        c.seeds.len()
+                        seed_count(c.seeds.len())
                     )
                 });
             out += &format!(" {entry} |");
@@ -495,7 +495,7 @@ pub fn plot_sweep_curves(
             }
             if !points.is_empty() {
                 curves.push(Curve {
-                    label: format!("{cell} ({} seeds)", per_run.len()),
+                    label: format!("{cell} ({})", seed_count(per_run.len())),
                     points,
                     band: Some(band),
                 });
@@ -521,6 +521,15 @@ fn read_summary(dir: &Path) -> Result<TrainSummary, RunError> {
     let path = dir.join("summary.json");
     let text = std::fs::read(&path).map_err(|e| RunError::io(&path, e))?;
     serde_json::from_slice(&text).map_err(|e| RunError::Config(format!("{}: {e}", path.display())))
+}
+
+/// "1 seed", "3 seeds".
+fn seed_count(n: usize) -> String {
+    if n == 1 {
+        "1 seed".to_string()
+    } else {
+        format!("{n} seeds")
+    }
 }
 
 #[cfg(test)]
@@ -591,6 +600,12 @@ mod tests {
         assert_eq!(interquartile_mean(&[100.0, 1.0, 2.0, 3.0, -50.0]), 2.0);
         assert_eq!(interquartile_mean(&[8.0, 1.0, 2.0, 4.0]), 3.0);
         assert_eq!(interquartile_mean(&[5.0]), 5.0);
+    }
+
+    #[test]
+    fn seed_counts_read_as_english() {
+        assert_eq!(seed_count(1), "1 seed");
+        assert_eq!(seed_count(3), "3 seeds");
     }
 
     #[test]
