@@ -221,52 +221,8 @@ impl ReplayBuffer {
 
     /// A copy of the held transitions, oldest first, and their simulator states if kept.
     pub fn to_parts(&self) -> (DatasetParts, Option<SimulatorStates>) {
-        let split = if self.rows.len() < self.capacity {
-            0
-        } else {
-            self.next
-        };
-        let (obs_dim, act_dim) = (self.rows.obs_dim, self.rows.act_dim);
-        let rotate_f32 = |values: &[f32], width: usize| {
-            let (newer, older) = values.split_at(split * width);
-            [older, newer].concat()
-        };
-        let rotate_bool = |values: &[bool]| {
-            let (newer, older) = values.split_at(split);
-            [older, newer].concat()
-        };
-        let parts = DatasetParts {
-            obs_dim,
-            act_dim,
-            observations: rotate_f32(&self.rows.observations, obs_dim),
-            actions: rotate_f32(&self.rows.actions, act_dim),
-            rewards: rotate_f32(&self.rows.rewards, 1),
-            next_observations: rotate_f32(&self.rows.next_observations, obs_dim),
-            terminals: rotate_bool(&self.rows.terminals),
-            timeouts: rotate_bool(&self.rows.timeouts),
-        };
-        let physics = self.physics.as_ref().map(|columns| {
-            let rotate = |values: &[f64], width: usize| {
-                let (newer, older) = values.split_at(split * width);
-                [older, newer].concat()
-            };
-            SimulatorStates {
-                nq: columns.nq,
-                nv: columns.nv,
-                qpos: rotate(&columns.qpos, columns.nq),
-                qvel: rotate(&columns.qvel, columns.nv),
-                extras: columns
-                    .extras
-                    .iter()
-                    .map(|c| StateColumn {
-                        name: c.name.clone(),
-                        width: c.width,
-                        values: rotate(&c.values, c.width),
-                    })
-                    .collect(),
-            }
-        });
-        (parts, physics)
+        let all = self.newest(self.rows.len());
+        (all.rows, all.physics)
     }
 }
 
