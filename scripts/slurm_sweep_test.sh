@@ -55,6 +55,6 @@ done
 [ $failed = 0 ] || exit 1
 
 "$bin" report runs/sweeps/slurm-check | tee report.md
-grep -q '^| lineworld-easy (return) | .*(1 seeds) | .*(1 seeds) |$' report.md \
+grep -q '^| lineworld-easy (return) | .*(1 seed) | .*(1 seed) |$' report.md \
   || { echo "slurm_sweep_test: the report lacks a cell" >&2; exit 1; }
 echo "slurm_sweep_test: both array tasks ran their runs through sbatch" >&2
