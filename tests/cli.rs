@@ -1542,6 +1542,30 @@ fn analyze_in_distribution_writes_the_ratio_of_every_checkpoint() {
     let csv = std::fs::read_to_string(out.join("in_distribution.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
     assert!(out.join("in_distribution.png").exists());
+    let local = peerrl(&[
+        "analyze",
+        "in-distribution",
+        run_arg,
+        "--states",
+        "300",
+        "--against",
+        "neighbour-states",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_success(&local);
+    assert!(
+        stdout(&local).contains("against the nearest states' dataset actions"),
+        "{}",
+        stdout(&local)
+    );
+    let unknown = peerrl(&["analyze", "in-distribution", run_arg, "--against", "nearby"]);
+    assert_eq!(unknown.status.code(), Some(2), "a usage error");
+    assert!(
+        stderr(&unknown).contains("unknown action set"),
+        "{}",
+        stderr(&unknown)
+    );
     assert_fails_with(
         &peerrl(&["analyze", "in-distribution", run_arg, "--states", "0"]),
         "states and neighbours must be at least 1",

@@ -17,7 +17,7 @@ use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::coupling::{self, CouplingConfig};
 use peerrl::run::evaluate::EvalResult;
 use peerrl::run::finetune::{self, FinetuneConfig};
-use peerrl::run::in_distribution::{self, InDistributionConfig};
+use peerrl::run::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
@@ -185,6 +185,10 @@ struct InDistributionArgs {
     /// Seed of the rollouts and the sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The dataset actions a policy action is measured against: `all` (the paper's rule) or
+    /// `neighbour-states` (those at the --neighbours dataset states nearest the visited state).
+    #[arg(long, default_value = "all")]
+    against: ActionSet,
     /// Where in_distribution.csv and in_distribution.png go.
     #[arg(long, default_value = "runs/analysis")]
     out: PathBuf,
@@ -705,6 +709,7 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
         percentile: args.percentile,
         states: args.states,
         seed: args.seed,
+        against: args.against,
     };
     let report = in_distribution::analyze_in_distribution(
         &args.runs,
@@ -712,7 +717,15 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
         args.env.as_deref(),
         &config,
     )?;
-    println!("τ_a = {:.6} on {}", report.tau, report.dataset);
+    println!(
+        "τ_a = {:.6} on {}, policy actions against {} dataset actions",
+        report.tau,
+        report.dataset,
+        match report.against {
+            ActionSet::All => "all",
+            ActionSet::NeighbourStates => "the nearest states'",
+        }
+    );
     println!(
         "| checkpoint | step | in-distribution ratio | mean distance | return |\n|---|---:|---:|---:|---:|"
     );

@@ -1,15 +1,16 @@
 //! Exact nearest-neighbour queries among a fixed set of points of any dimension, for arbitrary
-//! query points (PRDC's dataset constraint searches `[β·s, a]` this way).
+//! query points (PRDC's dataset constraint searches `[β·s, a]` this way, the in-distribution
+//! analysis the states nearest a visited one).
 //!
 //! Points that are exactly equal (same rule as the distinct states: f32 bit patterns, `-0.0`
-//! taken as `+0.0`) are stored once, as the first row holding them, so datasets with many
-//! repeated rows build small trees. Distances are squared Euclidean, accumulated in f64 from
+//! taken as `+0.0`) are stored once, answered by the first row holding them and remembering every
+//! row that does, so datasets with many repeated rows build small trees. Distances are squared Euclidean, accumulated in f64 from
 //! the f32 values. The search is the exact KD-tree of the peer index (`kdtree.rs`).
 
 use rayon::prelude::*;
 
 use super::PeerError;
-use super::grouping::group_equal_rows;
+use super::grouping::{Grouping, group_equal_rows};
 use super::kdtree::KdTree;
 
 /// The answer to one nearest-neighbour query.
@@ -25,8 +26,8 @@ pub struct Nearest {
 pub struct NearestPoints {
     dim: usize,
     rows: usize,
-    /// First row of each distinct point, by distinct-point number.
-    representatives: Vec<u32>,
+    /// The rows of each distinct point, by distinct-point number.
+    grouping: Grouping,
     tree: KdTree,
 }
 
@@ -35,7 +36,7 @@ impl std::fmt::Debug for NearestPoints {
         f.debug_struct("NearestPoints")
             .field("dim", &self.dim)
             .field("rows", &self.rows)
-            .field("distinct", &self.representatives.len())
+            .field("distinct", &self.grouping.len())
             .finish()
     }
 }
@@ -70,17 +71,14 @@ impl NearestPoints {
             });
         }
         let grouping = group_equal_rows(points, dim);
-        let representatives: Vec<u32> = (0..grouping.len())
-            .map(|g| grouping.representative(g))
-            .collect();
-        let tree = KdTree::build(dim, representatives.len(), |n, out| {
-            let row = representatives[n as usize] as usize;
+        let tree = KdTree::build(dim, grouping.len(), |n, out| {
+            let row = grouping.representative(n as usize) as usize;
             out.copy_from_slice(&points[row * dim..(row + 1) * dim]);
         });
         Ok(Self {
             dim,
             rows,
-            representatives,
+            grouping,
             tree,
         })
     }
@@ -102,7 +100,7 @@ impl NearestPoints {
 
     /// Number of distinct points among the rows.
     pub fn num_distinct(&self) -> usize {
-        self.representatives.len()
+        self.grouping.len()
     }
 
     /// The indexed point nearest to `query`. Among equally near distinct points, the one whose
@@ -111,6 +109,15 @@ impl NearestPoints {
     /// # Panics
     /// Panics if `query.len() != dim()`.
     pub fn nearest(&self, query: &[f32]) -> Nearest {
+        self.nearest_n(query, 1)[0]
+    }
+
+    /// The `n` distinct indexed points nearest to `query`, nearest first (ties by first row);
+    /// fewer when there are fewer distinct points.
+    ///
+    /// # Panics
+    /// Panics if `query.len() != dim()`.
+    pub fn nearest_n(&self, query: &[f32], n: usize) -> Vec<Nearest> {
         assert_eq!(
             query.len(),
             self.dim,
@@ -118,13 +125,24 @@ impl NearestPoints {
             query.len(),
             self.dim
         );
-        let mut found = Vec::with_capacity(1);
-        self.tree.nearest(query, 1, &mut found);
-        let (squared_distance, point) = found[0];
-        Nearest {
-            row: self.representatives[point as usize] as usize,
-            squared_distance,
-        }
+        let mut found = Vec::with_capacity(n);
+        self.tree.nearest(query, n, &mut found);
+        found
+            .into_iter()
+            .map(|(squared_distance, point)| Nearest {
+                row: self.grouping.representative(point as usize) as usize,
+                squared_distance,
+            })
+            .collect()
+    }
+
+    /// Every row holding the same point as `row`, ascending.
+    ///
+    /// # Panics
+    /// Panics if `row >= len()`.
+    pub fn rows_like(&self, row: usize) -> &[u32] {
+        self.grouping
+            .rows_of(self.grouping.group_of_row[row] as usize)
     }
 }
 
@@ -177,6 +195,28 @@ mod tests {
         let far = index.nearest(&[5.0, 6.0]);
         assert_eq!(far.row, 4);
         assert_eq!(far.squared_distance, 1.0);
+        assert_eq!(index.rows_like(3), [1, 3]);
+        assert_eq!(index.rows_like(2), [0, 2]);
+        assert_eq!(index.rows_like(4), [4]);
+    }
+
+    #[test]
+    fn the_n_nearest_points_equal_brute_force_in_order() {
+        let dim = 3;
+        let points = random_points(400, dim, 7);
+        let index = NearestPoints::build(&points, dim).expect("builds");
+        for query in random_points(50, dim, 8).chunks_exact(dim) {
+            let mut expected: Vec<(f64, usize)> = points
+                .chunks_exact(dim)
+                .enumerate()
+                .map(|(row, p)| (squared_distance(query, p), row))
+                .collect();
+            expected.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let found: Vec<usize> = index.nearest_n(query, 6).iter().map(|n| n.row).collect();
+            let rows: Vec<usize> = expected[..6].iter().map(|&(_, row)| row).collect();
+            assert_eq!(found, rows);
+        }
+        assert_eq!(index.nearest_n(&[0.0; 3], 1000).len(), 400);
     }
 
     #[test]

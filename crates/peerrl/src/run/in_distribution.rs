@@ -8,6 +8,12 @@
 //! visits are drawn at random, and at each the distance from the policy's action to the nearest
 //! of all dataset actions is compared with τ_a (at most τ_a counts as inside, so a policy that
 //! repeats dataset actions exactly is inside even where τ_a is 0).
+//!
+//! With a million actions in a low-dimensional action box, every action has a dataset action
+//! within a small fraction of τ_a, and the paper's rule calls every policy in-distribution.
+//! [`ActionSet::NeighbourStates`] compares instead with the actions at the `neighbours` dataset
+//! states nearest the visited state — the same local comparison τ_a is made of — which does
+//! tell apart a policy that acts as the data does where it is from one that does not.
 
 use std::path::{Path, PathBuf};
 
@@ -34,6 +40,8 @@ pub struct InDistributionConfig {
     pub states: usize,
     /// Seed of the rollouts' resets and of the sampling.
     pub seed: u64,
+    /// Which dataset actions a policy action is measured against (all of them, the paper's rule).
+    pub against: ActionSet,
 }
 
 impl Default for InDistributionConfig {
@@ -43,6 +51,85 @@ impl Default for InDistributionConfig {
             percentile: 90.0,
             states: 10_000,
             seed: 0,
+            against: ActionSet::All,
+        }
+    }
+}
+
+/// The dataset actions the distance of a policy action is taken to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionSet {
+    /// Every action of the dataset (Appendix F.1 as written).
+    All,
+    /// The actions at the `neighbours` dataset states nearest (Euclidean, raw) the visited state.
+    NeighbourStates,
+}
+
+impl std::str::FromStr for ActionSet {
+    type Err = RunError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "all" => Ok(Self::All),
+            "neighbour-states" => Ok(Self::NeighbourStates),
+            other => Err(RunError::Config(format!(
+                "unknown action set {other:?}: expected all or neighbour-states"
+            ))),
+        }
+    }
+}
+
+/// The dataset's actions indexed for one [`ActionSet`].
+pub enum DatasetActions<'a> {
+    /// A nearest-neighbour index over every action.
+    All(NearestPoints),
+    /// A nearest-neighbour index over the states, and the actions of their rows.
+    NeighbourStates {
+        /// The dataset's states.
+        states: NearestPoints,
+        /// The dataset's actions, row-major.
+        actions: &'a [f32],
+        /// Distinct nearest states whose actions count.
+        neighbours: usize,
+    },
+}
+
+impl<'a> DatasetActions<'a> {
+    /// Indexes `dataset` for `config.against`.
+    pub fn build(dataset: &'a Dataset, config: &InDistributionConfig) -> Result<Self, RunError> {
+        Ok(match config.against {
+            ActionSet::All => {
+                Self::All(NearestPoints::build(dataset.actions(), dataset.act_dim())?)
+            }
+            ActionSet::NeighbourStates => Self::NeighbourStates {
+                states: NearestPoints::build(dataset.observations(), dataset.obs_dim())?,
+                actions: dataset.actions(),
+                neighbours: config.neighbours,
+            },
+        })
+    }
+
+    /// The distance from `action`, taken at `state`, to the nearest action of the set.
+    fn distance(&self, state: &[f32], action: &[f32]) -> f64 {
+        match self {
+            Self::All(actions) => actions.nearest(action).squared_distance.sqrt(),
+            Self::NeighbourStates {
+                states,
+                actions,
+                neighbours,
+            } => {
+                let act_dim = action.len();
+                states
+                    .nearest_n(state, *neighbours)
+                    .iter()
+                    .flat_map(|near| states.rows_like(near.row))
+                    .map(|&row| {
+                        let row = row as usize;
+                        distance(action, &actions[row * act_dim..(row + 1) * act_dim])
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            }
         }
     }
 }
@@ -111,9 +198,9 @@ pub struct InDistributionPoint {
     pub step: u64,
     /// States sampled from its rollouts.
     pub states: usize,
-    /// Share of them whose action is within τ_a of the nearest dataset action.
+    /// Share of them whose action is within τ_a of the nearest dataset action of the set.
     pub ratio: f64,
-    /// Mean distance from the policy action to the nearest dataset action.
+    /// Mean distance from the policy action to the nearest dataset action of the set.
     pub mean_distance: f64,
     /// Mean return of the rollouts the states came from.
     pub mean_return: f64,
@@ -124,7 +211,7 @@ pub struct InDistributionPoint {
 pub fn in_distribution_ratio(
     agent: &LoadedAgent,
     env: &str,
-    actions: &NearestPoints,
+    actions: &DatasetActions,
     tau: f64,
     config: &InDistributionConfig,
 ) -> Result<InDistributionPoint, RunError> {
@@ -151,9 +238,10 @@ pub fn in_distribution_ratio(
     let mut action = vec![0.0; act_dim];
     let (mut inside, mut distance_sum) = (0usize, 0.0f64);
     for i in chosen.iter() {
-        normalizer.normalize(&visited[i * obs_dim..(i + 1) * obs_dim], &mut normalized);
+        let state = &visited[i * obs_dim..(i + 1) * obs_dim];
+        normalizer.normalize(state, &mut normalized);
         policy.act(&normalized, 1, &mut action);
-        let nearest = actions.nearest(&action).squared_distance.sqrt();
+        let nearest = actions.distance(state, &action);
         distance_sum += nearest;
         inside += usize::from(nearest <= tau);
     }
@@ -175,6 +263,8 @@ pub struct InDistributionReport {
     pub dataset: String,
     /// τ_a.
     pub tau: f64,
+    /// The dataset actions each policy action was measured against.
+    pub against: ActionSet,
     /// One per checkpoint, runs in the order given, steps in order.
     pub points: Vec<InDistributionPoint>,
 }
@@ -207,7 +297,7 @@ pub fn analyze_in_distribution(
     let loaded = datasets::load(&spec, 0)?;
     let data = loaded.dataset;
     let tau = action_threshold(&data, config)?;
-    let actions = NearestPoints::build(data.actions(), data.act_dim())?;
+    let actions = DatasetActions::build(&data, config)?;
     let mut points = Vec::new();
     for path in &checkpoints {
         let agent = load_agent(path)?;
@@ -231,6 +321,7 @@ pub fn analyze_in_distribution(
     Ok(InDistributionReport {
         dataset: spec,
         tau,
+        against: config.against,
         points,
     })
 }
@@ -271,8 +362,13 @@ impl InDistributionReport {
         plot_curves(
             path,
             &format!(
-                "in-distribution ratio on {} (τ_a = {:.4})",
-                self.dataset, self.tau
+                "in-distribution ratio on {} (τ_a = {:.4}, {})",
+                self.dataset,
+                self.tau,
+                match self.against {
+                    ActionSet::All => "all dataset actions",
+                    ActionSet::NeighbourStates => "actions at the nearest dataset states",
+                }
             ),
             "gradient step",
             "in-distribution ratio",
@@ -317,22 +413,25 @@ mod tests {
         assert!((percentile(&values, 90.0) - 3.7).abs() < 1e-12);
     }
 
-    #[test]
-    fn tau_is_the_percentile_of_each_states_nearest_neighbour_action_gap() {
-        // States on a line whose actions step by 0.1, except a jump of 1.0 from state 2 to 3.
+    /// States on a line whose actions step by 0.1, except a jump of 1.0 from state 2 to 3.
+    fn stepped_line() -> Dataset {
         let observations = vec![0.0, 1.0, 2.0, 3.0, 4.0];
-        let actions = vec![-0.8, -0.7, -0.6, 0.4, 0.5];
-        let dataset = Dataset::new(DatasetParts {
+        Dataset::new(DatasetParts {
             obs_dim: 1,
             act_dim: 1,
             observations: observations.clone(),
-            actions,
+            actions: vec![-0.8, -0.7, -0.6, 0.4, 0.5],
             rewards: vec![0.0; 5],
             next_observations: observations,
             terminals: vec![false; 5],
             timeouts: vec![false; 5],
         })
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn tau_is_the_percentile_of_each_states_nearest_neighbour_action_gap() {
+        let dataset = stepped_line();
         let config = InDistributionConfig {
             neighbours: 1,
             percentile: 100.0,
@@ -351,6 +450,34 @@ mod tests {
         )
         .unwrap();
         assert!((median - 0.1).abs() < 1e-6, "{median}");
+    }
+
+    #[test]
+    fn neighbour_states_measure_an_action_against_the_data_near_where_it_was_taken() {
+        let dataset = stepped_line();
+        let config = InDistributionConfig {
+            neighbours: 2,
+            ..InDistributionConfig::default()
+        };
+        let all = DatasetActions::build(&dataset, &config).unwrap();
+        let local = DatasetActions::build(
+            &dataset,
+            &InDistributionConfig {
+                against: ActionSet::NeighbourStates,
+                ..config
+            },
+        )
+        .unwrap();
+        // 0.5 is a dataset action (at state 4) but far from those at states 0 and 1.
+        assert!(all.distance(&[0.2], &[0.5]) < 1e-6);
+        assert!((local.distance(&[0.2], &[0.5]) - 1.2).abs() < 1e-6);
+        // Near state 3.8 the two nearest states are 4 and 3, whose actions are 0.5 and 0.4.
+        assert!((local.distance(&[3.8], &[0.45]) - 0.05).abs() < 1e-6);
+        assert_eq!(
+            "neighbour-states".parse::<ActionSet>().unwrap(),
+            ActionSet::NeighbourStates
+        );
+        assert!("nearby".parse::<ActionSet>().is_err());
     }
 
     #[test]
@@ -389,7 +516,7 @@ mod tests {
         // The same rollouts against a dataset whose actions all sit at 5: nothing is within τ_a.
         let loaded = datasets::load("lineworld-easy", 0).unwrap().dataset;
         let far: Vec<f32> = vec![5.0; loaded.actions().len()];
-        let actions = NearestPoints::build(&far, 1).unwrap();
+        let actions = DatasetActions::All(NearestPoints::build(&far, 1).unwrap());
         let agent = load_agent(&run).unwrap();
         let point = in_distribution_ratio(&agent, "lineworld", &actions, 0.5, &settings).unwrap();
         assert_eq!(point.ratio, 0.0);
