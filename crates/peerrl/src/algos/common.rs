@@ -11,7 +11,8 @@ use super::pic::CriticAggregation;
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, EnsembleMlp, Mlp, MlpWorkspace, TanhGaussianPolicy, concat_columns, min_over_members,
+    Adam, AdamConfig, EnsembleMlp, Mlp, MlpWorkspace, OutputActivation, TanhGaussianPolicy,
+    concat_columns, min_over_members, soft_update,
 };
 use crate::rng::Rng;
 
@@ -273,18 +274,79 @@ pub(crate) fn load_critics(
     Ok(())
 }
 
-/// The checkpointed parts of a TD3-style agent (TD3+BC / PIC-TD3, PRDC): a deterministic actor
-/// with its target and Adam (`actor`, `actor_target`, `actor_adam_{m,v,t}`), the critics of a
-/// [`CriticSet`], and the update count (`iterations`).
-pub(crate) struct Td3Parts<'a> {
-    pub(crate) actor: &'a Mlp,
-    pub(crate) actor_target: &'a Mlp,
-    pub(crate) actor_optimizer: &'a Adam,
-    pub(crate) critics: CriticSet<'a>,
+/// The networks of a TD3-style agent (TD3+BC / PIC-TD3, PRDC): a deterministic tanh actor with
+/// its target and Adam, the critics with their targets and Adams, and the update count. A
+/// checkpoint holds them as `actor`, `actor_target`, `actor_adam_{m,v,t}`, the tensors of a
+/// [`CriticSet`], and `iterations`.
+pub(crate) struct Td3Networks {
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
+    pub(crate) actor: Mlp,
+    pub(crate) actor_target: Mlp,
+    pub(crate) actor_optimizer: Adam,
+    pub(crate) critics: Vec<Mlp>,
+    pub(crate) critic_targets: Vec<Mlp>,
+    pub(crate) critic_optimizers: Vec<Adam>,
+    /// Critic updates so far (TD3's `total_it`).
     pub(crate) iterations: u64,
 }
 
-impl Td3Parts<'_> {
+/// The shape and learning rates of [`Td3Networks`].
+pub(crate) struct Td3Shape<'a> {
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
+    pub(crate) hidden: &'a [usize],
+    pub(crate) num_critics: usize,
+    pub(crate) actor_lr: f32,
+    pub(crate) critic_lr: f32,
+}
+
+impl Td3Networks {
+    /// Fresh weights from `rng` (actor first, then each critic); targets start as copies.
+    pub(crate) fn new(shape: &Td3Shape<'_>, rng: &mut Rng) -> Result<Self, AlgoError> {
+        let (obs_dim, act_dim) = (shape.obs_dim, shape.act_dim);
+        let actor = Mlp::new(
+            &layer_sizes(obs_dim, shape.hidden, act_dim),
+            OutputActivation::Tanh,
+            rng,
+        )?;
+        let critic_sizes = layer_sizes(obs_dim + act_dim, shape.hidden, 1);
+        let critics = (0..shape.num_critics)
+            .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
+            .collect::<Result<Vec<_>, _>>()?;
+        let adam = |lr: f32, n: usize| {
+            Adam::new(
+                n,
+                AdamConfig {
+                    lr,
+                    ..AdamConfig::default()
+                },
+            )
+        };
+        Ok(Self {
+            obs_dim,
+            act_dim,
+            actor_optimizer: adam(shape.actor_lr, actor.num_params()),
+            critic_optimizers: critics
+                .iter()
+                .map(|c| adam(shape.critic_lr, c.num_params()))
+                .collect(),
+            actor_target: actor.clone(),
+            critic_targets: critics.clone(),
+            actor,
+            critics,
+            iterations: 0,
+        })
+    }
+
+    fn critic_set(&self) -> CriticSet<'_> {
+        CriticSet {
+            critics: &self.critics,
+            targets: &self.critic_targets,
+            optimizers: &self.critic_optimizers,
+        }
+    }
+
     /// The `Algorithm::tensors` of the agent.
     pub(crate) fn tensors(&self) -> Vec<NamedTensor> {
         let mut tensors = vec![
@@ -293,7 +355,7 @@ impl Td3Parts<'_> {
             NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
             NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
         ];
-        self.critics.push_tensors(&mut tensors);
+        self.critic_set().push_tensors(&mut tensors);
         tensors
     }
 
@@ -306,27 +368,58 @@ impl Td3Parts<'_> {
                 self.actor_optimizer.step_count(),
             ),
         ];
-        self.critics.push_counters(&mut counters);
+        self.critic_set().push_counters(&mut counters);
         counters
     }
-}
 
-/// Restores what [`Td3Parts`] saved into the networks and optimisers given; returns the update
-/// count.
-pub(crate) fn load_td3_parts(
-    checkpoint: &CheckpointReader<'_>,
-    actor: &mut Mlp,
-    actor_target: &mut Mlp,
-    actor_optimizer: &mut Adam,
-    critics: &mut [Mlp],
-    critic_targets: &mut [Mlp],
-    critic_optimizers: &mut [Adam],
-) -> Result<u64, AlgoError> {
-    actor.set_params(&checkpoint.tensor("actor")?)?;
-    actor_target.set_params(&checkpoint.tensor("actor_target")?)?;
-    checkpoint.restore_adam("actor", actor_optimizer)?;
-    load_critics(checkpoint, critics, critic_targets, critic_optimizers)?;
-    checkpoint.counter("iterations")
+    /// The `Algorithm::load` of the agent: restores what [`Self::tensors`] and
+    /// [`Self::counters`] saved.
+    pub(crate) fn load(
+        &mut self,
+        tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
+        counter: &dyn Fn(&str) -> Option<u64>,
+    ) -> Result<(), AlgoError> {
+        let checkpoint = CheckpointReader::new(tensor, counter);
+        self.actor.set_params(&checkpoint.tensor("actor")?)?;
+        self.actor_target
+            .set_params(&checkpoint.tensor("actor_target")?)?;
+        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        load_critics(
+            &checkpoint,
+            &mut self.critics,
+            &mut self.critic_targets,
+            &mut self.critic_optimizers,
+        )?;
+        self.iterations = checkpoint.counter("iterations")?;
+        Ok(())
+    }
+
+    /// The `Algorithm::min_q` of the agent.
+    pub(crate) fn min_q(
+        &self,
+        observations: &[f32],
+        actions: &[f32],
+        rows: usize,
+        out: &mut [f32],
+    ) {
+        critics_min_q(
+            &self.critics,
+            observations,
+            self.obs_dim,
+            actions,
+            self.act_dim,
+            rows,
+            out,
+        );
+    }
+
+    /// θ′_i ← τθ_i + (1 − τ)θ′_i, φ′ ← τφ + (1 − τ)φ′ (Algorithm 2's target update).
+    pub(crate) fn soft_update_targets(&mut self, tau: f32) {
+        for (target, critic) in self.critic_targets.iter_mut().zip(&self.critics) {
+            soft_update(target, critic, tau);
+        }
+        soft_update(&mut self.actor_target, &self.actor, tau);
+    }
 }
 
 /// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step

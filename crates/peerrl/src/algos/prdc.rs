@@ -17,14 +17,11 @@ use serde::{Deserialize, Serialize};
 
 use super::bc::mse_and_gradient;
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, Td3Parts, critics_min_q,
-    fill_state_actions, layer_sizes, load_td3_parts, validate_hidden,
+    ActorPolicy, Td3Critics, Td3Networks, Td3Shape, fill_state_actions, validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
-use crate::nn::{
-    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, right_columns, soft_update,
-};
+use crate::nn::{MlpWorkspace, right_columns};
 use crate::peers::{NearestPoints, PeerError};
 use crate::rng::Rng;
 
@@ -274,18 +271,9 @@ struct Scratch {
 /// PRDC.
 pub struct Prdc {
     config: PrdcConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    actor: Mlp,
-    actor_target: Mlp,
-    critics: Vec<Mlp>,
-    critic_targets: Vec<Mlp>,
-    actor_optimizer: Adam,
-    critic_optimizers: Vec<Adam>,
+    nets: Td3Networks,
     /// The searched dataset; `None` for an agent restored only to act.
     constraint: Option<DatasetConstraint>,
-    /// Critic updates so far (TD3's `total_it`).
-    iterations: u64,
     scratch: Scratch,
 }
 
@@ -312,29 +300,18 @@ impl Prdc {
                 )
             })
             .transpose()?;
-        let actor = Mlp::new(
-            &layer_sizes(obs_dim, &config.hidden, act_dim),
-            OutputActivation::Tanh,
+        let nets = Td3Networks::new(
+            &Td3Shape {
+                obs_dim,
+                act_dim,
+                hidden: &config.hidden,
+                num_critics: NUM_CRITICS,
+                actor_lr: config.actor_lr,
+                critic_lr: config.critic_lr,
+            },
             rng,
         )?;
-        let critic_sizes = layer_sizes(obs_dim + act_dim, &config.hidden, 1);
-        let critics = (0..NUM_CRITICS)
-            .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
-            .collect::<Result<Vec<_>, _>>()?;
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
-        let actor_optimizer = adam(config.actor_lr, actor.num_params());
-        let critic_optimizers = critics
-            .iter()
-            .map(|c| adam(config.critic_lr, c.num_params()))
-            .collect();
+        let (actor, critics) = (&nets.actor, &nets.critics);
         let scratch = Scratch {
             actor: actor.workspace(1),
             actor_target: actor.workspace(1),
@@ -353,16 +330,8 @@ impl Prdc {
             critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
-            obs_dim,
-            act_dim,
-            actor_target: actor.clone(),
-            critic_targets: critics.clone(),
-            actor,
-            critics,
-            actor_optimizer,
-            critic_optimizers,
+            nets,
             constraint,
-            iterations: 0,
             scratch,
             config,
         })
@@ -377,15 +346,15 @@ impl Prdc {
     fn td3_critics(&mut self) -> Td3Critics<'_> {
         let s = &mut self.scratch;
         Td3Critics {
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
+            obs_dim: self.nets.obs_dim,
+            act_dim: self.nets.act_dim,
             discount: self.config.discount,
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
-            actor_target: &self.actor_target,
-            critics: &mut self.critics,
-            critic_targets: &self.critic_targets,
-            critic_optimizers: &mut self.critic_optimizers,
+            actor_target: &self.nets.actor_target,
+            critics: &mut self.nets.critics,
+            critic_targets: &self.nets.critic_targets,
+            critic_optimizers: &mut self.nets.critic_optimizers,
             actor_target_ws: &mut s.actor_target,
             critic_ws: &mut s.critics,
             critic_target_ws: &mut s.critic_targets,
@@ -407,9 +376,12 @@ impl Prdc {
         metrics: &mut Metrics,
     ) {
         let b = batch.size;
-        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let (obs_dim, act_dim) = (self.nets.obs_dim, self.nets.act_dim);
         let s = &mut self.scratch;
-        let pi = self.actor.forward(&batch.observations, b, &mut s.actor);
+        let pi = self
+            .nets
+            .actor
+            .forward(&batch.observations, b, &mut s.actor);
         s.actions.clear();
         s.actions.extend_from_slice(pi);
 
@@ -427,7 +399,7 @@ impl Prdc {
             b,
             &mut s.state_actions,
         );
-        let q1 = self.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
+        let q1 = self.nets.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
         // λ is detached: a plain number computed from this batch's Q.
@@ -437,7 +409,7 @@ impl Prdc {
         s.d_q.clear();
         s.d_q.resize(b, -lambda / b as f32);
         s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
+        self.nets.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
         s.d_actions.resize(b * act_dim, 0.0);
         right_columns(
             &s.d_state_actions,
@@ -449,7 +421,8 @@ impl Prdc {
         for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
             *d += c;
         }
-        self.actor
+        self.nets
+            .actor
             .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
 
         metrics.push("actor_loss", -f64::from(lambda) * q_mean + dc_loss);
@@ -457,32 +430,6 @@ impl Prdc {
         metrics.push("nn_distance", nn_distance);
         metrics.push("lambda", f64::from(lambda));
         metrics.push("q_policy", q_mean);
-    }
-
-    /// θ′_i ← τθ_i + (1 − τ)θ′_i, φ′ ← τφ + (1 − τ)φ′.
-    fn soft_update_targets(&mut self) {
-        let tau = self.config.tau;
-        for (target, critic) in self.critic_targets.iter_mut().zip(&self.critics) {
-            soft_update(target, critic, tau);
-        }
-        soft_update(&mut self.actor_target, &self.actor, tau);
-    }
-}
-
-impl Prdc {
-    /// What a checkpoint holds of the agent.
-    fn td3_parts(&self) -> Td3Parts<'_> {
-        Td3Parts {
-            actor: &self.actor,
-            actor_target: &self.actor_target,
-            actor_optimizer: &self.actor_optimizer,
-            critics: CriticSet {
-                critics: &self.critics,
-                targets: &self.critic_targets,
-                optimizers: &self.critic_optimizers,
-            },
-            iterations: self.iterations,
-        }
     }
 }
 
@@ -494,7 +441,7 @@ impl Algorithm for Prdc {
     /// One TD3 iteration with PRDC's actor loss.
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
         let constraint = self.constraint.take().ok_or(AlgoError::MissingDataset)?;
-        self.iterations += 1;
+        self.nets.iterations += 1;
         let mut metrics = Metrics::default();
 
         let mut critics = self.td3_critics();
@@ -503,11 +450,16 @@ impl Algorithm for Prdc {
         metrics.push("critic_loss", f64::from(critic_loss));
         metrics.push("q_data", f64::from(q_data));
 
-        if self.iterations.is_multiple_of(self.config.policy_delay) {
+        if self
+            .nets
+            .iterations
+            .is_multiple_of(self.config.policy_delay)
+        {
             self.actor_loss_and_gradient(batch, &constraint, &mut metrics);
-            self.actor_optimizer
-                .step(self.actor.params_mut(), &self.scratch.actor_grads);
-            self.soft_update_targets();
+            self.nets
+                .actor_optimizer
+                .step(self.nets.actor.params_mut(), &self.scratch.actor_grads);
+            self.nets.soft_update_targets(self.config.tau);
         }
         self.constraint = Some(constraint);
         Ok(metrics)
@@ -515,33 +467,25 @@ impl Algorithm for Prdc {
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(ActorPolicy {
-            actor: self.actor.clone(),
+            actor: self.nets.actor.clone(),
         })
     }
 
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
         let sigma = self.config.exploration_noise;
-        explore_with_gaussian_noise(&self.actor, observations, rows, sigma, rng, actions);
+        explore_with_gaussian_noise(&self.nets.actor, observations, rows, sigma, rng, actions);
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        critics_min_q(
-            &self.critics,
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            out,
-        );
+        self.nets.min_q(observations, actions, rows, out);
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        self.td3_parts().tensors()
+        self.nets.tensors()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
-        self.td3_parts().counters()
+        self.nets.counters()
     }
 
     fn load(
@@ -549,16 +493,7 @@ impl Algorithm for Prdc {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        self.iterations = load_td3_parts(
-            &CheckpointReader::new(tensor, counter),
-            &mut self.actor,
-            &mut self.actor_target,
-            &mut self.actor_optimizer,
-            &mut self.critics,
-            &mut self.critic_targets,
-            &mut self.critic_optimizers,
-        )?;
-        Ok(())
+        self.nets.load(tensor, counter)
     }
 }
 
@@ -684,12 +619,16 @@ mod tests {
     /// −λ E[Q1(s, π(s))] + E[(π(s) − a_nn)²] at the current parameters, λ and a_nn given.
     fn actor_loss(prdc: &Prdc, batch: &Batch, lambda: f64, a_nn: &[f32]) -> f64 {
         let b = batch.size;
-        let mut ws = prdc.actor.workspace(b);
-        let pi = prdc.actor.forward(&batch.observations, b, &mut ws).to_vec();
+        let mut ws = prdc.nets.actor.workspace(b);
+        let pi = prdc
+            .nets
+            .actor
+            .forward(&batch.observations, b, &mut ws)
+            .to_vec();
         let mut inputs = Vec::new();
         fill_state_actions(&batch.observations, OBS, &pi, ACT, b, &mut inputs);
-        let mut cws = prdc.critics[0].workspace(b);
-        let q = prdc.critics[0].forward(&inputs, b, &mut cws);
+        let mut cws = prdc.nets.critics[0].workspace(b);
+        let q = prdc.nets.critics[0].forward(&inputs, b, &mut cws);
         let q_mean = q.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
         let mse = pi
             .iter()
@@ -703,8 +642,9 @@ mod tests {
     /// a_nn of the current actor for `batch`, by brute force over the dataset.
     fn brute_force_targets(prdc: &Prdc, batch: &Batch) -> Vec<f32> {
         let (obs, act) = random_rows(ROWS, 1);
-        let mut ws = prdc.actor.workspace(batch.size);
+        let mut ws = prdc.nets.actor.workspace(batch.size);
         let pi = prdc
+            .nets
             .actor
             .forward(&batch.observations, batch.size, &mut ws)
             .to_vec();
@@ -732,15 +672,16 @@ mod tests {
         prdc.actor_loss_and_gradient(&batch, &constraint, &mut metrics);
         assert_eq!(prdc.scratch.nearest_actions, a_nn);
 
-        let mut ws = prdc.critics[0].workspace(32);
-        let mut pi_ws = prdc.actor.workspace(32);
+        let mut ws = prdc.nets.critics[0].workspace(32);
+        let mut pi_ws = prdc.nets.actor.workspace(32);
         let pi = prdc
+            .nets
             .actor
             .forward(&batch.observations, 32, &mut pi_ws)
             .to_vec();
         let mut inputs = Vec::new();
         fill_state_actions(&batch.observations, OBS, &pi, ACT, 32, &mut inputs);
-        let q = prdc.critics[0].forward(&inputs, 32, &mut ws);
+        let q = prdc.nets.critics[0].forward(&inputs, 32, &mut ws);
         let q_abs = q.iter().map(|&x| f64::from(x.abs())).sum::<f64>() / 32.0;
         let lambda = 2.5 / q_abs;
         let expected = actor_loss(&prdc, &batch, lambda, &a_nn);
@@ -762,7 +703,7 @@ mod tests {
         let lambda = metrics.get("lambda").expect("lambda");
         let a_nn = prdc.scratch.nearest_actions.clone();
         let grads = prdc.scratch.actor_grads.clone();
-        let params = prdc.actor.params().to_vec();
+        let params = prdc.nets.actor.params().to_vec();
 
         let eps = 1e-3;
         let mut checked = 0;
@@ -770,7 +711,7 @@ mod tests {
             let mut loss_at = |delta: f32| {
                 let mut p = params.clone();
                 p[i] += delta;
-                prdc.actor.set_params(&p).expect("set");
+                prdc.nets.actor.set_params(&p).expect("set");
                 actor_loss(&prdc, &batch, lambda, &a_nn)
             };
             let numeric = (loss_at(eps) - loss_at(-eps)) / (2.0 * f64::from(eps));
@@ -794,8 +735,8 @@ mod tests {
             let mb = b.update(&batch(&rows), &mut rng_b).expect("update");
             assert_eq!(ma, mb);
         }
-        assert_eq!(a.actor.params(), b.actor.params());
-        assert_eq!(a.critics[1].params(), b.critics[1].params());
+        assert_eq!(a.nets.actor.params(), b.nets.actor.params());
+        assert_eq!(a.nets.critics[1].params(), b.nets.critics[1].params());
     }
 
     #[test]
@@ -831,8 +772,8 @@ mod tests {
             restored.update(&b, &mut rng_b).expect("update")
         );
         assert_eq!(
-            trained.critic_targets[0].params(),
-            restored.critic_targets[0].params()
+            trained.nets.critic_targets[0].params(),
+            restored.nets.critic_targets[0].params()
         );
     }
 

@@ -24,15 +24,13 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, Td3Critics, Td3Parts, critic_values, critics_min_q,
-    fill_state_actions, layer_sizes, load_td3_parts, score_over_critics,
+    ActorPolicy, Td3Critics, Td3Networks, Td3Shape, critic_values, fill_state_actions,
+    score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
-use crate::nn::{
-    Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, right_columns, soft_update,
-};
+use crate::nn::{MlpWorkspace, right_columns};
 use crate::rng::Rng;
 
 /// How the actor is kept near the data.
@@ -194,17 +192,8 @@ struct Scratch {
 /// TD3 with a behaviour-cloning or peer-influenced actor constraint.
 pub struct Td3 {
     config: Td3Config,
-    obs_dim: usize,
-    act_dim: usize,
-    actor: Mlp,
-    actor_target: Mlp,
-    critics: Vec<Mlp>,
-    critic_targets: Vec<Mlp>,
-    actor_optimizer: Adam,
-    critic_optimizers: Vec<Adam>,
+    nets: Td3Networks,
     candidates: Option<Arc<CandidateActions>>,
-    /// Critic updates so far (TD3's `total_it`).
-    iterations: u64,
     scratch: Scratch,
 }
 
@@ -219,26 +208,18 @@ impl Td3 {
         rng: &mut Rng,
     ) -> Result<Self, AlgoError> {
         config.validate()?;
-        let actor_sizes = layer_sizes(obs_dim, &config.hidden, act_dim);
-        let critic_sizes = layer_sizes(obs_dim + act_dim, &config.hidden, 1);
-        let actor = Mlp::new(&actor_sizes, OutputActivation::Tanh, rng)?;
-        let critics = (0..config.num_critics)
-            .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
-            .collect::<Result<Vec<_>, _>>()?;
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
-        let actor_optimizer = adam(config.actor_lr, actor.num_params());
-        let critic_optimizers = critics
-            .iter()
-            .map(|c| adam(config.critic_lr, c.num_params()))
-            .collect();
+        let nets = Td3Networks::new(
+            &Td3Shape {
+                obs_dim,
+                act_dim,
+                hidden: &config.hidden,
+                num_critics: config.num_critics,
+                actor_lr: config.actor_lr,
+                critic_lr: config.critic_lr,
+            },
+            rng,
+        )?;
+        let (actor, critics) = (&nets.actor, &nets.critics);
         let scratch = Scratch {
             actor: actor.workspace(1),
             explore: actor.workspace(1),
@@ -259,16 +240,8 @@ impl Td3 {
             critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
-            obs_dim,
-            act_dim,
-            actor_target: actor.clone(),
-            critic_targets: critics.clone(),
-            actor,
-            critics,
-            actor_optimizer,
-            critic_optimizers,
+            nets,
             candidates,
-            iterations: 0,
             scratch,
             config,
         })
@@ -283,15 +256,15 @@ impl Td3 {
     fn td3_critics(&mut self) -> Td3Critics<'_> {
         let s = &mut self.scratch;
         Td3Critics {
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
+            obs_dim: self.nets.obs_dim,
+            act_dim: self.nets.act_dim,
             discount: self.config.discount,
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
-            actor_target: &self.actor_target,
-            critics: &mut self.critics,
-            critic_targets: &self.critic_targets,
-            critic_optimizers: &mut self.critic_optimizers,
+            actor_target: &self.nets.actor_target,
+            critics: &mut self.nets.critics,
+            critic_targets: &self.nets.critic_targets,
+            critic_optimizers: &mut self.nets.critic_optimizers,
             actor_target_ws: &mut s.actor_target,
             critic_ws: &mut s.critics,
             critic_target_ws: &mut s.critic_targets,
@@ -305,7 +278,7 @@ impl Td3 {
 
     /// a* for the batch from the current critics (Eq. 6, without gradient).
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
-        let critics = &self.critics;
+        let critics = &self.nets.critics;
         let critic_ws = &mut self.scratch.critics;
         let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
@@ -313,7 +286,7 @@ impl Td3 {
         };
         best_candidates(
             &batch.observations,
-            self.obs_dim,
+            self.nets.obs_dim,
             &batch.indices,
             candidates,
             &mut min_q,
@@ -325,9 +298,12 @@ impl Td3 {
     /// PIC-TD3: −β E[Q1(s, π(s))] + δ E‖π(s) − a*‖ (Eq. 9). One Adam step on φ.
     fn update_actor(&mut self, batch: &Batch, metrics: &mut Metrics) {
         let b = batch.size;
-        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let (obs_dim, act_dim) = (self.nets.obs_dim, self.nets.act_dim);
         let s = &mut self.scratch;
-        let pi = self.actor.forward(&batch.observations, b, &mut s.actor);
+        let pi = self
+            .nets
+            .actor
+            .forward(&batch.observations, b, &mut s.actor);
         s.actions.clear();
         s.actions.extend_from_slice(pi);
         fill_state_actions(
@@ -338,7 +314,7 @@ impl Td3 {
             b,
             &mut s.state_actions,
         );
-        let q1 = self.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
+        let q1 = self.nets.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
         // λ (β in Eq. 9) is detached: a plain number computed from this batch's Q. TD3 without a
@@ -394,7 +370,7 @@ impl Td3 {
         s.d_q.clear();
         s.d_q.resize(b, -lambda / b as f32);
         s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
+        self.nets.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
         s.d_actions.resize(b * act_dim, 0.0);
         right_columns(
             &s.d_state_actions,
@@ -406,41 +382,17 @@ impl Td3 {
         for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
             *d += c;
         }
-        self.actor
+        self.nets
+            .actor
             .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
-        self.actor_optimizer
-            .step(self.actor.params_mut(), &s.actor_grads);
+        self.nets
+            .actor_optimizer
+            .step(self.nets.actor.params_mut(), &s.actor_grads);
 
         let actor_loss = -lambda * q_mean as f32 + constraint_loss;
         metrics.push("actor_loss", f64::from(actor_loss));
         metrics.push("lambda", f64::from(lambda));
         metrics.push("q_policy", q_mean);
-    }
-
-    /// θ′_i ← τθ_i + (1 − τ)θ′_i, φ′ ← τφ + (1 − τ)φ′ (Algorithm 2).
-    fn soft_update_targets(&mut self) {
-        let tau = self.config.tau;
-        for (target, critic) in self.critic_targets.iter_mut().zip(&self.critics) {
-            soft_update(target, critic, tau);
-        }
-        soft_update(&mut self.actor_target, &self.actor, tau);
-    }
-}
-
-impl Td3 {
-    /// What a checkpoint holds of the agent.
-    fn td3_parts(&self) -> Td3Parts<'_> {
-        Td3Parts {
-            actor: &self.actor,
-            actor_target: &self.actor_target,
-            actor_optimizer: &self.actor_optimizer,
-            critics: CriticSet {
-                critics: &self.critics,
-                targets: &self.critic_targets,
-                optimizers: &self.critic_optimizers,
-            },
-            iterations: self.iterations,
-        }
     }
 }
 
@@ -455,9 +407,12 @@ impl Algorithm for Td3 {
 
     /// One iteration of Algorithm 2 (PIC-TD3) or of TD3+BC.
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
-        self.iterations += 1;
+        self.nets.iterations += 1;
         let mut metrics = Metrics::default();
-        let actor_step = self.iterations.is_multiple_of(self.config.policy_delay);
+        let actor_step = self
+            .nets
+            .iterations
+            .is_multiple_of(self.config.policy_delay);
 
         // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
         if actor_step && self.config.constraint == Constraint::Pic {
@@ -466,7 +421,7 @@ impl Algorithm for Td3 {
             self.config
                 .pic
                 .aggregation
-                .scoring_critics(self.critics.len(), rng, chosen);
+                .scoring_critics(self.nets.critics.len(), rng, chosen);
             self.select_a_star(batch, &candidates);
         }
 
@@ -480,14 +435,14 @@ impl Algorithm for Td3 {
         // Algorithm 2: if t mod d, update φ with L_PT(φ) and the target networks.
         if actor_step {
             self.update_actor(batch, &mut metrics);
-            self.soft_update_targets();
+            self.nets.soft_update_targets(self.config.tau);
         }
         Ok(metrics)
     }
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(ActorPolicy {
-            actor: self.actor.clone(),
+            actor: self.nets.actor.clone(),
         })
     }
 
@@ -495,6 +450,7 @@ impl Algorithm for Td3 {
     /// exploration; also how TD3+BC and PIC-TD3 agents act when collecting data).
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
         let pi = self
+            .nets
             .actor
             .forward(observations, rows, &mut self.scratch.explore);
         actions.copy_from_slice(pi);
@@ -508,33 +464,25 @@ impl Algorithm for Td3 {
         rows: usize,
     ) -> Option<Vec<f32>> {
         Some(critic_values(
-            &self.critics,
+            &self.nets.critics,
             observations,
-            self.obs_dim,
+            self.nets.obs_dim,
             actions,
-            self.act_dim,
+            self.nets.act_dim,
             rows,
         ))
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
-        critics_min_q(
-            &self.critics,
-            observations,
-            self.obs_dim,
-            actions,
-            self.act_dim,
-            rows,
-            out,
-        );
+        self.nets.min_q(observations, actions, rows, out);
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        self.td3_parts().tensors()
+        self.nets.tensors()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
-        self.td3_parts().counters()
+        self.nets.counters()
     }
 
     fn load(
@@ -542,16 +490,7 @@ impl Algorithm for Td3 {
         tensor: &dyn Fn(&str) -> Option<Vec<f32>>,
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
-        self.iterations = load_td3_parts(
-            &CheckpointReader::new(tensor, counter),
-            &mut self.actor,
-            &mut self.actor_target,
-            &mut self.actor_optimizer,
-            &mut self.critics,
-            &mut self.critic_targets,
-            &mut self.critic_optimizers,
-        )?;
-        Ok(())
+        self.nets.load(tensor, counter)
     }
 }
 
@@ -639,29 +578,33 @@ mod tests {
                 let mb = b.update(&batch(&rows, 40), &mut rng_b).expect("update");
                 assert_eq!(ma, mb);
             }
-            assert_eq!(a.actor.params(), b.actor.params());
-            assert_eq!(a.critics[1].params(), b.critics[1].params());
+            assert_eq!(a.nets.actor.params(), b.nets.actor.params());
+            assert_eq!(a.nets.critics[1].params(), b.nets.critics[1].params());
         }
     }
 
     #[test]
     fn actor_and_targets_update_every_policy_delay_steps() {
         let mut td3 = agent(Constraint::Bc, 0);
-        let before = td3.actor.params().to_vec();
-        let target_before = td3.critic_targets[0].params().to_vec();
+        let before = td3.nets.actor.params().to_vec();
+        let target_before = td3.nets.critic_targets[0].params().to_vec();
         let rows: Vec<usize> = (0..8).collect();
         let mut rng = crate::rng::seeded(0);
         let first = td3.update(&batch(&rows, 40), &mut rng).expect("update");
         assert_eq!(
-            td3.actor.params(),
+            td3.nets.actor.params(),
             &before[..],
             "step 1 updates only the critics"
         );
-        assert_eq!(td3.critic_targets[0].params(), &target_before[..]);
+        assert_eq!(td3.nets.critic_targets[0].params(), &target_before[..]);
         assert!(first.get("actor_loss").is_none());
         let second = td3.update(&batch(&rows, 40), &mut rng).expect("update");
-        assert_ne!(td3.actor.params(), &before[..], "step 2 updates the actor");
-        assert_ne!(td3.critic_targets[0].params(), &target_before[..]);
+        assert_ne!(
+            td3.nets.actor.params(),
+            &before[..],
+            "step 2 updates the actor"
+        );
+        assert_ne!(td3.nets.critic_targets[0].params(), &target_before[..]);
         assert!(second.get("actor_loss").is_some());
     }
 
@@ -686,12 +629,16 @@ mod tests {
     /// The actor loss of Eq. 9 (or TD3+BC's) at the current parameters with λ held fixed.
     fn actor_loss(td3: &Td3, batch: &Batch, lambda: f32, a_star: &[f32]) -> f64 {
         let b = batch.size;
-        let mut ws = td3.actor.workspace(b);
-        let pi = td3.actor.forward(&batch.observations, b, &mut ws).to_vec();
+        let mut ws = td3.nets.actor.workspace(b);
+        let pi = td3
+            .nets
+            .actor
+            .forward(&batch.observations, b, &mut ws)
+            .to_vec();
         let mut inputs = Vec::new();
         fill_state_actions(&batch.observations, OBS, &pi, ACT, b, &mut inputs);
-        let mut cws = td3.critics[0].workspace(b);
-        let q = td3.critics[0].forward(&inputs, b, &mut cws);
+        let mut cws = td3.nets.critics[0].workspace(b);
+        let q = td3.nets.critics[0].forward(&inputs, b, &mut cws);
         let q_term = -f64::from(lambda) * q.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
         let constraint = match td3.config.constraint {
             Constraint::Bc => {
@@ -716,7 +663,7 @@ mod tests {
             let mut td3 = agent(constraint, 5);
             let rows: Vec<usize> = (0..12).collect();
             let batch = batch(&rows, 40);
-            let params = td3.actor.params().to_vec();
+            let params = td3.nets.actor.params().to_vec();
             if constraint == Constraint::Pic {
                 let candidates = td3.candidates.clone().expect("candidates");
                 td3.select_a_star(&batch, &candidates);
@@ -726,7 +673,7 @@ mod tests {
             td3.update_actor(&batch, &mut metrics);
             let lambda = metrics.get("lambda").expect("lambda") as f32;
             let grads = td3.scratch.actor_grads.clone();
-            td3.actor.set_params(&params).expect("restore");
+            td3.nets.actor.set_params(&params).expect("restore");
 
             let eps = 1e-3;
             let mut checked = 0;
@@ -735,9 +682,9 @@ mod tests {
                 let mut minus = params.clone();
                 plus[i] += eps;
                 minus[i] -= eps;
-                td3.actor.set_params(&plus).expect("set");
+                td3.nets.actor.set_params(&plus).expect("set");
                 let up = actor_loss(&td3, &batch, lambda, &a_star);
-                td3.actor.set_params(&minus).expect("set");
+                td3.nets.actor.set_params(&minus).expect("set");
                 let down = actor_loss(&td3, &batch, lambda, &a_star);
                 let numeric = (up - down) / (2.0 * f64::from(eps));
                 let analytic = f64::from(grads[i]);
@@ -777,7 +724,7 @@ mod tests {
         let mut td3 = agent(Constraint::None, 6);
         let rows: Vec<usize> = (0..12).collect();
         let batch = batch(&rows, 40);
-        let params = td3.actor.params().to_vec();
+        let params = td3.nets.actor.params().to_vec();
         let mut metrics = Metrics::default();
         td3.update_actor(&batch, &mut metrics);
         assert_eq!(metrics.get("lambda"), Some(1.0));
@@ -792,9 +739,9 @@ mod tests {
             let mut minus = params.clone();
             plus[i] += eps;
             minus[i] -= eps;
-            td3.actor.set_params(&plus).expect("set");
+            td3.nets.actor.set_params(&plus).expect("set");
             let up = actor_loss(&td3, &batch, 1.0, &[]);
-            td3.actor.set_params(&minus).expect("set");
+            td3.nets.actor.set_params(&minus).expect("set");
             let down = actor_loss(&td3, &batch, 1.0, &[]);
             let numeric = (up - down) / (2.0 * f64::from(eps));
             let analytic = f64::from(grads[i]);
