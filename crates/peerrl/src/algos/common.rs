@@ -422,6 +422,92 @@ impl Td3Networks {
     }
 }
 
+/// The buffers of a TD3-style update, kept between steps so that a step allocates nothing.
+pub(crate) struct Td3Scratch {
+    pub(crate) actor: MlpWorkspace,
+    pub(crate) actor_target: MlpWorkspace,
+    pub(crate) critics: Vec<MlpWorkspace>,
+    pub(crate) critic_targets: Vec<MlpWorkspace>,
+    /// π(s) or a′, `[batch, act_dim]`.
+    pub(crate) actions: Vec<f32>,
+    /// `[s, a]` rows for the critics, `[batch, obs_dim + act_dim]`.
+    pub(crate) state_actions: Vec<f32>,
+    /// y, the TD target, `[batch]`.
+    pub(crate) q_target: Vec<f32>,
+    /// dL/dQ, `[batch]`.
+    pub(crate) d_q: Vec<f32>,
+    /// dL/d[s, a], `[batch, obs_dim + act_dim]`.
+    pub(crate) d_state_actions: Vec<f32>,
+    /// dL/dπ(s), `[batch, act_dim]`.
+    pub(crate) d_actions: Vec<f32>,
+    /// dL/dπ(s) of the constraint term alone.
+    pub(crate) d_constraint: Vec<f32>,
+    pub(crate) actor_grads: Vec<f32>,
+    /// dL/dQ_i of each critic's own loss, `[critics][batch]`.
+    pub(crate) critic_d_q: Vec<Vec<f32>>,
+    /// dL/dθ_i of each critic.
+    pub(crate) critic_grads: Vec<Vec<f32>>,
+}
+
+impl Td3Scratch {
+    /// Empty buffers sized for `nets`' parameters.
+    pub(crate) fn new(nets: &Td3Networks) -> Self {
+        let critics = &nets.critics;
+        Self {
+            actor: nets.actor.workspace(1),
+            actor_target: nets.actor.workspace(1),
+            critics: critics.iter().map(|c| c.workspace(1)).collect(),
+            critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
+            actions: Vec::new(),
+            state_actions: Vec::new(),
+            q_target: Vec::new(),
+            d_q: Vec::new(),
+            d_state_actions: Vec::new(),
+            d_actions: Vec::new(),
+            d_constraint: Vec::new(),
+            actor_grads: vec![0.0; nets.actor.num_params()],
+            critic_d_q: vec![Vec::new(); critics.len()],
+            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
+        }
+    }
+}
+
+/// TD3's target smoothing and discount, the settings of [`Td3Critics`] that are not networks.
+pub(crate) struct Td3Targets {
+    pub(crate) discount: f32,
+    pub(crate) target_noise: f32,
+    pub(crate) target_noise_clip: f32,
+}
+
+impl Td3Networks {
+    /// TD3's critic half: the networks and `scratch`, borrowed for one step.
+    pub(crate) fn critic_half<'a>(
+        &'a mut self,
+        targets: &Td3Targets,
+        scratch: &'a mut Td3Scratch,
+    ) -> Td3Critics<'a> {
+        Td3Critics {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            discount: targets.discount,
+            target_noise: targets.target_noise,
+            target_noise_clip: targets.target_noise_clip,
+            actor_target: &self.actor_target,
+            critics: &mut self.critics,
+            critic_targets: &self.critic_targets,
+            critic_optimizers: &mut self.critic_optimizers,
+            actor_target_ws: &mut scratch.actor_target,
+            critic_ws: &mut scratch.critics,
+            critic_target_ws: &mut scratch.critic_targets,
+            actions: &mut scratch.actions,
+            state_actions: &mut scratch.state_actions,
+            q_target: &mut scratch.q_target,
+            d_q: &mut scratch.critic_d_q,
+            critic_grads: &mut scratch.critic_grads,
+        }
+    }
+}
+
 /// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
 /// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
 /// one update. The critics are independent within a step, so each runs on its own rayon task;

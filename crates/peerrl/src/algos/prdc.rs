@@ -17,11 +17,12 @@ use serde::{Deserialize, Serialize};
 
 use super::bc::mse_and_gradient;
 use super::common::{
-    ActorPolicy, Td3Critics, Td3Networks, Td3Shape, fill_state_actions, validate_hidden,
+    ActorPolicy, Td3Critics, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, fill_state_actions,
+    validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
-use crate::nn::{MlpWorkspace, right_columns};
+use crate::nn::right_columns;
 use crate::peers::{NearestPoints, PeerError};
 use crate::rng::Rng;
 
@@ -241,31 +242,9 @@ fn fill_keys(
 
 /// Buffers reused by every update, sized for one batch.
 struct Scratch {
-    actor: MlpWorkspace,
-    actor_target: MlpWorkspace,
-    critics: Vec<MlpWorkspace>,
-    critic_targets: Vec<MlpWorkspace>,
-    /// π(s) or a′, `[batch, act_dim]`.
-    actions: Vec<f32>,
+    td3: Td3Scratch,
     /// a_nn, `[batch, act_dim]`.
     nearest_actions: Vec<f32>,
-    /// `[s, a]` rows for the critics.
-    state_actions: Vec<f32>,
-    /// y, the TD target, `[batch]`.
-    q_target: Vec<f32>,
-    /// dL/dQ, `[batch]`.
-    d_q: Vec<f32>,
-    /// dL/d[s, a].
-    d_state_actions: Vec<f32>,
-    /// dL/dπ(s), `[batch, act_dim]`.
-    d_actions: Vec<f32>,
-    /// dL/dπ(s) of the dataset constraint alone.
-    d_constraint: Vec<f32>,
-    actor_grads: Vec<f32>,
-    /// dL/dQ_i of each critic's own loss, `[critics][batch]`.
-    critic_d_q: Vec<Vec<f32>>,
-    /// dL/dθ_i of each critic.
-    critic_grads: Vec<Vec<f32>>,
 }
 
 /// PRDC.
@@ -311,23 +290,9 @@ impl Prdc {
             },
             rng,
         )?;
-        let (actor, critics) = (&nets.actor, &nets.critics);
         let scratch = Scratch {
-            actor: actor.workspace(1),
-            actor_target: actor.workspace(1),
-            critics: critics.iter().map(|c| c.workspace(1)).collect(),
-            critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
-            actions: Vec::new(),
+            td3: Td3Scratch::new(&nets),
             nearest_actions: Vec::new(),
-            state_actions: Vec::new(),
-            q_target: Vec::new(),
-            d_q: Vec::new(),
-            d_state_actions: Vec::new(),
-            d_actions: Vec::new(),
-            d_constraint: Vec::new(),
-            actor_grads: vec![0.0; actor.num_params()],
-            critic_d_q: vec![Vec::new(); critics.len()],
-            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
             nets,
@@ -344,30 +309,16 @@ impl Prdc {
 
     /// TD3's critic half: its networks and buffers, borrowed for one step.
     fn td3_critics(&mut self) -> Td3Critics<'_> {
-        let s = &mut self.scratch;
-        Td3Critics {
-            obs_dim: self.nets.obs_dim,
-            act_dim: self.nets.act_dim,
+        let targets = Td3Targets {
             discount: self.config.discount,
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
-            actor_target: &self.nets.actor_target,
-            critics: &mut self.nets.critics,
-            critic_targets: &self.nets.critic_targets,
-            critic_optimizers: &mut self.nets.critic_optimizers,
-            actor_target_ws: &mut s.actor_target,
-            critic_ws: &mut s.critics,
-            critic_target_ws: &mut s.critic_targets,
-            actions: &mut s.actions,
-            state_actions: &mut s.state_actions,
-            q_target: &mut s.q_target,
-            d_q: &mut s.critic_d_q,
-            critic_grads: &mut s.critic_grads,
-        }
+        };
+        self.nets.critic_half(&targets, &mut self.scratch.td3)
     }
 
     /// −λ E[Q1(s, π(s))] + E[(π(s) − a_nn)²], a_nn the action of the dataset pair nearest to
-    /// [β·s, π(s)]. Leaves dL/dφ in `scratch.actor_grads` and returns the metrics; takes no
+    /// [β·s, π(s)]. Leaves dL/dφ in `scratch.td3.actor_grads` and returns the metrics; takes no
     /// optimiser step.
     fn actor_loss_and_gradient(
         &mut self,
@@ -381,49 +332,60 @@ impl Prdc {
         let pi = self
             .nets
             .actor
-            .forward(&batch.observations, b, &mut s.actor);
-        s.actions.clear();
-        s.actions.extend_from_slice(pi);
+            .forward(&batch.observations, b, &mut s.td3.actor);
+        s.td3.actions.clear();
+        s.td3.actions.extend_from_slice(pi);
 
         // PRDC: the nearest dataset pair to [β·s, π(s)], searched without gradient.
         s.nearest_actions.resize(b * act_dim, 0.0);
-        let nn_distance =
-            constraint.nearest_actions(&batch.observations, &s.actions, b, &mut s.nearest_actions);
-        let dc_loss = mse_and_gradient(&s.actions, &s.nearest_actions, &mut s.d_constraint);
+        let nn_distance = constraint.nearest_actions(
+            &batch.observations,
+            &s.td3.actions,
+            b,
+            &mut s.nearest_actions,
+        );
+        let dc_loss = mse_and_gradient(&s.td3.actions, &s.nearest_actions, &mut s.td3.d_constraint);
 
         fill_state_actions(
             &batch.observations,
             obs_dim,
-            &s.actions,
+            &s.td3.actions,
             act_dim,
             b,
-            &mut s.state_actions,
+            &mut s.td3.state_actions,
         );
-        let q1 = self.nets.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
+        let q1 = self.nets.critics[0].forward(&s.td3.state_actions, b, &mut s.td3.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
         // λ is detached: a plain number computed from this batch's Q.
         let lambda = (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32;
 
         // dL/dπ = −λ/B · ∂Q1/∂a + 2(π − a_nn)/(B·A).
-        s.d_q.clear();
-        s.d_q.resize(b, -lambda / b as f32);
-        s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.nets.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
-        s.d_actions.resize(b * act_dim, 0.0);
+        s.td3.d_q.clear();
+        s.td3.d_q.resize(b, -lambda / b as f32);
+        s.td3.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
+        self.nets.critics[0].grad_input(
+            &mut s.td3.critics[0],
+            &s.td3.d_q,
+            &mut s.td3.d_state_actions,
+        );
+        s.td3.d_actions.resize(b * act_dim, 0.0);
         right_columns(
-            &s.d_state_actions,
+            &s.td3.d_state_actions,
             obs_dim + act_dim,
             obs_dim,
             b,
-            &mut s.d_actions,
+            &mut s.td3.d_actions,
         );
-        for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
+        for (d, c) in s.td3.d_actions.iter_mut().zip(&s.td3.d_constraint) {
             *d += c;
         }
-        self.nets
-            .actor
-            .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
+        self.nets.actor.backward(
+            &mut s.td3.actor,
+            &s.td3.d_actions,
+            &mut s.td3.actor_grads,
+            None,
+        );
 
         metrics.push("actor_loss", -f64::from(lambda) * q_mean + dc_loss);
         metrics.push("dc_loss", dc_loss);
@@ -458,7 +420,7 @@ impl Algorithm for Prdc {
             self.actor_loss_and_gradient(batch, &constraint, &mut metrics);
             self.nets
                 .actor_optimizer
-                .step(self.nets.actor.params_mut(), &self.scratch.actor_grads);
+                .step(self.nets.actor.params_mut(), &self.scratch.td3.actor_grads);
             self.nets.soft_update_targets(self.config.tau);
         }
         self.constraint = Some(constraint);
@@ -702,7 +664,7 @@ mod tests {
         prdc.actor_loss_and_gradient(&batch, &constraint, &mut metrics);
         let lambda = metrics.get("lambda").expect("lambda");
         let a_nn = prdc.scratch.nearest_actions.clone();
-        let grads = prdc.scratch.actor_grads.clone();
+        let grads = prdc.scratch.td3.actor_grads.clone();
         let params = prdc.nets.actor.params().to_vec();
 
         let eps = 1e-3;

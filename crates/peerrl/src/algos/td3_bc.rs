@@ -24,8 +24,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, Td3Critics, Td3Networks, Td3Shape, critic_values, fill_state_actions,
-    score_over_critics,
+    ActorPolicy, Td3Critics, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values,
+    fill_state_actions, score_over_critics,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
@@ -159,34 +159,12 @@ impl Td3Config {
 
 /// Buffers reused by every update, sized for one batch.
 struct Scratch {
-    actor: MlpWorkspace,
+    td3: Td3Scratch,
     /// The actor's forward pass when acting online, apart from the update's.
     explore: MlpWorkspace,
-    actor_target: MlpWorkspace,
-    critics: Vec<MlpWorkspace>,
-    critic_targets: Vec<MlpWorkspace>,
     pic: PicWorkspace,
     /// The critics that score PIC candidates this step (see `pic.aggregation`).
     scoring_critics: Vec<usize>,
-    /// π(s) or a′, `[batch, act_dim]`.
-    actions: Vec<f32>,
-    /// `[s, a]` rows for the critics, `[batch, obs_dim + act_dim]`.
-    state_actions: Vec<f32>,
-    /// y, the TD target, `[batch]`.
-    q_target: Vec<f32>,
-    /// dL/dQ, `[batch]`.
-    d_q: Vec<f32>,
-    /// dL/d[s, a], `[batch, obs_dim + act_dim]`.
-    d_state_actions: Vec<f32>,
-    /// dL/dπ(s), `[batch, act_dim]`.
-    d_actions: Vec<f32>,
-    /// dL/dπ(s) of the constraint term alone.
-    d_constraint: Vec<f32>,
-    actor_grads: Vec<f32>,
-    /// dL/dQ_i of each critic's own loss, `[critics][batch]`.
-    critic_d_q: Vec<Vec<f32>>,
-    /// dL/dθ_i of each critic.
-    critic_grads: Vec<Vec<f32>>,
 }
 
 /// TD3 with a behaviour-cloning or peer-influenced actor constraint.
@@ -219,25 +197,11 @@ impl Td3 {
             },
             rng,
         )?;
-        let (actor, critics) = (&nets.actor, &nets.critics);
         let scratch = Scratch {
-            actor: actor.workspace(1),
-            explore: actor.workspace(1),
-            actor_target: actor.workspace(1),
-            critics: critics.iter().map(|c| c.workspace(1)).collect(),
-            critic_targets: critics.iter().map(|c| c.workspace(1)).collect(),
+            td3: Td3Scratch::new(&nets),
+            explore: nets.actor.workspace(1),
             pic: PicWorkspace::default(),
-            scoring_critics: (0..critics.len()).collect(),
-            actions: Vec::new(),
-            state_actions: Vec::new(),
-            q_target: Vec::new(),
-            d_q: Vec::new(),
-            d_state_actions: Vec::new(),
-            d_actions: Vec::new(),
-            d_constraint: Vec::new(),
-            actor_grads: vec![0.0; actor.num_params()],
-            critic_d_q: vec![Vec::new(); critics.len()],
-            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
+            scoring_critics: (0..nets.critics.len()).collect(),
         };
         Ok(Self {
             nets,
@@ -254,32 +218,18 @@ impl Td3 {
 
     /// TD3's critic half: its networks and buffers, borrowed for one step.
     fn td3_critics(&mut self) -> Td3Critics<'_> {
-        let s = &mut self.scratch;
-        Td3Critics {
-            obs_dim: self.nets.obs_dim,
-            act_dim: self.nets.act_dim,
+        let targets = Td3Targets {
             discount: self.config.discount,
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
-            actor_target: &self.nets.actor_target,
-            critics: &mut self.nets.critics,
-            critic_targets: &self.nets.critic_targets,
-            critic_optimizers: &mut self.nets.critic_optimizers,
-            actor_target_ws: &mut s.actor_target,
-            critic_ws: &mut s.critics,
-            critic_target_ws: &mut s.critic_targets,
-            actions: &mut s.actions,
-            state_actions: &mut s.state_actions,
-            q_target: &mut s.q_target,
-            d_q: &mut s.critic_d_q,
-            critic_grads: &mut s.critic_grads,
-        }
+        };
+        self.nets.critic_half(&targets, &mut self.scratch.td3)
     }
 
     /// a* for the batch from the current critics (Eq. 6, without gradient).
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let critics = &self.nets.critics;
-        let critic_ws = &mut self.scratch.critics;
+        let critic_ws = &mut self.scratch.td3.critics;
         let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
             score_over_critics(critics, critic_ws, inputs, n, aggregation, chosen, out);
@@ -303,18 +253,18 @@ impl Td3 {
         let pi = self
             .nets
             .actor
-            .forward(&batch.observations, b, &mut s.actor);
-        s.actions.clear();
-        s.actions.extend_from_slice(pi);
+            .forward(&batch.observations, b, &mut s.td3.actor);
+        s.td3.actions.clear();
+        s.td3.actions.extend_from_slice(pi);
         fill_state_actions(
             &batch.observations,
             obs_dim,
-            &s.actions,
+            &s.td3.actions,
             act_dim,
             b,
-            &mut s.state_actions,
+            &mut s.td3.state_actions,
         );
-        let q1 = self.nets.critics[0].forward(&s.state_actions, b, &mut s.critics[0]);
+        let q1 = self.nets.critics[0].forward(&s.td3.state_actions, b, &mut s.td3.critics[0]);
         let q_abs_mean = q1.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
         let q_mean = q1.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
         // λ (β in Eq. 9) is detached: a plain number computed from this batch's Q. TD3 without a
@@ -326,15 +276,16 @@ impl Td3 {
             }
         };
 
-        s.d_constraint.resize(b * act_dim, 0.0);
+        s.td3.d_constraint.resize(b * act_dim, 0.0);
         let constraint_loss = match self.config.constraint {
             Constraint::Bc => {
                 let n = (b * act_dim) as f32;
                 let mut total = 0.0f64;
                 for ((g, p), a) in s
+                    .td3
                     .d_constraint
                     .iter_mut()
-                    .zip(&s.actions)
+                    .zip(&s.td3.actions)
                     .zip(&batch.actions)
                 {
                     total += f64::from((p - a) * (p - a));
@@ -345,11 +296,11 @@ impl Td3 {
             }
             Constraint::Pic => {
                 let distance = pic_term(
-                    &s.actions,
+                    &s.td3.actions,
                     s.pic.a_star(),
                     act_dim,
                     &self.config.pic,
-                    &mut s.d_constraint,
+                    &mut s.td3.d_constraint,
                 );
                 metrics.push("pic_loss", f64::from(distance));
                 metrics.push("peer_action_share", f64::from(s.pic.peer_action_share()));
@@ -361,33 +312,40 @@ impl Td3 {
                 distance
             }
             Constraint::None => {
-                s.d_constraint.fill(0.0);
+                s.td3.d_constraint.fill(0.0);
                 0.0
             }
         };
 
         // dL/dπ = −λ/B · ∂Q1/∂a + d(constraint)/dπ.
-        s.d_q.clear();
-        s.d_q.resize(b, -lambda / b as f32);
-        s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.nets.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
-        s.d_actions.resize(b * act_dim, 0.0);
+        s.td3.d_q.clear();
+        s.td3.d_q.resize(b, -lambda / b as f32);
+        s.td3.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
+        self.nets.critics[0].grad_input(
+            &mut s.td3.critics[0],
+            &s.td3.d_q,
+            &mut s.td3.d_state_actions,
+        );
+        s.td3.d_actions.resize(b * act_dim, 0.0);
         right_columns(
-            &s.d_state_actions,
+            &s.td3.d_state_actions,
             obs_dim + act_dim,
             obs_dim,
             b,
-            &mut s.d_actions,
+            &mut s.td3.d_actions,
         );
-        for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
+        for (d, c) in s.td3.d_actions.iter_mut().zip(&s.td3.d_constraint) {
             *d += c;
         }
-        self.nets
-            .actor
-            .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
+        self.nets.actor.backward(
+            &mut s.td3.actor,
+            &s.td3.d_actions,
+            &mut s.td3.actor_grads,
+            None,
+        );
         self.nets
             .actor_optimizer
-            .step(self.nets.actor.params_mut(), &s.actor_grads);
+            .step(self.nets.actor.params_mut(), &s.td3.actor_grads);
 
         let actor_loss = -lambda * q_mean as f32 + constraint_loss;
         metrics.push("actor_loss", f64::from(actor_loss));
@@ -672,7 +630,7 @@ mod tests {
             let mut metrics = Metrics::default();
             td3.update_actor(&batch, &mut metrics);
             let lambda = metrics.get("lambda").expect("lambda") as f32;
-            let grads = td3.scratch.actor_grads.clone();
+            let grads = td3.scratch.td3.actor_grads.clone();
             td3.nets.actor.set_params(&params).expect("restore");
 
             let eps = 1e-3;
@@ -731,7 +689,7 @@ mod tests {
         let q_policy = metrics.get("q_policy").expect("q_policy");
         let loss = metrics.get("actor_loss").expect("actor_loss");
         assert!((loss + q_policy).abs() < 1e-6, "{loss} vs -{q_policy}");
-        let grads = td3.scratch.actor_grads.clone();
+        let grads = td3.scratch.td3.actor_grads.clone();
 
         let eps = 1e-3;
         for i in (0..params.len()).step_by(11) {
