@@ -33,6 +33,8 @@ pub mod sac_n;
 pub mod td3_bc;
 
 mod common;
+#[cfg(test)]
+mod fixtures;
 
 use std::fmt;
 use std::str::FromStr;

@@ -462,6 +462,7 @@ impl Algorithm for Prdc {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algos::fixtures;
     use rand::Rng as _;
 
     const OBS: usize = 3;
@@ -477,32 +478,19 @@ mod tests {
 
     /// A random dataset of `n` rows, as (observations, actions).
     fn random_rows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-        let mut rng = crate::rng::seeded(seed);
-        let obs = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let act = (0..n * ACT).map(|_| rng.random_range(-1.0..1.0)).collect();
-        (obs, act)
+        fixtures::random_rows(n, OBS, ACT, 1.0, seed)
     }
 
     /// The batch of `rows` of the `random_rows(ROWS, 1)` dataset.
     fn batch(rows: &[usize]) -> Batch {
-        let (obs, act) = random_rows(ROWS, 1);
-        let mut batch = Batch::new(rows.len(), OBS, ACT);
-        batch.indices = rows.to_vec();
-        batch.observations = rows
-            .iter()
-            .flat_map(|&r| obs[r * OBS..(r + 1) * OBS].to_vec())
-            .collect();
-        batch.actions = rows
-            .iter()
-            .flat_map(|&r| act[r * ACT..(r + 1) * ACT].to_vec())
-            .collect();
-        batch.next_observations = batch.observations.iter().map(|x| -x).collect();
-        batch.rewards = rows.iter().map(|&r| (r % 3) as f32).collect();
-        batch.not_done = rows
-            .iter()
-            .map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 })
-            .collect();
-        batch
+        fixtures::batch_of_rows(
+            &random_rows(ROWS, 1),
+            OBS,
+            ACT,
+            rows,
+            |x| -x,
+            |r| (r % 3) as f32,
+        )
     }
 
     fn agent(seed: u64) -> Prdc {

@@ -455,8 +455,7 @@ impl Algorithm for Td3 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::peers::{PeerConfig, PeerIndex};
-    use rand::Rng as _;
+    use crate::algos::fixtures;
 
     const OBS: usize = 3;
     const ACT: usize = 2;
@@ -475,42 +474,23 @@ mod tests {
 
     /// A random dataset of `n` rows, as (observations, actions).
     fn random_rows(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-        let mut rng = crate::rng::seeded(seed);
-        let obs = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let act = (0..n * ACT).map(|_| rng.random_range(-1.0..1.0)).collect();
-        (obs, act)
+        fixtures::random_rows(n, OBS, ACT, 1.0, seed)
     }
 
     fn candidates(n: usize) -> Arc<CandidateActions> {
-        let (obs, act) = random_rows(n, 1);
-        let config = PeerConfig {
-            k: 3,
-            ..PeerConfig::default()
-        };
-        let index = PeerIndex::build(&obs, OBS, &act, ACT, &config, &|_| {}).expect("index");
-        Arc::new(CandidateActions::new(index, act, ACT))
+        fixtures::candidates(&random_rows(n, 1), OBS, ACT, 3)
     }
 
     /// The batch of dataset rows `rows` of the `random_rows(n, 1)` dataset.
     fn batch(rows: &[usize], n: usize) -> Batch {
-        let (obs, act) = random_rows(n, 1);
-        let mut batch = Batch::new(rows.len(), OBS, ACT);
-        batch.indices = rows.to_vec();
-        batch.observations = rows
-            .iter()
-            .flat_map(|&r| obs[r * OBS..(r + 1) * OBS].to_vec())
-            .collect();
-        batch.actions = rows
-            .iter()
-            .flat_map(|&r| act[r * ACT..(r + 1) * ACT].to_vec())
-            .collect();
-        batch.next_observations = batch.observations.iter().map(|x| -x).collect();
-        batch.rewards = rows.iter().map(|&r| (r % 3) as f32).collect();
-        batch.not_done = rows
-            .iter()
-            .map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 })
-            .collect();
-        batch
+        fixtures::batch_of_rows(
+            &random_rows(n, 1),
+            OBS,
+            ACT,
+            rows,
+            |x| -x,
+            |r| (r % 3) as f32,
+        )
     }
 
     fn agent(constraint: Constraint, seed: u64) -> Td3 {
