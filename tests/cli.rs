@@ -1539,6 +1539,10 @@ fn analyze_in_distribution_writes_the_ratio_of_every_checkpoint() {
         2,
         "{table}"
     );
+    assert!(
+        table.contains(&format!("| bc (seed 0) | {run_arg} | 200 |")),
+        "{table}"
+    );
     let csv = std::fs::read_to_string(out.join("in_distribution.csv")).unwrap();
     assert_eq!(csv.lines().count(), 3, "{csv}");
     assert!(out.join("in_distribution.png").exists());

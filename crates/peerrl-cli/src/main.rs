@@ -727,12 +727,17 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
         }
     );
     println!(
-        "| checkpoint | step | in-distribution ratio | mean distance | return |\n|---|---:|---:|---:|---:|"
+        "| checkpoint | run | step | in-distribution ratio | mean distance | return |\n|---|---|---:|---:|---:|---:|"
     );
     for p in &report.points {
         println!(
-            "| {} | {} | {:.3} | {:.4} | {:.2} |",
-            p.label, p.step, p.ratio, p.mean_distance, p.mean_return
+            "| {} | {} | {} | {:.3} | {:.4} | {:.2} |",
+            p.label,
+            p.run().display(),
+            p.step,
+            p.ratio,
+            p.mean_distance,
+            p.mean_return
         );
     }
     let csv = write_into(&args.out, "in_distribution.csv", &report.to_csv())?;

@@ -256,6 +256,13 @@ pub fn in_distribution_ratio(
     })
 }
 
+impl InDistributionPoint {
+    /// The run directory the checkpoint belongs to.
+    pub fn run(&self) -> PathBuf {
+        run_of(&self.checkpoint)
+    }
+}
+
 /// τ_a of a dataset and the ratio of every checkpoint analysed against it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct InDistributionReport {
@@ -348,7 +355,7 @@ impl InDistributionReport {
     pub fn plot(&self, path: &Path) -> Result<(), RunError> {
         let mut curves: Vec<Curve> = Vec::new();
         for point in &self.points {
-            let run = run_of(&point.checkpoint);
+            let run = point.run();
             let label = format!("{} — {}", point.label, run.display());
             match curves.iter_mut().find(|c| c.label == label) {
                 Some(curve) => curve.points.push((point.step as f64, point.ratio)),
@@ -363,11 +370,13 @@ impl InDistributionReport {
             path,
             &format!(
                 "in-distribution ratio on {} (τ_a = {:.4}, {})",
-                self.dataset,
+                Path::new(&self.dataset)
+                    .file_name()
+                    .map_or(self.dataset.as_str().into(), |name| name.to_string_lossy()),
                 self.tau,
                 match self.against {
                     ActionSet::All => "all dataset actions",
-                    ActionSet::NeighbourStates => "actions at the nearest dataset states",
+                    ActionSet::NeighbourStates => "actions at the nearest states",
                 }
             ),
             "gradient step",
@@ -527,6 +536,6 @@ mod tests {
         let picture = dir.path().join("ratio.png");
         report.plot(&picture).unwrap();
         assert!(std::fs::metadata(&picture).unwrap().len() > 1000);
-        assert_eq!(run_of(&report.points[0].checkpoint), run);
+        assert_eq!(report.points[0].run(), run);
     }
 }
