@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::common::{ActorPolicy, CheckpointReader, layer_sizes, validate_hidden};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::Batch;
-use crate::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation};
+use crate::nn::{Adam, Mlp, MlpWorkspace, OutputActivation};
 use crate::rng::Rng;
 
 /// Every knob of BC, with CORL's `any_percent_bc` defaults.
@@ -77,13 +77,7 @@ impl Bc {
             OutputActivation::Tanh,
             rng,
         )?;
-        let optimizer = Adam::new(
-            actor.num_params(),
-            AdamConfig {
-                lr: config.lr,
-                ..AdamConfig::default()
-            },
-        );
+        let optimizer = Adam::with_lr(actor.num_params(), config.lr);
         Ok(Self {
             workspace: actor.workspace(1),
             d_actions: Vec::new(),

@@ -48,8 +48,8 @@ use super::common::{CheckpointReader, ensemble_min_q, layer_sizes};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation,
-    PolicyWorkspace, TanhGaussianPolicy, concat_columns, soft_update_params,
+    Adam, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation, PolicyWorkspace,
+    TanhGaussianPolicy, concat_columns, soft_update_params,
 };
 use crate::rng::Rng;
 
@@ -498,15 +498,7 @@ impl Bear {
         let eval_noise = (0..config.eval_samples * act_dim)
             .map(|_| rng.sample(StandardNormal))
             .collect();
-        let adam = |n: usize, lr: f32| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
+        let adam = |n: usize, lr: f32| Adam::with_lr(n, lr);
         Ok(Self {
             actor_optimizer: adam(actor.num_params(), config.actor_lr),
             critic_optimizer: adam(critic.num_params(), config.critic_lr),

@@ -11,8 +11,8 @@ use super::pic::CriticAggregation;
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, AdamConfig, EnsembleMlp, Mlp, MlpWorkspace, OutputActivation, TanhGaussianPolicy,
-    concat_columns, min_over_members, soft_update,
+    Adam, EnsembleMlp, Mlp, MlpWorkspace, OutputActivation, TanhGaussianPolicy, concat_columns,
+    min_over_members, right_columns, soft_update,
 };
 use crate::rng::Rng;
 
@@ -314,15 +314,7 @@ impl Td3Networks {
         let critics = (0..shape.num_critics)
             .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
             .collect::<Result<Vec<_>, _>>()?;
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
+        let adam = |lr: f32, n: usize| Adam::with_lr(n, lr);
         Ok(Self {
             obs_dim,
             act_dim,
@@ -411,6 +403,31 @@ impl Td3Networks {
             rows,
             out,
         );
+    }
+
+    /// dL/dφ of L = −λ·mean_b Q1(s_b, π(s_b)) plus a constraint whose dL/dπ is already in
+    /// `scratch.d_constraint`, into `scratch.actor_grads`. Needs this batch's forward passes of
+    /// the actor (`scratch.actor`) and of critic 0 on [s, π(s)] (`scratch.critics[0]`).
+    pub(crate) fn actor_gradient(&self, scratch: &mut Td3Scratch, lambda: f32, batch: usize) {
+        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let s = scratch;
+        s.d_q.clear();
+        s.d_q.resize(batch, -lambda / batch as f32);
+        s.d_state_actions.resize(batch * (obs_dim + act_dim), 0.0);
+        self.critics[0].grad_input(&mut s.critics[0], &s.d_q, &mut s.d_state_actions);
+        s.d_actions.resize(batch * act_dim, 0.0);
+        right_columns(
+            &s.d_state_actions,
+            obs_dim + act_dim,
+            obs_dim,
+            batch,
+            &mut s.d_actions,
+        );
+        for (d, c) in s.d_actions.iter_mut().zip(&s.d_constraint) {
+            *d += c;
+        }
+        self.actor
+            .backward(&mut s.actor, &s.d_actions, &mut s.actor_grads, None);
     }
 
     /// θ′_i ← τθ_i + (1 − τ)θ′_i, φ′ ← τφ + (1 − τ)φ′ (Algorithm 2's target update).

@@ -42,7 +42,7 @@ use super::common::{
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
-use crate::nn::{Adam, AdamConfig, Mlp, MlpWorkspace, OutputActivation, soft_update};
+use crate::nn::{Adam, Mlp, MlpWorkspace, OutputActivation, soft_update};
 use crate::rng::Rng;
 
 /// The smallest log σ of the Gaussian actor (IQL authors' code).
@@ -266,15 +266,7 @@ impl Iql {
         let critics = (0..2)
             .map(|_| Mlp::new(&critic_sizes, OutputActivation::Identity, rng))
             .collect::<Result<Vec<_>, _>>()?;
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
+        let adam = |lr: f32, n: usize| Adam::with_lr(n, lr);
         let log_std = match config.actor {
             IqlActor::Gaussian => Some(LogStd {
                 values: vec![0.0; act_dim],

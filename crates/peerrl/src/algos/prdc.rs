@@ -22,7 +22,6 @@ use super::common::{
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, explore_with_gaussian_noise};
 use crate::data::{Batch, Dataset};
-use crate::nn::right_columns;
 use crate::peers::{NearestPoints, PeerError};
 use crate::rng::Rng;
 
@@ -361,31 +360,7 @@ impl Prdc {
         let lambda = (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32;
 
         // dL/dπ = −λ/B · ∂Q1/∂a + 2(π − a_nn)/(B·A).
-        s.td3.d_q.clear();
-        s.td3.d_q.resize(b, -lambda / b as f32);
-        s.td3.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.nets.critics[0].grad_input(
-            &mut s.td3.critics[0],
-            &s.td3.d_q,
-            &mut s.td3.d_state_actions,
-        );
-        s.td3.d_actions.resize(b * act_dim, 0.0);
-        right_columns(
-            &s.td3.d_state_actions,
-            obs_dim + act_dim,
-            obs_dim,
-            b,
-            &mut s.td3.d_actions,
-        );
-        for (d, c) in s.td3.d_actions.iter_mut().zip(&s.td3.d_constraint) {
-            *d += c;
-        }
-        self.nets.actor.backward(
-            &mut s.td3.actor,
-            &s.td3.d_actions,
-            &mut s.td3.actor_grads,
-            None,
-        );
+        self.nets.actor_gradient(&mut s.td3, lambda, b);
 
         metrics.push("actor_loss", -f64::from(lambda) * q_mean + dc_loss);
         metrics.push("dc_loss", dc_loss);

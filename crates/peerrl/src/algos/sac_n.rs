@@ -327,15 +327,7 @@ impl SacN {
             edac_init_actor(&mut actor, rng);
             edac_init_critics(&mut critics, rng);
         }
-        let adam = |lr: f32, n: usize| {
-            Adam::new(
-                n,
-                AdamConfig {
-                    lr,
-                    ..AdamConfig::default()
-                },
-            )
-        };
+        let adam = |lr: f32, n: usize| Adam::with_lr(n, lr);
         let temperature = Temperature::with_target_entropy(
             config.target_entropy_per_dim * act_dim as f32,
             config.initial_temperature.ln(),

@@ -30,7 +30,7 @@ use super::common::{
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
-use crate::nn::{MlpWorkspace, right_columns};
+use crate::nn::MlpWorkspace;
 use crate::rng::Rng;
 
 /// How the actor is kept near the data.
@@ -318,31 +318,7 @@ impl Td3 {
         };
 
         // dL/dπ = −λ/B · ∂Q1/∂a + d(constraint)/dπ.
-        s.td3.d_q.clear();
-        s.td3.d_q.resize(b, -lambda / b as f32);
-        s.td3.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.nets.critics[0].grad_input(
-            &mut s.td3.critics[0],
-            &s.td3.d_q,
-            &mut s.td3.d_state_actions,
-        );
-        s.td3.d_actions.resize(b * act_dim, 0.0);
-        right_columns(
-            &s.td3.d_state_actions,
-            obs_dim + act_dim,
-            obs_dim,
-            b,
-            &mut s.td3.d_actions,
-        );
-        for (d, c) in s.td3.d_actions.iter_mut().zip(&s.td3.d_constraint) {
-            *d += c;
-        }
-        self.nets.actor.backward(
-            &mut s.td3.actor,
-            &s.td3.d_actions,
-            &mut s.td3.actor_grads,
-            None,
-        );
+        self.nets.actor_gradient(&mut s.td3, lambda, b);
         self.nets
             .actor_optimizer
             .step(self.nets.actor.params_mut(), &s.td3.actor_grads);

@@ -46,6 +46,18 @@ pub struct Adam {
 }
 
 impl Adam {
+    /// Fresh state for `num_params` parameters with learning rate `lr` and the other settings
+    /// at their defaults.
+    pub fn with_lr(num_params: usize, lr: f32) -> Self {
+        Self::new(
+            num_params,
+            AdamConfig {
+                lr,
+                ..AdamConfig::default()
+            },
+        )
+    }
+
     /// Fresh state (zero moments, no steps taken) for `num_params` parameters.
     pub fn new(num_params: usize, config: AdamConfig) -> Self {
         Self {

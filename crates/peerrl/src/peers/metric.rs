@@ -11,7 +11,7 @@ use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use super::PeerError;
-use crate::nn::{Adam, AdamConfig, Mlp, OutputActivation};
+use crate::nn::{Adam, Mlp, OutputActivation};
 
 /// Which state space the peer search measures distances in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -303,15 +303,7 @@ fn train_autoencoder(z: &[f32], obs_dim: usize, config: &MetricConfig) -> (Mlp, 
     };
     let mut encoder = new(&[obs_dim, hidden, code], &mut rng);
     let mut decoder = new(&[code, hidden, obs_dim], &mut rng);
-    let adam = |n: usize| {
-        Adam::new(
-            n,
-            AdamConfig {
-                lr: config.embed_lr,
-                ..AdamConfig::default()
-            },
-        )
-    };
+    let adam = |n: usize| Adam::with_lr(n, config.embed_lr);
     let (mut encoder_adam, mut decoder_adam) =
         (adam(encoder.num_params()), adam(decoder.num_params()));
     let batch = config.embed_batch.min(rows);
