@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::PeerError;
 use super::grouping::{Grouping, group_equal_rows};
-use super::kdtree::KdTree;
+use super::kdtree::{Found, KdTree};
 
 /// The answer to one nearest-neighbour query.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -109,7 +109,9 @@ impl NearestPoints {
     /// # Panics
     /// Panics if `query.len() != dim()`.
     pub fn nearest(&self, query: &[f32]) -> Nearest {
-        self.nearest_n(query, 1)[0]
+        let mut found = Vec::with_capacity(1);
+        self.search(query, 1, &mut found);
+        self.answer(found[0])
     }
 
     /// The `n` distinct indexed points nearest to `query`, nearest first (ties by first row);
@@ -118,6 +120,12 @@ impl NearestPoints {
     /// # Panics
     /// Panics if `query.len() != dim()`.
     pub fn nearest_n(&self, query: &[f32], n: usize) -> Vec<Nearest> {
+        let mut found = Vec::with_capacity(n);
+        self.search(query, n, &mut found);
+        found.into_iter().map(|f| self.answer(f)).collect()
+    }
+
+    fn search(&self, query: &[f32], n: usize, found: &mut Vec<Found>) {
         assert_eq!(
             query.len(),
             self.dim,
@@ -125,15 +133,14 @@ impl NearestPoints {
             query.len(),
             self.dim
         );
-        let mut found = Vec::with_capacity(n);
-        self.tree.nearest(query, n, &mut found);
-        found
-            .into_iter()
-            .map(|(squared_distance, point)| Nearest {
-                row: self.grouping.representative(point as usize) as usize,
-                squared_distance,
-            })
-            .collect()
+        self.tree.nearest(query, n, found);
+    }
+
+    fn answer(&self, (squared_distance, point): Found) -> Nearest {
+        Nearest {
+            row: self.grouping.representative(point as usize) as usize,
+            squared_distance,
+        }
     }
 
     /// Every row holding the same point as `row`, ascending.
