@@ -1,16 +1,20 @@
 #!/usr/bin/env bash
-# The AntMaze and Adroit rows of docs/results.md from nothing, resumably: train the pen policy
-# and the AntGoal controller online (or resume them), collect pen-expert-v1 and
-# antmaze-umaze-v2 once they are trained, then TD3+BC, IQL, PIC-TD3 and EPIC on both
-# (scripts/d4rl_compare.sh, 3 seeds). Every stage skips what is already done, so rerunning the
-# script after an interruption continues where it stopped. BIN names the peerrl binary; STEPS
-# the offline steps per run (default 50000); PEN_STEPS and ANTGOAL_STEPS the online steps;
-# TRANSITIONS the size of each dataset (default 1000000).
+# The AntMaze and Adroit rows of docs/results.md from nothing, resumably, as two chains that run
+# side by side (one core each): pen — train the pen policy online, collect pen-expert-v1, then
+# TD3+BC, IQL, PIC-TD3 and EPIC on it; AntMaze — train the AntGoal controller online, collect
+# antmaze-umaze-v2, then the same four algorithms (scripts/d4rl_compare.sh, 3 seeds). Every stage
+# skips what is already done and resumes what was interrupted, so rerunning the script continues
+# where it stopped. BIN names the peerrl binary; STEPS the offline steps per run (default 20000,
+# the horizon of the hopper comparison: EPIC's N = 10 critics score 11 candidate actions per state
+# at every step, about 40 minutes per 20k-step run on one core); PEN_STEPS and ANTGOAL_STEPS the
+# online steps; PEN_TRANSITIONS and ANTMAZE_TRANSITIONS the size of each dataset (defaults: D4RL's
+# pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 bin="${BIN:-./target/release/peerrl}"
-steps="${STEPS:-50000}"
-transitions="${TRANSITIONS:-1000000}"
+steps="${STEPS:-20000}"
+algos="td3-bc iql pic-td3 epic"
 
 # Trains (or resumes) an online SAC run into $2 on environment $1 for $3 steps.
 online() {
@@ -27,19 +31,28 @@ online() {
   fi
 }
 
-online AdroitHandPen-v1 runs/sac-pen/s0 "${PEN_STEPS:-400000}"
-online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}"
+pen() {
+  online AdroitHandPen-v1 runs/sac-pen/s0 "${PEN_STEPS:-400000}"
+  [ -f runs/datasets/pen-expert-v1.hdf5 ] ||
+    "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy runs/sac-pen/s0 \
+      --transitions "${PEN_TRANSITIONS:-500000}" --out runs/datasets/pen-expert-v1.hdf5
+  BIN="$bin" DATASET=runs/datasets/pen-expert-v1.hdf5 TASK=pen-expert-v1 ALGOS="$algos" \
+    STEPS="$steps" bash scripts/d4rl_compare.sh
+}
+
+antmaze() {
+  online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}"
+  [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
+    "$bin" datasets collect --env antmaze-umaze --kind goal --policy runs/sac-antgoal/s0 \
+      --transitions "${ANTMAZE_TRANSITIONS:-1000000}" --out runs/datasets/antmaze-umaze-v2.hdf5
+  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-v2.hdf5 TASK=antmaze-umaze \
+    SET="--set reward_shift=-1" ALGOS="$algos" STEPS="$steps" bash scripts/d4rl_compare.sh
+}
 
 mkdir -p runs/datasets
-[ -f runs/datasets/pen-expert-v1.hdf5 ] ||
-  "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy runs/sac-pen/s0 \
-    --transitions "$transitions" --out runs/datasets/pen-expert-v1.hdf5
-[ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
-  "$bin" datasets collect --env antmaze-umaze --kind goal --policy runs/sac-antgoal/s0 \
-    --transitions "$transitions" --out runs/datasets/antmaze-umaze-v2.hdf5
-
-algos="td3-bc iql pic-td3 epic"
-BIN="$bin" DATASET=runs/datasets/pen-expert-v1.hdf5 TASK=pen-expert-v1 ALGOS="$algos" \
-  STEPS="$steps" bash scripts/d4rl_compare.sh
-BIN="$bin" DATASET=runs/datasets/antmaze-umaze-v2.hdf5 TASK=antmaze-umaze \
-  SET="--set reward_shift=-1" ALGOS="$algos" STEPS="$steps" bash scripts/d4rl_compare.sh
+pen > runs/antmaze-adroit-pen.out 2>&1 &
+antmaze > runs/antmaze-adroit-antmaze.out 2>&1 &
+status=0
+wait -n || status=$?
+wait -n || status=$?
+exit "$status"

@@ -314,16 +314,18 @@ struct CollectArgs {
     /// The environment to collect in (an unknown name lists them all).
     #[arg(long)]
     env: String,
-    /// random, medium, expert, medium-replay, medium-expert or full-replay.
+    /// random, medium, expert, medium-replay, medium-expert or full-replay; AntMaze: goal
+    /// (antmaze-umaze-v2's one start and goal), play or diverse.
     #[arg(long)]
     kind: String,
     /// Output file.
     #[arg(long)]
     out: PathBuf,
-    /// Transitions to collect (random, medium, expert) [default: 1000000].
+    /// Transitions to collect (random, medium, expert, goal, play, diverse) [default: 1000000].
     #[arg(long)]
     transitions: Option<usize>,
-    /// The checkpoint whose policy acts (medium, expert): a sidecar or run directory.
+    /// The checkpoint whose policy acts (medium, expert; the AntGoal controller for goal, play,
+    /// diverse): a sidecar or run directory.
     #[arg(long)]
     policy: Option<PathBuf>,
     /// The replay file an online run saved (medium-replay, full-replay).
