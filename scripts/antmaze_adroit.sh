@@ -8,7 +8,8 @@
 # the horizon of the hopper comparison: EPIC's N = 10 critics score 11 candidate actions per state
 # at every step, about 40 minutes per 20k-step run on one core); PEN_STEPS and ANTGOAL_STEPS the
 # online steps; PEN_TRANSITIONS and ANTMAZE_TRANSITIONS the size of each dataset (defaults: D4RL's
-# pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000).
+# pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000); PEN_POLICY the
+# checkpoint that collects pen-expert-v1 (default: the pen run's newest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
@@ -34,7 +35,7 @@ online() {
 pen() {
   online AdroitHandPen-v1 runs/sac-pen/s0 "${PEN_STEPS:-400000}"
   [ -f runs/datasets/pen-expert-v1.hdf5 ] ||
-    "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy runs/sac-pen/s0 \
+    "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy "${PEN_POLICY:-runs/sac-pen/s0}" \
       --transitions "${PEN_TRANSITIONS:-500000}" --out runs/datasets/pen-expert-v1.hdf5
   BIN="$bin" DATASET=runs/datasets/pen-expert-v1.hdf5 TASK=pen-expert-v1 ALGOS="$algos" \
     STEPS="$steps" bash scripts/d4rl_compare.sh
