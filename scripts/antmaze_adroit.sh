@@ -17,23 +17,25 @@ bin="${BIN:-./target/release/peerrl}"
 steps="${STEPS:-20000}"
 algos="td3-bc iql pic-td3 epic"
 
-# Trains (or resumes) an online SAC run into $2 on environment $1 for $3 steps.
+# Trains (or resumes) an online SAC run into $2 on environment $1 for $3 steps; the rest are
+# settings of a fresh run.
 online() {
   local env="$1" out="$2" total="$3"
+  shift 3
   if [ -f "$out/summary.json" ]; then
     return
   fi
   if [ -d "$out/resume" ]; then
     "$bin" online --resume "$out" --quiet
   else
-    "$bin" online --env "$env" --algo sac --steps "$total" --seed 0 \
-      --set save_replay=none --set eval_every=10000 --set resume_every=20000 \
-      --out "$out" --quiet
+    "$bin" online --env "$env" --algo sac --steps "$total" --seed 0 --set save_replay=none \
+      --set resume_every=20000 "$@" --out "$out" --quiet
   fi
 }
 
 pen() {
-  online AdroitHandPen-v1 runs/sac-pen/s0 "${PEN_STEPS:-400000}"
+  online AdroitHandPen-v1 runs/sac-pen/s0 "${PEN_STEPS:-400000}" --set eval_every=10000 \
+    --set 'checkpoint_steps=[50000,100000,150000,200000,250000,300000,350000]'
   [ -f runs/datasets/pen-expert-v1.hdf5 ] ||
     "$bin" datasets collect --env AdroitHandPen-v1 --kind expert --policy "${PEN_POLICY:-runs/sac-pen/s0}" \
       --transitions "${PEN_TRANSITIONS:-500000}" --out runs/datasets/pen-expert-v1.hdf5
@@ -42,7 +44,8 @@ pen() {
 }
 
 antmaze() {
-  online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}"
+  online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}" --set eval_every=20000 \
+    --set 'checkpoint_steps=[250000,500000,750000]'
   [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
     "$bin" datasets collect --env antmaze-umaze --kind goal --policy runs/sac-antgoal/s0 \
       --transitions "${ANTMAZE_TRANSITIONS:-1000000}" --out runs/datasets/antmaze-umaze-v2.hdf5
