@@ -8,8 +8,9 @@
 # the horizon of the hopper comparison: EPIC's N = 10 critics score 11 candidate actions per state
 # at every step, about 40 minutes per 20k-step run on one core); PEN_STEPS and ANTGOAL_STEPS the
 # online steps; PEN_TRANSITIONS and ANTMAZE_TRANSITIONS the size of each dataset (defaults: D4RL's
-# pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000); PEN_POLICY the
-# checkpoint that collects pen-expert-v1 (default: the pen run's newest).
+# pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000); PEN_POLICY and
+# ANTGOAL_POLICY the checkpoints that collect pen-expert-v1 and antmaze-umaze-v2 (default: each
+# run's newest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
@@ -45,9 +46,9 @@ pen() {
 
 antmaze() {
   online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}" --set eval_every=20000 \
-    --set 'checkpoint_steps=[250000,500000,750000]'
+    --set 'checkpoint_steps=[100000,200000,300000,400000,500000,600000,700000,800000,900000]'
   [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
-    "$bin" datasets collect --env antmaze-umaze --kind goal --policy runs/sac-antgoal/s0 \
+    "$bin" datasets collect --env antmaze-umaze --kind goal --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0}" \
       --transitions "${ANTMAZE_TRANSITIONS:-1000000}" --out runs/datasets/antmaze-umaze-v2.hdf5
   BIN="$bin" DATASET=runs/datasets/antmaze-umaze-v2.hdf5 TASK=antmaze-umaze \
     SET="--set reward_shift=-1" ALGOS="$algos" STEPS="$steps" bash scripts/d4rl_compare.sh

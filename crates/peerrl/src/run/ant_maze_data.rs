@@ -18,7 +18,7 @@ use rand::Rng as _;
 
 use crate::algos::Algorithm;
 use crate::data::{Normalizer, ReplayBuffer, Transition};
-use crate::envs::mujoco::{AntMaze, AntMazeConfig};
+use crate::envs::mujoco::{AntMaze, AntMazeConfig, goal_in_heading_frame};
 use crate::envs::{Env as _, EnvError};
 use crate::rng::{self, Rng};
 
@@ -149,13 +149,13 @@ pub fn collect(
             target = next_target(&mut resets, maze.goal());
         }
         let waypoint = maze.waypoint(target);
-        let [x, y] = maze.position();
-        // The AntGoal layout: the ant's own state, then the waypoint relative to the torso.
+        // The AntGoal layout: the ant's own state, then the waypoint in the torso's frame.
         for (input, &value) in policy_input.iter_mut().zip(&observation[2..]) {
             *input = value as f32;
         }
-        policy_input[obs_dim - 2] = (waypoint[0] - x) as f32;
-        policy_input[obs_dim - 1] = (waypoint[1] - y) as f32;
+        let [ahead, left] = goal_in_heading_frame(maze.qpos(), waypoint);
+        policy_input[obs_dim - 2] = ahead as f32;
+        policy_input[obs_dim - 1] = left as f32;
         normalizer.normalize(&policy_input, &mut normalized);
         policy.explore(&normalized, 1, &mut noise, &mut action);
         let state = maze.physics_state().expect("AntMaze has a simulator state");

@@ -4,8 +4,11 @@
 //! D4RL collected its AntMaze datasets with a goal-reaching ant policy trained with SAC on open
 //! ground and steered through the maze by waypoints; this is that training task, peerrl's own
 //! (it is not a Gymnasium environment). Observation (29): Ant's own (height, orientation, joint
-//! angles, velocities; no contact forces), then the goal relative to the torso, `goal − xy` —
-//! the same layout the collector feeds with the next waypoint. Reward: Ant-v5's with the forward
+//! angles, velocities; no contact forces), then the goal relative to the torso in the torso's
+//! heading frame ([`goal_in_heading_frame`]) — the same layout the collector feeds with the next
+//! waypoint. The heading frame makes "walk towards the goal" one skill whichever way the ant
+//! faces: with the offset in world axes the policy must first learn to rotate it by the torso's
+//! yaw, and a controller trained so stood still. Reward: Ant-v5's with the forward
 //! velocity replaced by the velocity towards the goal, `v_goal + healthy_reward − ctrl_cost`.
 //! A goal within `goal_radius` is reached (the step's `success`) and a new one is drawn around
 //! the torso; the episode terminates when Ant-v5 would (torso height outside its healthy range)
@@ -105,9 +108,8 @@ impl AntGoal {
     }
 
     fn observation(&self, ant_observation: &[f64]) -> Vec<f64> {
-        let [x, y] = self.position();
         let mut observation = ant_observation.to_vec();
-        observation.extend_from_slice(&[self.goal[0] - x, self.goal[1] - y]);
+        observation.extend_from_slice(&goal_in_heading_frame(self.ant.qpos(), self.goal));
         observation
     }
 
@@ -133,6 +135,17 @@ impl AntGoal {
             success: reached,
         }
     }
+}
+
+/// `goal − xy` rotated into the torso's heading frame (x ahead, y to the left), from the ant's
+/// `qpos` (x, y, z, then the torso's quaternion w, x, y, z): the goal part of AntGoal's
+/// observation, and of the collector's policy input.
+pub fn goal_in_heading_frame(qpos: &[f64], goal: [f64; 2]) -> [f64; 2] {
+    let (dx, dy) = (goal[0] - qpos[0], goal[1] - qpos[1]);
+    let (w, x, y, z) = (qpos[3], qpos[4], qpos[5], qpos[6]);
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let (sin, cos) = yaw.sin_cos();
+    [cos * dx + sin * dy, cos * dy - sin * dx]
 }
 
 impl Env for AntGoal {
@@ -180,8 +193,36 @@ mod tests {
         );
         let [x, y] = env.position();
         let [gx, gy] = env.goal();
-        assert_eq!(observation[27..], [(gx - x) as f32, (gy - y) as f32]);
+        let [ahead, left] = goal_in_heading_frame(env.ant.qpos(), env.goal());
+        assert_eq!(observation[27..], [ahead as f32, left as f32]);
         assert!((gx - x).hypot(gy - y) >= 1.0);
+        assert!((ahead.hypot(left) - (gx - x).hypot(gy - y)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_goal_is_seen_in_the_torso_heading_frame() {
+        let position = [1.0, 2.0, 0.75];
+        let facing = |yaw: f64| {
+            let (sin, cos) = (yaw / 2.0).sin_cos();
+            [position[0], position[1], position[2], cos, 0.0, 0.0, sin]
+        };
+        let goal = [3.0, 2.0];
+        let close = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() + (a[1] - b[1]).abs() < 1e-12;
+        assert!(close(goal_in_heading_frame(&facing(0.0), goal), [2.0, 0.0]));
+        // Facing +y, a goal along +x lies to the right.
+        let quarter = std::f64::consts::FRAC_PI_2;
+        assert!(close(
+            goal_in_heading_frame(&facing(quarter), goal),
+            [0.0, -2.0]
+        ));
+        assert!(close(
+            goal_in_heading_frame(&facing(-quarter), goal),
+            [0.0, 2.0]
+        ));
+        // Roll leaves the heading as it is.
+        let (sin, cos) = (0.3f64).sin_cos();
+        let rolled = [1.0, 2.0, 0.75, cos, sin, 0.0, 0.0];
+        assert!(close(goal_in_heading_frame(&rolled, goal), [2.0, 0.0]));
     }
 
     #[test]

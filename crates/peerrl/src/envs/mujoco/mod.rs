@@ -31,7 +31,7 @@ mod walker2d;
 
 pub use adroit::{Adroit, AdroitConfig, AdroitReward, AdroitTask, ROBOTICS_ASSETS_DIR_VAR};
 pub use ant::AntConfig;
-pub use ant_goal::{AntGoal, AntGoalConfig};
+pub use ant_goal::{AntGoal, AntGoalConfig, goal_in_heading_frame};
 pub use ant_maze::{AntMaze, AntMazeConfig, MazeReward};
 pub use half_cheetah::HalfCheetahConfig;
 pub use hopper::HopperConfig;
