@@ -6,13 +6,17 @@
 //! (it is not a Gymnasium environment). Observation (29): Ant's own (height, orientation, joint
 //! angles, velocities; no contact forces), then the goal relative to the torso in the torso's
 //! heading frame ([`goal_in_heading_frame`]) — the same layout the collector feeds with the next
-//! waypoint. The heading frame makes "walk towards the goal" one skill whichever way the ant
-//! faces: with the offset in world axes the policy must first learn to rotate it by the torso's
-//! yaw, and a controller trained so stood still. Reward: Ant-v5's with the forward
-//! velocity replaced by the velocity towards the goal, `v_goal + healthy_reward − ctrl_cost`.
-//! A goal within `goal_radius` is reached (the step's `success`) and a new one is drawn around
-//! the torso; the episode terminates when Ant-v5 would (torso height outside its healthy range)
-//! and is cut at `max_episode_steps`.
+//! waypoint. Reward: Ant-v5's with the forward velocity replaced by the velocity towards the
+//! goal, `v_goal + healthy_reward − ctrl_cost`. A goal within `goal_radius` is reached (the
+//! step's `success`) and a new one is drawn; the episode terminates when Ant-v5 would (torso
+//! height outside its healthy range) and is cut at `max_episode_steps`.
+//!
+//! Goals are drawn in a sector ahead of the torso (`goal_cone`), not all around it: a goal as
+//! likely behind as ahead makes every gait worth nothing on average until the policy can tell
+//! them apart, and SAC settles on standing (healthy reward minus a small control cost; peerrl's
+//! runs with goals all around, in world or heading axes, stood still for 220k–600k steps). With
+//! goals ahead, walking forward pays from the start and steering is learnt from the goals to
+//! the sides — what the maze asks of it, whose waypoints turn by at most a right angle.
 
 use super::ant::AntConfig;
 use super::numpy_sum::sum_of_squares_f32;
@@ -23,10 +27,13 @@ use crate::rng::{self, Rng};
 /// AntGoal's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AntGoalConfig {
-    /// Goals are drawn uniformly in a square of this half-width around the torso (metres).
+    /// Goals are drawn at a distance uniform between `min_goal_distance` and this (metres) ...
     pub goal_range: f64,
-    /// ... but at least this far from it.
+    /// ... from the torso ...
     pub min_goal_distance: f64,
+    /// ... at a bearing uniform within this many radians either side of its heading (π: all
+    /// around).
+    pub goal_cone: f64,
     /// Distance at which a goal counts as reached.
     pub goal_radius: f64,
     /// The time limit.
@@ -40,6 +47,7 @@ impl Default for AntGoalConfig {
         Self {
             goal_range: 6.0,
             min_goal_distance: 1.0,
+            goal_cone: std::f64::consts::FRAC_PI_2,
             goal_radius: 0.5,
             max_episode_steps: 1000,
             ant: AntConfig {
@@ -97,14 +105,12 @@ impl AntGoal {
 
     fn draw_goal(&mut self) {
         let [x, y] = self.position();
-        loop {
-            let dx = uniform(&mut self.rng, self.config.goal_range);
-            let dy = uniform(&mut self.rng, self.config.goal_range);
-            if dx.hypot(dy) >= self.config.min_goal_distance {
-                self.goal = [x + dx, y + dy];
-                return;
-            }
-        }
+        let half_span = (self.config.goal_range - self.config.min_goal_distance) / 2.0;
+        let distance =
+            self.config.min_goal_distance + half_span + uniform(&mut self.rng, half_span);
+        let bearing = heading(self.ant.qpos()) + uniform(&mut self.rng, self.config.goal_cone);
+        let (sin, cos) = bearing.sin_cos();
+        self.goal = [x + distance * cos, y + distance * sin];
     }
 
     fn observation(&self, ant_observation: &[f64]) -> Vec<f64> {
@@ -142,10 +148,14 @@ impl AntGoal {
 /// observation, and of the collector's policy input.
 pub fn goal_in_heading_frame(qpos: &[f64], goal: [f64; 2]) -> [f64; 2] {
     let (dx, dy) = (goal[0] - qpos[0], goal[1] - qpos[1]);
-    let (w, x, y, z) = (qpos[3], qpos[4], qpos[5], qpos[6]);
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    let (sin, cos) = yaw.sin_cos();
+    let (sin, cos) = heading(qpos).sin_cos();
     [cos * dx + sin * dy, cos * dy - sin * dx]
+}
+
+/// The torso's yaw: the angle of its x axis projected on the ground, from world x.
+fn heading(qpos: &[f64]) -> f64 {
+    let (w, x, y, z) = (qpos[3], qpos[4], qpos[5], qpos[6]);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }
 
 impl Env for AntGoal {
@@ -197,6 +207,25 @@ mod tests {
         assert_eq!(observation[27..], [ahead as f32, left as f32]);
         assert!((gx - x).hypot(gy - y) >= 1.0);
         assert!((ahead.hypot(left) - (gx - x).hypot(gy - y)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn goals_are_drawn_ahead_of_the_torso_within_the_cone() {
+        let config = AntGoalConfig::default();
+        let mut env = AntGoal::new(config.clone()).unwrap();
+        let mut left_and_right = [false; 2];
+        for seed in 0..200 {
+            env.reset(seed);
+            let [ahead, left] = goal_in_heading_frame(env.ant.qpos(), env.goal());
+            let distance = ahead.hypot(left);
+            assert!(
+                (config.min_goal_distance..=config.goal_range).contains(&distance),
+                "{distance}"
+            );
+            assert!(left.atan2(ahead).abs() <= config.goal_cone + 1e-9);
+            left_and_right[usize::from(left > 0.0)] = true;
+        }
+        assert_eq!(left_and_right, [true, true]);
     }
 
     #[test]
