@@ -7,16 +7,20 @@
 //! angles, velocities; no contact forces), then the goal relative to the torso in the torso's
 //! heading frame ([`goal_in_heading_frame`]) — the same layout the collector feeds with the next
 //! waypoint. Reward: Ant-v5's with the forward velocity replaced by the velocity towards the
-//! goal, `v_goal + healthy_reward − ctrl_cost`. A goal within `goal_radius` is reached (the
-//! step's `success`) and a new one is drawn; the episode terminates when Ant-v5 would (torso
-//! height outside its healthy range) and is cut at `max_episode_steps`.
+//! goal, weighted as Minari's GoalReachAnt weights it: `goal_velocity_weight · v_goal +
+//! healthy_reward − ctrl_cost`. A goal within `goal_radius` is reached (the step's `success`)
+//! and a new one is drawn; the episode terminates when Ant-v5 would (torso height outside its
+//! healthy range; `terminate_when_unhealthy`) or the torso is upside down, and is cut at
+//! `max_episode_steps`.
 //!
 //! Goals are drawn in a sector ahead of the torso (`goal_cone`), not all around it: a goal as
 //! likely behind as ahead makes every gait worth nothing on average until the policy can tell
 //! them apart, and SAC settles on standing (healthy reward minus a small control cost; peerrl's
 //! runs with goals all around, in world or heading axes, stood still for 220k–600k steps). With
 //! goals ahead, walking forward pays from the start and steering is learnt from the goals to
-//! the sides — what the maze asks of it, whose waypoints turn by at most a right angle.
+//! the sides — what the maze asks of it, whose waypoints turn by at most a right angle. The
+//! velocity weight of 10 does the rest: at Ant-v5's weight of 1, walking at a few tenths of a
+//! metre a second earns less than its control cost, and peerrl's runs crawled or stood.
 
 use super::ant::AntConfig;
 use super::numpy_sum::sum_of_squares_f32;
@@ -38,6 +42,16 @@ pub struct AntGoalConfig {
     pub goal_radius: f64,
     /// The time limit.
     pub max_episode_steps: usize,
+    /// Weight of the velocity towards the goal in the reward (Minari's GoalReachAnt, the
+    /// controller of its AntMaze datasets, uses 10 for Ant-v5's forward weight of 1).
+    pub goal_velocity_weight: f64,
+    /// End the episode when the torso leaves its healthy height range, as Ant-v5 does; off,
+    /// the healthy reward is paid every step and only a non-finite state ends the episode.
+    pub terminate_when_unhealthy: bool,
+    /// Count a torso turned upside down (its z axis pointing below the horizon) as unhealthy
+    /// too: Ant-v5's height range alone lets a flipped ant, whose torso rests at about 0.26,
+    /// go on.
+    pub upside_down_is_unhealthy: bool,
     /// The ant (Ant-v5's defaults, contact forces left out of the observation).
     pub ant: AntConfig,
 }
@@ -50,6 +64,9 @@ impl Default for AntGoalConfig {
             goal_cone: std::f64::consts::FRAC_PI_2,
             goal_radius: 0.5,
             max_episode_steps: 1000,
+            goal_velocity_weight: 10.0,
+            terminate_when_unhealthy: true,
+            upside_down_is_unhealthy: true,
             ant: AntConfig {
                 include_cfrc_ext_in_observation: false,
                 ..AntConfig::default()
@@ -124,10 +141,20 @@ impl AntGoal {
         let before = self.distance_to_goal();
         let ant = self.ant.step_exact(action);
         let towards_goal = (before - self.distance_to_goal()) / self.ant.dt;
-        let config = &self.config.ant;
-        let healthy = !ant.terminated;
-        let reward = towards_goal + if healthy { config.healthy_reward } else { 0.0 }
-            - f64::from(config.ctrl_cost_weight * sum_of_squares_f32(action));
+        let config = &self.config;
+        let upside_down = config.upside_down_is_unhealthy && torso_up(self.ant.qpos()) < 0.0;
+        let terminated = if config.terminate_when_unhealthy {
+            ant.terminated || upside_down
+        } else {
+            !ant.observation.iter().all(|value| value.is_finite())
+        };
+        let healthy_reward = if terminated {
+            0.0
+        } else {
+            config.ant.healthy_reward
+        };
+        let reward = config.goal_velocity_weight * towards_goal + healthy_reward
+            - f64::from(config.ant.ctrl_cost_weight * sum_of_squares_f32(action));
         let reached = self.distance_to_goal() <= self.config.goal_radius;
         if reached {
             self.draw_goal();
@@ -136,7 +163,7 @@ impl AntGoal {
         ExactStep {
             observation: self.observation(&ant.observation),
             reward,
-            terminated: ant.terminated,
+            terminated,
             truncated: self.steps >= self.config.max_episode_steps,
             success: reached,
         }
@@ -150,6 +177,12 @@ pub fn goal_in_heading_frame(qpos: &[f64], goal: [f64; 2]) -> [f64; 2] {
     let (dx, dy) = (goal[0] - qpos[0], goal[1] - qpos[1]);
     let (sin, cos) = heading(qpos).sin_cos();
     [cos * dx + sin * dy, cos * dy - sin * dx]
+}
+
+/// The vertical component of the torso's z axis (1 upright, −1 upside down), from `qpos`.
+fn torso_up(qpos: &[f64]) -> f64 {
+    let (x, y) = (qpos[4], qpos[5]);
+    1.0 - 2.0 * (x * x + y * y)
 }
 
 /// The torso's yaw: the angle of its x axis projected on the ground, from world x.
@@ -263,7 +296,38 @@ mod tests {
         let step = env.step_exact(&[0.0; 8]);
         assert!(step.success);
         assert_ne!(env.goal(), [x + 0.3, y]);
-        // Standing still: the velocity term is about zero, the healthy reward remains.
-        assert!((step.reward - 1.0).abs() < 0.5, "{}", step.reward);
+        // A zero action costs nothing: the weighted velocity towards the old goal plus the
+        // healthy reward.
+        let [x_after, y_after] = env.position();
+        let towards_goal = (0.3 - (x + 0.3 - x_after).hypot(y - y_after)) / env.ant.dt;
+        let config = AntGoalConfig::default();
+        let expected = config.goal_velocity_weight * towards_goal + config.ant.healthy_reward;
+        assert!(
+            (step.reward - expected).abs() < 1e-9,
+            "{} {expected}",
+            step.reward
+        );
+    }
+
+    #[test]
+    fn an_unhealthy_torso_ends_the_episode_only_when_asked_to() {
+        // No reachable height is healthy, so every step is an unhealthy one.
+        let unhealthy = |terminate_when_unhealthy| AntGoalConfig {
+            terminate_when_unhealthy,
+            ant: AntConfig {
+                healthy_z_range: (5.0, 6.0),
+                ..AntGoalConfig::default().ant
+            },
+            ..AntGoalConfig::default()
+        };
+        let mut ending = AntGoal::new(unhealthy(true)).unwrap();
+        let mut continuing = AntGoal::new(unhealthy(false)).unwrap();
+        ending.reset(3);
+        continuing.reset(3);
+        let ended = ending.step_exact(&[0.0; 8]);
+        let continued = continuing.step_exact(&[0.0; 8]);
+        assert!(ended.terminated && !continued.terminated);
+        let healthy_reward = AntGoalConfig::default().ant.healthy_reward;
+        assert!((continued.reward - ended.reward - healthy_reward).abs() < 1e-9);
     }
 }
