@@ -2,15 +2,17 @@
 # The AntMaze and Adroit rows of docs/results.md from nothing, resumably, as two chains that run
 # side by side (one core each): pen — train the pen policy online, collect pen-expert-v1, then
 # TD3+BC, IQL, PIC-TD3 and EPIC on it; AntMaze — train the AntGoal controller online, collect
-# antmaze-umaze-v2, then the same four algorithms (scripts/d4rl_compare.sh, 3 seeds). Every stage
+# antmaze-umaze-v2, then TD3+BC, IQL and BC on it and the four algorithms on its first 100 000
+# transitions (scripts/d4rl_compare.sh, 3 seeds). Every stage
 # skips what is already done and resumes what was interrupted, so rerunning the script continues
 # where it stopped. BIN names the peerrl binary; STEPS the offline steps per run (default 20000,
 # the horizon of the hopper comparison: EPIC's N = 10 critics score 11 candidate actions per state
 # at every step, about 40 minutes per 20k-step run on one core); PEN_STEPS and ANTGOAL_STEPS the
 # online steps; PEN_TRANSITIONS and ANTMAZE_TRANSITIONS the size of each dataset (defaults: D4RL's
 # pen-expert-v1 holds about 500 000 transitions, its antmaze-umaze-v2 1 000 000); PEN_POLICY and
-# ANTGOAL_POLICY the checkpoints that collect pen-expert-v1 and antmaze-umaze-v2 (default: each
-# run's newest).
+# ANTGOAL_POLICY the checkpoints that collect pen-expert-v1 and antmaze-umaze-v2 (defaults: the pen
+# run's newest, the AntGoal run's 300k-step checkpoint, those of docs/results.md); ANTMAZE_EPIC_STEPS
+# EPIC's steps on antmaze-umaze (default 10000: at K = 20 it runs about 5 steps/s on one core).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
@@ -45,13 +47,26 @@ pen() {
 }
 
 antmaze() {
-  online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-1000000}" --set eval_every=20000 \
-    --set 'checkpoint_steps=[100000,200000,300000,400000,500000,600000,700000,800000,900000]'
+  online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-400000}" --set eval_every=20000 \
+    --set 'checkpoint_steps=[100000,200000,300000]'
   [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
-    "$bin" datasets collect --env antmaze-umaze --kind goal --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0}" \
+    "$bin" datasets collect --env antmaze-umaze --kind goal \
+      --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0/checkpoints/step_000300000.json}" \
       --transitions "${ANTMAZE_TRANSITIONS:-1000000}" --out runs/datasets/antmaze-umaze-v2.hdf5
   BIN="$bin" DATASET=runs/datasets/antmaze-umaze-v2.hdf5 TASK=antmaze-umaze \
-    SET="--set reward_shift=-1" ALGOS="$algos" STEPS="$steps" bash scripts/d4rl_compare.sh
+    SET="--set reward_shift=-1" ALGOS="td3-bc iql bc" STEPS="$steps" bash scripts/d4rl_compare.sh
+  # The peer index over a million 29-value states takes over an hour per run on one core, so
+  # PIC-TD3 and EPIC are compared with the others on the collection's first 100 000 transitions.
+  [ -f runs/datasets/antmaze-umaze-100k.hdf5 ] ||
+    "$bin" datasets collect --env antmaze-umaze --kind goal \
+      --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0/checkpoints/step_000300000.json}" \
+      --transitions 100000 --out runs/datasets/antmaze-umaze-100k.hdf5
+  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-100k.hdf5 TASK=antmaze-umaze-100k \
+    PRESET_TASK=antmaze-umaze SET="--set reward_shift=-1" ALGOS="${algos% epic}" STEPS="$steps" \
+    bash scripts/d4rl_compare.sh
+  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-100k.hdf5 TASK=antmaze-umaze-100k \
+    PRESET_TASK=antmaze-umaze SET="--set reward_shift=-1" ALGOS=epic \
+    STEPS="${ANTMAZE_EPIC_STEPS:-10000}" bash scripts/d4rl_compare.sh
 }
 
 mkdir -p runs/datasets

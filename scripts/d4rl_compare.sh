@@ -2,7 +2,8 @@
 # Offline algorithms on one D4RL-layout dataset file over several seeds, for the MuJoCo tables
 # of docs/results.md. Each run is Table 4's preset (presets/table4.toml) with the algorithm
 # swapped in; EPIC, EDAC and SAC-N take N (and EPIC K, η, δ) from the task's Table 5 preset when
-# presets/epic/TASK.toml (or TASK-v2.toml) exists.
+# presets/epic/TASK.toml (or TASK-v2.toml) exists; PRESET_TASK names that task instead when TASK
+# is a variant of it (antmaze-umaze-100k: antmaze-umaze's settings on a smaller dataset).
 # Runs land in runs/d4rl/TASK/ALGO-sSEED: finished runs are skipped and interrupted ones
 # continue from their last checkpoint (`peerrl train --resume`); the table is printed at the end.
 #   DATASET=runs/datasets/hopper-medium.hdf5 TASK=hopper-medium-v2 bash scripts/d4rl_compare.sh
@@ -18,6 +19,7 @@ export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 bin="${BIN:-./target/release/peerrl}"
 dataset="${DATASET:?DATASET=path/to/file.hdf5}"
 task="${TASK:?TASK=name, e.g. hopper-medium-v2}"
+preset_task="${PRESET_TASK:-$task}"
 algos="${ALGOS:-td3-bc pic-td3}"
 seeds="${SEEDS:-0 1 2}"
 steps="${STEPS:-50000}"
@@ -34,7 +36,7 @@ for a in $algos; do
     preset=presets/table4.toml
     case "$a" in
       epic | edac | sac-n)
-        for p in "presets/epic/$task.toml" "presets/epic/$task-v2.toml"; do
+        for p in "presets/epic/$preset_task.toml" "presets/epic/$preset_task-v2.toml"; do
           [ -f "$p" ] && preset="$p" && break
         done
         ;;

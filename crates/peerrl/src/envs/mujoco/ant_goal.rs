@@ -19,8 +19,10 @@
 //! runs with goals all around, in world or heading axes, stood still for 220k–600k steps). With
 //! goals ahead, walking forward pays from the start and steering is learnt from the goals to
 //! the sides — what the maze asks of it, whose waypoints turn by at most a right angle. The
-//! velocity weight of 10 does the rest: at Ant-v5's weight of 1, walking at a few tenths of a
-//! metre a second earns less than its control cost, and peerrl's runs crawled or stood.
+//! velocity weight of 10 makes walking pay: at Ant-v5's weight of 1, walking at a few tenths of
+//! a metre a second earns less than its control cost, and peerrl's runs crawled or stood. With
+//! it, SAC walks by about 300k steps, but on its back as often as not unless an upside-down
+//! torso ends the episode (`upside_down_is_unhealthy`; docs/results.md, AntMaze).
 
 use super::ant::AntConfig;
 use super::numpy_sum::sum_of_squares_f32;
