@@ -46,27 +46,31 @@ pen() {
     STEPS="$steps" bash scripts/d4rl_compare.sh
 }
 
+# Collects antmaze-umaze data of $1 transitions into $2 with the AntGoal controller, unless done.
+umaze_data() {
+  [ -f "$2" ] ||
+    "$bin" datasets collect --env antmaze-umaze --kind goal \
+      --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0/checkpoints/step_000300000.json}" \
+      --transitions "$1" --out "$2"
+}
+
+# Runs algorithms $3 for $4 steps on AntMaze dataset $1 as task $2, with antmaze-umaze's presets.
+umaze_compare() {
+  BIN="$bin" DATASET="$1" TASK="$2" PRESET_TASK=antmaze-umaze SET="--set reward_shift=-1" \
+    ALGOS="$3" STEPS="$4" bash scripts/d4rl_compare.sh
+}
+
 antmaze() {
   online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-400000}" --set eval_every=20000 \
     --set 'checkpoint_steps=[100000,200000,300000]'
-  [ -f runs/datasets/antmaze-umaze-v2.hdf5 ] ||
-    "$bin" datasets collect --env antmaze-umaze --kind goal \
-      --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0/checkpoints/step_000300000.json}" \
-      --transitions "${ANTMAZE_TRANSITIONS:-1000000}" --out runs/datasets/antmaze-umaze-v2.hdf5
-  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-v2.hdf5 TASK=antmaze-umaze \
-    SET="--set reward_shift=-1" ALGOS="td3-bc iql bc" STEPS="$steps" bash scripts/d4rl_compare.sh
+  umaze_data "${ANTMAZE_TRANSITIONS:-1000000}" runs/datasets/antmaze-umaze-v2.hdf5
+  umaze_compare runs/datasets/antmaze-umaze-v2.hdf5 antmaze-umaze "td3-bc iql bc" "$steps"
   # The peer index over a million 29-value states takes over an hour per run on one core, so
   # PIC-TD3 and EPIC are compared with the others on the collection's first 100 000 transitions.
-  [ -f runs/datasets/antmaze-umaze-100k.hdf5 ] ||
-    "$bin" datasets collect --env antmaze-umaze --kind goal \
-      --policy "${ANTGOAL_POLICY:-runs/sac-antgoal/s0/checkpoints/step_000300000.json}" \
-      --transitions 100000 --out runs/datasets/antmaze-umaze-100k.hdf5
-  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-100k.hdf5 TASK=antmaze-umaze-100k \
-    PRESET_TASK=antmaze-umaze SET="--set reward_shift=-1" ALGOS="${algos% epic}" STEPS="$steps" \
-    bash scripts/d4rl_compare.sh
-  BIN="$bin" DATASET=runs/datasets/antmaze-umaze-100k.hdf5 TASK=antmaze-umaze-100k \
-    PRESET_TASK=antmaze-umaze SET="--set reward_shift=-1" ALGOS=epic \
-    STEPS="${ANTMAZE_EPIC_STEPS:-10000}" bash scripts/d4rl_compare.sh
+  umaze_data 100000 runs/datasets/antmaze-umaze-100k.hdf5
+  umaze_compare runs/datasets/antmaze-umaze-100k.hdf5 antmaze-umaze-100k "${algos% epic}" "$steps"
+  umaze_compare runs/datasets/antmaze-umaze-100k.hdf5 antmaze-umaze-100k epic \
+    "${ANTMAZE_EPIC_STEPS:-10000}"
 }
 
 mkdir -p runs/datasets

@@ -312,6 +312,28 @@ mod tests {
     }
 
     #[test]
+    fn an_upside_down_torso_ends_the_episode_only_when_it_counts_as_unhealthy() {
+        let step_upside_down = |upside_down_is_unhealthy| {
+            let mut env = AntGoal::new(AntGoalConfig {
+                upside_down_is_unhealthy,
+                ..AntGoalConfig::default()
+            })
+            .unwrap();
+            env.reset(4);
+            // Half a turn about x at a healthy height: the torso's z axis points down.
+            let mut qpos = env.ant.qpos().to_vec();
+            qpos[2] = 0.5;
+            qpos[3..7].copy_from_slice(&[0.0, 1.0, 0.0, 0.0]);
+            let qvel = vec![0.0; env.ant.qvel().len()];
+            env.ant.set_state(&qpos, &qvel).unwrap();
+            assert!(torso_up(env.ant.qpos()) < -0.99);
+            env.step_exact(&[0.0; 8]).terminated
+        };
+        assert!(step_upside_down(true));
+        assert!(!step_upside_down(false));
+    }
+
+    #[test]
     fn an_unhealthy_torso_ends_the_episode_only_when_asked_to() {
         // No reachable height is healthy, so every step is an unhealthy one.
         let unhealthy = |terminate_when_unhealthy| AntGoalConfig {
