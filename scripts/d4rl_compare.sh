@@ -9,7 +9,9 @@
 #   DATASET=runs/datasets/hopper-medium.hdf5 TASK=hopper-medium-v2 bash scripts/d4rl_compare.sh
 # ALGOS, SEEDS, STEPS and PARALLEL override the defaults; BIN names the peerrl binary; SET adds
 # settings to every run (AntMaze: SET="--set reward_shift=-1", the presets/epic/ AntMaze
-# presets' convention, for the algorithms that take presets/table4.toml).
+# presets' convention, for the algorithms that take presets/table4.toml). The PIC runs keep their
+# peer lists in PEER_CACHE (default runs/peer-cache), so only the first run over a dataset
+# searches them; the others, at any seed and any K up to the first one's, read them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # One thread per run: several runs share the cores, and a run's parallel critic passes then
@@ -24,13 +26,14 @@ algos="${ALGOS:-td3-bc pic-td3}"
 seeds="${SEEDS:-0 1 2}"
 steps="${STEPS:-50000}"
 set_extra="${SET:-}"
+peer_cache="${PEER_CACHE:-runs/peer-cache}"
 jobs=()
 for a in $algos; do
   for s in $seeds; do
     out="runs/d4rl/$task/$a-s$s"
     [ -f "$out/summary.json" ] && continue
     if [ -d "$out/checkpoints" ]; then
-      jobs+=("$bin train --resume $out --quiet >> $out.log 2>&1")
+      jobs+=("$bin train --resume $out --peer-cache $peer_cache --quiet >> $out.log 2>&1")
       continue
     fi
     preset=presets/table4.toml
@@ -41,7 +44,7 @@ for a in $algos; do
         done
         ;;
     esac
-    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --checkpoint-every 5000 $set_extra --out $out --quiet > $out.log 2>&1")
+    jobs+=("$bin train --preset $preset --algo $a --dataset $dataset --seed $s --steps $steps --checkpoint-every 5000 $set_extra --peer-cache $peer_cache --out $out --quiet > $out.log 2>&1")
   done
 done
 mkdir -p "runs/d4rl/$task"

@@ -62,6 +62,11 @@ const SMALL: &[&str] = &[
 ];
 
 fn train_small(algo: &str, dataset: &str, out: &Path, steps: u32) -> Output {
+    train_small_with(algo, dataset, out, steps, &[])
+}
+
+/// [`train_small`] with `extra` arguments after the small settings.
+fn train_small_with(algo: &str, dataset: &str, out: &Path, steps: u32, extra: &[&str]) -> Output {
     let steps = steps.to_string();
     let out = out.to_string_lossy().into_owned();
     let mut args = vec![
@@ -76,6 +81,7 @@ fn train_small(algo: &str, dataset: &str, out: &Path, steps: u32) -> Output {
         &out,
     ];
     args.extend_from_slice(SMALL);
+    args.extend_from_slice(extra);
     peerrl(&args)
 }
 
@@ -1031,6 +1037,101 @@ fn bear_trains_on_lineworld_and_reloads_for_eval() {
         text.contains(&format!("return {trained:.2}")),
         "the best-of-samples policy is deterministic, so the reload must score {trained:.2}: \
          {text}"
+    );
+}
+
+#[test]
+fn runs_sharing_a_peer_cache_search_once_and_train_as_runs_without_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cache = dir.path().join("peer-cache");
+    let cache_arg = cache.to_string_lossy().into_owned();
+    let run = |name: &str, algo: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        assert_success(&train_small_with(algo, "lineworld-hard", &out, 300, extra));
+        final_checkpoint_bytes(&out, 300)
+    };
+    let uncached = run("uncached", "pic-td3", &[]);
+    assert!(!cache.exists(), "no cache unless asked for");
+    let first = run("first", "pic-td3", &["--peer-cache", &cache_arg]);
+    let files: Vec<String> = std::fs::read_dir(&cache)
+        .expect("the first run made the cache")
+        .map(|entry| {
+            entry
+                .expect("entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    assert!(
+        files[0].starts_with("peers-") && files[0].ends_with(".bin"),
+        "{files:?}"
+    );
+    let second = run("second", "pic-td3", &["--peer-cache", &cache_arg]);
+    assert_eq!(
+        first, uncached,
+        "a run that searched and cached trains as one without a cache"
+    );
+    assert_eq!(
+        second, uncached,
+        "a run that read the cache trains as one that searched"
+    );
+
+    let path = cache.join(&files[0]);
+    std::fs::write(&path, b"damaged").expect("damage the cache");
+    let repaired = run("repaired", "pic-td3", &["--peer-cache", &cache_arg]);
+    assert_eq!(repaired, uncached, "a damaged cache file is searched again");
+    assert!(std::fs::read(&path).expect("replaced").len() > 32);
+}
+
+#[test]
+fn search_peers_only_fills_the_cache_and_trains_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cache = dir.path().join("cache");
+    let cache_arg = cache.to_string_lossy().into_owned();
+    let search = |algo: &str| {
+        peerrl_in(
+            dir.path(),
+            &[
+                "train",
+                "--algo",
+                algo,
+                "--dataset",
+                "lineworld-hard",
+                "--set",
+                "pic.k=4",
+                "--peer-cache",
+                &cache_arg,
+                "--search-peers-only",
+            ],
+        )
+    };
+    let first = search("epic");
+    assert_success(&first);
+    assert!(
+        stdout(&first).contains("K = 4: searched"),
+        "{}",
+        stdout(&first)
+    );
+    let again = search("pic-td3");
+    assert_success(&again);
+    assert!(
+        stdout(&again).contains("K = 4: already in the cache"),
+        "{}",
+        stdout(&again)
+    );
+    assert!(!dir.path().join("runs").exists(), "nothing was trained");
+    assert_fails_with(&search("td3-bc"), "td3-bc reads no peer lists");
+    let no_cache = peerrl(&["train", "--algo", "pic-td3", "--search-peers-only"]);
+    assert!(
+        !no_cache.status.success(),
+        "a search needs somewhere to keep its lists"
+    );
+    assert!(
+        stderr(&no_cache).contains("--peer-cache"),
+        "{}",
+        stderr(&no_cache)
     );
 }
 

@@ -20,7 +20,9 @@ use peerrl::run::finetune::{self, FinetuneConfig};
 use peerrl::run::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
-use peerrl::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
+use peerrl::run::train::{
+    TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train,
+};
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
@@ -124,6 +126,10 @@ struct FinetuneArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
+    /// Keep PIC's peer lists in this directory and reuse them: later runs over the same
+    /// dataset (any seed, any K up to the one kept) skip the peer search.
+    #[arg(long, value_name = "DIR")]
+    peer_cache: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -274,6 +280,14 @@ struct TrainArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
+    /// Keep PIC's peer lists in this directory and reuse them: later runs over the same
+    /// dataset (any seed, any K up to the one kept) skip the peer search.
+    #[arg(long, value_name = "DIR")]
+    peer_cache: Option<PathBuf>,
+    /// Search this run's peer lists into --peer-cache, on every core, and train nothing; runs
+    /// started afterwards with the same cache read them.
+    #[arg(long, requires = "peer_cache", conflicts_with_all = ["resume", "out"])]
+    search_peers_only: bool,
 }
 
 #[derive(Args)]
@@ -502,6 +516,7 @@ fn run(cli: Cli) -> Result<()> {
 fn train_command(args: TrainArgs) -> Result<()> {
     let options = TrainOptions {
         progress: !args.quiet,
+        peer_cache: args.peer_cache.clone(),
     };
     if let Some(run_dir) = &args.resume {
         let point = find_resume_point(run_dir)
@@ -556,6 +571,29 @@ fn train_command(args: TrainArgs) -> Result<()> {
     }
     overrides.extend(args.overrides.iter().cloned());
     let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;
+    if args.search_peers_only {
+        let cache = options.peer_cache.as_deref().unwrap_or(Path::new(""));
+        eprintln!(
+            "searching the K = {} peer lists of {} into {}",
+            config.pic.k,
+            config.dataset,
+            cache.display()
+        );
+        let search = fill_peer_cache(&config, &options)
+            .with_context(|| format!("filling the peer cache {}", cache.display()))?;
+        println!(
+            "{} distinct states, K = {}: {} in {:.1} s",
+            search.distinct_states,
+            search.k,
+            if search.searched {
+                "searched"
+            } else {
+                "already in the cache"
+            },
+            search.seconds
+        );
+        return Ok(());
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         let dataset = Path::new(&config.dataset)
             .file_stem()
@@ -636,7 +674,7 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
     };
     if let Some(index) = args.task {
         let run = manifest.run(index)?;
-        sweep::run_one(run, &TrainOptions { progress: false }, &on_event).with_context(|| {
+        sweep::run_one(run, &manifest.run_options(), &on_event).with_context(|| {
             format!(
                 "run {index} of sweep {} ({})",
                 manifest.name,
@@ -752,6 +790,7 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
 fn finetune_command(args: FinetuneArgs) -> Result<()> {
     let options = TrainOptions {
         progress: !args.quiet,
+        peer_cache: args.peer_cache.clone(),
     };
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the fine-tuning run in {}", run_dir.display());
@@ -891,6 +930,7 @@ fn print_summary(summary: &TrainSummary) {
 fn online_command(args: OnlineArgs) -> Result<()> {
     let options = TrainOptions {
         progress: !args.quiet,
+        peer_cache: None,
     };
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the online run in {}", run_dir.display());
@@ -1077,7 +1117,13 @@ fn bench_command(args: BenchArgs) -> Result<()> {
         env_steps: args.env_steps,
         ..BenchConfig::default()
     };
-    let report = bench(&config, &TrainOptions { progress: true })?;
+    let report = bench(
+        &config,
+        &TrainOptions {
+            progress: true,
+            peer_cache: None,
+        },
+    )?;
     print!("{}", report.to_markdown());
     if let Some(path) = args.json {
         let json = serde_json::to_string_pretty(&report)?;

@@ -16,7 +16,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     let config = TrainConfig::resolve(Some(&preset), &["steps=20000".to_string()])?;
     let out = std::env::temp_dir().join("peerrl-example-lineworld");
-    let summary = train(&config, &out, &TrainOptions { progress: true })?;
+    let summary = train(
+        &config,
+        &out,
+        &TrainOptions {
+            progress: true,
+            peer_cache: None,
+        },
+    )?;
     let success = summary.final_eval.map_or(0.0, |e| e.success_rate);
     println!(
         "{} on {}: success rate {success:.2}",

@@ -3,10 +3,12 @@
 //! **Exactness.** Distances are squared Euclidean, accumulated in f64 in dimension order from the
 //! f32 values ([`squared_distance`]), and a query returns the `n` points that come first in the
 //! order (distance, item number): the same answer a brute-force scan sorting by that pair gives,
-//! ties included. A subtree is skipped only when the distance from the query to its bounding box,
-//! computed with the same operations on clamped coordinates, exceeds the current n-th distance;
-//! since every rounding step is monotone, that box distance never exceeds the computed distance
-//! of any point inside, so no candidate is ever lost to rounding.
+//! ties included. The search itself works with f32 estimates summed in vectorised lanes, turned
+//! into lower bounds of the f64 distance by a rounding-error slack ([`Slack`]): a point is
+//! discarded, or a subtree skipped (by the distance to its bounding box), only when that lower
+//! bound exceeds the current n-th distance, and only the points that survive get their exact
+//! f64 distance. So no candidate is ever lost to rounding, and the f64 sums, the slow part, are
+//! taken for few points.
 //!
 //! **Shape.** Each node splits its points at the median of the coordinate with the widest
 //! spread, so locomotion states, whose velocity coordinates span a hundred times the range of
@@ -17,13 +19,67 @@
 
 /// Squared Euclidean distance accumulated in f64 in dimension order.
 pub(crate) fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(&x, &y)| {
-            let d = f64::from(x) - f64::from(y);
-            d * d
-        })
-        .sum()
+    let mut sum = 0.0;
+    for (&x, &y) in a.iter().zip(b) {
+        let d = f64::from(x) - f64::from(y);
+        sum += d * d;
+    }
+    sum
+}
+
+/// Values summed by one accumulator lane of [`approximate_squared_distance`].
+const LANES: usize = 8;
+
+/// The squared distance in f32, summed in [`LANES`] independent lanes so that it vectorises: a
+/// fast estimate, turned into a bound by [`Slack::lower_bound`].
+fn approximate_squared_distance(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (a_rest, b_rest) = (a_chunks.remainder(), b_chunks.remainder());
+    for (a, b) in a_chunks.zip(b_chunks) {
+        for lane in 0..LANES {
+            let d = a[lane] - b[lane];
+            lanes[lane] += d * d;
+        }
+    }
+    for (lane, (&x, &y)) in a_rest.iter().zip(b_rest).enumerate() {
+        let d = x - y;
+        lanes[lane] += d * d;
+    }
+    lanes.iter().sum()
+}
+
+/// How far an f32 estimate of a squared distance in `dim` coordinates may lie above the f64 sum
+/// of [`squared_distance`] for the same pair.
+///
+/// Each difference, square and addition rounds once, so for `dim` non-negative terms the f32
+/// sum lies within a relative 2^-24·(dim + 1) of the real sum, plus under 2^-149 a term where
+/// squares fall below the normal range; the f64 sum lies within 2^-53·(dim + 1) of the real
+/// sum. The slack below doubles the relative part and takes 2^-126 a term, so that
+/// `lower_bound` never exceeds the f64 sum. An estimate that overflowed bounds nothing.
+#[derive(Clone, Copy, Debug)]
+struct Slack {
+    relative: f64,
+    absolute: f64,
+}
+
+impl Slack {
+    fn new(dim: usize) -> Self {
+        let terms = dim as f64 + 2.0;
+        Self {
+            relative: 2.0 * terms * (f64::from(f32::EPSILON) / 2.0 + f64::EPSILON / 2.0),
+            absolute: terms * f64::from(f32::MIN_POSITIVE),
+        }
+    }
+
+    /// A value at most the f64 squared distance of the pair whose f32 estimate is `estimate`.
+    fn lower_bound(self, estimate: f32) -> f64 {
+        if estimate.is_finite() {
+            f64::from(estimate) * (1.0 - self.relative) - self.absolute
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
 }
 
 /// Points per leaf at most (fewer only where a node's points are all equal).
@@ -60,6 +116,7 @@ pub(crate) struct KdTree {
     nodes: Vec<Node>,
     /// Bounding box of each node: `dim` minima then `dim` maxima.
     boxes: Vec<f32>,
+    slack: Slack,
 }
 
 impl KdTree {
@@ -78,6 +135,7 @@ impl KdTree {
             items: Vec::new(),
             nodes: Vec::with_capacity(2 * count.div_ceil(LEAF_SIZE)),
             boxes: Vec::new(),
+            slack: Slack::new(dim),
         };
         if count > 0 {
             tree.split(&coordinates, &mut order, 0);
@@ -143,15 +201,26 @@ impl KdTree {
         if n == 0 || self.nodes.is_empty() {
             return;
         }
-        self.visit(0, query, n, found);
+        let mut nearest_in_box = vec![0.0; self.dim];
+        self.visit(0, query, n, found, &mut nearest_in_box);
     }
 
-    fn visit(&self, node: u32, query: &[f32], n: usize, found: &mut Vec<Found>) {
+    fn visit(
+        &self,
+        node: u32,
+        query: &[f32],
+        n: usize,
+        found: &mut Vec<Found>,
+        nearest_in_box: &mut [f32],
+    ) {
         let node = self.nodes[node as usize];
         if node.left == NO_CHILD {
             for at in node.start as usize..node.end as usize {
                 let point = &self.points[at * self.dim..(at + 1) * self.dim];
-                offer(found, n, (squared_distance(query, point), self.items[at]));
+                let estimate = approximate_squared_distance(query, point);
+                if self.slack.lower_bound(estimate) <= worst(found, n) {
+                    offer(found, n, (squared_distance(query, point), self.items[at]));
+                }
             }
             return;
         }
@@ -161,25 +230,29 @@ impl KdTree {
             (node.right, node.left)
         };
         for child in [near, far] {
-            if self.box_distance(child, query) <= worst(found, n) {
-                self.visit(child, query, n, found);
+            if self.box_distance(child, query, nearest_in_box) <= worst(found, n) {
+                self.visit(child, query, n, found, nearest_in_box);
             }
         }
     }
 
-    /// Squared distance from `query` to the bounding box of `node`: a lower bound of the computed
-    /// distance to every point inside (see the module documentation).
-    fn box_distance(&self, node: u32, query: &[f32]) -> f64 {
+    /// A lower bound of the computed distance from `query` to every point in the bounding box
+    /// of `node` (see the module documentation).
+    fn box_distance(&self, node: u32, query: &[f32], nearest_in_box: &mut [f32]) -> f64 {
         let at = node as usize * 2 * self.dim;
         let (lo, hi) = self.boxes[at..at + 2 * self.dim].split_at(self.dim);
-        query
-            .iter()
-            .zip(lo.iter().zip(hi))
-            .map(|(&q, (&l, &h))| {
-                let d = f64::from(q) - f64::from(q.clamp(l, h));
-                d * d
-            })
-            .sum()
+        for (((out, &q), &l), &h) in nearest_in_box.iter_mut().zip(query).zip(lo).zip(hi) {
+            // Not `clamp`, whose checks of its bounds cost a branch a coordinate.
+            *out = if q < l {
+                l
+            } else if q > h {
+                h
+            } else {
+                q
+            };
+        }
+        self.slack
+            .lower_bound(approximate_squared_distance(query, nearest_in_box))
     }
 }
 
@@ -294,6 +367,32 @@ mod tests {
                         "dim {dim} n {n}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn huge_and_subnormal_coordinates_are_answered_exactly() {
+        // Differences that overflow f32 (their estimates bound nothing) and squares that fall
+        // below its normal range (where the slack's absolute part matters), mixed with
+        // ordinary values, in a width that leaves a remainder after the lanes.
+        let mut rng = crate::rng::seeded(5);
+        let dim = 11;
+        let scales = [3.0e38f32, 1.0e-39, 1.0e-20, 1.0];
+        let points: Vec<f32> = (0..2000 * dim)
+            .map(|i| rng.random_range(-1.0f32..1.0) * scales[(i / dim + i % dim) % scales.len()])
+            .collect();
+        let tree = tree_over(&points, dim);
+        let mut found = Vec::new();
+        for q in 0..40 {
+            let query = &points[q * 37 % 2000 * dim..][..dim];
+            for n in [1, 9] {
+                tree.nearest(query, n, &mut found);
+                assert_eq!(
+                    found,
+                    brute_force(&points, dim, query, n),
+                    "query {q} n {n}"
+                );
             }
         }
     }

@@ -20,8 +20,11 @@
 //!   At most [`PeerConfig::max_candidates`] are kept: own-group actions first and a sample,
 //!   seeded by [`PeerConfig::seed`] and the group number, of the peer actions.
 //! - **Storage.** Flat arrays (CSR for group rows and candidates), no per-state allocation.
-//! - **Build.** Queries and candidate lists are computed in parallel with rayon; a progress
-//!   callback receives the number of dataset rows just finished.
+//! - **Build.** [`PeerIndex::build`] finds the peers and draws the candidates chunk by chunk,
+//!   in parallel with rayon; a progress callback receives the number of dataset rows whose peers
+//!   were just found. The peers depend on the states alone, so [`PeerLists::search`] can also
+//!   keep them, for every seed, candidate cap and K up to its own (the run layer keeps them on
+//!   disk between runs), and [`PeerIndex::from_peer_lists`] draws the candidates from them.
 //!
 //! ```
 //! use peerrl::peers::{PeerConfig, PeerIndex};
@@ -51,7 +54,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use candidates::{CandidateRule, CandidateScratch};
-use grouping::group_equal_rows;
+use grouping::{Grouping, group_equal_rows};
 use search::{DistinctStates, nearest_peers};
 
 /// Settings of the peer index.
@@ -170,6 +173,12 @@ pub enum PeerError {
         /// Distinct states in the dataset.
         distinct: usize,
     },
+    /// Peer lists that were not searched over these observations or with too few peers.
+    #[error("the peer lists do not belong to these observations: {0}")]
+    PeerListsMismatch(String),
+    /// Bytes that are not peer lists.
+    #[error("malformed peer lists: {0}")]
+    MalformedPeerLists(String),
     /// Points that do not split into rows of `dim` values ([`NearestPoints`]).
     #[error("points hold {len} values, not a multiple of dim {dim}")]
     PointLength {
@@ -195,6 +204,117 @@ pub enum PeerError {
 
 /// Distinct states processed per parallel task and per progress report.
 const STATES_PER_CHUNK: usize = 1024;
+
+/// The K nearest peers of every distinct state, nearest first: the search half of the index.
+///
+/// It depends on the states alone, not on the actions, the candidate cap or the seed, so one
+/// search serves every run over the same states and every K up to its own; it converts to and
+/// from bytes so that it can be kept between runs ([`PeerLists::to_bytes`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PeerLists {
+    k: usize,
+    /// K peer groups of each group: `[groups * k]`.
+    peers: Vec<u32>,
+}
+
+/// The first bytes of [`PeerLists::to_bytes`], a format version at the end.
+const PEER_LISTS_MAGIC: &[u8; 16] = b"peerrl-peers\0\0\0\x01";
+
+impl PeerLists {
+    /// Finds the `k` peers of every distinct state of `observations` (row-major, `obs_dim`
+    /// values a row), with the rules of the module documentation.
+    ///
+    /// `progress` is called from the worker threads with the number of dataset rows whose
+    /// peers were just found; the calls add up to the row count.
+    pub fn search(
+        observations: &[f32],
+        obs_dim: usize,
+        k: usize,
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> Result<PeerLists, PeerError> {
+        if k == 0 {
+            return Err(PeerError::ZeroK);
+        }
+        check_observation_shape(observations, obs_dim)?;
+        let states = distinct_states(observations, obs_dim, k)?;
+        let chunks = peers_by_chunk(observations, obs_dim, &states, k, progress, |_, peers| {
+            peers.to_vec()
+        });
+        Ok(PeerLists {
+            k,
+            peers: chunks.concat(),
+        })
+    }
+
+    /// Peers per state.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Number of distinct states.
+    pub fn num_distinct_states(&self) -> usize {
+        self.peers.len() / self.k
+    }
+
+    /// The peer groups of `group`, nearest first.
+    ///
+    /// # Panics
+    /// If `group >= self.num_distinct_states()`.
+    pub fn peers_of(&self, group: usize) -> &[u32] {
+        &self.peers[group * self.k..(group + 1) * self.k]
+    }
+
+    /// The lists as bytes: a magic string with the format version, K and the number of states
+    /// as little-endian u64, then the peer groups as little-endian u32.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut bytes = Vec::with_capacity(32 + 4 * self.peers.len());
+        bytes.extend_from_slice(PEER_LISTS_MAGIC);
+        bytes.extend_from_slice(&(self.k as u64).to_le_bytes());
+        bytes.extend_from_slice(&(self.num_distinct_states() as u64).to_le_bytes());
+        for peer in &self.peers {
+            bytes.extend_from_slice(&peer.to_le_bytes());
+        }
+        bytes
+    }
+
+    /// Reads what [`PeerLists::to_bytes`] wrote, refusing anything else: another format, a
+    /// wrong length, a peer number out of range or a state listed as its own peer.
+    pub fn from_bytes(bytes: &[u8]) -> Result<PeerLists, PeerError> {
+        let bad = |why: &str| PeerError::MalformedPeerLists(why.to_owned());
+        let header = bytes
+            .get(..32)
+            .ok_or_else(|| bad("shorter than its header"))?;
+        if &header[..16] != PEER_LISTS_MAGIC {
+            return Err(bad("not peer lists of this format version"));
+        }
+        let number = |at: usize| {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(&header[at..at + 8]);
+            usize::try_from(u64::from_le_bytes(word)).map_err(|_| bad("a size beyond memory"))
+        };
+        let (k, distinct) = (number(16)?, number(24)?);
+        if k == 0 || distinct <= k {
+            return Err(bad("K is 0 or not below the number of states"));
+        }
+        let body = &bytes[32..];
+        if Some(body.len()) != k.checked_mul(distinct).and_then(|n| n.checked_mul(4)) {
+            return Err(bad("its length does not match its K and number of states"));
+        }
+        let peers: Vec<u32> = body
+            .chunks_exact(4)
+            .map(|word| u32::from_le_bytes([word[0], word[1], word[2], word[3]]))
+            .collect();
+        for (group, list) in peers.chunks_exact(k).enumerate() {
+            if list
+                .iter()
+                .any(|&peer| peer as usize >= distinct || peer as usize == group)
+            {
+                return Err(bad("a peer out of range or a state its own peer"));
+            }
+        }
+        Ok(PeerLists { k, peers })
+    }
+}
 
 /// Peers and candidate actions of every dataset state (see the module documentation).
 #[derive(Clone, PartialEq)]
@@ -233,10 +353,12 @@ impl std::fmt::Debug for PeerIndex {
 
 impl PeerIndex {
     /// Builds the index over a dataset of `observations` (row-major, `obs_dim` values a row) and
-    /// the `actions` taken there (`act_dim` values a row).
+    /// the `actions` taken there (`act_dim` values a row): the index that
+    /// [`PeerIndex::from_peer_lists`] makes of [`PeerLists::search`]'s lists, without ever holding
+    /// all the lists at once.
     ///
     /// `progress` is called from the worker threads with the number of dataset rows whose
-    /// peers and candidates were just finished, in chunks; the calls add up to the row count.
+    /// peers were just found, in chunks; the calls add up to the row count.
     pub fn build(
         observations: &[f32],
         obs_dim: usize,
@@ -247,8 +369,60 @@ impl PeerIndex {
     ) -> Result<PeerIndex, PeerError> {
         config.validate()?;
         check_shapes(observations, obs_dim, actions, act_dim)?;
-        check_observation_values(observations, obs_dim)?;
+        let states = distinct_states(observations, obs_dim, config.k)?;
+        let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
+        let rule = CandidateRule {
+            states: &states,
+            action_of_row: &action_of_row,
+            max_candidates: config.max_candidates,
+            seed: config.seed,
+        };
+        // Candidates are drawn chunk by chunk as the peers are found, so that the peer lists of
+        // all states, which training never reads, are never held at once.
+        let chunks = peers_by_chunk(
+            observations,
+            obs_dim,
+            &states,
+            config.k,
+            progress,
+            |groups, peers| {
+                let kept = if config.keep_peer_lists {
+                    peers.to_vec()
+                } else {
+                    Vec::new()
+                };
+                let first = groups.start;
+                (
+                    kept,
+                    draw_candidates(&rule, groups, |group| {
+                        let at = (group - first) * config.k;
+                        &peers[at..at + config.k]
+                    }),
+                )
+            },
+        );
+        let (peers, candidates): (Vec<Vec<u32>>, Vec<_>) = chunks.into_iter().unzip();
+        Ok(PeerIndex::assemble(
+            config.k,
+            states,
+            peers.concat(),
+            candidates,
+        ))
+    }
 
+    /// The index whose peers are the first `config.k` of each list in `lists`, which must have
+    /// been searched over these same `observations` (a list of K' ≥ K peers begins with the K
+    /// peers, so one search serves every K up to its own).
+    pub fn from_peer_lists(
+        observations: &[f32],
+        obs_dim: usize,
+        actions: &[f32],
+        act_dim: usize,
+        lists: &PeerLists,
+        config: &PeerConfig,
+    ) -> Result<PeerIndex, PeerError> {
+        config.validate()?;
+        check_shapes(observations, obs_dim, actions, act_dim)?;
         let states = group_equal_rows(observations, obs_dim);
         let distinct = states.len();
         if distinct <= config.k {
@@ -257,81 +431,70 @@ impl PeerIndex {
                 distinct,
             });
         }
+        if lists.num_distinct_states() != distinct {
+            return Err(PeerError::PeerListsMismatch(format!(
+                "they hold {} distinct states, the observations {distinct}",
+                lists.num_distinct_states()
+            )));
+        }
+        if lists.k() < config.k {
+            return Err(PeerError::PeerListsMismatch(format!(
+                "they hold {} peers a state, fewer than peers.k = {}",
+                lists.k(),
+                config.k
+            )));
+        }
         let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
-        let representatives: Vec<u32> = (0..distinct).map(|g| states.representative(g)).collect();
-        let distinct_states = DistinctStates {
-            observations,
-            obs_dim,
-            representatives: &representatives,
-        };
-        let tree = distinct_states.tree();
         let rule = CandidateRule {
             states: &states,
             action_of_row: &action_of_row,
             max_candidates: config.max_candidates,
             seed: config.seed,
         };
-
         let k = config.k;
-        let chunks: Vec<(Vec<u32>, Vec<u32>, Vec<u32>)> = (0..distinct.div_ceil(STATES_PER_CHUNK))
+        let candidates: Vec<ChunkCandidates> = (0..distinct.div_ceil(STATES_PER_CHUNK))
             .into_par_iter()
             .map(|chunk| {
                 let groups =
                     chunk * STATES_PER_CHUNK..((chunk + 1) * STATES_PER_CHUNK).min(distinct);
-                let mut peers = Vec::new();
-                let mut lengths = Vec::with_capacity(groups.len());
-                let mut candidate_rows = Vec::new();
-                let mut group_peers = Vec::with_capacity(k);
-                let mut found = Vec::with_capacity(k + 1);
-                let mut scratch = CandidateScratch::default();
-                let mut rows_done = 0;
-                for group in groups {
-                    nearest_peers(
-                        &tree,
-                        &distinct_states,
-                        group as u32,
-                        k,
-                        &mut found,
-                        &mut group_peers,
-                    );
-                    if config.keep_peer_lists {
-                        peers.extend_from_slice(&group_peers);
-                    }
-                    let before = candidate_rows.len();
-                    rule.push_candidates(group, &group_peers, &mut scratch, &mut candidate_rows);
-                    lengths.push((candidate_rows.len() - before) as u32);
-                    rows_done += states.rows_of(group).len();
-                }
-                progress(rows_done);
-                (peers, lengths, candidate_rows)
+                draw_candidates(&rule, groups, |group| &lists.peers_of(group)[..k])
             })
             .collect();
-        // Freed before the chunks are joined, so the tree and the joined copy never coexist.
-        drop(tree);
-
-        let total_candidates = chunks.iter().map(|(_, _, rows)| rows.len()).sum();
-        let mut peers = Vec::with_capacity(if config.keep_peer_lists {
-            distinct * k
+        let peers = if config.keep_peer_lists {
+            (0..distinct)
+                .flat_map(|group| &lists.peers_of(group)[..k])
+                .copied()
+                .collect()
         } else {
-            0
-        });
-        let mut candidate_offsets = Vec::with_capacity(distinct + 1);
+            Vec::new()
+        };
+        Ok(PeerIndex::assemble(k, states, peers, candidates))
+    }
+
+    /// Joins the candidates of consecutive chunks of groups into the index's flat arrays.
+    fn assemble(
+        k: usize,
+        states: Grouping,
+        peers: Vec<u32>,
+        chunks: Vec<ChunkCandidates>,
+    ) -> PeerIndex {
+        let total_candidates = chunks.iter().map(|chunk| chunk.rows.len()).sum();
+        let mut candidate_offsets = Vec::with_capacity(states.len() + 1);
         let mut candidate_rows = Vec::with_capacity(total_candidates);
         candidate_offsets.push(0);
-        for (chunk_peers, lengths, chunk_candidates) in chunks {
-            peers.extend_from_slice(&chunk_peers);
-            for length in lengths {
+        for chunk in chunks {
+            for length in chunk.lengths {
                 candidate_offsets
                     .push(candidate_offsets[candidate_offsets.len() - 1] + length as usize);
             }
-            candidate_rows.extend_from_slice(&chunk_candidates);
+            candidate_rows.extend_from_slice(&chunk.rows);
         }
         let max_candidates_per_state = candidate_offsets
             .windows(2)
             .map(|w| w[1] - w[0])
             .max()
             .unwrap_or(0);
-        Ok(PeerIndex {
+        PeerIndex {
             k,
             group_of_row: states.group_of_row,
             group_offsets: states.offsets,
@@ -340,7 +503,7 @@ impl PeerIndex {
             candidate_offsets,
             candidate_rows,
             max_candidates_per_state,
-        })
+        }
     }
 
     /// Number of dataset rows.
@@ -413,6 +576,89 @@ impl PeerIndex {
     }
 }
 
+/// The candidates of a run of consecutive groups: each group's count, and the rows themselves.
+struct ChunkCandidates {
+    lengths: Vec<u32>,
+    rows: Vec<u32>,
+}
+
+/// Draws the candidates of `groups`, whose peers `peers_of` gives.
+fn draw_candidates<'p>(
+    rule: &CandidateRule<'_>,
+    groups: std::ops::Range<usize>,
+    peers_of: impl Fn(usize) -> &'p [u32],
+) -> ChunkCandidates {
+    let mut chunk = ChunkCandidates {
+        lengths: Vec::with_capacity(groups.len()),
+        rows: Vec::new(),
+    };
+    let mut scratch = CandidateScratch::default();
+    for group in groups {
+        let before = chunk.rows.len();
+        rule.push_candidates(group, peers_of(group), &mut scratch, &mut chunk.rows);
+        chunk.lengths.push((chunk.rows.len() - before) as u32);
+    }
+    chunk
+}
+
+/// Groups the observation rows into distinct states, refusing values without a distance and
+/// too few states for `k` peers each.
+fn distinct_states(observations: &[f32], obs_dim: usize, k: usize) -> Result<Grouping, PeerError> {
+    check_observation_values(observations, obs_dim)?;
+    let states = group_equal_rows(observations, obs_dim);
+    let distinct = states.len();
+    if distinct <= k {
+        return Err(PeerError::TooFewDistinctStates { k, distinct });
+    }
+    Ok(states)
+}
+
+/// Finds the `k` peers of every distinct state in parallel chunks of consecutive groups and
+/// returns, in group order, what `each_chunk` makes of a chunk's groups and their peers (`k` a
+/// group, concatenated). The tree is freed before the results are returned.
+fn peers_by_chunk<T: Send>(
+    observations: &[f32],
+    obs_dim: usize,
+    states: &Grouping,
+    k: usize,
+    progress: &(dyn Fn(usize) + Sync),
+    each_chunk: impl Fn(std::ops::Range<usize>, &[u32]) -> T + Sync,
+) -> Vec<T> {
+    let distinct = states.len();
+    let representatives: Vec<u32> = (0..distinct).map(|g| states.representative(g)).collect();
+    let distinct_states = DistinctStates {
+        observations,
+        obs_dim,
+        representatives: &representatives,
+    };
+    let tree = distinct_states.tree();
+    (0..distinct.div_ceil(STATES_PER_CHUNK))
+        .into_par_iter()
+        .map(|chunk| {
+            let groups = chunk * STATES_PER_CHUNK..((chunk + 1) * STATES_PER_CHUNK).min(distinct);
+            let mut peers = Vec::with_capacity(groups.len() * k);
+            let mut group_peers = Vec::with_capacity(k);
+            let mut found = Vec::with_capacity(k + 1);
+            let mut rows_done = 0;
+            for group in groups.clone() {
+                nearest_peers(
+                    &tree,
+                    &distinct_states,
+                    group as u32,
+                    k,
+                    &mut found,
+                    &mut group_peers,
+                );
+                peers.extend_from_slice(&group_peers);
+                rows_done += states.rows_of(group).len();
+            }
+            let made = each_chunk(groups, &peers);
+            progress(rows_done);
+            made
+        })
+        .collect()
+}
+
 /// Checks that observations and actions split into the same, representable number of rows.
 fn check_shapes(
     observations: &[f32],
@@ -420,11 +666,24 @@ fn check_shapes(
     actions: &[f32],
     act_dim: usize,
 ) -> Result<(), PeerError> {
-    if obs_dim == 0 {
-        return Err(PeerError::ZeroDimension { field: "obs_dim" });
-    }
+    let rows = check_observation_shape(observations, obs_dim)?;
     if act_dim == 0 {
         return Err(PeerError::ZeroDimension { field: "act_dim" });
+    }
+    if actions.len() != rows * act_dim {
+        return Err(PeerError::ActionLength {
+            len: actions.len(),
+            rows,
+            act_dim,
+        });
+    }
+    Ok(())
+}
+
+/// Checks that observations split into a representable, non-zero number of rows; returns it.
+fn check_observation_shape(observations: &[f32], obs_dim: usize) -> Result<usize, PeerError> {
+    if obs_dim == 0 {
+        return Err(PeerError::ZeroDimension { field: "obs_dim" });
     }
     if observations.is_empty() {
         return Err(PeerError::EmptyDataset);
@@ -436,17 +695,10 @@ fn check_shapes(
         });
     }
     let rows = observations.len() / obs_dim;
-    if actions.len() != rows * act_dim {
-        return Err(PeerError::ActionLength {
-            len: actions.len(),
-            rows,
-            act_dim,
-        });
-    }
     if rows >= u32::MAX as usize {
         return Err(PeerError::TooManyRows { rows });
     }
-    Ok(())
+    Ok(rows)
 }
 
 /// Rejects NaN and infinities, which have no distance.

@@ -425,3 +425,63 @@ fn peer_lists_are_dropped_unless_kept_and_change_nothing_else() {
         assert_eq!(dropped.candidates(r), kept.candidates(r), "row {r}");
     }
 }
+
+#[test]
+fn lists_of_more_peers_give_the_index_of_fewer() {
+    let (observations, actions) = random_dataset(13, 1500, 4, true);
+    let wide = PeerLists::search(&observations, 4, 9, &|_| {}).unwrap();
+    for k in [1, 4, 9] {
+        let config = PeerConfig {
+            k,
+            max_candidates: 7,
+            seed: 3,
+            keep_peer_lists: true,
+        };
+        let from_lists =
+            PeerIndex::from_peer_lists(&observations, 4, &actions, 1, &wide, &config).unwrap();
+        let built = PeerIndex::build(&observations, 4, &actions, 1, &config, &|_| {}).unwrap();
+        assert_eq!(from_lists, built, "K = {k}");
+    }
+}
+
+#[test]
+fn peer_lists_survive_their_bytes_and_refuse_damaged_ones() {
+    let (observations, _) = random_dataset(14, 400, 3, false);
+    let lists = PeerLists::search(&observations, 3, 5, &|_| {}).unwrap();
+    let bytes = lists.to_bytes();
+    assert_eq!(PeerLists::from_bytes(&bytes).unwrap(), lists);
+
+    let refused = |bytes: &[u8], why: &str| {
+        let err = PeerLists::from_bytes(bytes).unwrap_err();
+        assert!(err.to_string().contains(why), "{err}");
+    };
+    refused(&bytes[..20], "header");
+    refused(&bytes[..bytes.len() - 4], "length");
+    let mut other_format = bytes.clone();
+    other_format[15] = 2;
+    refused(&other_format, "format version");
+    let mut own_peer = bytes.clone();
+    own_peer[32..36].copy_from_slice(&0u32.to_le_bytes());
+    refused(&own_peer, "its own peer");
+    let mut out_of_range = bytes;
+    out_of_range[36..40].copy_from_slice(&u32::MAX.to_le_bytes());
+    refused(&out_of_range, "out of range");
+}
+
+#[test]
+fn lists_of_other_states_or_too_few_peers_are_refused() {
+    let (observations, actions) = random_dataset(15, 600, 3, false);
+    let lists = PeerLists::search(&observations, 3, 4, &|_| {}).unwrap();
+    let too_many = PeerIndex::from_peer_lists(&observations, 3, &actions, 1, &lists, &config(5));
+    assert!(
+        too_many
+            .unwrap_err()
+            .to_string()
+            .contains("fewer than peers.k = 5"),
+        "lists of 4 peers cannot serve K = 5"
+    );
+    let fewer = &observations[..300 * 3];
+    let err =
+        PeerIndex::from_peer_lists(fewer, 3, &actions[..300], 1, &lists, &config(4)).unwrap_err();
+    assert!(err.to_string().contains("distinct states"), "{err}");
+}

@@ -524,7 +524,7 @@ mod tests {
         )
         .unwrap();
         let run = dir.join(algo);
-        train(&config, &run, &TrainOptions { progress: false }).unwrap();
+        train(&config, &run, &TrainOptions::quiet()).unwrap();
         run
     }
 
@@ -582,7 +582,7 @@ mod tests {
     #[test]
     fn a_resumed_finetune_is_the_uninterrupted_one() {
         let dir = tempfile::tempdir().unwrap();
-        let quiet = TrainOptions { progress: false };
+        let quiet = TrainOptions::quiet();
         let config = FinetuneConfig {
             online_steps: 600,
             eval_every: 200,

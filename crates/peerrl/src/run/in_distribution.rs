@@ -507,7 +507,7 @@ mod tests {
         )
         .unwrap();
         let run = dir.path().join("bc");
-        train(&config, &run, &TrainOptions { progress: false }).unwrap();
+        train(&config, &run, &TrainOptions::quiet()).unwrap();
         let settings = InDistributionConfig {
             states: 200,
             ..InDistributionConfig::default()

@@ -517,7 +517,7 @@ mod tests {
     #[test]
     fn same_seed_gives_the_same_run_and_another_seed_another() {
         let dir = tempfile::tempdir().unwrap();
-        let quiet = TrainOptions { progress: false };
+        let quiet = TrainOptions::quiet();
         let runs = [(0, "a"), (0, "b"), (1, "c")].map(|(seed, name)| {
             let out = dir.path().join(name);
             let summary = train_online(&small(seed), &out, &quiet).expect("runs");
@@ -534,7 +534,7 @@ mod tests {
     /// redo the rest exactly: the same logs, the same final weights, the same summary.
     fn resumes_bit_identically(config: &OnlineConfig) {
         let dir = tempfile::tempdir().unwrap();
-        let quiet = TrainOptions { progress: false };
+        let quiet = TrainOptions::quiet();
         let (whole, cut) = (dir.path().join("whole"), dir.path().join("cut"));
         let expected = train_online(config, &whole, &quiet).unwrap();
         train_online(config, &cut, &quiet).unwrap();
@@ -591,7 +591,7 @@ mod tests {
     #[test]
     fn resuming_needs_an_unfinished_run_with_a_resume_point() {
         let dir = tempfile::tempdir().unwrap();
-        let quiet = TrainOptions { progress: false };
+        let quiet = TrainOptions::quiet();
         let mut config = small(0);
         config.resume_every = 0;
         train_online(&config, dir.path(), &quiet).unwrap();

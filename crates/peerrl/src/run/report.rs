@@ -554,7 +554,7 @@ mod tests {
         )
         .unwrap();
         let out = dir.join(format!("{algo}-s{seed}"));
-        train(&config, &out, &TrainOptions { progress: false }).unwrap();
+        train(&config, &out, &TrainOptions::quiet()).unwrap();
         out
     }
 

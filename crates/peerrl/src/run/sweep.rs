@@ -332,6 +332,17 @@ pub struct SweepManifest {
     pub runs: Vec<SweepRun>,
 }
 
+impl SweepManifest {
+    /// What each run of the sweep runs with: no progress bars, and one peer cache in the sweep
+    /// directory, so that the runs after the first over a dataset skip its peer search.
+    pub fn run_options(&self) -> TrainOptions {
+        TrainOptions {
+            progress: false,
+            peer_cache: Some(self.out.join("peer-cache")),
+        }
+    }
+}
+
 /// One run of a sweep.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepRun {
@@ -520,7 +531,7 @@ pub fn run_sweep(
 ) -> SweepOutcome {
     let next = AtomicUsize::new(0);
     let outcome = Mutex::new(SweepOutcome::default());
-    let options = TrainOptions { progress: false };
+    let options = manifest.run_options();
     std::thread::scope(|scope| {
         for _ in 0..parallel.clamp(1, manifest.runs.len().max(1)) {
             scope.spawn(|| {

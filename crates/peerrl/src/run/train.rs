@@ -6,6 +6,7 @@
 //! metric window not yet logged; the dataset, normaliser and peer index are rebuilt from the
 //! run's `config.toml`, which they are functions of.
 
+use std::borrow::Cow;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -25,7 +26,7 @@ use crate::algos::td3_bc::Td3;
 use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
-use crate::peers::{PeerConfig, PeerIndex, peer_keys};
+use crate::peers::{PeerConfig, PeerIndex, PeerLists, peer_keys};
 use crate::rng;
 
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
@@ -33,6 +34,7 @@ use super::datasets::{self, LoadedDataset};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
+use super::peer_cache;
 use super::{RunError, TrainConfig};
 
 /// Random streams of a run, all derived from its seed: network initialisation, batch sampling,
@@ -41,11 +43,21 @@ const STREAM_INIT: u64 = 0;
 pub(crate) const STREAM_BATCHES: u64 = 1;
 pub(crate) const STREAM_NOISE: u64 = 2;
 
-/// How the loop reports while it runs.
-#[derive(Clone, Copy, Debug, Default)]
+/// How the loop reports while it runs, and where it may keep what outlives a run.
+#[derive(Clone, Debug, Default)]
 pub struct TrainOptions {
     /// Draw progress bars on stderr (they hide themselves when stderr is not a terminal).
     pub progress: bool,
+    /// A directory where PIC's peer lists are kept between runs (`peer_cache.rs`): a run over
+    /// a dataset whose lists are there skips the peer search. `None` searches every time.
+    pub peer_cache: Option<PathBuf>,
+}
+
+impl TrainOptions {
+    /// No progress bars and no peer cache: what tests and sweep tasks run with.
+    pub fn quiet() -> Self {
+        Self::default()
+    }
 }
 
 /// What a finished run returns (also written to `summary.json`).
@@ -186,8 +198,83 @@ pub fn build_algorithm(
     })
 }
 
-/// Builds the PIC peer index over the dataset states in the space of `pic.metric` (the raw
-/// states by default), with a progress bar.
+/// What [`fill_peer_cache`] did.
+#[derive(Clone, Debug)]
+pub struct PeerSearch {
+    /// Distinct states searched.
+    pub distinct_states: usize,
+    /// Peers a state in the lists kept (at least the configuration's K).
+    pub k: usize,
+    /// Whether a search ran (`false`: the cache held the lists already).
+    pub searched: bool,
+    /// Seconds the search, or the reading, took.
+    pub seconds: f64,
+}
+
+/// Searches the peer lists the run of `config` would read into `options.peer_cache`, trains
+/// nothing and returns what it did: filled once with every core, the cache then serves runs
+/// that each use one.
+pub fn fill_peer_cache(
+    config: &TrainConfig,
+    options: &TrainOptions,
+) -> Result<PeerSearch, RunError> {
+    config.validate()?;
+    if !config.algo.uses_peers() {
+        return Err(RunError::Config(format!(
+            "{} reads no peer lists; search them for a PIC algorithm",
+            config.algo
+        )));
+    }
+    if options.peer_cache.is_none() {
+        return Err(RunError::Config(
+            "filling a peer cache needs a cache directory".into(),
+        ));
+    }
+    let loaded = datasets::load(&config.dataset, config.seed)?;
+    let started = Instant::now();
+    let searched = std::sync::atomic::AtomicBool::new(false);
+    let (_, _, lists) = search_peers(&loaded.dataset, config, options, &|| {
+        searched.store(true, std::sync::atomic::Ordering::Relaxed);
+    })?;
+    Ok(PeerSearch {
+        distinct_states: lists.num_distinct_states(),
+        k: lists.k(),
+        searched: searched.into_inner(),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The peer keys of the dataset states in the space of `pic.metric` (the raw states by
+/// default), their width, and their peer lists, from the cache or searched with a progress
+/// bar; `on_search` hears when rows are searched.
+fn search_peers<'a>(
+    dataset: &'a Dataset,
+    config: &TrainConfig,
+    options: &TrainOptions,
+    on_search: &(dyn Fn() + Sync),
+) -> Result<(Cow<'a, [f32]>, usize, PeerLists), RunError> {
+    let (keys, key_dim) = peer_keys(
+        dataset.observations(),
+        dataset.obs_dim(),
+        &config.pic.metric_config(config.seed),
+    )?;
+    let bar = progress_bar(options, dataset.len() as u64, "peer index");
+    let lists = peer_cache::peer_lists(
+        options.peer_cache.as_deref(),
+        &keys,
+        key_dim,
+        config.pic.k,
+        &|done| {
+            on_search();
+            bar.inc(done as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    Ok((keys, key_dim, lists))
+}
+
+/// Builds the PIC peer index over the dataset states (peer lists as [`search_peers`] finds
+/// them, candidates drawn with the run's seed).
 pub fn build_candidates(
     dataset: &Dataset,
     config: &TrainConfig,
@@ -199,21 +286,15 @@ pub fn build_candidates(
         seed: config.seed,
         keep_peer_lists: false,
     };
-    let (keys, key_dim) = peer_keys(
-        dataset.observations(),
-        dataset.obs_dim(),
-        &config.pic.metric_config(config.seed),
-    )?;
-    let bar = progress_bar(options, dataset.len() as u64, "peer index");
-    let index = PeerIndex::build(
+    let (keys, key_dim, lists) = search_peers(dataset, config, options, &|| {})?;
+    let index = PeerIndex::from_peer_lists(
         &keys,
         key_dim,
         dataset.actions(),
         dataset.act_dim(),
+        &lists,
         &peer_config,
-        &|done| bar.inc(done as u64),
     )?;
-    bar.finish_and_clear();
     Ok(CandidateActions::new(
         index,
         dataset.actions().to_vec(),
