@@ -2,8 +2,8 @@
 # The AntMaze and Adroit rows of docs/results.md from nothing, resumably, as two chains that run
 # side by side (one core each): pen — train the pen policy online, collect pen-expert-v1, then
 # TD3+BC, IQL, PIC-TD3 and EPIC on it; AntMaze — train the AntGoal controller online, collect
-# antmaze-umaze-v2, then TD3+BC, IQL and BC on it and the four algorithms on its first 100 000
-# transitions (scripts/d4rl_compare.sh, 3 seeds). Every stage
+# antmaze-umaze-v2, search its peers once, then TD3+BC, IQL, BC, PIC-TD3 and EPIC on it and the
+# four algorithms on its first 100 000 transitions (scripts/d4rl_compare.sh, 3 seeds). Every stage
 # skips what is already done and resumes what was interrupted, so rerunning the script continues
 # where it stopped. BIN names the peerrl binary; STEPS the offline steps per run (default 20000,
 # the horizon of the hopper comparison: EPIC's N = 10 critics score 11 candidate actions per state
@@ -64,9 +64,15 @@ antmaze() {
   online AntGoal runs/sac-antgoal/s0 "${ANTGOAL_STEPS:-400000}" --set eval_every=20000 \
     --set 'checkpoint_steps=[100000,200000,300000]'
   umaze_data "${ANTMAZE_TRANSITIONS:-1000000}" runs/datasets/antmaze-umaze-v2.hdf5
-  umaze_compare runs/datasets/antmaze-umaze-v2.hdf5 antmaze-umaze "td3-bc iql bc" "$steps"
-  # The peer index over a million 29-value states takes over an hour per run on one core, so
-  # PIC-TD3 and EPIC are compared with the others on the collection's first 100 000 transitions.
+  # The peer search over a million 29-value states is long (26 minutes on two threads), so it
+  # runs once, on every core, into the cache that all PIC-TD3 and EPIC runs then read.
+  env -u RAYON_NUM_THREADS "$bin" train --preset presets/epic/antmaze-umaze-v2.toml \
+    --dataset runs/datasets/antmaze-umaze-v2.hdf5 --peer-cache runs/peer-cache --search-peers-only
+  umaze_compare runs/datasets/antmaze-umaze-v2.hdf5 antmaze-umaze "td3-bc iql bc pic-td3" "$steps"
+  umaze_compare runs/datasets/antmaze-umaze-v2.hdf5 antmaze-umaze epic \
+    "${ANTMAZE_EPIC_STEPS:-10000}"
+  # The same four on the collection's first 100 000 transitions, the comparison made before the
+  # peer cache existed.
   umaze_data 100000 runs/datasets/antmaze-umaze-100k.hdf5
   umaze_compare runs/datasets/antmaze-umaze-100k.hdf5 antmaze-umaze-100k "${algos% epic}" "$steps"
   umaze_compare runs/datasets/antmaze-umaze-100k.hdf5 antmaze-umaze-100k epic \
