@@ -1045,14 +1045,20 @@ fn runs_sharing_a_peer_cache_search_once_and_train_as_runs_without_one() {
     let dir = tempfile::tempdir().expect("tempdir");
     let cache = dir.path().join("peer-cache");
     let cache_arg = cache.to_string_lossy().into_owned();
-    let run = |name: &str, algo: &str, extra: &[&str]| {
+    let run = |name: &str, extra: &[&str]| {
         let out = dir.path().join(name);
-        assert_success(&train_small_with(algo, "lineworld-hard", &out, 300, extra));
+        assert_success(&train_small_with(
+            "pic-td3",
+            "lineworld-hard",
+            &out,
+            300,
+            extra,
+        ));
         final_checkpoint_bytes(&out, 300)
     };
-    let uncached = run("uncached", "pic-td3", &[]);
+    let uncached = run("uncached", &[]);
     assert!(!cache.exists(), "no cache unless asked for");
-    let first = run("first", "pic-td3", &["--peer-cache", &cache_arg]);
+    let first = run("first", &["--peer-cache", &cache_arg]);
     let files: Vec<String> = std::fs::read_dir(&cache)
         .expect("the first run made the cache")
         .map(|entry| {
@@ -1068,7 +1074,7 @@ fn runs_sharing_a_peer_cache_search_once_and_train_as_runs_without_one() {
         files[0].starts_with("peers-") && files[0].ends_with(".bin"),
         "{files:?}"
     );
-    let second = run("second", "pic-td3", &["--peer-cache", &cache_arg]);
+    let second = run("second", &["--peer-cache", &cache_arg]);
     assert_eq!(
         first, uncached,
         "a run that searched and cached trains as one without a cache"
@@ -1080,7 +1086,7 @@ fn runs_sharing_a_peer_cache_search_once_and_train_as_runs_without_one() {
 
     let path = cache.join(&files[0]);
     std::fs::write(&path, b"damaged").expect("damage the cache");
-    let repaired = run("repaired", "pic-td3", &["--peer-cache", &cache_arg]);
+    let repaired = run("repaired", &["--peer-cache", &cache_arg]);
     assert_eq!(repaired, uncached, "a damaged cache file is searched again");
     assert!(std::fs::read(&path).expect("replaced").len() > 32);
 }
@@ -1107,20 +1113,12 @@ fn search_peers_only_fills_the_cache_and_trains_nothing() {
             ],
         )
     };
-    let first = search("epic");
-    assert_success(&first);
-    assert!(
-        stdout(&first).contains("K = 4: searched"),
-        "{}",
-        stdout(&first)
-    );
-    let again = search("pic-td3");
-    assert_success(&again);
-    assert!(
-        stdout(&again).contains("K = 4: already in the cache"),
-        "{}",
-        stdout(&again)
-    );
+    let succeeds_saying = |output: Output, text: &str| {
+        assert_success(&output);
+        assert!(stdout(&output).contains(text), "{}", stdout(&output));
+    };
+    succeeds_saying(search("epic"), "K = 4: searched");
+    succeeds_saying(search("pic-td3"), "K = 4: already in the cache");
     assert!(!dir.path().join("runs").exists(), "nothing was trained");
     assert_fails_with(&search("td3-bc"), "td3-bc reads no peer lists");
     let no_cache = peerrl(&["train", "--algo", "pic-td3", "--search-peers-only"]);

@@ -371,12 +371,7 @@ impl PeerIndex {
         check_shapes(observations, obs_dim, actions, act_dim)?;
         let states = distinct_states(observations, obs_dim, config.k)?;
         let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
-        let rule = CandidateRule {
-            states: &states,
-            action_of_row: &action_of_row,
-            max_candidates: config.max_candidates,
-            seed: config.seed,
-        };
+        let rule = candidate_rule(&states, &action_of_row, config);
         // Candidates are drawn chunk by chunk as the peers are found, so that the peer lists of
         // all states, which training never reads, are never held at once.
         let chunks = peers_by_chunk(
@@ -445,12 +440,7 @@ impl PeerIndex {
             )));
         }
         let action_of_row = group_equal_rows(actions, act_dim).group_of_row;
-        let rule = CandidateRule {
-            states: &states,
-            action_of_row: &action_of_row,
-            max_candidates: config.max_candidates,
-            seed: config.seed,
-        };
+        let rule = candidate_rule(&states, &action_of_row, config);
         let k = config.k;
         let candidates: Vec<ChunkCandidates> = (0..distinct.div_ceil(STATES_PER_CHUNK))
             .into_par_iter()
@@ -573,6 +563,20 @@ impl PeerIndex {
     /// Mean candidate-list length over the distinct states.
     pub fn mean_candidates_per_state(&self) -> f64 {
         self.candidate_rows.len() as f64 / self.num_distinct_states() as f64
+    }
+}
+
+/// How the candidates of `states` are drawn under `config`, given each row's distinct action.
+fn candidate_rule<'a>(
+    states: &'a Grouping,
+    action_of_row: &'a [u32],
+    config: &PeerConfig,
+) -> CandidateRule<'a> {
+    CandidateRule {
+        states,
+        action_of_row,
+        max_candidates: config.max_candidates,
+        seed: config.seed,
     }
 }
 
