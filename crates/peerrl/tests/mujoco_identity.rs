@@ -15,7 +15,9 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use peerrl::envs::mujoco::{Adroit, AntMaze, AntMazeConfig, ExactStep, Locomotion, MazeReward};
+use peerrl::envs::mujoco::{
+    Adroit, AntMaze, AntMazeConfig, DotKernel, ExactStep, Locomotion, MazeReward,
+};
 
 /// Steps recorded per task: past one 1000-step time limit, so HalfCheetah truncates once.
 const STEPS: usize = 1500;
@@ -367,6 +369,47 @@ fn d4rl_ant_maze_variants_match_gymnasium_robotics_bit_for_bit() {
         let episodes = replay(id, &mut env, &reference, &EXACT);
         assert!(episodes.truncations >= 1, "{id}: {episodes:?}");
     }
+}
+
+/// The core NumPy's OpenBLAS runs in a Python process started as the replays' are, as
+/// `openblas_get_corename` names it.
+fn numpys_openblas_core() -> String {
+    let script = r#"
+import ctypes, pathlib, numpy
+libs = sorted((pathlib.Path(numpy.__file__).parent.parent / "numpy.libs").glob("libscipy_openblas*.so"))
+lib = ctypes.CDLL(str(libs[0]))
+for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename64_", "openblas_get_corename"):
+    if hasattr(lib, name):
+        function = getattr(lib, name)
+        function.restype = ctypes.c_char_p
+        print(function().decode())
+        break
+"#;
+    let output = Command::new(python())
+        .args(["-c", script])
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "asking NumPy's OpenBLAS for its core failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap().trim().to_string()
+}
+
+/// The Adroit rewards hold BLAS dot products, whose rounding depends on the `ddot` kernel
+/// OpenBLAS picks on this machine: peerrl must pick the same one.
+#[test]
+fn numpys_openblas_runs_the_dot_kernel_peerrl_follows() {
+    let core = numpys_openblas_core();
+    assert_eq!(
+        DotKernel::for_core_name(&core),
+        Some(DotKernel::running()),
+        "NumPy's OpenBLAS runs its {core:?} core (OPENBLAS_CORETYPE={:?}), while peerrl follows \
+         the {:?} order",
+        std::env::var("OPENBLAS_CORETYPE").ok(),
+        DotKernel::running()
+    );
 }
 
 #[test]

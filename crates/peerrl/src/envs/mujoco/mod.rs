@@ -35,6 +35,7 @@ pub use ant_goal::{AntGoal, AntGoalConfig, goal_in_heading_frame};
 pub use ant_maze::{AntMaze, AntMazeConfig, MazeReward};
 pub use half_cheetah::HalfCheetahConfig;
 pub use hopper::HopperConfig;
+pub use numpy_sum::DotKernel;
 pub use walker2d::Walker2dConfig;
 
 use std::collections::HashMap;
