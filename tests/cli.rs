@@ -1373,6 +1373,10 @@ fn bad_settings_and_checkpoints_are_clear_errors() {
     )
     .expect("copies");
     let output = peerrl(&["eval", &path("td3"), "--episodes", "1"]);
+    assert_fails_with(&output, "its SHA-256 is");
+    // A sidecar from before checksums: the tensors' names and sizes still catch it.
+    forget_checksum(&Path::new(&path("td3")).join("checkpoints/step_000000020.json"));
+    let output = peerrl(&["eval", &path("td3"), "--episodes", "1"]);
     assert_fails_with(&output, "was it written by another algorithm?");
 
     // A checkpoint of another shape: 16-16 networks where the run's config.toml says 32-32.
@@ -1950,4 +1954,382 @@ fn a_run_directory_in_use_by_a_live_process_is_refused_and_left_as_it_was() {
     );
     std::fs::remove_file(run.join("summary.json")).unwrap();
     assert_fails_with(&peerrl(&["train", "--resume", run_arg]), "is in use");
+}
+
+fn flip_last_byte(file: &Path) {
+    let mut bytes = std::fs::read(file).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x01;
+    std::fs::write(file, bytes).unwrap();
+}
+
+fn forget_checksum(sidecar: &Path) {
+    let mut json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(sidecar).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("tensors_sha256");
+    std::fs::write(sidecar, serde_json::to_vec_pretty(&json).unwrap()).unwrap();
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &to.join(entry.file_name()));
+        } else {
+            std::fs::copy(entry.path(), to.join(entry.file_name())).unwrap();
+        }
+    }
+}
+
+fn train_csv_without_timing(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("train.csv")).unwrap();
+    assert!(text.starts_with("step,steps_per_second,"), "{text}");
+    text.lines()
+        .map(|line| {
+            let mut cells: Vec<&str> = line.split(',').collect();
+            cells.remove(1);
+            cells.join(",")
+        })
+        .collect()
+}
+
+const ALIGNED: &[&str] = &["--set", "eval_every=100", "--checkpoint-every", "100"];
+
+#[test]
+fn datasets_make_and_collect_refuse_an_existing_out_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("mine.hdf5");
+    let file_arg = file.to_str().unwrap();
+    std::fs::write(&file, "a user's file").unwrap();
+    let make = |extra: &[&str]| {
+        let mut args = vec!["datasets", "make", "lineworld-hard", "--out", file_arg];
+        args.extend_from_slice(extra);
+        peerrl(&args)
+    };
+    let collect = |extra: &[&str]| {
+        let mut args = vec![
+            "datasets",
+            "collect",
+            "--env",
+            "lineworld",
+            "--kind",
+            "random",
+            "--transitions",
+            "50",
+            "--out",
+            file_arg,
+        ];
+        args.extend_from_slice(extra);
+        peerrl(&args)
+    };
+    for refused in [make(&[]), collect(&[])] {
+        assert_fails_with(&refused, &format!("{file_arg} exists already"));
+        assert!(
+            stderr(&refused).contains("pass --force"),
+            "{}",
+            stderr(&refused)
+        );
+        assert_eq!(std::fs::read(&file).unwrap(), b"a user's file");
+    }
+
+    assert_success(&make(&["--force"]));
+    assert_eq!(read_dataset(&file).len(), 10_000);
+    assert_success(&collect(&["--force"]));
+    assert_eq!(read_dataset(&file).len(), 50);
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["mine.hdf5"], "no temporary file is left beside it");
+    assert_fails_with(
+        &peerrl(&[
+            "datasets",
+            "make",
+            "lineworld-hard",
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--force",
+        ]),
+        "is a directory",
+    );
+}
+
+#[test]
+fn runs_and_sweeps_refuse_a_directory_that_is_not_theirs() {
+    let dir = tempfile::tempdir().unwrap();
+    let agent = dir.path().join("agent");
+    assert_success(&train_small("td3-bc", "lineworld-hard", &agent, 20));
+    let mine = dir.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("config.toml"), "[tool]\nname = \"mine\"\n").unwrap();
+    std::fs::write(mine.join("train.csv"), "my,data\n").unwrap();
+    let untouched = |what: &str| {
+        let mut names: Vec<_> = std::fs::read_dir(&mine)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["config.toml", "train.csv"], "{what}");
+        assert_eq!(
+            std::fs::read_to_string(mine.join("config.toml")).unwrap(),
+            "[tool]\nname = \"mine\"\n",
+            "{what}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(mine.join("train.csv")).unwrap(),
+            "my,data\n",
+            "{what}"
+        );
+    };
+    let mine_arg = mine.to_str().unwrap();
+    assert_fails_with(
+        &train_small("td3-bc", "lineworld-hard", &mine, 20),
+        "is not a peerrl train run directory (its config.toml is not a `peerrl train` \
+         configuration)",
+    );
+    untouched("train");
+    assert_fails_with(
+        &peerrl_in(&mine, &["train", "--steps", "20", "--out", ".", "--quiet"]),
+        ". is not empty and is not a peerrl train run directory",
+    );
+    untouched("train --out .");
+    assert_fails_with(
+        &online_small(&mine, 20, &[]),
+        "is not a peerrl online run directory",
+    );
+    untouched("online");
+    assert_fails_with(
+        &peerrl(&[
+            "finetune",
+            agent.to_str().unwrap(),
+            "--steps",
+            "10",
+            "--out",
+            mine_arg,
+        ]),
+        "a fine-tuning run starts in a new or empty directory",
+    );
+    untouched("finetune");
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        "algos = [\"bc\"]\ndatasets = [\"lineworld-hard\"]\nseeds = [0]\nsteps = 20\n",
+    )
+    .unwrap();
+    assert_fails_with(
+        &peerrl(&["sweep", plan.to_str().unwrap(), "--out", mine_arg]),
+        "is not a peerrl sweep directory (it has no manifest.json)",
+    );
+    untouched("sweep");
+
+    let another_seed = train_small_with("td3-bc", "lineworld-hard", &agent, 20, &["--seed", "1"]);
+    assert_fails_with(&another_seed, "already holds a finished run");
+}
+
+#[test]
+fn eval_refuses_a_checkpoint_whose_tensors_changed_and_warns_about_one_without_a_checksum() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    assert_success(&train_small_with(
+        "td3-bc",
+        "lineworld-hard",
+        &run,
+        200,
+        ALIGNED,
+    ));
+    let tensors = run.join("checkpoints/step_000000200.safetensors");
+    let sidecar = run.join("checkpoints/step_000000200.json");
+    let good = std::fs::read(&tensors).unwrap();
+    let recorded: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&sidecar).unwrap()).unwrap();
+    assert_eq!(recorded["tensors_sha256"].as_str().unwrap().len(), 64);
+
+    flip_last_byte(&tensors);
+    assert_eq!(std::fs::read(&tensors).unwrap().len(), good.len());
+    let refused = peerrl(&["eval", run.to_str().unwrap(), "--episodes", "1"]);
+    assert_fails_with(
+        &refused,
+        &format!("checkpoint {}: its SHA-256 is", tensors.display()),
+    );
+    assert!(stdout(&refused).is_empty(), "{}", stdout(&refused));
+
+    std::fs::write(&tensors, &good).unwrap();
+    forget_checksum(&sidecar);
+    let unverified = peerrl(&["eval", run.to_str().unwrap(), "--episodes", "1"]);
+    assert_success(&unverified);
+    assert!(
+        stderr(&unverified).contains(&format!(
+            "warning: {} is loaded unverified",
+            tensors.display()
+        )),
+        "{}",
+        stderr(&unverified)
+    );
+}
+
+#[test]
+fn a_resume_skips_a_corrupted_newest_checkpoint_and_goes_on_from_the_one_before() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    assert_success(&train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &whole,
+        300,
+        ALIGNED,
+    ));
+    let cut = dir.path().join("cut");
+    copy_dir(&whole, &cut);
+    std::fs::remove_file(cut.join("summary.json")).unwrap();
+    let newest = cut.join("checkpoints/step_000000300.safetensors");
+    flip_last_byte(&newest);
+
+    let resumed = peerrl(&["train", "--resume", cut.to_str().unwrap(), "--quiet"]);
+    assert_success(&resumed);
+    let err = stderr(&resumed);
+    assert!(
+        err.contains(&format!(
+            "warning: skipping an unreadable checkpoint: checkpoint {}: its SHA-256 is",
+            newest.display()
+        )),
+        "{err}"
+    );
+    assert!(err.contains("at step 200 of 300"), "{err}");
+    assert_eq!(
+        final_checkpoint_bytes(&cut, 300),
+        final_checkpoint_bytes(&whole, 300)
+    );
+    assert_eq!(
+        train_csv_without_timing(&cut),
+        train_csv_without_timing(&whole)
+    );
+    assert_eq!(
+        std::fs::read_to_string(cut.join("eval.csv")).unwrap(),
+        std::fs::read_to_string(whole.join("eval.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_finished_run_extended_by_resume_steps_is_the_longer_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let direct = dir.path().join("direct");
+    assert_success(&train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &direct,
+        600,
+        ALIGNED,
+    ));
+    let extended = dir.path().join("extended");
+    let extended_arg = extended.to_str().unwrap();
+    assert_success(&train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &extended,
+        300,
+        ALIGNED,
+    ));
+    let train_csv_before = std::fs::read_to_string(extended.join("train.csv")).unwrap();
+    let eval_csv_before = std::fs::read_to_string(extended.join("eval.csv")).unwrap();
+
+    let shorter = peerrl(&["train", "--resume", extended_arg, "--steps", "200"]);
+    assert_fails_with(&shorter, "--steps 200 is fewer than the 300 steps");
+    assert_eq!(summary(&extended)["steps"], 300);
+
+    let longer = peerrl(&[
+        "train",
+        "--resume",
+        extended_arg,
+        "--steps",
+        "600",
+        "--quiet",
+    ]);
+    assert_success(&longer);
+    assert!(
+        stderr(&longer).contains(&format!("extending {extended_arg} from 300 to 600 steps")),
+        "{}",
+        stderr(&longer)
+    );
+    assert_eq!(summary(&extended)["steps"], 600);
+    assert_eq!(summary(&extended)["resumed_at_step"], 300);
+    assert_eq!(
+        final_checkpoint_bytes(&extended, 600),
+        final_checkpoint_bytes(&direct, 600),
+        "the weights of a run trained for 600 steps from the start"
+    );
+    let train_csv = std::fs::read_to_string(extended.join("train.csv")).unwrap();
+    let eval_csv = std::fs::read_to_string(extended.join("eval.csv")).unwrap();
+    assert!(
+        train_csv.starts_with(&train_csv_before),
+        "train.csv continues"
+    );
+    assert!(eval_csv.starts_with(&eval_csv_before), "eval.csv continues");
+    assert_eq!(
+        eval_csv,
+        std::fs::read_to_string(direct.join("eval.csv")).unwrap()
+    );
+    assert_eq!(
+        train_csv_without_timing(&extended),
+        train_csv_without_timing(&direct)
+    );
+    assert_eq!(
+        std::fs::read_to_string(extended.join("config.toml")).unwrap(),
+        std::fs::read_to_string(direct.join("config.toml")).unwrap()
+    );
+}
+
+#[test]
+fn extending_an_iql_run_whose_learning_rate_anneals_over_its_steps_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("iql");
+    let run_arg = run.to_str().unwrap();
+    let hidden = ["--set", "iql.hidden=[16,16]"];
+    assert_success(&train_small_with(
+        "iql",
+        "lineworld-hard",
+        &run,
+        100,
+        &hidden,
+    ));
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let summary_json = std::fs::read_to_string(run.join("summary.json")).unwrap();
+    assert_fails_with(
+        &peerrl(&["train", "--resume", run_arg, "--steps", "200"]),
+        "iql.actor_lr_schedule = \"cosine\" anneals the actor's learning rate over the run's \
+         100 steps",
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("config.toml")).unwrap(),
+        config
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("summary.json")).unwrap(),
+        summary_json
+    );
+
+    let constant = dir.path().join("constant");
+    let schedule = [
+        "--set",
+        "iql.hidden=[16,16]",
+        "--set",
+        "iql.actor_lr_schedule=\"constant\"",
+    ];
+    assert_success(&train_small_with(
+        "iql",
+        "lineworld-hard",
+        &constant,
+        100,
+        &schedule,
+    ));
+    let extended = peerrl(&[
+        "train",
+        "--resume",
+        constant.to_str().unwrap(),
+        "--steps",
+        "200",
+        "--quiet",
+    ]);
+    assert_success(&extended);
+    assert_eq!(summary(&constant)["steps"], 200);
 }

@@ -244,7 +244,9 @@ struct TrainArgs {
     /// A D4RL-layout HDF5 file or a built-in dataset name [default: the preset's, else lineworld-hard].
     #[arg(long)]
     dataset: Option<String>,
-    /// Gradient steps [default: the preset's].
+    /// Gradient steps [default: the preset's]. With --resume, the run's new total: a finished
+    /// run continues to this many steps, with the weights of a run trained that long from the
+    /// start (refused for IQL's cosine learning-rate schedule, which anneals over the total).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of every random draw [default: 0].
@@ -271,9 +273,10 @@ struct TrainArgs {
     #[arg(long)]
     keep_checkpoints: Option<usize>,
     /// Continue the run in this directory from its newest valid checkpoint, with its own
-    /// config.toml, to its configured steps (bit-identical to an uninterrupted run).
+    /// config.toml, to its configured steps (bit-identical to an uninterrupted run), or with
+    /// --steps N to N steps: a finished run is extended, its logs kept and continued.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
-        "algo", "dataset", "steps", "seed", "preset", "overrides", "out",
+        "algo", "dataset", "seed", "preset", "overrides", "out",
         "checkpoint_every", "keep_checkpoints", "peer_metric",
     ])]
     resume: Option<PathBuf>,
@@ -332,9 +335,12 @@ struct CollectArgs {
     /// (antmaze-umaze-v2's one start and goal), play or diverse.
     #[arg(long)]
     kind: String,
-    /// Output file.
+    /// Output file; one that exists already is refused (before collecting) unless --force.
     #[arg(long)]
     out: PathBuf,
+    /// Replace the file --out names if it exists [default: refuse].
+    #[arg(long)]
+    force: bool,
     /// Transitions to collect (random, medium, expert, goal, play, diverse) [default: 1000000].
     #[arg(long)]
     transitions: Option<usize>,
@@ -377,12 +383,15 @@ enum DatasetsCommand {
     Make {
         /// lineworld-easy, lineworld-random, lineworld-medium, lineworld-hard or gridworld.
         name: String,
-        /// Output file.
+        /// Output file; one that exists already is refused unless --force.
         #[arg(long)]
         out: PathBuf,
         /// Seed of the behaviour policy (gridworld).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Replace the file --out names if it exists [default: refuse].
+        #[arg(long)]
+        force: bool,
     },
     /// Collect a D4RL-style dataset in an environment, or convert an online run's replay buffer.
     Collect(CollectArgs),
@@ -442,10 +451,20 @@ struct PlotArgs {
 }
 
 fn main() {
+    peerrl::run::checkpoint::on_unverified_load(warn_unverified);
     if let Err(error) = run(Cli::parse()) {
         eprintln!("error: {}", error_message(&error));
         std::process::exit(1);
     }
+}
+
+/// Warns that a checkpoint's tensors were loaded without a checksum to verify them against.
+fn warn_unverified(tensors: &Path) {
+    eprintln!(
+        "warning: {} is loaded unverified: its sidecar records no SHA-256 (written by a peerrl \
+         from before checksums)",
+        tensors.display()
+    );
 }
 
 /// The error and its causes joined by ": ", leaving out a cause whose text the message already
@@ -519,10 +538,20 @@ fn train_command(args: TrainArgs) -> Result<()> {
         peer_cache: args.peer_cache.clone(),
     };
     if let Some(run_dir) = &args.resume {
-        let point = find_resume_point(run_dir)
+        let mut point = find_resume_point(run_dir)
             .with_context(|| format!("resuming {}", run_dir.display()))?;
         for skipped in &point.skipped {
             eprintln!("warning: skipping an unreadable checkpoint: {skipped}");
+        }
+        if let Some(steps) = args.steps.filter(|&s| s != point.config.steps) {
+            let configured = point.config.steps;
+            point
+                .extend_to(steps)
+                .with_context(|| format!("extending {}", run_dir.display()))?;
+            eprintln!(
+                "extending {} from {configured} to {steps} steps",
+                run_dir.display()
+            );
         }
         eprintln!(
             "resuming {} on {} at step {} of {} (seed {}) in {}",
@@ -1015,6 +1044,7 @@ fn collect_command(args: CollectArgs) -> Result<()> {
     config.replay = args.replay;
     config.from = args.from;
     config.seed = args.seed;
+    config.replace = args.force;
     if let Some(algo) = &args.algo {
         config.algo = algo.parse()?;
     }
@@ -1060,8 +1090,13 @@ fn describe(eval: &EvalResult) -> String {
 
 fn datasets_command(command: DatasetsCommand) -> Result<()> {
     match command {
-        DatasetsCommand::Make { name, out, seed } => {
-            let dataset = datasets::write_builtin(&name, seed, &out)
+        DatasetsCommand::Make {
+            name,
+            out,
+            seed,
+            force,
+        } => {
+            let dataset = datasets::write_builtin(&name, seed, &out, force)
                 .with_context(|| format!("making {name} into {}", out.display()))?;
             println!(
                 "wrote {} transitions (obs {}, act {}) to {}",

@@ -469,8 +469,8 @@ pub fn write_d4rl(
 ///
 /// Arrays are stored chunked and compressed (shuffle + deflate), floats as float32 (the
 /// states as float64) and flags as h5py booleans. The file is written under a temporary name
-/// beside `path` and renamed into place, so a failed write never leaves a truncated file at
-/// `path`.
+/// beside `path` (`path` + `.partial`), synced and renamed into place, so a failed or killed
+/// write never leaves a truncated file at `path`.
 ///
 /// # Errors
 /// [`DataError::LengthMismatch`] when `states` does not hold one row per transition,
@@ -488,7 +488,15 @@ pub fn write_d4rl_with_states(
     let mut partial_name = path.as_os_str().to_owned();
     partial_name.push(".partial");
     let partial = PathBuf::from(partial_name);
-    let written = write_file(dataset, states, &partial, metadata);
+    // Synced before the rename, so that after a crash the final name holds the whole file.
+    let written = write_file(dataset, states, &partial, metadata).and_then(|()| {
+        std::fs::File::open(&partial)
+            .and_then(|file| file.sync_all())
+            .map_err(|error| DataError::Io {
+                path: partial.clone(),
+                reason: error.to_string(),
+            })
+    });
     let renamed = written.and_then(|()| {
         std::fs::rename(&partial, path).map_err(|error| DataError::Io {
             path: path.to_path_buf(),

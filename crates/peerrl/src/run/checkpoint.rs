@@ -5,14 +5,24 @@
 //! place, so a run killed mid-write never leaves a half-written checkpoint under the final name.
 //! A checkpoint of an offline run also carries what resuming needs beyond the algorithm: the
 //! random generators' states and the metric window not yet logged ([`ResumeState`]).
+//!
+//! The sidecar records the SHA-256 of the tensor file, and [`load`] — the one function every
+//! reader of a checkpoint goes through — refuses a tensor file whose bytes no longer hash to it,
+//! naming the file: a damaged disk or copy, or another file put in its place, even of the same
+//! size, is never taken for the weights that were written. SHA-256 rather than a CRC: any
+//! `sha256sum` checks it by hand too, and no change to the tensor file keeps its hash, where a
+//! CRC can be matched by a change made to match it. A sidecar from before the checksum was
+//! recorded loads unverified; [`on_unverified_load`] lets the caller warn about it.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
 use crate::algos::Algorithm;
 use crate::data::Normalizer;
@@ -48,6 +58,10 @@ pub struct Sidecar {
     pub counters: BTreeMap<String, u64>,
     /// The safetensors file beside this sidecar.
     pub tensors: String,
+    /// The SHA-256 of that file, in lowercase hex as `sha256sum` prints it; `None` in sidecars
+    /// written before it was recorded, whose tensors load unverified.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensors_sha256: Option<String>,
     /// What an offline run needs to continue exactly where it stopped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub resume: Option<ResumeState>,
@@ -189,6 +203,7 @@ pub fn save(
             reason: e.to_string(),
         })?;
     write_atomically(&dir.join(&tensors_name), &encoded)?;
+    let tensors_sha256 = Some(sha256_hex(&encoded));
 
     let sidecar = Sidecar {
         format: FORMAT.to_string(),
@@ -202,6 +217,7 @@ pub fn save(
         config: info.config.clone(),
         counters: algorithm.counters().into_iter().collect(),
         tensors: tensors_name,
+        tensors_sha256,
         resume,
     };
     let sidecar_path = dir.join(format!("{stem}.json"));
@@ -214,6 +230,10 @@ pub fn save(
 }
 
 /// Reads a checkpoint from its sidecar path, or from a run directory (its newest checkpoint).
+///
+/// The tensor file must hash to the sidecar's `tensors_sha256`; one that does not is refused
+/// as [`RunError::Checkpoint`] naming it. A sidecar without a checksum loads unverified, and
+/// the hook set with [`on_unverified_load`] hears of its tensor file.
 pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
     let sidecar_path = if path.is_dir() {
         newest(path)?
@@ -235,6 +255,23 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
     }
     let tensors_path = sidecar_path.with_file_name(&sidecar.tensors);
     let raw = fs::read(&tensors_path).map_err(|e| RunError::io(&tensors_path, e))?;
+    match &sidecar.tensors_sha256 {
+        Some(recorded) => {
+            let found = sha256_hex(&raw);
+            if found != *recorded {
+                return Err(RunError::Checkpoint {
+                    path: tensors_path,
+                    reason: format!(
+                        "its SHA-256 is {found}, not the {recorded} that {} recorded: the \
+                         file has changed since it was written (a damaged disk or copy, or \
+                         another file put in its place)",
+                        sidecar_path.display()
+                    ),
+                });
+            }
+        }
+        None => report_unverified(&tensors_path),
+    }
     let file = SafeTensors::deserialize(&raw).map_err(|e| RunError::Checkpoint {
         path: tensors_path.clone(),
         reason: e.to_string(),
@@ -255,6 +292,39 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
         tensors.insert(name, values);
     }
     Ok((sidecar_path, Checkpoint { sidecar, tensors }))
+}
+
+/// `bytes`' SHA-256 in lowercase hex.
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// What hears of checkpoints loaded without a checksum to verify.
+static UNVERIFIED_HOOK: OnceLock<fn(&Path)> = OnceLock::new();
+/// The tensor files the hook has heard of, so that it hears of each once.
+static UNVERIFIED_SEEN: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// Sets the function that hears, once per file, of each tensor file [`load`] reads without a
+/// checksum to verify it against (a sidecar written before checksums were recorded); the CLI
+/// warns. The first hook set stays; without one, such files load silently.
+pub fn on_unverified_load(hook: fn(&Path)) {
+    let _ = UNVERIFIED_HOOK.set(hook);
+}
+
+fn report_unverified(tensors_path: &Path) {
+    let Some(hook) = UNVERIFIED_HOOK.get() else {
+        return;
+    };
+    let mut seen = UNVERIFIED_SEEN
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if !seen.iter().any(|p| p == tensors_path) {
+        seen.push(tensors_path.to_path_buf());
+        hook(tensors_path);
+    }
 }
 
 /// The folder holding a run's checkpoints: `dir/checkpoints` when it exists, else `dir`.
@@ -366,4 +436,84 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
             .map_err(|e| RunError::io(parent, e))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::train::build_algorithm;
+
+    /// Saves a small behaviour-cloning agent at step 3 into `dir`; returns the sidecar path.
+    fn save_small_agent(dir: &Path) -> PathBuf {
+        let config = TrainConfig::resolve(None, &["algo=\"bc\"".into(), "bc.hidden=[4]".into()])
+            .expect("a valid config");
+        let algorithm = build_algorithm(&config, 1, 1, None, None).expect("builds");
+        let normalizer = Normalizer::identity(1);
+        let info = RunInfo {
+            config: &config,
+            normalizer: &normalizer,
+            obs_dim: 1,
+            act_dim: 1,
+            env: Some("lineworld"),
+        };
+        save(dir, 3, algorithm.as_ref(), &info, None).expect("saves")
+    }
+
+    #[test]
+    fn the_sidecar_records_the_tensor_files_sha256() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sidecar_path = save_small_agent(dir.path());
+        let (_, checkpoint) = load(&sidecar_path).expect("loads");
+        let tensors = fs::read(dir.path().join(&checkpoint.sidecar.tensors)).expect("reads");
+        let recorded = checkpoint.sidecar.tensors_sha256.expect("a checksum");
+        assert_eq!(recorded, sha256_hex(&tensors));
+        assert_eq!(recorded.len(), 64);
+        assert_eq!(
+            sha256_hex(b"abc"),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad",
+            "the FIPS 180-2 test vector"
+        );
+    }
+
+    #[test]
+    fn a_tensor_file_changed_in_place_is_refused_naming_it() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sidecar_path = save_small_agent(dir.path());
+        let tensors_path = dir.path().join("step_000000003.safetensors");
+        let mut bytes = fs::read(&tensors_path).expect("reads");
+        let size = bytes.len();
+        // The last byte is a weight's, so the file still parses as safetensors.
+        bytes[size - 1] ^= 0x01;
+        fs::write(&tensors_path, &bytes).expect("writes");
+        assert_eq!(
+            fs::metadata(&tensors_path).expect("exists").len() as usize,
+            size
+        );
+        let message = load(&sidecar_path).unwrap_err().to_string();
+        assert!(
+            message.starts_with(&format!("checkpoint {}: ", tensors_path.display())),
+            "{message}"
+        );
+        assert!(message.contains("SHA-256"), "{message}");
+        assert!(
+            newest_valid(dir.path()).is_err(),
+            "nothing else to fall back on"
+        );
+    }
+
+    #[test]
+    fn a_sidecar_without_a_checksum_loads_unverified() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sidecar_path = save_small_agent(dir.path());
+        let mut json: serde_json::Value =
+            serde_json::from_slice(&fs::read(&sidecar_path).expect("reads")).expect("JSON");
+        json.as_object_mut()
+            .expect("an object")
+            .remove("tensors_sha256")
+            .expect("had a checksum");
+        fs::write(&sidecar_path, json.to_string()).expect("writes");
+        let (_, checkpoint) = load(&sidecar_path).expect("an old sidecar still loads");
+        assert_eq!(checkpoint.sidecar.tensors_sha256, None);
+        assert!(!checkpoint.tensors.is_empty());
+    }
 }

@@ -150,6 +150,9 @@ pub struct CollectConfig {
     pub seed: u64,
     /// The algorithm whose fresh policy acts (`random`).
     pub algo: AlgoName,
+    /// Write over a file already at the output path (`--force`); without it, one is refused
+    /// before anything is collected.
+    pub replace: bool,
 }
 
 impl CollectConfig {
@@ -165,6 +168,7 @@ impl CollectConfig {
             from: Vec::new(),
             seed: 0,
             algo: OnlineConfig::default().algo,
+            replace: false,
         }
     }
 
@@ -264,9 +268,11 @@ pub struct CollectSummary {
     pub out: PathBuf,
 }
 
-/// Makes the dataset `config` asks for and writes it to `out`.
+/// Makes the dataset `config` asks for and writes it to `out` (a file there already is refused
+/// first, unless `config.replace`).
 pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, RunError> {
     config.validate()?;
+    super::outputs::refuse_to_replace(out, config.replace)?;
     let collected = match config.kind {
         DatasetKind::Random => collect_random(config)?,
         DatasetKind::Medium | DatasetKind::Expert => collect_with_policy(config)?,

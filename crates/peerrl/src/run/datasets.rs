@@ -120,8 +120,15 @@ impl std::fmt::Display for DatasetInfo {
     }
 }
 
-/// Writes the built-in dataset `name` made with `seed` to `out` in the D4RL layout.
-pub fn write_builtin(name: &str, seed: u64, out: &Path) -> Result<Dataset, RunError> {
+/// Writes the built-in dataset `name` made with `seed` to `out` in the D4RL layout; a file
+/// already at `out` is refused unless `replace`.
+pub fn write_builtin(
+    name: &str,
+    seed: u64,
+    out: &Path,
+    replace: bool,
+) -> Result<Dataset, RunError> {
+    super::outputs::refuse_to_replace(out, replace)?;
     let loaded = make_builtin(name, seed)?;
     let metadata = D4rlMetadata {
         env_name: loaded.env.clone(),

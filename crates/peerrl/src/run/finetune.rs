@@ -32,6 +32,7 @@ use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
+use super::outputs::{self, RunCommand};
 use super::resume_point::{self, RESUME_DIR, ResumePoint};
 use super::train::{
     STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates, progress_bar,
@@ -120,6 +121,7 @@ pub fn finetune(
             out_dir.display()
         )));
     }
+    outputs::refuse_foreign_run_dir(out_dir, RunCommand::Finetune)?;
     run_finetune(source, config, out_dir, options, None)
 }
 

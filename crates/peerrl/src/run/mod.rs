@@ -19,6 +19,7 @@ pub mod in_distribution;
 pub mod lock;
 pub mod metrics_log;
 pub mod online;
+mod outputs;
 mod peer_cache;
 pub mod plots;
 pub mod report;

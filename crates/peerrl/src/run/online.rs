@@ -38,6 +38,7 @@ use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
+use super::outputs::{self, RunCommand};
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
 use super::train::{
@@ -98,6 +99,7 @@ pub fn train_online(
     options: &TrainOptions,
 ) -> Result<OnlineSummary, RunError> {
     config.validate()?;
+    outputs::refuse_foreign_run_dir(out_dir, RunCommand::Online)?;
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;
     refuse_a_run_made_already(out_dir)?;

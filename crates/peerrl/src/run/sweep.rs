@@ -382,6 +382,7 @@ impl SweepManifest {
 
     /// Writes the manifest into the sweep directory (creating it) and returns its path.
     pub fn write(&self) -> Result<PathBuf, RunError> {
+        super::outputs::refuse_foreign_sweep_dir(&self.out)?;
         fs::create_dir_all(&self.out).map_err(|e| RunError::io(&self.out, e))?;
         let path = self.out.join(MANIFEST_FILE);
         let json = serde_json::to_string_pretty(self)

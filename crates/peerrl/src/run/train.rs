@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::algos::bc::Bc;
 use crate::algos::bear::Bear;
 use crate::algos::cql::Cql;
-use crate::algos::iql::Iql;
+use crate::algos::iql::{Iql, LrSchedule};
 use crate::algos::pic::CandidateActions;
 use crate::algos::prdc::Prdc;
 use crate::algos::sac_n::SacN;
@@ -34,6 +34,7 @@ use super::datasets::{self, LoadedDataset};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
+use super::outputs::{self, RunCommand};
 use super::peer_cache;
 use super::{RunError, TrainConfig};
 
@@ -136,6 +137,43 @@ pub fn find_resume_point(run_dir: &Path) -> Result<ResumePoint, RunError> {
         checkpoint,
         skipped,
     })
+}
+
+impl ResumePoint {
+    /// Makes the run go on to `steps` gradient steps in all, more than its `config.toml` holds:
+    /// a finished run is extended (`peerrl train --resume RUN --steps N`). When resumed, the
+    /// run's summary is removed (it is no longer finished) and `config.toml` records the new
+    /// count; the logs keep every row and continue.
+    ///
+    /// The weights come out bit for bit as those of a run trained for `steps` from the start,
+    /// since no schedule of these algorithms but one depends on the total (CQL's `bc_steps`
+    /// and BEAR's `warmup_steps` count fixed steps). So do `train.csv` and `eval.csv` (but
+    /// the timing column) where the old total is a multiple of `log_every` and `eval_every`:
+    /// else they also hold the rows the shorter run wrote at its last step, and the first
+    /// `train.csv` row after it averages only the steps after it. The one schedule over the
+    /// total, IQL's cosine annealing of the actor's learning rate, is refused by name: no
+    /// continuation of the old schedule is the longer run's.
+    pub fn extend_to(&mut self, steps: u64) -> Result<(), RunError> {
+        let configured = self.config.steps;
+        if steps < configured {
+            return Err(RunError::Config(format!(
+                "--steps {steps} is fewer than the {configured} steps the run is configured \
+                 for; --resume --steps extends a run, it does not shorten one"
+            )));
+        }
+        let anneals_over_the_total = matches!(self.config.algo, AlgoName::Iql | AlgoName::PicIql)
+            && self.config.iql.actor_lr_schedule == LrSchedule::Cosine;
+        if steps > configured && anneals_over_the_total {
+            return Err(RunError::Config(format!(
+                "iql.actor_lr_schedule = \"cosine\" anneals the actor's learning rate over the \
+                 run's {configured} steps, to 0 at step {configured}; a run of {steps} steps \
+                 anneals it over {steps} from its first step, so extending this run to \
+                 {steps} would not give that run: train a new one with --steps {steps}"
+            )));
+        }
+        self.config.steps = steps;
+        Ok(())
+    }
 }
 
 /// Continues the run of `point` to its configured number of steps.
@@ -344,6 +382,27 @@ pub(super) fn refuse_a_run_made_already(out_dir: &Path) -> Result<(), RunError> 
     Ok(())
 }
 
+/// Records that the resumed run in `run_dir` now goes to `config.steps`, where its
+/// `config.toml` holds fewer ([`ResumePoint::extend_to`]): the shorter run's summary goes
+/// first, so that a kill in between leaves a run that resumes to one total or the other.
+fn record_extension(run_dir: &Path, config: &TrainConfig) -> Result<(), RunError> {
+    let config_path = run_dir.join("config.toml");
+    let text = fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
+    let on_disk: TrainConfig = toml::from_str(&text)
+        .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+    if on_disk.steps == config.steps {
+        return Ok(());
+    }
+    let summary = run_dir.join("summary.json");
+    match fs::remove_file(&summary) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(RunError::io(&summary, e));
+        }
+        _ => {}
+    }
+    checkpoint::write_atomically(&config_path, config.to_toml()?.as_bytes())
+}
+
 /// The training loop, from step 0 or from the checkpoint `resume_from`.
 fn run_loop(
     config: &TrainConfig,
@@ -354,11 +413,16 @@ fn run_loop(
 ) -> Result<TrainSummary, RunError> {
     config.validate()?;
     let started = Instant::now();
+    if resume_from.is_none() {
+        outputs::refuse_foreign_run_dir(out_dir, RunCommand::Train)?;
+    }
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;
     if resume_from.is_none() {
         refuse_a_run_made_already(out_dir)?;
         checkpoint::write_atomically(&out_dir.join("config.toml"), config.to_toml()?.as_bytes())?;
+    } else {
+        record_extension(out_dir, config)?;
     }
 
     let dataset = loaded.dataset;
