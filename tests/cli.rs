@@ -397,7 +397,7 @@ fn k_not_below_the_number_of_distinct_states_is_a_clear_error() {
         "--out",
         out.to_str().expect("utf-8"),
     ]);
-    assert_fails_with(&output, "99");
+    assert_fails_with(&output, "pic.k = 99 needs at least 100 distinct states");
 }
 
 /// Trains `algo` (IQL or PIC-IQL) briefly on lineworld-hard with tiny networks, then reloads
@@ -1865,7 +1865,7 @@ fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
             "--out",
             elsewhere.to_str().unwrap(),
         ]),
-        "gridworld has",
+        "environment `gridworld` has obs_dim 2",
     );
     assert!(!elsewhere.exists(), "a refused run writes nothing");
 
@@ -1950,4 +1950,162 @@ fn a_run_directory_in_use_by_a_live_process_is_refused_and_left_as_it_was() {
     );
     std::fs::remove_file(run.join("summary.json")).unwrap();
     assert_fails_with(&peerrl(&["train", "--resume", run_arg]), "is in use");
+}
+
+/// Runs `peerrl args` with its stdout a pipe whose reading end is already closed, as after
+/// `| head -1` has read its line; stderr is captured.
+fn peerrl_into_a_closed_pipe(args: &[&str]) -> Output {
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    Command::new(env!("CARGO_BIN_EXE_peerrl"))
+        .args(args)
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .expect("the peerrl binary runs")
+}
+
+#[test]
+fn an_agent_sent_to_an_environment_of_other_dimensions_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("lineworld");
+    assert_success(&train_small("td3-bc", "lineworld-hard", &run, 20));
+    let run = run.to_str().unwrap();
+    let message = "has obs_dim 1 and act_dim 1, but environment `gridworld` has obs_dim 2";
+    let output = peerrl(&["eval", run, "--env", "gridworld", "--episodes", "1"]);
+    assert_fails_with(&output, message);
+    let analysis = dir.path().join("analysis");
+    let output = peerrl(&[
+        "analyze",
+        "in-distribution",
+        run,
+        "--env",
+        "gridworld",
+        "--states",
+        "10",
+        "--out",
+        analysis.to_str().unwrap(),
+    ]);
+    assert_fails_with(&output, message);
+    assert!(!analysis.exists(), "nothing written");
+}
+
+#[test]
+fn a_closed_stdout_ends_the_program_quietly_with_exit_0() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("lineworld");
+    assert_success(&train_small("td3-bc", "lineworld-hard", &run, 20));
+    for args in [
+        &["datasets", "list"][..],
+        &["inspect", run.to_str().unwrap()][..],
+    ] {
+        let output = peerrl_into_a_closed_pipe(args);
+        assert_eq!(
+            output.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        assert_eq!(stderr(&output), "", "{args:?}");
+    }
+}
+
+#[test]
+fn zero_evaluation_episodes_are_refused() {
+    let output = peerrl(&["eval", "runs/any", "--episodes", "0"]);
+    assert_eq!(output.status.code(), Some(2), "a usage error");
+    let err = stderr(&output);
+    assert!(
+        err.contains("invalid value '0' for '--episodes <EPISODES>': must be at least 1"),
+        "{err}"
+    );
+    let output = peerrl(&["finetune", "runs/any", "--eval-episodes", "0"]);
+    assert_eq!(output.status.code(), Some(2), "a usage error");
+    assert!(stderr(&output).contains("'--eval-episodes <EVAL_EPISODES>': must be at least 1"));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    for source in [
+        ["train", "--dataset", "lineworld-hard"],
+        ["online", "--env", "lineworld"],
+    ] {
+        let mut args = source.to_vec();
+        args.extend(["--set", "eval_episodes=0", "--quiet", "--out", out]);
+        assert_fails_with(&peerrl(&args), "`eval_episodes` must be at least 1");
+    }
+    assert!(!Path::new(out).exists(), "nothing written");
+}
+
+#[test]
+fn settings_the_algorithm_never_reads_are_named_in_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("td3-bc");
+    let output = train_small_with(
+        "td3-bc",
+        "lineworld-hard",
+        &run,
+        20,
+        &["--set", "sac_n.num_critics=5", "--set", "td3.alpha=2"],
+    );
+    assert_success(&output);
+    let err = stderr(&output);
+    assert!(
+        err.contains(
+            "warning: td3-bc does not read `sac_n.num_critics`; the setting has no effect"
+        ),
+        "{err}"
+    );
+    assert!(!err.contains("td3.alpha"), "TD3+BC reads [td3]: {err}");
+    assert!(run.join("summary.json").exists(), "the run goes on");
+
+    let preset = dir.path().join("epic.toml");
+    std::fs::write(
+        &preset,
+        "algo = \"epic\"\nsteps = 20\n[sac_n]\nnum_critics = 3\nhidden = [8]\n[pic]\nk = 3\n",
+    )
+    .unwrap();
+    let output = train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &dir.path().join("pic-td3"),
+        20,
+        &["--preset", preset.to_str().unwrap()],
+    );
+    assert_success(&output);
+    let err = stderr(&output);
+    for key in ["sac_n.num_critics", "sac_n.hidden"] {
+        assert!(
+            err.contains(&format!(
+                "warning: pic-td3 does not read `{key}` (set in {})",
+                preset.display()
+            )),
+            "{err}"
+        );
+    }
+    assert!(!err.contains("pic.k"), "PIC-TD3 reads [pic]: {err}");
+}
+
+#[test]
+fn a_mistyped_builtin_dataset_name_is_answered_with_the_real_names() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data.hdf5");
+    let names = "built-in datasets: lineworld-easy, lineworld-random, lineworld-medium, \
+                 lineworld-hard, gridworld";
+    for args in [
+        &["train", "--dataset", "lineworld-hrad", "--quiet"][..],
+        &[
+            "datasets",
+            "make",
+            "lineworld-hrad",
+            "--out",
+            out.to_str().unwrap(),
+        ][..],
+        &["datasets", "info", "lineworld-hrad"][..],
+    ] {
+        let output = peerrl_in(dir.path(), args);
+        assert_fails_with(&output, "(did you mean `lineworld-hard`?)");
+        assert_fails_with(&output, names);
+    }
+    assert!(!out.exists(), "nothing written");
+    assert!(!dir.path().join("runs").exists(), "no run directory made");
 }

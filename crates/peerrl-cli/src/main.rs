@@ -4,6 +4,9 @@
 //! Each subcommand parses its flags and calls one function of `peerrl::run`; the numbers it
 //! prints come from there.
 
+#[macro_use]
+mod output;
+
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -14,6 +17,7 @@ use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::peers::PeerMetric;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
 use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
+use peerrl::run::config::UnreadSetting;
 use peerrl::run::coupling::{self, CouplingConfig};
 use peerrl::run::evaluate::EvalResult;
 use peerrl::run::finetune::{self, FinetuneConfig};
@@ -99,7 +103,7 @@ struct FinetuneArgs {
     #[arg(long, default_value_t = 5_000)]
     eval_every: u64,
     /// Episodes per evaluation.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least_one)]
     eval_episodes: usize,
     /// Write a checkpoint every this many steps (and after the last).
     #[arg(long, default_value_t = 50_000)]
@@ -361,7 +365,7 @@ struct EvalArgs {
     /// A checkpoint sidecar (step_*.json) or a run directory (its newest checkpoint).
     checkpoint: PathBuf,
     /// Episodes.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least_one)]
     episodes: usize,
     /// Environment [default: the one the checkpoint was trained for].
     #[arg(long)]
@@ -445,6 +449,19 @@ fn main() {
     if let Err(error) = run(Cli::parse()) {
         eprintln!("error: {}", error_message(&error));
         std::process::exit(1);
+    }
+    if let Some(error) = output::stdout_failure() {
+        eprintln!("error: writing to stdout: {error}");
+        std::process::exit(1);
+    }
+}
+
+/// Reads a count that must be at least 1, such as a number of episodes.
+fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".to_string()),
+        Ok(count) => Ok(count),
+        Err(error) => Err(error.to_string()),
     }
 }
 
@@ -571,6 +588,11 @@ fn train_command(args: TrainArgs) -> Result<()> {
     }
     overrides.extend(args.overrides.iter().cloned());
     let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;
+    let given_preset = preset.as_ref().filter(|_| args.preset.is_some());
+    warn_unread(
+        config.algo,
+        &config.unread_settings(given_preset, &overrides),
+    );
     if args.search_peers_only {
         let cache = options.peer_cache.as_deref().unwrap_or(Path::new(""));
         eprintln!(
@@ -840,6 +862,20 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     Ok(())
 }
 
+/// Names the settings `algo` never reads: they change nothing, which the user may not expect.
+fn warn_unread(algo: AlgoName, unread: &[UnreadSetting]) {
+    for setting in unread {
+        let source = match &setting.preset {
+            Some(preset) => format!(" (set in {preset})"),
+            None => String::new(),
+        };
+        eprintln!(
+            "warning: {algo} does not read `{}`{source}; the setting has no effect",
+            setting.key
+        );
+    }
+}
+
 /// Names the resume points a resume passed over because they did not read back.
 fn warn_skipped(skipped: &[PathBuf]) {
     for path in skipped {
@@ -954,6 +990,7 @@ fn online_command(args: OnlineArgs) -> Result<()> {
     }
     overrides.extend(args.overrides.iter().cloned());
     let config = OnlineConfig::resolve(&overrides)?;
+    warn_unread(config.algo, &config.unread_settings(&overrides));
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
             "online-{}-{}-s{}",

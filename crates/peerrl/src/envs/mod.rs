@@ -37,10 +37,28 @@ pub enum EnvError {
         known: String,
     },
     /// The dataset name is not a built-in dataset.
-    #[error("unknown built-in dataset `{name}`; built-in datasets: {known}")]
+    #[error(
+        "unknown built-in dataset `{name}`{}; built-in datasets: {known}",
+        did_you_mean(*.closest)
+    )]
     UnknownDataset {
         /// The name asked for.
         name: String,
+        /// The built-in name nearest to it, when one is near enough to be a typo of it.
+        closest: Option<&'static str>,
+        /// The built-in names, comma-separated.
+        known: String,
+    },
+    /// A dataset given by name is neither a file nor a built-in dataset.
+    #[error(
+        "`{name}` is neither a dataset file nor a built-in dataset{}; built-in datasets: {known}",
+        did_you_mean(*.closest)
+    )]
+    NoSuchDataset {
+        /// The name asked for.
+        name: String,
+        /// The built-in name nearest to it, when one is near enough to be a typo of it.
+        closest: Option<&'static str>,
         /// The built-in names, comma-separated.
         known: String,
     },
@@ -385,8 +403,50 @@ pub fn check_action(env: &'static str, act_dim: usize, action: &[f32]) -> Result
 fn unknown_dataset(name: &str) -> EnvError {
     EnvError::UnknownDataset {
         name: name.to_owned(),
+        closest: closest_builtin_dataset(name),
         known: BUILTIN_DATASETS.join(", "),
     }
+}
+
+/// The error for a dataset `name` that is neither a file nor one of [`BUILTIN_DATASETS`].
+pub fn no_such_dataset(name: &str) -> EnvError {
+    EnvError::NoSuchDataset {
+        name: name.to_owned(),
+        closest: closest_builtin_dataset(name),
+        known: BUILTIN_DATASETS.join(", "),
+    }
+}
+
+/// The built-in dataset whose name is nearest to `name` in edits, if it is near enough (at most
+/// one edit per four characters) to be a typo of it rather than another name.
+fn closest_builtin_dataset(name: &str) -> Option<&'static str> {
+    let name = name.to_lowercase();
+    BUILTIN_DATASETS
+        .iter()
+        .map(|&known| (edit_distance(&name, known), known))
+        .min()
+        .filter(|&(distance, _)| 4 * distance <= name.chars().count())
+        .map(|(_, known)| known)
+}
+
+/// The Levenshtein distance between `a` and `b`: single-character insertions, deletions and
+/// substitutions, counted over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut previous: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut current = vec![i + 1; b.len() + 1];
+        for (j, &cb) in b.iter().enumerate() {
+            let substitution = previous[j] + usize::from(ca != cb);
+            current[j + 1] = substitution.min(previous[j + 1] + 1).min(current[j] + 1);
+        }
+        previous = current;
+    }
+    previous[b.len()]
+}
+
+fn did_you_mean(closest: Option<&str>) -> String {
+    closest.map_or_else(String::new, |name| format!(" (did you mean `{name}`?)"))
 }
 
 #[cfg(test)]
@@ -454,6 +514,37 @@ mod tests {
         assert!(message.contains("`lineworld-expert`"), "{message}");
         assert!(message.contains("lineworld-hard, gridworld"), "{message}");
         assert_eq!(env_for_dataset("lineworld-expert"), Err(err));
+    }
+
+    #[test]
+    fn a_mistyped_dataset_name_is_answered_with_the_nearest_builtin_one() {
+        let message = make_builtin_dataset("lineworld-hrad", 0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("(did you mean `lineworld-hard`?)"),
+            "{message}"
+        );
+        assert_eq!(closest_builtin_dataset("Gridwold"), Some("gridworld"));
+        assert_eq!(closest_builtin_dataset("lineworld-expert"), None);
+        assert_eq!(closest_builtin_dataset("hopper-medium-v2"), None);
+        let message = no_such_dataset("data.hdf5").to_string();
+        assert_eq!(
+            message,
+            format!(
+                "`data.hdf5` is neither a dataset file nor a built-in dataset; built-in \
+                 datasets: {}",
+                BUILTIN_DATASETS.join(", ")
+            )
+        );
+    }
+
+    #[test]
+    fn edit_distance_counts_insertions_deletions_and_substitutions() {
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("abc", "abc"), 0);
+        assert_eq!(edit_distance("hrad", "hard"), 2);
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
     }
 
     #[test]

@@ -103,10 +103,10 @@ impl PeerConfig {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PeerError {
     /// K = 0.
-    #[error("peers.k is 0, but PIC needs at least one peer state; use BC for no peers")]
+    #[error("pic.k is 0, but PIC needs at least one peer state; use BC for no peers")]
     ZeroK,
     /// `max_candidates` = 0.
-    #[error("peers.max_candidates is 0; A' must hold at least the state's own action")]
+    #[error("pic.max_candidates is 0; A' must hold at least the state's own action")]
     ZeroMaxCandidates,
     /// An observation or action dimension of 0.
     #[error("{field} is 0; states and actions need at least one value")]
@@ -162,8 +162,8 @@ pub enum PeerError {
     },
     /// K is not below the number of distinct states.
     #[error(
-        "peers.k = {k} needs at least {} distinct states, but the dataset has only {distinct}; \
-         lower peers.k to at most {}",
+        "pic.k = {k} needs at least {} distinct states, but the dataset has only {distinct}; \
+         lower pic.k to at most {}",
         k + 1,
         distinct.saturating_sub(1)
     )]
@@ -434,7 +434,7 @@ impl PeerIndex {
         }
         if lists.k() < config.k {
             return Err(PeerError::PeerListsMismatch(format!(
-                "they hold {} peers a state, fewer than peers.k = {}",
+                "they hold {} peers a state, fewer than pic.k = {}",
                 lists.k(),
                 config.k
             )));

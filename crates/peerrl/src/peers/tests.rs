@@ -277,7 +277,7 @@ fn too_few_distinct_states_is_a_clear_error() {
     let err = PeerIndex::build(&observations, 1, &actions, 1, &config(5), &|_| {}).unwrap_err();
     assert_eq!(err, PeerError::TooFewDistinctStates { k: 5, distinct: 5 });
     assert!(
-        err.to_string().contains("lower peers.k to at most 4"),
+        err.to_string().contains("lower pic.k to at most 4"),
         "{err}"
     );
     assert!(PeerIndex::build(&observations, 1, &actions, 1, &config(4), &|_| {}).is_ok());
@@ -477,7 +477,7 @@ fn lists_of_other_states_or_too_few_peers_are_refused() {
         too_many
             .unwrap_err()
             .to_string()
-            .contains("fewer than peers.k = 5"),
+            .contains("fewer than pic.k = 5"),
         "lists of 4 peers cannot serve K = 5"
     );
     let fewer = &observations[..300 * 3];

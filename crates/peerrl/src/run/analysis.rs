@@ -7,6 +7,7 @@ use crate::algos::{Algorithm, Policy};
 use crate::data::Normalizer;
 use crate::envs::gridworld::{GridLayout, Move};
 use crate::envs::lineworld::{lineworld_cells, lineworld_observation};
+use crate::envs::{self, Env};
 
 use super::RunError;
 use super::checkpoint::{self, Sidecar};
@@ -69,8 +70,32 @@ pub fn evaluate_agent(
         .ok_or_else(|| {
             RunError::Config("the checkpoint names no environment; pass --env".to_string())
         })?;
+    make_env_for_agent(&agent.path, &agent.sidecar, &env)?;
     let policy = agent.algorithm.policy();
     evaluate(policy.as_ref(), agent.normalizer(), &env, count, seed)
+}
+
+/// Makes the environment `env` for the agent of the checkpoint `path` (its `sidecar`), after
+/// checking that the agent acts in it: observations and actions of the sizes it was trained on.
+pub fn make_env_for_agent(
+    path: &Path,
+    sidecar: &Sidecar,
+    env: &str,
+) -> Result<Box<dyn Env>, RunError> {
+    let made = envs::make_env(env)?;
+    let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
+    if (obs_dim, act_dim) != (made.obs_dim(), made.act_dim()) {
+        return Err(RunError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: format!(
+                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{env}` \
+                 has obs_dim {} and act_dim {}",
+                made.obs_dim(),
+                made.act_dim()
+            ),
+        });
+    }
+    Ok(made)
 }
 
 /// The action the policy takes in every lineworld cell, cell 0 first.

@@ -35,7 +35,7 @@ use crate::envs::{self, Env, PhysicsState};
 use crate::rng::{self, Rng};
 
 use super::RunError;
-use super::analysis::load_agent;
+use super::analysis::{load_agent, make_env_for_agent};
 use super::config::OnlineConfig;
 use super::train::build_algorithm;
 
@@ -552,24 +552,16 @@ fn load_policy(
         .as_deref()
         .ok_or_else(|| RunError::Config("no --policy".into()))?;
     let agent = load_agent(path)?;
-    let made = envs::make_env(env)?;
-    let (obs_dim, act_dim) = (agent.sidecar.obs_dim, agent.sidecar.act_dim);
-    if (obs_dim, act_dim) != (made.obs_dim(), made.act_dim()) {
-        let trained_on = if env == config.env {
-            String::new()
-        } else {
-            format!(" (--kind {} steers a policy trained there)", config.kind)
-        };
-        return Err(RunError::Checkpoint {
-            path: agent.path.clone(),
+    make_env_for_agent(&agent.path, &agent.sidecar, env).map_err(|error| match error {
+        RunError::Checkpoint { path, reason } if env != config.env => RunError::Checkpoint {
+            path,
             reason: format!(
-                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{env}` \
-                 has obs_dim {} and act_dim {}{trained_on}",
-                made.obs_dim(),
-                made.act_dim()
+                "{reason} (--kind {} steers a policy trained there)",
+                config.kind
             ),
-        });
-    }
+        },
+        other => other,
+    })?;
     let attributes = vec![
         ("policy", agent.path.display().to_string()),
         ("algorithm", agent.sidecar.algorithm.clone()),

@@ -204,10 +204,101 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The settings of `preset` (the file's own) and `overrides`, those this configuration
+    /// was resolved from, that lie in a section its algorithm never reads.
+    pub fn unread_settings(
+        &self,
+        preset: Option<&Preset>,
+        overrides: &[String],
+    ) -> Vec<UnreadSetting> {
+        unread_settings(self.algo, preset, overrides)
+    }
+
     /// The configuration as TOML, as written next to every run.
     pub fn to_toml(&self) -> Result<String, RunError> {
         toml::to_string_pretty(self).map_err(|e| RunError::Config(e.to_string()))
     }
+}
+
+/// The sections of a configuration (`[td3]`, …) that hold the settings of one algorithm
+/// family, or of PIC; every other setting is read by every algorithm.
+pub const ALGORITHM_SECTIONS: [&str; 8] =
+    ["td3", "iql", "bc", "prdc", "cql", "sac_n", "bear", "pic"];
+
+/// The sections of [`ALGORITHM_SECTIONS`] that `algo` reads: its family's own (the one
+/// [`build_algorithm`](super::train::build_algorithm) builds it from) and `pic` for the
+/// algorithms that use PIC.
+pub fn sections_read_by(algo: AlgoName) -> Vec<&'static str> {
+    let family = match algo {
+        AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => "td3",
+        AlgoName::Iql | AlgoName::PicIql => "iql",
+        AlgoName::Bc => "bc",
+        AlgoName::Prdc => "prdc",
+        AlgoName::Cql => "cql",
+        AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+            "sac_n"
+        }
+        AlgoName::Bear => "bear",
+    };
+    let mut sections = vec![family];
+    if algo.uses_peers() {
+        sections.push("pic");
+    }
+    sections
+}
+
+/// A setting a run was given that its algorithm never reads, so it changes nothing.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UnreadSetting {
+    /// The dotted key, as `--set` takes it (`sac_n.num_critics`), or a whole section (`sac_n`).
+    pub key: String,
+    /// Where it was given: the preset's file (or the name its text was parsed under), `None`
+    /// for an override.
+    pub preset: Option<String>,
+}
+
+/// The settings of the preset file and of the `key=value` overrides that lie in a section of
+/// [`ALGORITHM_SECTIONS`] that `algo` does not read. Only the file's own settings count, not
+/// its `base` chain's: a base is shared by design (Table 4 holds both TD3's and SAC-N's).
+fn unread_settings(
+    algo: AlgoName,
+    preset: Option<&Preset>,
+    overrides: &[String],
+) -> Vec<UnreadSetting> {
+    let read = sections_read_by(algo);
+    let unread = |key: &str| {
+        let section = key.split('.').next().unwrap_or(key).trim();
+        ALGORITHM_SECTIONS.contains(&section) && !read.contains(&section)
+    };
+    let mut found = Vec::new();
+    if let Some(preset) = preset
+        && let Some(table) = preset.own_settings.as_table()
+    {
+        for (section, value) in table.iter().filter(|(section, _)| unread(section)) {
+            let keys: Vec<String> = match value.as_table() {
+                Some(settings) if !settings.is_empty() => {
+                    settings.keys().map(|k| format!("{section}.{k}")).collect()
+                }
+                _ => vec![section.clone()],
+            };
+            found.extend(keys.into_iter().map(|key| UnreadSetting {
+                key,
+                preset: Some(preset.origin.clone()),
+            }));
+        }
+    }
+    for assignment in overrides {
+        let key = assignment
+            .split_once('=')
+            .map_or(assignment.as_str(), |(key, _)| key);
+        if unread(key) {
+            found.push(UnreadSetting {
+                key: key.trim().to_string(),
+                preset: None,
+            });
+        }
+    }
+    found
 }
 
 /// How an online run keeps its replay buffer on disk (D4RL layout, oldest transition first).
@@ -386,6 +477,12 @@ impl OnlineConfig {
         self.train_config().validate()
     }
 
+    /// The `key=value` overrides this configuration was resolved from that lie in a section
+    /// its algorithm never reads.
+    pub fn unread_settings(&self, overrides: &[String]) -> Vec<UnreadSetting> {
+        unread_settings(self.algo, None, overrides)
+    }
+
     /// The configuration as TOML, as written next to every run.
     pub fn to_toml(&self) -> Result<String, RunError> {
         toml::to_string_pretty(self).map_err(|e| RunError::Config(e.to_string()))
@@ -407,6 +504,10 @@ const MAX_BASE_DEPTH: usize = 16;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Preset {
     settings: toml::Value,
+    /// The settings of the file itself, without those of its `base` chain.
+    own_settings: toml::Value,
+    /// Where it came from: the file, or what the embedded text was called.
+    origin: String,
 }
 
 impl Preset {
@@ -418,7 +519,11 @@ impl Preset {
                 "preset {origin}: `{BASE_KEY}` is only allowed in preset files"
             )));
         }
-        Ok(Self { settings })
+        Ok(Self {
+            own_settings: settings.clone(),
+            settings,
+            origin: origin.to_string(),
+        })
     }
 
     /// Reads the preset file at `path`, applying its chain of `base` presets first.
@@ -446,11 +551,16 @@ impl Preset {
             }
             layers.push(settings);
         }
+        let own_settings = layers[0].clone();
         let mut settings = toml::Value::Table(toml::Table::new());
         for layer in layers.into_iter().rev() {
             merge(&mut settings, layer);
         }
-        Ok(Self { settings })
+        Ok(Self {
+            settings,
+            own_settings,
+            origin: path.display().to_string(),
+        })
     }
 }
 
@@ -734,6 +844,127 @@ mod tests {
             TrainConfig::resolve(Some(&preset), &[])
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         }
+    }
+
+    #[test]
+    fn each_algorithm_reads_its_familys_section_and_pic_only_when_it_uses_pic() {
+        let expected: [(AlgoName, &[&str]); 14] = [
+            (AlgoName::Td3Bc, &["td3"]),
+            (AlgoName::PicTd3, &["td3", "pic"]),
+            (AlgoName::Iql, &["iql"]),
+            (AlgoName::PicIql, &["iql", "pic"]),
+            (AlgoName::Bc, &["bc"]),
+            (AlgoName::Prdc, &["prdc"]),
+            (AlgoName::Td3, &["td3"]),
+            (AlgoName::Cql, &["cql"]),
+            (AlgoName::SacN, &["sac_n"]),
+            (AlgoName::Edac, &["sac_n"]),
+            (AlgoName::Epic, &["sac_n", "pic"]),
+            (AlgoName::PicSac, &["sac_n", "pic"]),
+            (AlgoName::Sac, &["sac_n"]),
+            (AlgoName::Bear, &["bear"]),
+        ];
+        assert_eq!(
+            expected.map(|(algo, _)| algo),
+            AlgoName::ALL,
+            "every algorithm"
+        );
+        for (algo, sections) in expected {
+            assert_eq!(sections_read_by(algo), sections, "{algo}");
+        }
+        let table = toml::Value::try_from(TrainConfig::default()).unwrap();
+        let mut tables: Vec<&str> = table
+            .as_table()
+            .unwrap()
+            .iter()
+            .filter(|(_, value)| value.is_table())
+            .map(|(key, _)| key.as_str())
+            .collect();
+        let mut sections = ALGORITHM_SECTIONS.to_vec();
+        tables.sort();
+        sections.sort();
+        assert_eq!(tables, sections, "every section of TrainConfig");
+    }
+
+    #[test]
+    fn a_section_changes_the_built_networks_only_of_the_algorithms_that_read_it() {
+        let parameters = |overrides: &[String]| {
+            let config = TrainConfig::resolve(None, overrides).expect("resolves");
+            super::super::train::build_algorithm(&config, 2, 1, None, None)
+                .expect("builds")
+                .tensors()
+                .iter()
+                .map(|t| t.values.len())
+                .sum::<usize>()
+        };
+        for algo in AlgoName::ALL {
+            let chosen = format!("algo=\"{algo}\"");
+            let default = parameters(std::slice::from_ref(&chosen));
+            let read = sections_read_by(algo);
+            for section in ALGORITHM_SECTIONS.iter().filter(|&&s| s != "pic") {
+                let narrow = parameters(&[chosen.clone(), format!("{section}.hidden=[3]")]);
+                assert_eq!(
+                    narrow != default,
+                    read.contains(section),
+                    "{algo} with {section}.hidden = [3]"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn settings_in_sections_the_algorithm_never_reads_are_listed() {
+        let overrides = [
+            "algo=\"td3-bc\"".to_string(),
+            "sac_n.num_critics=5".to_string(),
+            "td3.alpha=2".to_string(),
+            "steps=10".to_string(),
+            "pic={ k = 3 }".to_string(),
+        ];
+        let config = TrainConfig::resolve(None, &overrides).expect("resolves");
+        let keys: Vec<(String, Option<String>)> = config
+            .unread_settings(None, &overrides)
+            .into_iter()
+            .map(|u| (u.key, u.preset))
+            .collect();
+        assert_eq!(
+            keys,
+            [("sac_n.num_critics".into(), None), ("pic".into(), None)]
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), "[td3]\nalpha = 2.5\n").unwrap();
+        let file = dir.path().join("epic.toml");
+        std::fs::write(
+            &file,
+            "base = \"base.toml\"\nalgo = \"epic\"\n[sac_n]\nnum_critics = 5\neta = 1.0\n\
+             [pic]\nk = 3\n",
+        )
+        .unwrap();
+        let preset = Preset::read(&file).unwrap();
+        let epic = TrainConfig::resolve(Some(&preset), &[]).unwrap();
+        assert_eq!(
+            epic.unread_settings(Some(&preset), &[]),
+            [],
+            "the base's [td3]"
+        );
+        let pic_td3 = ["algo=\"pic-td3\"".to_string()];
+        let config = TrainConfig::resolve(Some(&preset), &pic_td3).unwrap();
+        let origin = Some(file.display().to_string());
+        let mut unread = config.unread_settings(Some(&preset), &pic_td3);
+        unread.sort_by(|a, b| a.key.cmp(&b.key));
+        assert_eq!(
+            unread,
+            ["sac_n.eta", "sac_n.num_critics"].map(|key| UnreadSetting {
+                key: key.to_string(),
+                preset: origin.clone(),
+            })
+        );
+
+        let online = ["algo=td3".to_string(), "sac_n.hidden=[8]".to_string()];
+        let config = OnlineConfig::resolve(&online).unwrap();
+        assert_eq!(config.unread_settings(&online).len(), 1);
+        assert_eq!(config.unread_settings(&online)[0].key, "sac_n.hidden");
     }
 
     #[test]

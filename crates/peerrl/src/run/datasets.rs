@@ -44,10 +44,24 @@ pub fn load(spec: &str, seed: u64) -> Result<LoadedDataset, RunError> {
     if is_builtin(spec) {
         return make_builtin(spec, seed);
     }
-    let path = Path::new(spec);
+    let path = file_of(spec)?;
     let dataset = read_dataset(path)?;
     let env = read_dataset_metadata(path)?.env_name;
     Ok(LoadedDataset { dataset, env })
+}
+
+/// The file a dataset `spec` that is not a built-in name names. A bare name (no folder) that is
+/// no file either is more likely a mistyped built-in name than a missing file, so the error
+/// lists the built-in names.
+fn file_of(spec: &str) -> Result<&Path, RunError> {
+    let path = Path::new(spec);
+    let bare_name = path
+        .parent()
+        .is_some_and(|parent| parent.as_os_str().is_empty());
+    if bare_name && !path.exists() {
+        return Err(envs::no_such_dataset(spec).into());
+    }
+    Ok(path)
 }
 
 /// A description of a dataset, as `peerrl datasets info` prints it.
@@ -71,7 +85,7 @@ pub fn info(spec: &str) -> Result<DatasetInfo, RunError> {
         let loaded = make_builtin(spec, 0)?;
         (None, loaded.env, BTreeMap::new(), loaded.dataset)
     } else {
-        let path = Path::new(spec);
+        let path = file_of(spec)?;
         let dataset = read_dataset(path)?;
         let metadata = read_dataset_metadata(path)?;
         (

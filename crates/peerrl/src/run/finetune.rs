@@ -24,6 +24,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
+use super::analysis::make_env_for_agent;
 use super::checkpoint::{self, RunInfo, WindowSum, write_atomically};
 use super::collect::STREAM_ACTIONS;
 use super::config::ONLINE_DATASET_PREFIX;
@@ -37,7 +38,6 @@ use super::train::{
     STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates, progress_bar,
 };
 use crate::data::{Batch, ReplayBuffer, Transition};
-use crate::envs;
 use crate::peers::NearestPoints;
 use crate::rng::{self, Rng};
 
@@ -155,9 +155,14 @@ pub fn resume_finetune(
 
 impl FinetuneConfig {
     fn validate(&self) -> Result<(), RunError> {
-        if self.online_steps == 0 || self.eval_every == 0 || self.log_every == 0 {
+        if self.online_steps == 0
+            || self.eval_every == 0
+            || self.eval_episodes == 0
+            || self.log_every == 0
+        {
             return Err(RunError::Config(
-                "online_steps, eval_every and log_every must be at least 1".to_string(),
+                "online_steps, eval_every, eval_episodes and log_every must be at least 1"
+                    .to_string(),
             ));
         }
         Ok(())
@@ -222,16 +227,8 @@ fn run_finetune(
                 source.display()
             ))
         })?;
-    let mut env = envs::make_env(&env_name)?;
+    let mut env = make_env_for_agent(&source, sidecar, &env_name)?;
     let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
-    if (env.obs_dim(), env.act_dim()) != (obs_dim, act_dim) {
-        return Err(RunError::Config(format!(
-            "{env_name} has {}-dimensional states and {}-dimensional actions, the agent {obs_dim} \
-             and {act_dim}",
-            env.obs_dim(),
-            env.act_dim()
-        )));
-    }
 
     let dataset = datasets::load(&train_config.dataset, train_config.seed)?.dataset;
     let normalizer = sidecar.normalizer.clone();

@@ -21,13 +21,13 @@ use rand::seq::index::sample;
 use serde::Serialize;
 
 use super::RunError;
-use super::analysis::{LoadedAgent, load_agent};
+use super::analysis::{LoadedAgent, load_agent, make_env_for_agent};
 use super::checkpoint;
 use super::datasets;
 use super::evaluate::episodes;
 use super::plots::{Curve, plot_curves};
 use crate::data::Dataset;
-use crate::peers::{NearestPoints, PeerConfig, PeerIndex};
+use crate::peers::{NearestPoints, PeerConfig, PeerError, PeerIndex};
 
 /// The settings of the analysis (the paper's values are the defaults).
 #[derive(Clone, Debug, PartialEq)]
@@ -166,7 +166,15 @@ pub fn action_threshold(dataset: &Dataset, config: &InDistributionConfig) -> Res
         dataset.act_dim(),
         &peers,
         &|_| {},
-    )?;
+    )
+    .map_err(|error| match error {
+        PeerError::TooFewDistinctStates { k, distinct } => RunError::Config(format!(
+            "neighbours = {k} needs at least {} distinct dataset states, but the dataset has \
+             only {distinct}",
+            k + 1
+        )),
+        other => other.into(),
+    })?;
     let action = |row: usize| dataset.action(row);
     let minima: Vec<f64> = (0..dataset.len())
         .filter_map(|row| {
@@ -313,6 +321,15 @@ pub fn analyze_in_distribution(
             .or_else(|| agent.sidecar.env.clone())
             .or_else(|| loaded.env.clone())
             .ok_or_else(|| no_env(path))?;
+        make_env_for_agent(&agent.path, &agent.sidecar, &env_name)?;
+        if config.against == ActionSet::NeighbourStates && agent.sidecar.obs_dim != data.obs_dim() {
+            return Err(RunError::Config(format!(
+                "{} sees {}-dimensional states, the dataset's states have {}",
+                path.display(),
+                agent.sidecar.obs_dim,
+                data.obs_dim()
+            )));
+        }
         if agent.sidecar.act_dim != data.act_dim() {
             return Err(RunError::Config(format!(
                 "{} acts in {} dimensions, the dataset's actions have {}",
