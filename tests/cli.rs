@@ -1951,3 +1951,353 @@ fn a_run_directory_in_use_by_a_live_process_is_refused_and_left_as_it_was() {
     std::fs::remove_file(run.join("summary.json")).unwrap();
     assert_fails_with(&peerrl(&["train", "--resume", run_arg]), "is in use");
 }
+
+fn bc_args(steps: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = [
+        "train",
+        "--algo",
+        "bc",
+        "--dataset",
+        "lineworld-hard",
+        "--steps",
+        steps,
+        "--set",
+        "bc.hidden=[8,8]",
+        "--set",
+        "log_every=500",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn progress_lines(stderr: &str) -> Vec<&str> {
+    stderr
+        .lines()
+        .filter(|l| l.contains(" steps/s, eta "))
+        .collect()
+}
+
+#[test]
+fn progress_comes_as_one_line_per_evaluation_when_stderr_is_not_a_terminal() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let extra = ["--set", "eval_every=200", "--set", "eval_episodes=1"];
+    let args = bc_args("600", &dir.path().join("run"), &extra);
+    let output = peerrl(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_success(&output);
+    let err = stderr(&output);
+    let lines = progress_lines(&err);
+    assert_eq!(lines.len(), 3, "one line per evaluation:\n{err}");
+    for (line, step) in lines.iter().zip([200, 400, 600]) {
+        assert!(
+            line.starts_with(&format!("bc: step {step}/600 (")),
+            "{line}"
+        );
+        for part in [
+            " steps/s, eta ",
+            &format!("evaluation at step {step}: return "),
+            ", normalised score n/a",
+        ] {
+            assert!(line.contains(part), "`{part}` missing from {line}");
+        }
+        assert!(!line.contains("/s.") && !line.contains("NaN"), "{line}");
+    }
+
+    let quiet = bc_args(
+        "600",
+        &dir.path().join("quiet"),
+        &[&extra[..], &["--quiet"]].concat(),
+    );
+    let output = peerrl(&quiet.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_success(&output);
+    assert!(progress_lines(&stderr(&output)).is_empty());
+}
+
+/// A `peerrl` process started in `dir` with `args`, stderr read line by line.
+struct Watched {
+    child: std::process::Child,
+    stderr: std::io::Lines<std::io::BufReader<std::process::ChildStderr>>,
+    seen: Vec<String>,
+}
+
+impl Watched {
+    fn start(dir: &Path, args: &[String]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_peerrl"))
+            .args(args)
+            .current_dir(dir)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawns");
+        let stderr = child.stderr.take().expect("piped");
+        Watched {
+            child,
+            stderr: std::io::BufRead::lines(std::io::BufReader::new(stderr)),
+            seen: Vec::new(),
+        }
+    }
+
+    /// Reads stderr up to a line holding `text`.
+    fn wait_for(&mut self, text: &str) {
+        for line in self.stderr.by_ref() {
+            let line = line.expect("stderr reads");
+            let found = line.contains(text);
+            self.seen.push(line);
+            if found {
+                return;
+            }
+        }
+        panic!("no line with `{text}`:\n{}", self.seen.join("\n"));
+    }
+
+    /// Sends `signal` (a name for kill(1)), reads stderr to its end and returns the exit code
+    /// and everything stderr said.
+    fn signal_and_wait(mut self, signal: &str) -> (Option<i32>, String) {
+        let sent = Command::new("kill")
+            .args([format!("-{signal}"), self.child.id().to_string()])
+            .status()
+            .expect("kill runs");
+        assert!(sent.success());
+        for line in self.stderr.by_ref() {
+            self.seen.push(line.expect("stderr reads"));
+        }
+        let status = self.child.wait().expect("waits");
+        (status.code(), self.seen.join("\n"))
+    }
+}
+
+/// The command a stopped run printed to resume it, as its words.
+fn resume_command(stderr: &str) -> Vec<String> {
+    let line = stderr
+        .lines()
+        .find_map(|l| l.strip_prefix("resume with: "))
+        .unwrap_or_else(|| panic!("no resume command:\n{stderr}"));
+    line.split(' ').map(str::to_string).collect()
+}
+
+fn run_resume_command(dir: &Path, words: &[String]) -> Output {
+    Command::new(&words[0])
+        .args(&words[1..])
+        .current_dir(dir)
+        .output()
+        .expect("the resume command runs")
+}
+
+fn train_csv_without_timing(run: &Path) -> String {
+    let text = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
+    let timing = text
+        .lines()
+        .next()
+        .and_then(|h| h.split(',').position(|c| c == "steps_per_second"))
+        .expect("a steps_per_second column");
+    text.lines()
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            [&cells[..timing], &cells[timing + 1..]].concat().join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn file_names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn sigterm_mid_run_writes_a_checkpoint_whose_resume_ends_as_the_uninterrupted_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let extra = [
+        "--set",
+        "eval_every=3000",
+        "--set",
+        "eval_episodes=1",
+        "--checkpoint-every",
+        "10000",
+        "--keep-checkpoints",
+        "2",
+    ];
+    let straight = dir.path().join("straight");
+    let args = bc_args("30000", &straight, &[&extra[..], &["--quiet"]].concat());
+    assert_success(&peerrl(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+
+    let stopped = dir.path().join("stopped");
+    let mut run = Watched::start(dir.path(), &bc_args("30000", &stopped, &extra));
+    run.wait_for("evaluation at step 3000:");
+    let (code, err) = run.signal_and_wait("TERM");
+    assert_eq!(code, Some(143), "{err}");
+    assert!(!stopped.join("run.lock").exists(), "{err}");
+    assert!(
+        !stopped.join("summary.json").exists(),
+        "stopped before its end"
+    );
+    let step: u64 = err
+        .lines()
+        .find_map(|l| l.strip_prefix("SIGTERM: stopped after step "))
+        .and_then(|rest| rest.split(',').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no stop line:\n{err}"));
+    assert!((3000..30000).contains(&step), "{err}");
+    let sidecar = stopped.join(format!("checkpoints/step_{step:09}.json"));
+    assert!(
+        sidecar.exists() || step.is_multiple_of(10000),
+        "the stop's checkpoint: {err}"
+    );
+    let resume = resume_command(&err);
+    let expected = [
+        env!("CARGO_BIN_EXE_peerrl"),
+        "train",
+        "--resume",
+        stopped.to_str().expect("utf-8"),
+    ];
+    assert_eq!(resume, expected, "{err}");
+
+    let resumed = run_resume_command(dir.path(), &resume);
+    assert_success(&resumed);
+    assert_eq!(
+        final_checkpoint_bytes(&straight, 30000),
+        final_checkpoint_bytes(&stopped, 30000)
+    );
+    let eval = |run: &Path| std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+    assert_eq!(eval(&straight), eval(&stopped));
+    assert_eq!(
+        train_csv_without_timing(&straight),
+        train_csv_without_timing(&stopped)
+    );
+    assert_eq!(
+        file_names(&straight.join("checkpoints")),
+        file_names(&stopped.join("checkpoints")),
+        "the stop's own checkpoint is gone, the kept ones are the same"
+    );
+}
+
+#[test]
+fn sigint_stops_an_online_run_at_an_episode_end_with_exit_130_and_it_resumes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let online = |out: &Path, quiet: bool| -> Vec<String> {
+        let mut args: Vec<String> = [
+            "online",
+            "--env",
+            "lineworld",
+            "--algo",
+            "td3",
+            "--steps",
+            "30000",
+            "--set",
+            "td3.hidden=[16, 16]",
+            "--set",
+            "batch_size=64",
+            "--set",
+            "warmup_steps=500",
+            "--set",
+            "eval_every=3000",
+            "--set",
+            "eval_episodes=1",
+            "--set",
+            "save_replay=none",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if quiet {
+            args.push("--quiet".to_string());
+        }
+        args
+    };
+    let straight = dir.path().join("straight");
+    let args = online(&straight, true);
+    assert_success(&peerrl(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+
+    let stopped = dir.path().join("stopped");
+    let mut run = Watched::start(dir.path(), &online(&stopped, false));
+    run.wait_for("evaluation at step 3000:");
+    let (code, err) = run.signal_and_wait("INT");
+    assert_eq!(code, Some(130), "{err}");
+    assert!(!stopped.join("run.lock").exists(), "{err}");
+    assert!(
+        err.contains("SIGINT: stopped after step ") && err.contains("/resume/step_"),
+        "{err}"
+    );
+    let resume = resume_command(&err);
+    assert_eq!(resume[1..3], ["online", "--resume"], "{err}");
+
+    assert_success(&run_resume_command(dir.path(), &resume));
+    for file in [
+        "train.csv",
+        "eval.csv",
+        "checkpoints/step_000030000.safetensors",
+    ] {
+        let read = |d: &Path| std::fs::read(d.join(file)).expect("written");
+        assert_eq!(read(&straight), read(&stopped), "{file}");
+    }
+}
+
+#[test]
+fn sigterm_stops_a_sweep_whose_workers_leave_checkpoints_and_its_rerun_finishes_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let plan = r#"
+        name = "signalled"
+        algos = ["bc"]
+        datasets = ["lineworld-hard"]
+        seeds = [0, 1, 2]
+        steps = 30000
+        set = ["eval_every=3000", "eval_episodes=1", "checkpoint_every=10000", "bc.hidden=[8,8]"]
+    "#;
+    std::fs::write(dir.path().join("plan.toml"), plan).expect("plan");
+    let args = ["sweep", "plan.toml", "--parallel", "2"].map(String::from);
+    let mut sweep = Watched::start(dir.path(), &args);
+    sweep.wait_for("evaluation at step 3000:");
+    let (code, err) = sweep.signal_and_wait("TERM");
+    assert_eq!(code, Some(143), "{err}");
+    let runs = dir.path().join("runs/sweeps/signalled/lineworld-hard/bc");
+    for seed in 0..2 {
+        let run = runs.join(format!("s{seed}"));
+        assert!(!run.join("run.lock").exists(), "{err}");
+        assert!(!run.join("summary.json").exists(), "{err}");
+        assert!(
+            !file_names(&run.join("checkpoints")).is_empty(),
+            "s{seed} keeps a checkpoint: {err}"
+        );
+    }
+    assert!(
+        !runs.join("s2").exists(),
+        "no run starts after the signal: {err}"
+    );
+    assert!(
+        err.contains("2 runs stopped at a checkpoint, 1 not started"),
+        "{err}"
+    );
+    let resume = resume_command(&err);
+    assert_eq!(
+        resume[1..],
+        ["sweep", "runs/sweeps/signalled", "--parallel", "2"],
+        "{err}"
+    );
+
+    let rerun = run_resume_command(dir.path(), &resume);
+    assert_success(&rerun);
+    assert!(
+        stdout(&rerun).contains("3 runs finished now, 0 finished before, 0 failed"),
+        "{}",
+        stdout(&rerun)
+    );
+    assert!(
+        stderr(&rerun).contains("[1/3] lineworld-hard / bc / s0 resuming"),
+        "{}",
+        stderr(&rerun)
+    );
+}

@@ -4,6 +4,9 @@
 //! Each subcommand parses its flags and calls one function of `peerrl::run`; the numbers it
 //! prints come from there.
 
+mod progress;
+mod signals;
+
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -19,11 +22,14 @@ use peerrl::run::evaluate::EvalResult;
 use peerrl::run::finetune::{self, FinetuneConfig};
 use peerrl::run::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
+use peerrl::run::stop::StopSignal;
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{
     TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train,
 };
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
+
+use signals::{Signals, StoppedBySignal};
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
 const EMBEDDED_DEFAULT: &str = include_str!("../../../presets/lineworld-hard.toml");
@@ -123,7 +129,7 @@ struct FinetuneArgs {
         "resume_every", "batch_size", "seed", "out",
     ])]
     resume: Option<PathBuf>,
-    /// No progress bars.
+    /// No progress on stderr (a bar in a terminal, else a line per evaluation and minute).
     #[arg(long)]
     quiet: bool,
     /// Keep PIC's peer lists in this directory and reuse them: later runs over the same
@@ -277,7 +283,7 @@ struct TrainArgs {
         "checkpoint_every", "keep_checkpoints", "peer_metric",
     ])]
     resume: Option<PathBuf>,
-    /// No progress bars.
+    /// No progress on stderr (a bar in a terminal, else a line per evaluation and minute).
     #[arg(long)]
     quiet: bool,
     /// Keep PIC's peer lists in this directory and reuse them: later runs over the same
@@ -318,7 +324,7 @@ struct OnlineArgs {
         "env", "algo", "steps", "seed", "overrides", "out",
     ])]
     resume: Option<PathBuf>,
-    /// No progress bars.
+    /// No progress on stderr (a bar in a terminal, else a line per evaluation and minute).
     #[arg(long)]
     quiet: bool,
 }
@@ -443,6 +449,9 @@ struct PlotArgs {
 
 fn main() {
     if let Err(error) = run(Cli::parse()) {
+        if let Some(stopped) = error.downcast_ref::<StoppedBySignal>() {
+            std::process::exit(stopped.status);
+        }
         eprintln!("error: {}", error_message(&error));
         std::process::exit(1);
     }
@@ -514,8 +523,9 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn train_command(args: TrainArgs) -> Result<()> {
-    let options = TrainOptions {
-        progress: !args.quiet,
+    let options = |label: &str, stop: StopSignal| TrainOptions {
+        progress: progress::shown(label, args.quiet),
+        stop,
         peer_cache: args.peer_cache.clone(),
     };
     if let Some(run_dir) = &args.resume {
@@ -533,8 +543,11 @@ fn train_command(args: TrainArgs) -> Result<()> {
             point.config.seed,
             run_dir.display()
         );
-        let summary =
-            resume(point, &options).with_context(|| format!("resuming {}", run_dir.display()))?;
+        let signals = Signals::install()?;
+        let options = options(point.config.algo.as_str(), signals.stop());
+        let summary = signals
+            .unless_stopped(resume(point, &options), &train_resume_args(&args, run_dir))
+            .with_context(|| format!("resuming {}", run_dir.display()))?;
         print_summary(&summary);
         return Ok(());
     }
@@ -572,13 +585,14 @@ fn train_command(args: TrainArgs) -> Result<()> {
     overrides.extend(args.overrides.iter().cloned());
     let config = TrainConfig::resolve(preset.as_ref(), &overrides)?;
     if args.search_peers_only {
-        let cache = options.peer_cache.as_deref().unwrap_or(Path::new(""));
+        let cache = args.peer_cache.as_deref().unwrap_or(Path::new(""));
         eprintln!(
             "searching the K = {} peer lists of {} into {}",
             config.pic.k,
             config.dataset,
             cache.display()
         );
+        let options = options(config.algo.as_str(), StopSignal::default());
         let search = fill_peer_cache(&config, &options)
             .with_context(|| format!("filling the peer cache {}", cache.display()))?;
         println!(
@@ -609,10 +623,32 @@ fn train_command(args: TrainArgs) -> Result<()> {
         config.seed,
         out.display()
     );
-    let summary = train(&config, &out, &options)
+    let signals = Signals::install()?;
+    let options = options(config.algo.as_str(), signals.stop());
+    let summary = signals
+        .unless_stopped(
+            train(&config, &out, &options),
+            &train_resume_args(&args, &out),
+        )
         .with_context(|| format!("training into {}", out.display()))?;
     print_summary(&summary);
     Ok(())
+}
+
+/// The arguments of `peerrl train` that continue the run in `run_dir` as `args` ran it.
+fn train_resume_args(args: &TrainArgs, run_dir: &Path) -> Vec<String> {
+    let mut words = vec![
+        "train".to_string(),
+        "--resume".to_string(),
+        run_dir.display().to_string(),
+    ];
+    if let Some(cache) = &args.peer_cache {
+        words.extend(["--peer-cache".to_string(), cache.display().to_string()]);
+    }
+    if args.quiet {
+        words.push("--quiet".to_string());
+    }
+    words
 }
 
 fn sweep_command(args: SweepArgs) -> Result<()> {
@@ -671,16 +707,35 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
                 .map_or("no evaluation".to_string(), describe)
         ),
         SweepEvent::Failed(run, error) => eprintln!("{} failed: {error}", describe_run(run)),
+        SweepEvent::Stopped { run, step } => eprintln!(
+            "{} stopped after step {step}, its checkpoint in {}",
+            describe_run(run),
+            run.dir.display()
+        ),
     };
     if let Some(index) = args.task {
         let run = manifest.run(index)?;
-        sweep::run_one(run, &manifest.run_options(), &on_event).with_context(|| {
-            format!(
-                "run {index} of sweep {} ({})",
-                manifest.name,
-                run.dir.display()
-            )
-        })?;
+        let signals = Signals::install()?;
+        let options = TrainOptions {
+            progress: progress::shown(&describe_run(run), false),
+            stop: signals.stop(),
+            ..manifest.run_options()
+        };
+        let resume = [
+            "sweep".to_string(),
+            args.plan.display().to_string(),
+            "--task".to_string(),
+            index.to_string(),
+        ];
+        signals
+            .unless_stopped(sweep::run_one(run, &options, &on_event), &resume)
+            .with_context(|| {
+                format!(
+                    "run {index} of sweep {} ({})",
+                    manifest.name,
+                    run.dir.display()
+                )
+            })?;
         return Ok(());
     }
     if args.dry_run {
@@ -717,7 +772,19 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let parallel = parallel.unwrap_or(cores);
-    let outcome = sweep::run_sweep(&manifest, parallel, cores / parallel, &on_event);
+    let signals = Signals::install()?;
+    let options_for = |run: &sweep::SweepRun| TrainOptions {
+        progress: progress::lines(&describe_run(run)),
+        stop: signals.stop(),
+        ..manifest.run_options()
+    };
+    let outcome = sweep::run_sweep_with(
+        &manifest,
+        parallel,
+        cores / parallel,
+        &options_for,
+        &on_event,
+    );
     println!(
         "sweep {}: {} runs finished now, {} finished before, {} failed",
         manifest.name,
@@ -725,6 +792,20 @@ fn sweep_command(args: SweepArgs) -> Result<()> {
         outcome.skipped,
         outcome.failed.len()
     );
+    let accounted = outcome.finished + outcome.skipped + outcome.failed.len();
+    if signals.received_one() && accounted < total {
+        eprintln!(
+            "sweep {} stopped: {} runs stopped at a checkpoint, {} not started",
+            manifest.name,
+            outcome.stopped.len(),
+            total - accounted - outcome.stopped.len()
+        );
+        let mut resume = vec!["sweep".to_string(), manifest.out.display().to_string()];
+        if let Some(parallel) = args.parallel {
+            resume.extend(["--parallel".to_string(), parallel.to_string()]);
+        }
+        return Err(signals.stopped(&resume).into());
+    }
     if !outcome.failed.is_empty() {
         let indices: Vec<String> = outcome.failed.iter().map(|(i, _)| i.to_string()).collect();
         bail!(
@@ -788,13 +869,33 @@ fn in_distribution_command(args: InDistributionArgs) -> Result<()> {
 }
 
 fn finetune_command(args: FinetuneArgs) -> Result<()> {
+    let signals = Signals::install()?;
     let options = TrainOptions {
-        progress: !args.quiet,
+        progress: progress::shown("finetune", args.quiet),
+        stop: signals.stop(),
         peer_cache: args.peer_cache.clone(),
+    };
+    let resume_args = |run_dir: &Path| {
+        let mut words = vec![
+            "finetune".to_string(),
+            "--resume".to_string(),
+            run_dir.display().to_string(),
+        ];
+        if let Some(cache) = &args.peer_cache {
+            words.extend(["--peer-cache".to_string(), cache.display().to_string()]);
+        }
+        if args.quiet {
+            words.push("--quiet".to_string());
+        }
+        words
     };
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the fine-tuning run in {}", run_dir.display());
-        let (summary, skipped) = finetune::resume_finetune(run_dir, &options)
+        let (summary, skipped) = signals
+            .unless_stopped(
+                finetune::resume_finetune(run_dir, &options),
+                &resume_args(run_dir),
+            )
             .with_context(|| format!("resuming {}", run_dir.display()))?;
         warn_skipped(&skipped);
         print_finetune_summary(&summary);
@@ -834,7 +935,11 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
         config.online_steps,
         out.display()
     );
-    let summary = finetune::finetune(&checkpoint, &config, &out, &options)
+    let summary = signals
+        .unless_stopped(
+            finetune::finetune(&checkpoint, &config, &out, &options),
+            &resume_args(&out),
+        )
         .with_context(|| format!("fine-tuning into {}", out.display()))?;
     print_finetune_summary(&summary);
     Ok(())
@@ -928,13 +1033,30 @@ fn print_summary(summary: &TrainSummary) {
 }
 
 fn online_command(args: OnlineArgs) -> Result<()> {
-    let options = TrainOptions {
-        progress: !args.quiet,
+    let signals = Signals::install()?;
+    let options = |label: &str| TrainOptions {
+        progress: progress::shown(label, args.quiet),
+        stop: signals.stop(),
         peer_cache: None,
+    };
+    let resume_args = |run_dir: &Path| {
+        let mut words = vec![
+            "online".to_string(),
+            "--resume".to_string(),
+            run_dir.display().to_string(),
+        ];
+        if args.quiet {
+            words.push("--quiet".to_string());
+        }
+        words
     };
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the online run in {}", run_dir.display());
-        let (summary, skipped) = resume_online(run_dir, &options)
+        let (summary, skipped) = signals
+            .unless_stopped(
+                resume_online(run_dir, &options("online")),
+                &resume_args(run_dir),
+            )
             .with_context(|| format!("resuming {}", run_dir.display()))?;
         warn_skipped(&skipped);
         print_online_summary(&summary);
@@ -968,7 +1090,11 @@ fn online_command(args: OnlineArgs) -> Result<()> {
         config.seed,
         out.display()
     );
-    let summary = train_online(&config, &out, &options)
+    let summary = signals
+        .unless_stopped(
+            train_online(&config, &out, &options(config.algo.as_str())),
+            &resume_args(&out),
+        )
         .with_context(|| format!("training online into {}", out.display()))?;
     print_online_summary(&summary);
     Ok(())
@@ -1120,8 +1246,8 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     let report = bench(
         &config,
         &TrainOptions {
-            progress: true,
-            peer_cache: None,
+            progress: progress::shown("bench", false),
+            ..TrainOptions::default()
         },
     )?;
     print!("{}", report.to_markdown());

@@ -6,6 +6,7 @@
 //!
 //! `cargo run --release -p peerrl --example train_lineworld`
 
+use peerrl::run::progress::{Progress, ProgressSink};
 use peerrl::run::train::{TrainOptions, train};
 use peerrl::run::{Preset, TrainConfig};
 
@@ -16,14 +17,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     let config = TrainConfig::resolve(Some(&preset), &["steps=20000".to_string()])?;
     let out = std::env::temp_dir().join("peerrl-example-lineworld");
-    let summary = train(
-        &config,
-        &out,
-        &TrainOptions {
-            progress: true,
-            peer_cache: None,
-        },
-    )?;
+    let progress = ProgressSink::new(|progress| {
+        if let Progress::Evaluation { step, result, .. } = progress {
+            eprintln!("step {step}: return {:.2}", result.mean_return);
+        }
+    });
+    let options = TrainOptions {
+        progress,
+        ..TrainOptions::default()
+    };
+    let summary = train(&config, &out, &options)?;
     let success = summary.final_eval.map_or(0.0, |e| e.success_rate);
     println!(
         "{} on {}: success rate {success:.2}",

@@ -64,6 +64,10 @@ pub struct ResumeState {
     pub log_window: Vec<WindowSum>,
     /// Seconds spent in updates so far (for the run's steps/s).
     pub update_seconds: f64,
+    /// Whether the run wrote this checkpoint off its schedule because it was asked to stop
+    /// (`stop.rs`); the resumed run removes it once it has written a newer one.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub stopped_early: bool,
 }
 
 /// The running sum of one metric over the steps since the last log row.
@@ -337,14 +341,20 @@ pub fn prune(folder: &Path, keep: usize) -> Result<(), RunError> {
     }
     let all = sidecars(folder)?;
     for sidecar in &all[..all.len().saturating_sub(keep)] {
-        let tensors = sidecar.with_extension("safetensors");
-        for file in [sidecar, &tensors] {
-            match fs::remove_file(file) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                    return Err(RunError::io(file, e));
-                }
-                _ => {}
+        remove(sidecar)?;
+    }
+    Ok(())
+}
+
+/// Deletes the checkpoint of `sidecar`: the sidecar and its tensors (either may be gone).
+pub fn remove(sidecar: &Path) -> Result<(), RunError> {
+    let tensors = sidecar.with_extension("safetensors");
+    for file in [sidecar, &tensors] {
+        match fs::remove_file(file) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(RunError::io(file, e));
             }
+            _ => {}
         }
     }
     Ok(())

@@ -32,10 +32,9 @@ use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
+use super::progress::Progress;
 use super::resume_point::{self, RESUME_DIR, ResumePoint};
-use super::train::{
-    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates, progress_bar,
-};
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates};
 use crate::data::{Batch, ReplayBuffer, Transition};
 use crate::envs;
 use crate::peers::NearestPoints;
@@ -307,6 +306,11 @@ fn run_finetune(
             let mut log = MetricsLog::create(out_dir)?;
             let offline_eval = evaluate_now(algorithm.as_ref(), 0)?;
             log.eval(&offline_eval.log_row(0))?;
+            options.progress.report(&Progress::Evaluation {
+                step: 0,
+                total: config.online_steps,
+                result: &offline_eval,
+            });
             let state = LoopState {
                 step: 0,
                 action_rng: rng::stream(seed, STREAM_ACTIONS),
@@ -390,8 +394,6 @@ fn run_finetune(
     let mut action = vec![0.0; act_dim];
     let mut batch = Batch::new(train_config.batch_size, obs_dim, act_dim);
     let mut episode_return = 0.0;
-    let bar = progress_bar(options, config.online_steps, "finetune");
-    bar.inc(state.step);
     for step in state.step + 1..=config.online_steps {
         normalizer.normalize(&observation, &mut normalized);
         algorithm.explore(&normalized, 1, &mut state.action_rng, &mut action);
@@ -422,7 +424,10 @@ fn run_finetune(
 
         buffer.sample_into(&mut state.batch_rng, &mut batch);
         window.add(&algorithm.update(&batch, &mut state.noise_rng)?);
-        bar.inc(1);
+        options.progress.report(&Progress::Step {
+            step,
+            total: config.online_steps,
+        });
 
         if step % config.log_every == 0 || step == config.online_steps {
             let train_return = if recent_returns.is_empty() {
@@ -442,7 +447,11 @@ fn run_finetune(
         if step % config.eval_every == 0 || step == config.online_steps {
             state.final_eval = evaluate_now(algorithm.as_ref(), step)?;
             log.eval(&state.final_eval.log_row(step))?;
-            bar.set_message(format!("return {:.2}", state.final_eval.mean_return));
+            options.progress.report(&Progress::Evaluation {
+                step,
+                total: config.online_steps,
+                result: &state.final_eval,
+            });
         }
         if (config.checkpoint_every > 0 && step % config.checkpoint_every == 0)
             || step == config.online_steps
@@ -454,7 +463,9 @@ fn run_finetune(
         let due = config.resume_every > 0
             && step < config.online_steps
             && step / config.resume_every > state.step / config.resume_every;
-        if due && episode_ended {
+        // A stop waits for the episode's end too: a run resumes only from an episode start.
+        let stopping = step < config.online_steps && options.stop.is_requested();
+        if (due || stopping) && episode_ended {
             state.step = step;
             state.seconds = seconds_before + started.elapsed().as_secs_f64();
             state.recent_returns.clone_from(&recent_returns);
@@ -463,18 +474,22 @@ fn run_finetune(
                 .as_ref()
                 .map(|c| c.online_anchors())
                 .unwrap_or_default();
-            resume_point::save(
+            let point = resume_point::save(
                 &out_dir.join(RESUME_DIR),
                 step,
                 &state,
                 algorithm.as_ref(),
                 &info,
                 &buffer.newest(step as usize),
-            )
-            .inspect_err(|_| bar.abandon())?;
+            )?;
+            if stopping {
+                return Err(RunError::Stopped {
+                    step,
+                    checkpoint: point,
+                });
+            }
         }
     }
-    bar.finish_and_clear();
 
     let summary = FinetuneSummary {
         algo: train_config.algo.to_string(),
@@ -627,6 +642,40 @@ mod tests {
             assert_eq!(resumed.offline_eval, expected.offline_eval, "{algo}");
             let again = resume_finetune(&cut, &quiet).unwrap_err().to_string();
             assert!(again.contains("has finished"), "{again}");
+        }
+    }
+
+    #[test]
+    fn a_stopped_finetune_resumes_from_the_episode_end_to_the_uninterrupted_one() {
+        use crate::run::stop::testing::stopping_after;
+        let dir = tempfile::tempdir().unwrap();
+        let run = offline(dir.path(), "epic");
+        let config = FinetuneConfig {
+            online_steps: 500,
+            resume_every: 0,
+            ..settings()
+        };
+        let (whole, stopped) = (dir.path().join("whole"), dir.path().join("stopped"));
+        let expected = finetune(&run, &config, &whole, &TrainOptions::quiet()).unwrap();
+        let error = finetune(&run, &config, &stopped, &stopping_after(120)).unwrap_err();
+        let RunError::Stopped { step, .. } = error else {
+            panic!("not stopped: {error}");
+        };
+        assert!((120..500).contains(&step), "stopped at {step}");
+        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+        let (point, _) = resume_point::newest::<LoopState>(&stopped.join(RESUME_DIR)).unwrap();
+        assert_eq!(point.state.step, step);
+        assert_eq!(point.state.online_anchors.len() as u64, step);
+
+        let (resumed, _) = resume_finetune(&stopped, &TrainOptions::quiet()).unwrap();
+        assert_eq!(resumed.final_eval, expected.final_eval);
+        for file in [
+            "train.csv",
+            "eval.csv",
+            "checkpoints/step_000000500.safetensors",
+        ] {
+            let read = |d: &Path| fs::read(d.join(file)).unwrap();
+            assert_eq!(read(&stopped), read(&whole), "{file}");
         }
     }
 

@@ -21,8 +21,10 @@ pub mod metrics_log;
 pub mod online;
 mod peer_cache;
 pub mod plots;
+pub mod progress;
 pub mod report;
 mod resume_point;
+pub mod stop;
 pub mod sweep;
 pub mod train;
 
@@ -79,6 +81,15 @@ pub enum RunError {
         term: String,
         /// Its value.
         value: f64,
+    },
+    /// The run stopped before its end because its [`stop::StopSignal`] asked it to, leaving a
+    /// checkpoint (offline) or resume point (online, fine-tuning) that `--resume` continues from.
+    #[error("stopped on request after step {step}; {} continues it", .checkpoint.display())]
+    Stopped {
+        /// The last step done.
+        step: u64,
+        /// The sidecar of the checkpoint or resume point written at that step.
+        checkpoint: PathBuf,
     },
 }
 

@@ -38,11 +38,11 @@ use super::config::{OnlineConfig, SaveReplay};
 use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
+use super::progress::Progress;
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
 use super::train::{
-    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, progress_bar,
-    refuse_a_run_made_already,
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, refuse_a_run_made_already,
 };
 use super::{RunError, TrainConfig};
 
@@ -233,8 +233,6 @@ fn run_online(
     let mut window = MetricWindow::from_sums(&state.window);
     let mut recent_returns: VecDeque<f64> = state.recent_returns.iter().copied().collect();
 
-    let bar = progress_bar(options, config.steps, config.algo.as_str());
-    bar.inc(state.step);
     for step in state.step + 1..=config.steps {
         if step <= config.warmup_steps {
             action.fill_with(|| state.action_rng.random_range(-1.0..=1.0));
@@ -257,7 +255,10 @@ fn run_online(
                 state.updates += 1;
             }
         }
-        bar.inc(1);
+        options.progress.report(&Progress::Step {
+            step,
+            total: config.steps,
+        });
 
         if (step % config.log_every == 0 || step == config.steps) && !window.is_empty() {
             let mean_return = if recent_returns.is_empty() {
@@ -288,7 +289,11 @@ fn run_online(
             )?;
             state.eval_seconds += eval_started.elapsed().as_secs_f64();
             log.eval(&result.log_row(step))?;
-            bar.set_message(format!("return {:.2}", result.mean_return));
+            options.progress.report(&Progress::Evaluation {
+                step,
+                total: config.steps,
+                result: &result,
+            });
             evaluation = Some(result.mean_return);
             state.final_eval = Some(result);
         }
@@ -315,12 +320,14 @@ fn run_online(
                 saver.save(&saver.checkpoints, step, algorithm.as_ref(), &buffer)?;
         }
 
-        // At the first episode start after each `resume_every` steps: the episode about to
-        // begin is a function of its reset seed, so nothing of the environment needs saving.
+        // At the first episode start after each `resume_every` steps, and at the first after a
+        // stop was asked for: the episode about to begin is a function of its reset seed, so
+        // nothing of the environment needs saving.
         let due = config.resume_every > 0
             && step < config.steps
             && step / config.resume_every > state.step / config.resume_every;
-        if due && episode_ended.is_some() {
+        let stopping = step < config.steps && options.stop.is_requested();
+        if (due || stopping) && episode_ended.is_some() {
             debug_assert!(runner.at_episode_start());
             (state.resets, state.episode_seed) = runner.reset_state();
             state.runner_steps = runner.steps();
@@ -328,18 +335,22 @@ fn run_online(
             state.seconds = seconds_before + started.elapsed().as_secs_f64();
             state.recent_returns = recent_returns.iter().copied().collect();
             state.window = window.sums();
-            resume_point::save(
+            let point = resume_point::save(
                 &out_dir.join(RESUME_DIR),
                 state.step,
                 &state,
                 algorithm.as_ref(),
                 &saver.info(),
                 &buffer,
-            )
-            .inspect_err(|_| bar.abandon())?;
+            )?;
+            if stopping {
+                return Err(RunError::Stopped {
+                    step,
+                    checkpoint: point,
+                });
+            }
         }
     }
-    bar.finish_and_clear();
 
     let replay = match config.save_replay {
         SaveReplay::None => None,
@@ -586,6 +597,53 @@ mod tests {
         ])
         .unwrap();
         resumes_bit_identically(&config);
+    }
+
+    #[test]
+    fn a_stop_waits_for_the_episode_end_and_resumes_to_the_uninterrupted_run() {
+        use crate::run::stop::testing::stopping_after;
+        let dir = tempfile::tempdir().unwrap();
+        let (whole, stopped) = (dir.path().join("whole"), dir.path().join("stopped"));
+        let mut config = small(4);
+        config.resume_every = 0;
+        let expected = train_online(&config, &whole, &TrainOptions::quiet()).unwrap();
+
+        let error = train_online(&config, &stopped, &stopping_after(250)).unwrap_err();
+        let RunError::Stopped { step, checkpoint } = error else {
+            panic!("not stopped: {error}");
+        };
+        let (point, _) = resume_point::newest::<LoopState>(&stopped.join(RESUME_DIR)).unwrap();
+        assert_eq!(point.state.step, step);
+        assert!(
+            (250..700).contains(&step),
+            "at the first episode start from step 250 on, not {step}"
+        );
+        assert!(
+            point.state.episodes >= 1,
+            "lineworld episodes end within 200 steps"
+        );
+        assert_eq!(
+            checkpoint,
+            stopped
+                .join(RESUME_DIR)
+                .join(format!("step_{step:09}.json"))
+        );
+        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+
+        let (resumed, skipped) = resume_online(&stopped, &TrainOptions::quiet()).unwrap();
+        assert!(skipped.is_empty());
+        assert_eq!(
+            (resumed.updates, resumed.episodes, &resumed.final_eval),
+            (expected.updates, expected.episodes, &expected.final_eval)
+        );
+        for file in [
+            "train.csv",
+            "eval.csv",
+            "checkpoints/step_000000700.safetensors",
+        ] {
+            let read = |d: &Path| fs::read(d.join(file)).unwrap();
+            assert_eq!(read(&stopped), read(&whole), "{file}");
+        }
     }
 
     #[test]

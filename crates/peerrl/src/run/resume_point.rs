@@ -29,7 +29,8 @@ pub(super) struct ResumePoint<S> {
 pub const RESUME_DIR: &str = "resume";
 
 /// Writes the resume point of `step` into `dir` — the replay buffer, the loop state, then the
-/// algorithm's checkpoint, whose sidecar completes it — and removes older ones.
+/// algorithm's checkpoint, whose sidecar completes it — removes older ones, and returns that
+/// sidecar's path.
 pub(super) fn save<S: Serialize>(
     dir: &Path,
     step: u64,
@@ -37,7 +38,7 @@ pub(super) fn save<S: Serialize>(
     algorithm: &dyn Algorithm,
     info: &RunInfo<'_>,
     buffer: &ReplayBuffer,
-) -> Result<(), RunError> {
+) -> Result<PathBuf, RunError> {
     fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
     let stem = format!("step_{step:09}");
     checkpoint::write_atomically(
@@ -46,7 +47,7 @@ pub(super) fn save<S: Serialize>(
     )?;
     let json = serde_json::to_vec(state).map_err(|e| RunError::Config(e.to_string()))?;
     checkpoint::write_atomically(&dir.join(format!("{stem}.loop.json")), &json)?;
-    checkpoint::save(dir, step, algorithm, info, None)?;
+    let sidecar = checkpoint::save(dir, step, algorithm, info, None)?;
     for entry in fs::read_dir(dir).map_err(|e| RunError::io(dir, e))? {
         let path = entry.map_err(|e| RunError::io(dir, e))?.path();
         let name = path
@@ -57,7 +58,7 @@ pub(super) fn save<S: Serialize>(
             fs::remove_file(&path).map_err(|e| RunError::io(&path, e))?;
         }
     }
-    Ok(())
+    Ok(sidecar)
 }
 
 /// Why a run has no resume point.

@@ -333,12 +333,13 @@ pub struct SweepManifest {
 }
 
 impl SweepManifest {
-    /// What each run of the sweep runs with: no progress bars, and one peer cache in the sweep
-    /// directory, so that the runs after the first over a dataset skip its peer search.
+    /// What each run of the sweep runs with: one peer cache in the sweep directory, so that
+    /// the runs after the first over a dataset skip its peer search; no progress reports and no
+    /// stop signal, which the caller adds.
     pub fn run_options(&self) -> TrainOptions {
         TrainOptions {
-            progress: false,
             peer_cache: Some(self.out.join("peer-cache")),
+            ..TrainOptions::default()
         }
     }
 }
@@ -473,6 +474,13 @@ pub enum SweepEvent<'a> {
     Finished(&'a SweepRun, &'a TrainSummary),
     /// Stopped by an error (the other runs go on).
     Failed(&'a SweepRun, &'a str),
+    /// Stopped on request after `step`, with a checkpoint there to resume from.
+    Stopped {
+        /// The run.
+        run: &'a SweepRun,
+        /// The last step done.
+        step: u64,
+    },
 }
 
 /// Counts of a sweep's runs after [`run_sweep`].
@@ -484,6 +492,8 @@ pub struct SweepOutcome {
     pub skipped: usize,
     /// Runs that stopped with an error: (index, error).
     pub failed: Vec<(usize, String)>,
+    /// Runs stopped on request, with a checkpoint to resume from, in index order.
+    pub stopped: Vec<usize>,
 }
 
 /// Brings one run to its end: skips it if finished, continues it from its newest checkpoint,
@@ -516,8 +526,9 @@ pub fn run_one(
     Ok(Some(summary))
 }
 
-/// Runs every run of the manifest not yet finished, `parallel` at a time, in manifest order. A
-/// run that fails (or panics) is reported and counted, and the others go on.
+/// Runs every run of the manifest not yet finished, `parallel` at a time, in manifest order,
+/// with the manifest's [`SweepManifest::run_options`]. A run that fails (or panics) is reported
+/// and counted, and the others go on.
 ///
 /// Each of the `parallel` workers runs its runs in a thread pool of its own, of
 /// `threads_per_run` threads (at least 1): runs sharing one pool wait on one another's parallel
@@ -529,9 +540,27 @@ pub fn run_sweep(
     threads_per_run: usize,
     on_event: &(dyn Fn(SweepEvent) + Sync),
 ) -> SweepOutcome {
+    run_sweep_with(
+        manifest,
+        parallel,
+        threads_per_run,
+        &|_| manifest.run_options(),
+        on_event,
+    )
+}
+
+/// [`run_sweep`] with each run's options from `options_for` (the manifest's and what the caller
+/// adds: its progress, a stop signal). Once a run's stop signal is raised, the runs under way
+/// stop at a checkpoint and no other starts.
+pub fn run_sweep_with(
+    manifest: &SweepManifest,
+    parallel: usize,
+    threads_per_run: usize,
+    options_for: &(dyn Fn(&SweepRun) -> TrainOptions + Sync),
+    on_event: &(dyn Fn(SweepEvent) + Sync),
+) -> SweepOutcome {
     let next = AtomicUsize::new(0);
     let outcome = Mutex::new(SweepOutcome::default());
-    let options = manifest.run_options();
     std::thread::scope(|scope| {
         for _ in 0..parallel.clamp(1, manifest.runs.len().max(1)) {
             scope.spawn(|| {
@@ -539,29 +568,42 @@ pub fn run_sweep(
                     .num_threads(threads_per_run.max(1))
                     .build();
                 while let Some(run) = manifest.runs.get(next.fetch_add(1, Ordering::SeqCst)) {
-                    let result = catch_unwind(AssertUnwindSafe(|| {
-                        match &pool {
-                            Ok(pool) => pool.install(|| run_one(run, &options, on_event)),
-                            Err(_) => run_one(run, &options, on_event),
-                        }
-                        .map_err(|e| e.to_string())
-                    }))
-                    .unwrap_or_else(|panic| Err(panic_text(panic.as_ref())));
-                    let mut outcome = outcome.lock().unwrap_or_else(|p| p.into_inner());
-                    match result {
-                        Ok(Some(_)) => outcome.finished += 1,
-                        Ok(None) => outcome.skipped += 1,
-                        Err(error) => {
-                            on_event(SweepEvent::Failed(run, &error));
-                            outcome.failed.push((run.index, error));
-                        }
+                    let options = options_for(run);
+                    if options.stop.is_requested() {
+                        break;
                     }
+                    let result = catch_unwind(AssertUnwindSafe(|| match &pool {
+                        Ok(pool) => pool.install(|| run_one(run, &options, on_event)),
+                        Err(_) => run_one(run, &options, on_event),
+                    }))
+                    .map_err(|panic| panic_text(panic.as_ref()));
+                    let mut outcome = outcome.lock().unwrap_or_else(|p| p.into_inner());
+                    let error = match result {
+                        Ok(Ok(Some(_))) => {
+                            outcome.finished += 1;
+                            continue;
+                        }
+                        Ok(Ok(None)) => {
+                            outcome.skipped += 1;
+                            continue;
+                        }
+                        Ok(Err(RunError::Stopped { step, .. })) => {
+                            on_event(SweepEvent::Stopped { run, step });
+                            outcome.stopped.push(run.index);
+                            continue;
+                        }
+                        Ok(Err(error)) => error.to_string(),
+                        Err(panic) => panic,
+                    };
+                    on_event(SweepEvent::Failed(run, &error));
+                    outcome.failed.push((run.index, error));
                 }
             });
         }
     });
     let mut outcome = outcome.into_inner().unwrap_or_else(|p| p.into_inner());
     outcome.failed.sort();
+    outcome.stopped.sort_unstable();
     outcome
 }
 
@@ -793,6 +835,7 @@ mod tests {
                 SweepEvent::Started { run, resumed } => format!("start {} {resumed}", run.index),
                 SweepEvent::Finished(r, _) => format!("done {}", r.index),
                 SweepEvent::Failed(r, e) => format!("fail {} {e}", r.index),
+                SweepEvent::Stopped { run, step } => format!("stop {} {step}", run.index),
             };
             events.lock().unwrap().push(text);
         };
@@ -849,6 +892,57 @@ mod tests {
         );
         drop(lock);
         assert_eq!(run_state(stopped).unwrap(), RunState::Resumable);
+    }
+
+    #[test]
+    fn a_stopped_sweep_starts_no_more_runs_and_resumes_to_the_uninterrupted_sweep() {
+        use crate::run::stop::testing::stopping_after;
+        let dir = tempfile::tempdir().unwrap();
+        let mut straight = plan(TINY)
+            .expand(Some(&dir.path().join("straight")))
+            .unwrap();
+        straight.runs.truncate(2);
+        let mut stopped = plan(TINY)
+            .expand(Some(&dir.path().join("stopped")))
+            .unwrap();
+        stopped.runs.truncate(2);
+        assert_eq!(run_sweep(&straight, 1, 1, &|_| {}).finished, 2);
+
+        let events = Mutex::new(Vec::new());
+        let record = |event: SweepEvent| {
+            if let SweepEvent::Stopped { run, step } = event {
+                events.lock().unwrap().push((run.index, step));
+            }
+        };
+        let stopping = stopping_after(25);
+        let options = |_: &SweepRun| TrainOptions {
+            peer_cache: stopped.run_options().peer_cache,
+            ..stopping.clone()
+        };
+        let outcome = run_sweep_with(&stopped, 1, 1, &options, &record);
+        assert_eq!(outcome.stopped, [0]);
+        assert_eq!((outcome.finished, outcome.failed.len()), (0, 0));
+        assert_eq!(*events.lock().unwrap(), [(0, 25)]);
+        assert!(
+            !stopped.runs[0]
+                .dir
+                .join(super::super::lock::LOCK_FILE)
+                .exists()
+        );
+        assert_eq!(run_state(&stopped.runs[0]).unwrap(), RunState::Resumable);
+        assert!(
+            !stopped.runs[1].dir.exists(),
+            "no run starts after the stop"
+        );
+
+        let resumed = run_sweep(&stopped, 1, 1, &|_| {});
+        assert_eq!(resumed.finished, 2);
+        for (a, b) in straight.runs.iter().zip(&stopped.runs) {
+            let weights = |run: &SweepRun| {
+                fs::read(run.dir.join("checkpoints/step_000000040.safetensors")).unwrap()
+            };
+            assert_eq!(weights(a), weights(b), "run {}", a.index);
+        }
     }
 
     #[test]

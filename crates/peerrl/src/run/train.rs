@@ -9,10 +9,9 @@
 use std::borrow::Cow;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::algos::bc::Bc;
@@ -35,6 +34,8 @@ use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::peer_cache;
+use super::progress::{Progress, ProgressSink};
+use super::stop::StopSignal;
 use super::{RunError, TrainConfig};
 
 /// Random streams of a run, all derived from its seed: network initialisation, batch sampling,
@@ -43,18 +44,21 @@ const STREAM_INIT: u64 = 0;
 pub(crate) const STREAM_BATCHES: u64 = 1;
 pub(crate) const STREAM_NOISE: u64 = 2;
 
-/// How the loop reports while it runs, and where it may keep what outlives a run.
+/// How the loop reports while it runs, what may stop it, and where it may keep what outlives
+/// a run.
 #[derive(Clone, Debug, Default)]
 pub struct TrainOptions {
-    /// Draw progress bars on stderr (they hide themselves when stderr is not a terminal).
-    pub progress: bool,
+    /// Where the loop reports its peer search, steps and evaluations (nowhere by default).
+    pub progress: ProgressSink,
+    /// Asks the loop to stop before its end, leaving a point to resume from (`stop.rs`).
+    pub stop: StopSignal,
     /// A directory where PIC's peer lists are kept between runs (`peer_cache.rs`): a run over
     /// a dataset whose lists are there skips the peer search. `None` searches every time.
     pub peer_cache: Option<PathBuf>,
 }
 
 impl TrainOptions {
-    /// No progress bars and no peer cache: what tests and sweep tasks run with.
+    /// No progress reports, no stop signal and no peer cache: what tests run with.
     pub fn quiet() -> Self {
         Self::default()
     }
@@ -245,8 +249,8 @@ pub fn fill_peer_cache(
 }
 
 /// The peer keys of the dataset states in the space of `pic.metric` (the raw states by
-/// default), their width, and their peer lists, from the cache or searched with a progress
-/// bar; `on_search` hears when rows are searched.
+/// default), their width, and their peer lists, from the cache or searched with its progress
+/// reported; `on_search` hears when rows are searched.
 fn search_peers<'a>(
     dataset: &'a Dataset,
     config: &TrainConfig,
@@ -258,18 +262,23 @@ fn search_peers<'a>(
         dataset.obs_dim(),
         &config.pic.metric_config(config.seed),
     )?;
-    let bar = progress_bar(options, dataset.len() as u64, "peer index");
+    let total = dataset.len() as u64;
+    // Held while reporting, so that the threads' reports arrive in order and the last is `total`.
+    let searched = Mutex::new(0);
     let lists = peer_cache::peer_lists(
         options.peer_cache.as_deref(),
         &keys,
         key_dim,
         config.pic.k,
-        &|done| {
+        &|rows| {
             on_search();
-            bar.inc(done as u64);
+            let mut done = searched.lock().unwrap_or_else(|p| p.into_inner());
+            *done += rows as u64;
+            options
+                .progress
+                .report(&Progress::PeerSearch { done: *done, total });
         },
     )?;
-    bar.finish_and_clear();
     Ok((keys, key_dim, lists))
 }
 
@@ -431,10 +440,14 @@ fn run_loop(
         env: env.as_deref(),
     };
 
-    let bar = progress_bar(options, config.steps, config.algo.as_str());
-    bar.set_position(first_step - 1);
     let mut window_update_seconds = 0.0;
     let mut final_eval = None;
+    // A checkpoint written off the schedule because the run was asked to stop is superseded by
+    // the next one written, and removed then, so the run ends with an uninterrupted run's files.
+    let mut stop_checkpoint = resume_from
+        .as_ref()
+        .filter(|(_, c)| c.sidecar.resume.as_ref().is_some_and(|r| r.stopped_early))
+        .map(|(path, _)| path.clone());
 
     for step in first_step..=config.steps {
         let update_started = Instant::now();
@@ -445,7 +458,6 @@ fn run_loop(
         window_update_seconds += elapsed;
         for &(name, value) in metrics.values() {
             if !value.is_finite() {
-                bar.abandon();
                 return Err(RunError::Diverged {
                     step,
                     term: format!("`{name}`"),
@@ -463,7 +475,10 @@ fn run_loop(
                 }
             }
         }
-        bar.inc(1);
+        options.progress.report(&Progress::Step {
+            step,
+            total: config.steps,
+        });
 
         if step % config.log_every == 0 || step == config.steps {
             let mut row = vec![
@@ -494,15 +509,17 @@ fn run_loop(
                 evaluation_seed(config.seed, step),
             )?;
             log.eval(&result.log_row(step))?;
-            bar.set_message(format!(
-                "return {:.2} success {:.0}%",
-                result.mean_return,
-                100.0 * result.success_rate
-            ));
+            options.progress.report(&Progress::Evaluation {
+                step,
+                total: config.steps,
+                result: &result,
+            });
             final_eval = Some(result);
         }
 
-        if step % config.checkpoint_every == 0 || step == config.steps {
+        let scheduled = step % config.checkpoint_every == 0 || step == config.steps;
+        let stopping = step < config.steps && options.stop.is_requested();
+        if scheduled || stopping {
             let state = ResumeState {
                 batch_rng: batch_rng.clone(),
                 noise_rng: noise_rng.clone(),
@@ -516,14 +533,26 @@ fn run_loop(
                     })
                     .collect(),
                 update_seconds,
+                stopped_early: !scheduled,
             };
             last_checkpoint =
-                checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, Some(state))
-                    .inspect_err(|_| bar.abandon())?;
-            checkpoint::prune(&checkpoints, config.keep_checkpoints)?;
+                checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, Some(state))?;
+            if let Some(superseded) = stop_checkpoint.take() {
+                checkpoint::remove(&superseded)?;
+            }
+            // Only scheduled checkpoints count against `keep_checkpoints`: a stop's own must
+            // not push an older one out.
+            if scheduled {
+                checkpoint::prune(&checkpoints, config.keep_checkpoints)?;
+            }
+        }
+        if stopping {
+            return Err(RunError::Stopped {
+                step,
+                checkpoint: last_checkpoint,
+            });
         }
     }
-    bar.finish_and_clear();
 
     // A run killed after its last checkpoint but before its summary: its last evaluation is
     // logged already, so it is repeated (it is deterministic) without logging it again.
@@ -570,21 +599,6 @@ fn check_env_matches(name: &str, obs_dim: usize, act_dim: usize) -> Result<(), R
         )));
     }
     Ok(())
-}
-
-/// A progress bar of `len` steps on stderr, or a hidden one without `options.progress`.
-pub(crate) fn progress_bar(options: &TrainOptions, len: u64, label: &str) -> ProgressBar {
-    if !options.progress {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template(
-        "{prefix:>10} {bar:30} {pos}/{len} {per_sec:>12} eta {eta} {msg}",
-    ) {
-        bar.set_style(style);
-    }
-    bar.set_prefix(label.to_string());
-    bar
 }
 
 #[cfg(test)]
@@ -767,6 +781,83 @@ mod tests {
         fs::remove_dir_all(run.join("checkpoints")).unwrap();
         train(&config, &run, &TrainOptions::default())
             .expect("a run stopped before its first checkpoint starts again");
+    }
+
+    fn checkpoint_names(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(dir.join("checkpoints"))
+            .expect("lists")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn a_run_stopped_on_request_twice_resumes_to_the_uninterrupted_run() {
+        use crate::run::stop::testing::stopping_after;
+        let root = tempfile::tempdir().expect("temp dir");
+        let (straight, stopped) = (root.path().join("straight"), root.path().join("stopped"));
+        let mut config = tiny_config(AlgoName::PicTd3);
+        config.keep_checkpoints = 1;
+        train(&config, &straight, &TrainOptions::default()).expect("trains");
+
+        let error = train(&config, &stopped, &stopping_after(27)).unwrap_err();
+        let stop_checkpoint = stopped.join("checkpoints/step_000000027.json");
+        assert!(
+            matches!(&error, RunError::Stopped { step: 27, checkpoint } if *checkpoint == stop_checkpoint),
+            "{error}"
+        );
+        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+        assert!(!stopped.join("summary.json").exists());
+        assert_eq!(
+            checkpoint_names(&stopped),
+            [
+                "step_000000020.json",
+                "step_000000020.safetensors",
+                "step_000000027.json",
+                "step_000000027.safetensors"
+            ],
+            "the stop's checkpoint pushes no scheduled one out"
+        );
+
+        let point = find_resume_point(&stopped).expect("a resume point");
+        assert_eq!(point.checkpoint.sidecar.step, 27);
+        let again = resume(point, &stopping_after(33)).unwrap_err();
+        assert!(
+            matches!(again, RunError::Stopped { step: 33, .. }),
+            "{again}"
+        );
+        assert!(!stop_checkpoint.exists(), "superseded by the second stop's");
+
+        let summary = resume(
+            find_resume_point(&stopped).expect("a resume point"),
+            &TrainOptions::default(),
+        )
+        .expect("resumes");
+        assert_eq!(summary.resumed_at_step, Some(33));
+        assert_eq!(final_tensors(&straight), final_tensors(&stopped));
+        assert_eq!(
+            train_csv_without_timing(&straight),
+            train_csv_without_timing(&stopped)
+        );
+        let eval = |dir: &Path| fs::read_to_string(dir.join("eval.csv")).expect("eval.csv");
+        assert_eq!(eval(&straight), eval(&stopped));
+        assert_eq!(
+            checkpoint_names(&straight),
+            checkpoint_names(&stopped),
+            "the stops' checkpoints are gone"
+        );
+    }
+
+    #[test]
+    fn a_stop_at_the_last_step_finishes_the_run() {
+        use crate::run::stop::testing::stopping_after;
+        let root = tempfile::tempdir().expect("temp dir");
+        let run = root.path().join("run");
+        let summary =
+            train(&tiny_config(AlgoName::Bc), &run, &stopping_after(40)).expect("finishes");
+        assert_eq!(summary.steps, 40);
+        assert!(run.join("summary.json").exists());
     }
 
     fn copy_dir(from: &Path, to: &Path) {
