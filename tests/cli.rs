@@ -2320,6 +2320,8 @@ fn extending_an_iql_run_whose_learning_rate_anneals_over_its_steps_is_refused() 
     ]);
     assert_success(&extended);
     assert_eq!(summary(&constant)["steps"], 200);
+}
+
 /// Runs `peerrl args` with its stdout a pipe whose reading end is already closed, as after
 /// `| head -1` has read its line; stderr is captured.
 fn peerrl_into_a_closed_pipe(args: &[&str]) -> Output {
