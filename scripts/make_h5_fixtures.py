@@ -26,6 +26,10 @@ d4rl_no_next_obs.hdf5   D4RL layout without next_observations: float64 observati
                         episodes ending in a terminal, a timeout, both, a one-step timeout
                         episode, and an unfinished last episode.
 d4rl_no_timeouts.hdf5   Without next_observations and timeouts, uint8 terminals, contiguous.
+d4rl_next_obs_no_timeouts.hdf5
+                        With next_observations but no timeouts: one-step episodes among
+                        longer ones, some ending in a terminal; episodes end where
+                        next_observations[t] is not observations[t + 1].
 minari_flat/            A Minari dataset directory: data/main_data.hdf5 (12 episode groups,
                         created with track_order as Minari does, chunked, with infos groups)
                         and data/metadata.json (Minari >= 0.5).
@@ -250,6 +254,41 @@ def write_d4rl_no_timeouts(path, rng):
     no_timeouts = np.zeros(20, dtype=bool)
     transitions = qlearning(observations, actions, rewards, terminals.astype(bool), no_timeouts)
     return expected_entry(transitions, None)
+
+
+def write_d4rl_next_obs_no_timeouts(path, rng):
+    episodes = [(1, False), (1, False), (3, True), (1, False), (4, False), (1, True), (2, False)]
+    observations, next_observations, terminals = [], [], []
+    for length, terminal in episodes:
+        states = rng.normal(size=(length + 1, 2)).astype(np.float32)
+        observations.append(states[:-1])
+        next_observations.append(states[1:])
+        flags = np.zeros(length, dtype=bool)
+        flags[-1] = terminal
+        terminals.append(flags)
+    observations = np.concatenate(observations)
+    next_observations = np.concatenate(next_observations)
+    terminals = np.concatenate(terminals)
+    n = len(terminals)
+    actions = random_actions(rng, n, 1)
+    rewards = rng.normal(size=n).astype(np.float32)
+    with h5py.File(path, "w") as f:
+        f.create_dataset("observations", data=observations)
+        f.create_dataset("next_observations", data=next_observations)
+        f.create_dataset("actions", data=actions)
+        f.create_dataset("rewards", data=rewards)
+        f.create_dataset("terminals", data=terminals)
+    leaves = np.append(np.any(next_observations[:-1] != observations[1:], axis=1), False)
+    timeouts = leaves & ~terminals
+    transitions = {
+        "observations": observations,
+        "actions": actions,
+        "rewards": rewards,
+        "next_observations": next_observations,
+        "terminals": terminals,
+        "timeouts": timeouts,
+    }
+    return expected_entry(transitions, None, inferred_episode_ends=int(timeouts.sum()))
 
 
 def minari_episode(group, episode_id, observations, actions, rewards, terminations, truncations):
@@ -579,6 +618,9 @@ def write_all(out):
                 "D4RL/pen/human-v2",
                 lambda rows: rng.normal(size=(rows, 45)),
                 24,
+            ),
+            "d4rl_next_obs_no_timeouts.hdf5": write_d4rl_next_obs_no_timeouts(
+                out / "d4rl_next_obs_no_timeouts.hdf5", rng
             ),
         },
         "malformed": write_malformed(out),

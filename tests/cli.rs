@@ -1951,3 +1951,151 @@ fn a_run_directory_in_use_by_a_live_process_is_refused_and_left_as_it_was() {
     std::fs::remove_file(run.join("summary.json")).unwrap();
     assert_fails_with(&peerrl(&["train", "--resume", run_arg]), "is in use");
 }
+
+fn write_h5_with_python(dir: &Path, program: &str) {
+    let made = Command::new(venv_python())
+        .current_dir(dir)
+        .args(["-c", program])
+        .output()
+        .expect("the venv python runs (scripts/setup.sh makes .venv)");
+    assert_success(&made);
+}
+
+#[test]
+fn datasets_info_counts_true_episodes_and_a_file_without_episode_ends_needs_a_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    write_h5_with_python(
+        dir.path(),
+        "import h5py, numpy as np\n\
+         rng = np.random.default_rng(0)\n\
+         terminals = np.zeros(2000, bool)\n\
+         terminals[199::200] = True\n\
+         with h5py.File('one_step.hdf5', 'w') as f:\n\
+         \x20   f['observations'] = rng.normal(size=(2000, 3)).astype(np.float32)\n\
+         \x20   f['next_observations'] = rng.normal(size=(2000, 3)).astype(np.float32)\n\
+         \x20   f['actions'] = rng.uniform(-1, 1, size=(2000, 1)).astype(np.float32)\n\
+         \x20   f['rewards'] = np.ones(2000, np.float32)\n\
+         \x20   f['terminals'] = terminals\n\
+         with h5py.File('neither.hdf5', 'w') as f:\n\
+         \x20   f['observations'] = np.tile(np.arange(50, dtype=np.float32), 4)[:, None]\n\
+         \x20   f['actions'] = np.zeros((200, 1), np.float32)\n\
+         \x20   f['rewards'] = np.ones(200, np.float32)\n\
+         \x20   f['terminals'] = np.zeros(200, bool)\n",
+    );
+    let one_step = dir.path().join("one_step.hdf5");
+    let one_step = one_step.to_str().unwrap();
+    let info = peerrl(&["datasets", "info", one_step]);
+    assert_success(&info);
+    assert!(
+        stdout(&info).contains("episodes: 2000 (10 terminals, 1990 timeouts)"),
+        "{}",
+        stdout(&info)
+    );
+    assert!(
+        stderr(&info).contains(&format!(
+            "warning: {one_step}: no 'timeouts' key: 1990 episode ends inferred where \
+             next_observations[t] differs from observations[t + 1]"
+        )),
+        "{}",
+        stderr(&info)
+    );
+
+    let neither = dir.path().join("neither.hdf5");
+    let neither = neither.to_str().unwrap();
+    let refused = peerrl(&["datasets", "info", neither]);
+    assert_fails_with(&refused, "neither 'timeouts' nor 'next_observations'");
+    assert_fails_with(&refused, "transitions across episode boundaries");
+    for (setting, episodes) in [
+        ("time-limit=50", "episodes: 4 (0 terminals, 4 timeouts)"),
+        ("terminals-only", "episodes: 1 (0 terminals, 0 timeouts)"),
+    ] {
+        let info = peerrl(&["datasets", "info", neither, "--episode-ends", setting]);
+        assert_success(&info);
+        assert!(stdout(&info).contains(episodes), "{}", stdout(&info));
+        assert!(!stderr(&info).contains("warning"), "{}", stderr(&info));
+    }
+    let usage = peerrl(&[
+        "datasets",
+        "info",
+        neither,
+        "--episode-ends",
+        "time-limit=0",
+    ]);
+    assert_eq!(usage.status.code(), Some(2), "a usage error");
+    assert!(
+        stderr(&usage).contains("`time-limit=0` is not an episode_ends setting"),
+        "{}",
+        stderr(&usage)
+    );
+
+    let run = dir.path().join("run");
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--algo",
+            "bc",
+            "--dataset",
+            neither,
+            "--steps",
+            "5",
+        ];
+        args.extend_from_slice(&["--set", "bc.hidden=[8,8]", "--quiet", "--out"]);
+        args.push(run.to_str().unwrap());
+        args.extend_from_slice(extra);
+        peerrl(&args)
+    };
+    assert_fails_with(&train(&[]), "neither 'timeouts' nor 'next_observations'");
+    assert_success(&train(&["--set", "episode_ends=time-limit=50"]));
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(
+        config.contains("episode_ends = \"time-limit=50\"\n"),
+        "{config}"
+    );
+}
+
+#[test]
+fn report_sets_runs_of_other_settings_apart_and_refuses_a_seed_counted_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, steps: u32| {
+        let out = dir.path().join(name);
+        let trained = train_small_with(
+            "td3-bc",
+            "lineworld-easy",
+            &out,
+            steps,
+            &["--set", "eval_every=50"],
+        );
+        assert_success(&trained);
+        out.to_str().unwrap().to_string()
+    };
+    let (short, long) = (run("short", 100), run("long", 200));
+    let report = peerrl(&["report", &short, &long]);
+    assert_success(&report);
+    let table = stdout(&report);
+    assert_eq!(table.lines().count(), 4, "two rows:\n{table}");
+    assert!(
+        table.contains("| lineworld-easy | td3-bc (steps=100) | 100 | 1 |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| lineworld-easy | td3-bc (steps=200) | 200 | 1 |"),
+        "{table}"
+    );
+    let halfway = peerrl(&["report", &short, &long, "--at-step", "100"]);
+    assert_success(&halfway);
+    let table = stdout(&halfway);
+    assert!(
+        table.contains("| td3-bc (steps=100) | 100 | 1 |")
+            && table.contains("| td3-bc (steps=200) | 100 | 1 |"),
+        "{table}"
+    );
+
+    let again = run("again", 100);
+    assert_fails_with(
+        &peerrl(&["report", &short, &long, &again]),
+        &format!(
+            "{short} and {again} are runs of td3-bc on lineworld-easy (steps=100) with the same \
+             settings and the same seed 0"
+        ),
+    );
+}

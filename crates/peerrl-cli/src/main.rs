@@ -10,6 +10,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 
 use peerrl::algos::AlgoName;
+use peerrl::data::{EpisodeEnds, ReadWarning};
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::peers::PeerMetric;
 use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
@@ -21,7 +22,7 @@ use peerrl::run::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{
-    TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train,
+    TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train_on,
 };
 use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
 
@@ -396,6 +397,11 @@ enum DatasetsCommand {
         /// Print JSON instead of text [default: off].
         #[arg(long)]
         json: bool,
+        /// How the episodes of a D4RL file with neither `timeouts` nor `next_observations`
+        /// end: `terminals-only`, or `time-limit=N` (an episode also ends at its N-th row);
+        /// such a file is refused without it. A run takes it as `--set episode_ends=...`.
+        #[arg(long)]
+        episode_ends: Option<EpisodeEnds>,
     },
 }
 
@@ -609,10 +615,20 @@ fn train_command(args: TrainArgs) -> Result<()> {
         config.seed,
         out.display()
     );
-    let summary = train(&config, &out, &options)
+    let loaded = datasets::load_with(&config.dataset, config.seed, config.episode_ends)
+        .with_context(|| format!("training into {}", out.display()))?;
+    warn_about_reading(&config.dataset, &loaded.warnings);
+    let summary = train_on(&config, loaded, &out, &options)
         .with_context(|| format!("training into {}", out.display()))?;
     print_summary(&summary);
     Ok(())
+}
+
+/// Passes on what a dataset's reader reported, one `warning:` line each.
+fn warn_about_reading(dataset: &str, warnings: &[ReadWarning]) {
+    for warning in warnings {
+        eprintln!("warning: {dataset}: {warning}");
+    }
 }
 
 fn sweep_command(args: SweepArgs) -> Result<()> {
@@ -1077,8 +1093,14 @@ fn datasets_command(command: DatasetsCommand) -> Result<()> {
                 println!("{name}");
             }
         }
-        DatasetsCommand::Info { dataset, json } => {
-            let info = datasets::info(&dataset).with_context(|| format!("loading {dataset}"))?;
+        DatasetsCommand::Info {
+            dataset,
+            json,
+            episode_ends,
+        } => {
+            let (info, warnings) = datasets::info(&dataset, episode_ends)
+                .with_context(|| format!("loading {dataset}"))?;
+            warn_about_reading(&dataset, &warnings);
             if json {
                 println!("{}", serde_json::to_string_pretty(&info)?);
             } else {

@@ -11,9 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use peerrl::data::{
-    D4rlMetadata, DataError, Dataset, DatasetFormat, DatasetParts, DatasetStats, SimulatorStates,
-    StateColumn, dataset_format, read_d4rl, read_d4rl_metadata, read_d4rl_states, read_dataset,
-    read_dataset_metadata, read_minari, read_minari_metadata, write_d4rl_with_states,
+    D4rlMetadata, DataError, Dataset, DatasetFormat, DatasetParts, DatasetStats, EpisodeEnds,
+    ReadWarning, SimulatorStates, StateColumn, dataset_format, read_d4rl, read_d4rl_metadata,
+    read_d4rl_states, read_d4rl_with, read_dataset, read_dataset_metadata, read_dataset_with,
+    read_minari, read_minari_metadata, write_d4rl_with_states,
 };
 use serde_json::Value;
 
@@ -165,6 +166,11 @@ fn assert_close(found: f64, expected: &Value, what: &str) {
     );
 }
 
+/// The setting a fixture with neither `timeouts` nor `next_observations` is read with.
+fn episode_ends_for(name: &str) -> Option<EpisodeEnds> {
+    (name == "d4rl_no_timeouts.hdf5").then_some(EpisodeEnds::TerminalsOnly)
+}
+
 #[test]
 fn d4rl_files_from_h5py_read_value_by_value() {
     let fixtures = Fixtures::write();
@@ -172,10 +178,47 @@ fn d4rl_files_from_h5py_read_value_by_value() {
         "d4rl_next_obs.hdf5",
         "d4rl_no_next_obs.hdf5",
         "d4rl_no_timeouts.hdf5",
+        "d4rl_next_obs_no_timeouts.hdf5",
     ] {
-        let dataset = read_d4rl(&fixtures.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert_transitions(name, &dataset, fixtures.valid(name));
+        let read = read_d4rl_with(&fixtures.path(name), episode_ends_for(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_transitions(name, &read.dataset, fixtures.valid(name));
     }
+}
+
+#[test]
+fn without_timeouts_episode_ends_are_inferred_as_numpy_finds_them_and_reported() {
+    let fixtures = Fixtures::write();
+    let name = "d4rl_next_obs_no_timeouts.hdf5";
+    let expected = fixtures.valid(name);
+    let read = read_dataset_with(&fixtures.path(name), None).unwrap();
+    let inferred = count(&expected["inferred_episode_ends"]);
+    assert_eq!(inferred, 4);
+    assert_eq!(
+        read.warnings,
+        [ReadWarning::InferredEpisodeEnds { count: inferred }]
+    );
+    assert_eq!(DatasetStats::of(&read.dataset).episodes, 7);
+}
+
+#[test]
+fn a_file_with_neither_timeouts_nor_next_observations_is_refused_without_a_setting() {
+    let fixtures = Fixtures::write();
+    let path = fixtures.path("d4rl_no_timeouts.hdf5");
+    let error = read_dataset(&path).unwrap_err();
+    assert!(
+        matches!(&error, DataError::NoEpisodeEnds { path: at } if *at == path),
+        "{error:?}"
+    );
+    let limited = read_d4rl_with(&path, Some(EpisodeEnds::TimeLimit(5))).unwrap();
+    assert!(limited.warnings.is_empty());
+    let stats = DatasetStats::of(&limited.dataset);
+    assert_eq!(
+        (stats.terminals, stats.timeouts, stats.episodes),
+        (2, 2, 5),
+        "rows 0-4 end in a terminal, 5-9 and 12-16 at the limit, 10-11 in a terminal; 17-18 \
+         are left once the last row (a terminal, with no successor) is dropped"
+    );
 }
 
 #[test]
@@ -323,10 +366,12 @@ fn stats_match_numpy() {
         "d4rl_next_obs.hdf5",
         "d4rl_no_next_obs.hdf5",
         "d4rl_no_timeouts.hdf5",
+        "d4rl_next_obs_no_timeouts.hdf5",
         "minari_flat",
         "minari_dict.hdf5",
     ] {
-        let stats = DatasetStats::of(&read_dataset(&fixtures.path(name)).unwrap());
+        let read = read_dataset_with(&fixtures.path(name), episode_ends_for(name)).unwrap();
+        let stats = DatasetStats::of(&read.dataset);
         let expected = &fixtures.valid(name)["stats"];
         assert_eq!(stats.episodes, count(&expected["episodes"]), "{name}");
         assert_eq!(stats.terminals, count(&expected["terminals"]), "{name}");

@@ -17,9 +17,12 @@
 //!
 //! # Transitions (`qlearning_dataset` semantics)
 //! `terminals[i]` ends an episode with no bootstrapping (`not_done = 0`); `timeouts[i]` ends
-//! an episode at the time limit, and the target still bootstraps. `timeouts` is optional (a
-//! file without it has no timeouts; D4RL's own fallback, counting steps up to the env's
-//! `max_episode_steps`, needs the env and is not applied).
+//! an episode at the time limit, and the target still bootstraps. `timeouts` is optional, but
+//! episode ends are never invented (`episode_ends.rs`): a file without it but with
+//! `next_observations` ends an episode wherever `next_observations[i]` is not
+//! `observations[i + 1]`, and a file with neither key is read only with an [`EpisodeEnds`]
+//! setting the caller chooses (D4RL's own fallback, counting steps up to the env's
+//! `max_episode_steps`, is [`EpisodeEnds::TimeLimit`]).
 //!
 //! - With `next_observations` in the file, every row is a transition, with the file's
 //!   successor and flags as stored (as the readers of CORL and d3rlpy that use the file's
@@ -41,6 +44,9 @@ use rust_hdf5::{DatatypeMessage, H5File, H5Group, HBool, Hdf5Error};
 
 use super::DataError;
 use super::dataset::{Dataset, DatasetParts};
+use super::episode_ends::{
+    DatasetRead, EpisodeEnds, ReadWarning, infer_timeouts, time_limit_timeouts,
+};
 use super::h5::{KeyReader, Matrix, Rank, guarded, open};
 
 const METADATA_GROUP: &str = "metadata";
@@ -192,16 +198,31 @@ impl SimulatorStates {
 }
 
 /// Reads the D4RL file at `path` into a validated [`Dataset`], with the transition rules of
-/// the module documentation.
+/// the module documentation; episode ends inferred from `next_observations` are not reported
+/// ([`read_d4rl_with`] reports them).
 ///
 /// # Errors
 /// [`DataError::FileNotFound`], [`DataError::Io`], [`DataError::NotHdf5`] when the file cannot be
 /// opened; [`DataError::MissingKey`], [`DataError::WrongDtype`], [`DataError::WrongRank`],
 /// [`DataError::KeyShapeMismatch`], [`DataError::InvalidFlag`],
 /// [`DataError::NonFiniteInFile`], [`DataError::ActionOutOfBoundsInFile`] or
-/// [`DataError::Hdf5`] naming the key at fault; [`DataError::InvalidFile`] when the arrays
+/// [`DataError::Hdf5`] naming the key at fault; [`DataError::NoEpisodeEnds`] for a file with
+/// neither `timeouts` nor `next_observations`; [`DataError::InvalidFile`] when the arrays
 /// break another [`Dataset`] rule (e.g. no transitions left).
 pub fn read_d4rl(path: &Path) -> Result<Dataset, DataError> {
+    read_d4rl_with(path, None).map(|read| read.dataset)
+}
+
+/// As [`read_d4rl`], with `episode_ends` for a file that has neither `timeouts` nor
+/// `next_observations`, and the warnings the caller should pass on: how many episode ends
+/// were inferred, and a setting the file did not need.
+///
+/// # Errors
+/// As [`read_d4rl`]; [`DataError::NoEpisodeEnds`] only when `episode_ends` is `None`.
+pub fn read_d4rl_with(
+    path: &Path,
+    episode_ends: Option<EpisodeEnds>,
+) -> Result<DatasetRead, DataError> {
     let file = open(path)?;
     let reader = KeyReader { file: &file, path };
     let observations = reader.matrix("observations", Rank::Two)?;
@@ -219,36 +240,71 @@ pub fn read_d4rl(path: &Path) -> Result<Dataset, DataError> {
         reader.check_rows("timeouts", timeouts.len(), "observations", rows)?;
     }
     reader.check_action_bounds("actions", &actions)?;
-    let timeouts = timeouts.unwrap_or_else(|| vec![false; rows]);
-    let parts = match next_observations {
-        Some(next) => {
-            reader.check_rows("next_observations", next.rows, "observations", rows)?;
-            if next.columns != observations.columns {
-                return Err(reader.shape_mismatch(
-                    "next_observations",
-                    "observations",
-                    "columns",
-                    next.columns,
-                    observations.columns,
-                ));
-            }
-            DatasetParts {
-                obs_dim: observations.columns,
-                act_dim: actions.columns,
-                observations: observations.values,
-                actions: actions.values,
-                rewards,
-                next_observations: next.values,
-                terminals,
-                timeouts,
-            }
+    if let Some(next) = &next_observations {
+        reader.check_rows("next_observations", next.rows, "observations", rows)?;
+        if next.columns != observations.columns {
+            return Err(reader.shape_mismatch(
+                "next_observations",
+                "observations",
+                "columns",
+                next.columns,
+                observations.columns,
+            ));
         }
+    }
+    let mut warnings = Vec::new();
+    let mut unused = |setting: Option<EpisodeEnds>, reason| {
+        if let Some(setting) = setting {
+            warnings.push(ReadWarning::UnusedEpisodeEnds { setting, reason });
+        }
+    };
+    let timeouts = match (timeouts, &next_observations, episode_ends) {
+        (Some(timeouts), _, setting) => {
+            unused(setting, "the file has 'timeouts'");
+            timeouts
+        }
+        (None, Some(next), setting) => {
+            unused(
+                setting,
+                "the file has 'next_observations', which tell where its episodes end",
+            );
+            let (timeouts, count) = infer_timeouts(
+                &observations.values,
+                &next.values,
+                observations.columns,
+                &terminals,
+            );
+            if count > 0 {
+                warnings.push(ReadWarning::InferredEpisodeEnds { count });
+            }
+            timeouts
+        }
+        (None, None, None) if rows > 0 => {
+            return Err(DataError::NoEpisodeEnds {
+                path: path.to_path_buf(),
+            });
+        }
+        (None, None, None | Some(EpisodeEnds::TerminalsOnly)) => vec![false; rows],
+        (None, None, Some(EpisodeEnds::TimeLimit(limit))) => time_limit_timeouts(&terminals, limit),
+    };
+    let parts = match next_observations {
+        Some(next) => DatasetParts {
+            obs_dim: observations.columns,
+            act_dim: actions.columns,
+            observations: observations.values,
+            actions: actions.values,
+            rewards,
+            next_observations: next.values,
+            terminals,
+            timeouts,
+        },
         None => qlearning_transitions(observations, actions, rewards, terminals, timeouts),
     };
-    Dataset::new(parts).map_err(|source| DataError::InvalidFile {
+    let dataset = Dataset::new(parts).map_err(|source| DataError::InvalidFile {
         path: path.to_path_buf(),
         source: Box::new(source),
-    })
+    })?;
+    Ok(DatasetRead { dataset, warnings })
 }
 
 /// Reads the `metadata` group of the D4RL file at `path`; a file without that group has
@@ -993,6 +1049,151 @@ mod tests {
         assert_eq!(parts.rewards, vec![1.0, 2.0, 3.0]);
         assert_eq!(parts.terminals, vec![false, true, false]);
         assert_eq!(parts.timeouts, vec![false; 3]);
+    }
+
+    /// Writes the D4RL keys a file must have, `next_observations` when given, no `timeouts`.
+    fn write_without_timeouts(
+        path: &Path,
+        observations: &[f32],
+        next_observations: Option<&[f32]>,
+        terminal_rows: &[usize],
+    ) {
+        let rows = observations.len();
+        let terminals: Vec<f32> = (0..rows)
+            .map(|i| f32::from(u8::from(terminal_rows.contains(&i))))
+            .collect();
+        write_raw_file(path, |file| {
+            write_f32(file, "observations", &[rows, 1], observations)?;
+            if let Some(next) = next_observations {
+                write_f32(file, "next_observations", &[rows, 1], next)?;
+            }
+            write_f32(file, "actions", &[rows, 1], &vec![0.5; rows])?;
+            write_f32(file, "rewards", &[rows], &vec![1.0; rows])?;
+            write_f32(file, "terminals", &[rows], &terminals)
+        });
+    }
+
+    #[test]
+    fn without_timeouts_episodes_end_where_next_observations_leave_the_next_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("one_step_episodes.hdf5");
+        let rows = 2000;
+        let observations: Vec<f32> = (0..rows).map(|i| i as f32).collect();
+        let next_observations: Vec<f32> = (0..rows).map(|i| -(i as f32) - 1.0).collect();
+        let terminal_rows: Vec<usize> = (0..10).map(|k| 200 * k + 199).collect();
+        write_without_timeouts(
+            &path,
+            &observations,
+            Some(&next_observations),
+            &terminal_rows,
+        );
+        let read = read_d4rl_with(&path, None).unwrap();
+        assert_eq!(
+            read.warnings,
+            [ReadWarning::InferredEpisodeEnds { count: 1990 }]
+        );
+        assert_eq!(
+            read.warnings[0].to_string(),
+            "no 'timeouts' key: 1990 episode ends inferred where next_observations[t] differs \
+             from observations[t + 1]"
+        );
+        let dataset = read.dataset;
+        assert_eq!(dataset.next_observations(), next_observations, "as stored");
+        let stats = crate::data::DatasetStats::of(&dataset);
+        assert_eq!(
+            (stats.episodes, stats.terminals, stats.timeouts),
+            (2000, 10, 1990)
+        );
+        assert_eq!(stats.episode_lengths.max, 1.0);
+        assert_eq!(read_d4rl(&path).unwrap(), dataset);
+
+        let continuous = dir.path().join("continuous.hdf5");
+        let next_rows: Vec<f32> = (1..=6).map(|i| i as f32).collect();
+        write_without_timeouts(
+            &continuous,
+            &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0],
+            Some(&next_rows),
+            &[2],
+        );
+        let read = read_d4rl_with(&continuous, None).unwrap();
+        assert!(
+            read.warnings.is_empty(),
+            "nothing inferred: {:?}",
+            read.warnings
+        );
+        assert_eq!(read.dataset.timeouts(), [false; 6]);
+    }
+
+    #[test]
+    fn a_file_with_neither_timeouts_nor_next_observations_needs_a_setting() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("neither.hdf5");
+        let observations: Vec<f32> = (0..200).map(|i| (i % 50) as f32).collect();
+        write_without_timeouts(&path, &observations, None, &[]);
+
+        let error = read_d4rl(&path).unwrap_err();
+        assert!(
+            matches!(&error, DataError::NoEpisodeEnds { .. }),
+            "{error:?}"
+        );
+        let message = error.to_string();
+        for fragment in [
+            "neither 'timeouts' nor 'next_observations'",
+            "transitions across episode boundaries",
+            "terminals-only",
+            "time-limit=N",
+        ] {
+            assert!(message.contains(fragment), "{message}");
+        }
+
+        let stream = read_d4rl_with(&path, Some(EpisodeEnds::TerminalsOnly)).unwrap();
+        assert!(stream.warnings.is_empty());
+        assert_eq!(
+            stream.dataset.len(),
+            199,
+            "every row but the last, as chosen"
+        );
+        assert_eq!(stream.dataset.next_observation(49), &[0.0]);
+
+        let limited = read_d4rl_with(&path, Some(EpisodeEnds::TimeLimit(50))).unwrap();
+        let dataset = limited.dataset;
+        assert_eq!(
+            dataset.len(),
+            4 * 49,
+            "each episode's 50th row has no successor"
+        );
+        for i in 0..dataset.len() {
+            assert_eq!(
+                dataset.next_observation(i)[0],
+                dataset.observation(i)[0] + 1.0,
+                "transition {i} stays in its episode"
+            );
+        }
+        let stats = crate::data::DatasetStats::of(&dataset);
+        assert_eq!((stats.episodes, stats.timeouts), (4, 4));
+    }
+
+    #[test]
+    fn a_file_with_timeouts_reads_as_before_and_a_setting_it_does_not_need_is_reported() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("with_timeouts.hdf5");
+        let dataset = varied_dataset();
+        write_d4rl(&dataset, &path, &D4rlMetadata::default()).unwrap();
+        let plain = read_d4rl_with(&path, None).unwrap();
+        assert_eq!((plain.dataset, plain.warnings), (dataset.clone(), vec![]));
+        let read = read_d4rl_with(&path, Some(EpisodeEnds::TimeLimit(7))).unwrap();
+        assert_eq!(read.dataset, dataset);
+        assert_eq!(
+            read.warnings,
+            [ReadWarning::UnusedEpisodeEnds {
+                setting: EpisodeEnds::TimeLimit(7),
+                reason: "the file has 'timeouts'"
+            }]
+        );
+        assert_eq!(
+            read.warnings[0].to_string(),
+            "episode_ends = time-limit=7 is not used: the file has 'timeouts'"
+        );
     }
 
     #[test]

@@ -7,8 +7,9 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::DataError;
-use super::d4rl::{read_d4rl, read_d4rl_metadata};
+use super::d4rl::{read_d4rl_metadata, read_d4rl_with};
 use super::dataset::Dataset;
+use super::episode_ends::{DatasetRead, EpisodeEnds, ReadWarning};
 use super::h5::{guarded, open};
 use super::minari::{has_episode_groups, minari_main_file, read_minari, read_minari_metadata};
 
@@ -72,14 +73,36 @@ pub fn dataset_format(path: &Path) -> Result<DatasetFormat, DataError> {
 }
 
 /// Reads the dataset at `path` in whichever layout [`dataset_format`] finds, with
-/// [`read_d4rl`] or [`read_minari`].
+/// [`crate::data::read_d4rl`] or [`read_minari`].
 ///
 /// # Errors
 /// As [`dataset_format`] and the chosen reader.
 pub fn read_dataset(path: &Path) -> Result<Dataset, DataError> {
+    read_dataset_with(path, None).map(|read| read.dataset)
+}
+
+/// As [`read_dataset`], with the `episode_ends` setting for a D4RL file that needs one
+/// ([`read_d4rl_with`]) and the warnings the caller should pass on. A Minari dataset keeps
+/// each episode apart and needs no setting.
+///
+/// # Errors
+/// As [`read_dataset`].
+pub fn read_dataset_with(
+    path: &Path,
+    episode_ends: Option<EpisodeEnds>,
+) -> Result<DatasetRead, DataError> {
     match dataset_format(path)? {
-        DatasetFormat::D4rl => read_d4rl(path),
-        DatasetFormat::Minari => read_minari(path),
+        DatasetFormat::D4rl => read_d4rl_with(path, episode_ends),
+        DatasetFormat::Minari => Ok(DatasetRead {
+            dataset: read_minari(path)?,
+            warnings: episode_ends
+                .map(|setting| ReadWarning::UnusedEpisodeEnds {
+                    setting,
+                    reason: "a Minari dataset keeps each episode in its own group",
+                })
+                .into_iter()
+                .collect(),
+        }),
     }
 }
 

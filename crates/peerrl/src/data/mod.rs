@@ -9,6 +9,7 @@
 
 mod d4rl;
 mod dataset;
+mod episode_ends;
 mod format;
 mod h5;
 mod minari;
@@ -21,11 +22,13 @@ use std::path::PathBuf;
 
 pub use d4rl::{
     D4rlMetadata, SimulatorStates, StateColumn, read_d4rl, read_d4rl_metadata, read_d4rl_states,
-    write_d4rl, write_d4rl_with_states,
+    read_d4rl_with, write_d4rl, write_d4rl_with_states,
 };
 pub use dataset::{Dataset, DatasetParts};
+pub use episode_ends::{DatasetRead, EpisodeEnds, ReadWarning};
 pub use format::{
     DatasetFormat, DatasetMetadata, dataset_format, read_dataset, read_dataset_metadata,
+    read_dataset_with,
 };
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
@@ -260,6 +263,31 @@ pub enum DataError {
         path: PathBuf,
         /// What was looked for and not found.
         reason: String,
+    },
+    /// A D4RL file with neither `timeouts` nor `next_observations`, read without an
+    /// [`EpisodeEnds`] setting.
+    #[error(
+        "{}: the file has neither 'timeouts' nor 'next_observations', so episode ends other \
+         than terminals cannot be known, and successors taken from the next row would make \
+         transitions across episode boundaries (one episode's last state followed by the next \
+         one's first); say how its episodes end with the setting episode_ends: \
+         \"terminals-only\" (only terminals end an episode) or \"time-limit=N\" (an episode \
+         also ends at its N-th row, as D4RL's max_episode_steps) — `--set episode_ends=...` \
+         for a run, `--episode-ends ...` for `peerrl datasets info`",
+        path.display()
+    )]
+    NoEpisodeEnds {
+        /// The file.
+        path: PathBuf,
+    },
+    /// An [`EpisodeEnds`] setting that is neither `terminals-only` nor `time-limit=N`.
+    #[error(
+        "`{value}` is not an episode_ends setting: give terminals-only or time-limit=N with N \
+         at least 1"
+    )]
+    InvalidEpisodeEnds {
+        /// The text given.
+        value: String,
     },
     /// A metadata file that cannot be parsed.
     #[error("{}: invalid metadata: {reason}", path.display())]

@@ -21,6 +21,7 @@ use crate::algos::pic::PicConfig;
 use crate::algos::prdc::PrdcConfig;
 use crate::algos::sac_n::{SacNConfig, SacVariant};
 use crate::algos::td3_bc::{Constraint, Td3Config};
+use crate::data::EpisodeEnds;
 
 /// Everything a training run needs to be reproduced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -30,6 +31,11 @@ pub struct TrainConfig {
     pub algo: AlgoName,
     /// An HDF5 file in the D4RL layout, or a built-in dataset name (`lineworld-hard`, `gridworld`).
     pub dataset: String,
+    /// How the episodes of a D4RL file with neither `timeouts` nor `next_observations` end
+    /// (`"terminals-only"` or `"time-limit=N"`); such a file is refused without it, and other
+    /// datasets do not read it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub episode_ends: Option<EpisodeEnds>,
     /// The environment for evaluation; by default the one the dataset names.
     pub env: Option<String>,
     /// Seed of every random draw of the run (initialisation, batches, noise, evaluation).
@@ -81,6 +87,7 @@ impl Default for TrainConfig {
         Self {
             algo: AlgoName::PicTd3,
             dataset: "lineworld-hard".to_string(),
+            episode_ends: None,
             env: None,
             seed: 0,
             steps: 1_000_000,
@@ -506,8 +513,9 @@ fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunE
     let table = table
         .as_table_mut()
         .ok_or_else(|| RunError::Config(format!("unknown setting `{key}`")))?;
-    // `env` is optional and absent from the serialised defaults; every other key must exist.
-    if !table.contains_key(last) && last != "env" {
+    // `env` and `episode_ends` are optional and absent from the serialised defaults; every
+    // other key must exist.
+    if !table.contains_key(last) && !matches!(last, "env" | "episode_ends") {
         return Err(RunError::Config(format!("unknown setting `{key}`")));
     }
     table.insert(last.to_string(), value);
@@ -588,6 +596,28 @@ mod tests {
         let config =
             TrainConfig::resolve(None, &["dataset=gridworld".to_string()]).expect("resolves");
         assert_eq!(config.dataset, "gridworld");
+    }
+
+    #[test]
+    fn episode_ends_is_written_only_when_set() {
+        let plain = TrainConfig::resolve(None, &[]).unwrap();
+        assert!(!plain.to_toml().unwrap().contains("episode_ends"));
+        let config =
+            TrainConfig::resolve(None, &["episode_ends=time-limit=50".to_string()]).unwrap();
+        assert_eq!(config.episode_ends, Some(EpisodeEnds::TimeLimit(50)));
+        let text = config.to_toml().unwrap();
+        assert!(
+            text.contains("episode_ends = \"time-limit=50\"\n"),
+            "{text}"
+        );
+        assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), config);
+        let error = TrainConfig::resolve(None, &["episode_ends=sometimes".to_string()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("`sometimes` is not an episode_ends setting"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -292,7 +292,8 @@ pub fn analyze_coupling(
             let agent = load_agent(&sidecar)?;
             let spec = agent.sidecar.config.dataset.clone();
             if !loaded.contains_key(&spec) {
-                let dataset = datasets::load(&spec, agent.sidecar.config.seed)?.dataset;
+                let config = &agent.sidecar.config;
+                let dataset = datasets::load_with(&spec, config.seed, config.episode_ends)?.dataset;
                 loaded.insert(spec.clone(), dataset);
             }
             points.push(measure(&agent, &loaded[&spec], config)?);

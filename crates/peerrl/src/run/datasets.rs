@@ -7,8 +7,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::data::{
-    D4rlMetadata, Dataset, DatasetFormat, DatasetStats, read_dataset, read_dataset_metadata,
-    write_d4rl,
+    D4rlMetadata, Dataset, DatasetFormat, DatasetStats, EpisodeEnds, ReadWarning,
+    read_dataset_metadata, read_dataset_with, write_d4rl,
 };
 use crate::envs::{self, BUILTIN_DATASETS};
 
@@ -21,6 +21,8 @@ pub struct LoadedDataset {
     pub dataset: Dataset,
     /// The environment named by the built-in dataset or the file's metadata.
     pub env: Option<String>,
+    /// What the reader reports for the user (episode ends it inferred, a setting not used).
+    pub warnings: Vec<ReadWarning>,
 }
 
 /// Whether `name` is one of peerrl's built-in datasets.
@@ -34,20 +36,42 @@ pub fn make_builtin(name: &str, seed: u64) -> Result<LoadedDataset, RunError> {
     Ok(LoadedDataset {
         dataset: Dataset::new(parts)?,
         env: Some(envs::env_for_dataset(name)?.to_string()),
+        warnings: Vec::new(),
     })
 }
 
 /// Loads `spec`: a built-in dataset name, or else a path to a D4RL HDF5 file or a Minari
 /// dataset (its `main_data.hdf5` or its directory), the layout found by
-/// [`crate::data::dataset_format`].
+/// [`crate::data::dataset_format`]. A D4RL file with neither `timeouts` nor
+/// `next_observations` is refused; [`load_with`] takes the setting that reads it.
 pub fn load(spec: &str, seed: u64) -> Result<LoadedDataset, RunError> {
+    load_with(spec, seed, None)
+}
+
+/// As [`load`], with the run's `episode_ends` setting (see [`EpisodeEnds`]).
+pub fn load_with(
+    spec: &str,
+    seed: u64,
+    episode_ends: Option<EpisodeEnds>,
+) -> Result<LoadedDataset, RunError> {
     if is_builtin(spec) {
-        return make_builtin(spec, seed);
+        let mut loaded = make_builtin(spec, seed)?;
+        loaded
+            .warnings
+            .extend(episode_ends.map(|setting| ReadWarning::UnusedEpisodeEnds {
+                setting,
+                reason: "a built-in dataset marks where its episodes end",
+            }));
+        return Ok(loaded);
     }
     let path = Path::new(spec);
-    let dataset = read_dataset(path)?;
+    let read = read_dataset_with(path, episode_ends)?;
     let env = read_dataset_metadata(path)?.env_name;
-    Ok(LoadedDataset { dataset, env })
+    Ok(LoadedDataset {
+        dataset: read.dataset,
+        env,
+        warnings: read.warnings,
+    })
 }
 
 /// A description of a dataset, as `peerrl datasets info` prints it.
@@ -65,29 +89,27 @@ pub struct DatasetInfo {
     pub stats: DatasetStats,
 }
 
-/// Describes `spec` (as [`load`] takes it; a built-in dataset is made with seed 0).
-pub fn info(spec: &str) -> Result<DatasetInfo, RunError> {
-    let (format, env, metadata, dataset) = if is_builtin(spec) {
-        let loaded = make_builtin(spec, 0)?;
-        (None, loaded.env, BTreeMap::new(), loaded.dataset)
+/// Describes `spec` (as [`load_with`] takes it; a built-in dataset is made with seed 0), with
+/// the warnings its reading gave.
+pub fn info(
+    spec: &str,
+    episode_ends: Option<EpisodeEnds>,
+) -> Result<(DatasetInfo, Vec<ReadWarning>), RunError> {
+    let loaded = load_with(spec, 0, episode_ends)?;
+    let (format, metadata) = if is_builtin(spec) {
+        (None, BTreeMap::new())
     } else {
-        let path = Path::new(spec);
-        let dataset = read_dataset(path)?;
-        let metadata = read_dataset_metadata(path)?;
-        (
-            Some(metadata.format),
-            metadata.env_name,
-            metadata.attributes,
-            dataset,
-        )
+        let metadata = read_dataset_metadata(Path::new(spec))?;
+        (Some(metadata.format), metadata.attributes)
     };
-    Ok(DatasetInfo {
+    let info = DatasetInfo {
         dataset: spec.to_string(),
         format,
-        env,
+        env: loaded.env,
         metadata,
-        stats: DatasetStats::of(&dataset),
-    })
+        stats: DatasetStats::of(&loaded.dataset),
+    };
+    Ok((info, loaded.warnings))
 }
 
 /// Longest metadata value printed in full; longer ones (Minari's JSON-encoded spaces and env

@@ -233,7 +233,12 @@ fn run_finetune(
         )));
     }
 
-    let dataset = datasets::load(&train_config.dataset, train_config.seed)?.dataset;
+    let dataset = datasets::load_with(
+        &train_config.dataset,
+        train_config.seed,
+        train_config.episode_ends,
+    )?
+    .dataset;
     let normalizer = sidecar.normalizer.clone();
     let candidates = if train_config.algo.uses_peers() {
         Some(Arc::new(build_candidates(

@@ -297,11 +297,14 @@ pub fn analyze_in_distribution(
     let first = checkpoints
         .first()
         .ok_or_else(|| RunError::Config("no runs to analyse".to_string()))?;
-    let spec = match dataset {
-        Some(spec) => spec.to_string(),
-        None => checkpoint::load(first)?.1.sidecar.config.dataset,
+    let (spec, episode_ends) = match dataset {
+        Some(spec) => (spec.to_string(), None),
+        None => {
+            let config = checkpoint::load(first)?.1.sidecar.config;
+            (config.dataset, config.episode_ends)
+        }
     };
-    let loaded = datasets::load(&spec, 0)?;
+    let loaded = datasets::load_with(&spec, 0, episode_ends)?;
     let data = loaded.dataset;
     let tau = action_threshold(&data, config)?;
     let actions = DatasetActions::build(&data, config)?;

@@ -4,6 +4,13 @@
 //! [`summarize_at_step`] tabulates the evaluation each run logged at one step instead, so runs of
 //! different lengths compare at equal steps. A sweep's report ([`summarize_sweep`]) reads its
 //! manifest instead and adds the IQM, training curves with bands and the time each run took.
+//!
+//! Only runs that differ in nothing but their seed are pooled: every resolved setting of a
+//! run's `config.toml` (the steps it ran included) is a grouping key, and a row whose runs'
+//! settings differ from those of another row of its dataset and algorithm names the settings
+//! that set it apart (`td3-bc (td3.alpha=2.5)`). Two runs of one row with the same seed are an
+//! error that names both directories, since a row counts each seed once. A sweep's cells are
+//! split the same way should their runs differ in more than the seed.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -14,13 +21,17 @@ use super::plots::{Curve, plot_curves};
 use super::sweep::{SweepManifest, SweepRun};
 use super::train::TrainSummary;
 
-/// One (dataset, algorithm) cell over its seeds.
+/// One (dataset, algorithm, settings) cell over its seeds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReportRow {
     /// The dataset.
     pub dataset: String,
     /// The algorithm.
     pub algo: String,
+    /// The settings, as `(dotted key, value)` in key order, that differ between this row's runs
+    /// and those of another row of the same dataset and algorithm; empty when no other row has
+    /// them.
+    pub settings: Vec<(String, String)>,
     /// The seeds found, in order.
     pub seeds: Vec<u64>,
     /// Gradient steps of the runs (the largest, if they differ).
@@ -40,7 +51,7 @@ pub struct ReportRow {
 /// The rows of a report and the run directories that have not finished.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Report {
-    /// One row per (dataset, algorithm).
+    /// One row per (dataset, algorithm, settings).
     pub rows: Vec<ReportRow>,
     /// Run directories with a `config.toml` but no `summary.json` yet.
     pub unfinished: Vec<PathBuf>,
@@ -54,8 +65,144 @@ fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+impl ReportRow {
+    /// The algorithm and the settings that set the row apart: `td3-bc (td3.alpha=2.5)`.
+    pub fn label(&self) -> String {
+        with_settings(&self.algo, &self.settings)
+    }
+}
+
+/// `name (key=value, ...)`, or `name` alone for no settings.
+fn with_settings(name: &str, settings: &[(String, String)]) -> String {
+    if settings.is_empty() {
+        return name.to_string();
+    }
+    let named: Vec<String> = settings.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    format!("{name} ({})", named.join(", "))
+}
+
+/// Settings as `(dotted key, value)` pairs, in key order.
+type NamedSettings = Vec<(String, String)>;
+
+/// `items` in groups of equal settings, in the order each group's settings first appear.
+fn split_by_settings<T>(
+    items: impl IntoIterator<Item = (NamedSettings, T)>,
+) -> Vec<(NamedSettings, Vec<T>)> {
+    let mut groups: Vec<(NamedSettings, Vec<T>)> = Vec::new();
+    for (settings, item) in items {
+        match groups.iter_mut().find(|(named, _)| *named == settings) {
+            Some((_, members)) => members.push(item),
+            None => groups.push((settings, vec![item])),
+        }
+    }
+    groups
+}
+
+/// A run's resolved settings by dotted key (`td3.alpha`), values as TOML writes them (strings
+/// unquoted), its seed left out: what must agree for two runs to be pooled.
+type Settings = BTreeMap<String, String>;
+
+/// The settings of a TOML table, flattened to dotted keys, without `seed`.
+fn settings_of(table: &toml::Table) -> Settings {
+    fn flatten(prefix: &str, table: &toml::Table, out: &mut Settings) {
+        for (key, value) in table {
+            let key = format!("{prefix}{key}");
+            match value {
+                toml::Value::Table(inner) => flatten(&format!("{key}."), inner, out),
+                toml::Value::String(text) => {
+                    out.insert(key, text.clone());
+                }
+                other => {
+                    out.insert(key, other.to_string());
+                }
+            }
+        }
+    }
+    let mut settings = Settings::new();
+    flatten("", table, &mut settings);
+    settings.remove("seed");
+    settings
+}
+
+/// The settings of the run in `dir`, from its `config.toml`.
+fn read_settings(dir: &Path) -> Result<Settings, RunError> {
+    let path = dir.join("config.toml");
+    let text = fs::read_to_string(&path).map_err(|e| RunError::io(&path, e))?;
+    let table: toml::Table =
+        toml::from_str(&text).map_err(|e| RunError::Config(format!("{}: {e}", path.display())))?;
+    Ok(settings_of(&table))
+}
+
+/// The settings of a resolved configuration, as [`read_settings`] reads them from a file.
+fn config_settings(config: &super::TrainConfig) -> Result<Settings, RunError> {
+    let text = config.to_toml()?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| RunError::Config(e.to_string()))?;
+    Ok(settings_of(&table))
+}
+
+/// The keys whose values are not the same in all of `runs` (a key some lack counts as
+/// differing), in key order.
+fn differing_keys<'a>(runs: impl Iterator<Item = &'a Settings> + Clone) -> Vec<String> {
+    let mut keys: Vec<&String> = runs.clone().flat_map(|s| s.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|key| {
+            let mut values = runs.clone().map(|s| s.get(*key));
+            let first = values.next().flatten();
+            values.any(|value| value != first)
+        })
+        .cloned()
+        .collect()
+}
+
+/// `keys` with their values in `settings` (`(unset)` where it has none).
+fn settings_named(keys: &[String], settings: &Settings) -> NamedSettings {
+    keys.iter()
+        .map(|key| {
+            let value = settings.get(key).map_or("(unset)", String::as_str);
+            (key.clone(), value.to_string())
+        })
+        .collect()
+}
+
+/// Orders two rows' settings value by value, numbers as numbers (500 before 2000).
+fn compare_settings(a: &[(String, String)], b: &[(String, String)]) -> std::cmp::Ordering {
+    for ((_, x), (_, y)) in a.iter().zip(b) {
+        let order = match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(x), Ok(y)) => x.total_cmp(&y),
+            _ => x.cmp(y),
+        };
+        if order.is_ne() {
+            return order;
+        }
+    }
+    a.len().cmp(&b.len())
+}
+
+/// Refuses a group holding two runs with one seed, naming both directories.
+fn refuse_repeated_seeds<'a>(
+    runs: impl Iterator<Item = (u64, &'a Path)>,
+    what: &str,
+) -> Result<(), RunError> {
+    let mut seen: BTreeMap<u64, &Path> = BTreeMap::new();
+    for (seed, dir) in runs {
+        if let Some(other) = seen.insert(seed, dir) {
+            return Err(RunError::Config(format!(
+                "{} and {} are runs of {what} with the same settings and the same seed {seed}; \
+                 a row counts each seed once, so leave one of them out",
+                other.display(),
+                dir.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// One run's evaluation that a report counts.
 struct Counted {
+    dir: PathBuf,
+    settings: Settings,
     dataset: String,
     algo: String,
     seed: u64,
@@ -65,8 +212,9 @@ struct Counted {
     normalized_score: Option<f64>,
 }
 
-/// Reads `summary.json` of every run directory and groups them. A directory that is not a run
-/// directory at all (neither `summary.json` nor `config.toml`) is an error.
+/// Reads `summary.json` and `config.toml` of every run directory and groups them. A directory
+/// that is not a run directory at all (neither `summary.json` nor `config.toml`), or a finished
+/// one without the `config.toml` its settings are compared by, is an error.
 pub fn summarize(run_dirs: &[PathBuf]) -> Result<Report, RunError> {
     let mut counted = Vec::new();
     let mut unfinished = Vec::new();
@@ -77,7 +225,12 @@ pub fn summarize(run_dirs: &[PathBuf]) -> Result<Report, RunError> {
         }
         let summary = read_summary(dir)?;
         if let Some(eval) = &summary.final_eval {
+            let mut settings = read_settings(dir)?;
+            // What the run did, should its configured steps have been changed since.
+            settings.insert("steps".into(), summary.steps.to_string());
             counted.push(Counted {
+                dir: dir.clone(),
+                settings,
                 dataset: summary.dataset.clone(),
                 algo: summary.algo.clone(),
                 seed: summary.seed,
@@ -89,7 +242,7 @@ pub fn summarize(run_dirs: &[PathBuf]) -> Result<Report, RunError> {
         }
     }
     Ok(Report {
-        rows: group(counted),
+        rows: group(counted)?,
         unfinished,
     })
 }
@@ -105,6 +258,7 @@ pub fn summarize_at_step(run_dirs: &[PathBuf], step: u64) -> Result<Report, RunE
             std::fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
         let config: super::TrainConfig = toml::from_str(&text)
             .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+        let settings = read_settings(dir)?;
         let eval_path = dir.join("eval.csv");
         let (columns, rows) = if eval_path.exists() {
             super::metrics_log::read_csv(&eval_path)?
@@ -120,6 +274,8 @@ pub fn summarize_at_step(run_dirs: &[PathBuf], step: u64) -> Result<Report, RunE
             continue;
         };
         counted.push(Counted {
+            dir: dir.clone(),
+            settings,
             dataset: config.dataset.clone(),
             algo: config.algo.to_string(),
             seed: config.seed,
@@ -132,31 +288,45 @@ pub fn summarize_at_step(run_dirs: &[PathBuf], step: u64) -> Result<Report, RunE
         });
     }
     Ok(Report {
-        rows: group(counted),
+        rows: group(counted)?,
         unfinished,
     })
 }
 
-/// One row per (dataset, algorithm), seeds in order.
-fn group(counted: Vec<Counted>) -> Vec<ReportRow> {
-    let mut groups: BTreeMap<(String, String), Vec<Counted>> = BTreeMap::new();
+/// One row per (dataset, algorithm, settings), seeds in order; a (dataset, algorithm)'s rows
+/// ordered by the settings that tell them apart.
+fn group(counted: Vec<Counted>) -> Result<Vec<ReportRow>, RunError> {
+    let mut by_task: BTreeMap<(String, String), Vec<Counted>> = BTreeMap::new();
     for run in counted {
-        groups
+        by_task
             .entry((run.dataset.clone(), run.algo.clone()))
             .or_default()
             .push(run);
     }
-    groups
-        .into_iter()
-        .map(|((dataset, algo), mut runs)| {
+    let mut rows = Vec::new();
+    for ((dataset, algo), task_runs) in by_task {
+        let keys: Vec<String> = differing_keys(task_runs.iter().map(|r| &r.settings))
+            .into_iter()
+            .filter(|key| key != "algo" && key != "dataset")
+            .collect();
+        let mut groups = split_by_settings(
+            task_runs
+                .into_iter()
+                .map(|run| (settings_named(&keys, &run.settings), run)),
+        );
+        groups.sort_by(|(a, _), (b, _)| compare_settings(a, b));
+        for (settings, mut runs) in groups {
             runs.sort_by_key(|r| r.seed);
+            let label = with_settings(&format!("{algo} on {dataset}"), &settings);
+            refuse_repeated_seeds(runs.iter().map(|r| (r.seed, r.dir.as_path())), &label)?;
             let successes: Vec<f64> = runs.iter().map(|r| r.success_rate).collect();
             let returns: Vec<f64> = runs.iter().map(|r| r.mean_return).collect();
             let scores: Vec<f64> = runs.iter().filter_map(|r| r.normalized_score).collect();
             let (return_mean, return_std) = mean_std(&returns);
-            ReportRow {
-                dataset,
-                algo,
+            rows.push(ReportRow {
+                dataset: dataset.clone(),
+                algo: algo.clone(),
+                settings,
                 seeds: runs.iter().map(|r| r.seed).collect(),
                 steps: runs.iter().map(|r| r.steps).max().unwrap_or(0),
                 success_mean: mean_std(&successes).0,
@@ -164,9 +334,10 @@ fn group(counted: Vec<Counted>) -> Vec<ReportRow> {
                 return_mean,
                 return_std,
                 normalized_score: (!scores.is_empty()).then(|| mean_std(&scores)),
-            }
-        })
-        .collect()
+            });
+        }
+    }
+    Ok(rows)
 }
 
 /// The rows as a markdown table.
@@ -182,7 +353,7 @@ pub fn to_markdown(rows: &[ReportRow]) -> String {
         out += &format!(
             "| {} | {} | {} | {} | {:.2} | {} | {:.2} ± {:.2} | {score} |\n",
             r.dataset,
-            r.algo,
+            r.label(),
             r.steps,
             r.seeds.len(),
             r.success_mean,
@@ -272,7 +443,62 @@ pub fn interquartile_mean(values: &[f64]) -> f64 {
     mean_std(&sorted[cut..sorted.len() - cut]).0
 }
 
-/// The final evaluation of every finished run of a sweep, grouped into cells.
+/// The runs of one cell of a sweep's table.
+struct CellRuns<'a> {
+    dataset: String,
+    /// The cell's label: the manifest's cell, and the settings that set it apart if any.
+    label: String,
+    runs: Vec<&'a SweepRun>,
+}
+
+/// A sweep's runs by dataset and cell, in the manifest's order. Runs of one cell normally
+/// differ in their seed only; a cell whose runs differ in another setting (a hand-edited
+/// manifest, two variants of one name) is split, each part's label naming the settings that
+/// set it apart, so no cell pools runs that differ. Two runs of one part with the same seed
+/// are an error.
+fn sweep_cells(manifest: &SweepManifest) -> Result<Vec<CellRuns<'_>>, RunError> {
+    let mut order: Vec<(&str, &str)> = Vec::new();
+    for run in &manifest.runs {
+        let key = (run.dataset.as_str(), run.cell.as_str());
+        if !order.contains(&key) {
+            order.push(key);
+        }
+    }
+    let mut cells = Vec::new();
+    for (dataset, cell) in order {
+        let runs: Vec<&SweepRun> = manifest
+            .runs
+            .iter()
+            .filter(|r| r.dataset == dataset && r.cell == cell)
+            .collect();
+        let settings = runs
+            .iter()
+            .map(|run| config_settings(&run.config))
+            .collect::<Result<Vec<_>, _>>()?;
+        let keys = differing_keys(settings.iter());
+        let parts = split_by_settings(
+            runs.into_iter()
+                .zip(&settings)
+                .map(|(run, settings)| (settings_named(&keys, settings), run)),
+        );
+        for (named, runs) in parts {
+            let label = with_settings(cell, &named);
+            refuse_repeated_seeds(
+                runs.iter().map(|r| (r.seed, r.dir.as_path())),
+                &format!("{label} on {dataset}"),
+            )?;
+            cells.push(CellRuns {
+                dataset: dataset.to_string(),
+                label,
+                runs,
+            });
+        }
+    }
+    Ok(cells)
+}
+
+/// The final evaluation of every finished run of a sweep, grouped into cells as
+/// [`sweep_cells`] groups them.
 pub fn summarize_sweep(manifest: &SweepManifest) -> Result<SweepReport, RunError> {
     let mut finished: Vec<(&SweepRun, TrainSummary)> = Vec::new();
     let mut unfinished = Vec::new();
@@ -294,19 +520,15 @@ pub fn summarize_sweep(manifest: &SweepManifest) -> Result<SweepReport, RunError
             ScoreKind::Return
         }
     };
-    let mut order: Vec<(String, String)> = Vec::new();
-    for run in &manifest.runs {
-        let key = (run.dataset.clone(), run.cell.clone());
-        if !order.contains(&key) {
-            order.push(key);
-        }
-    }
     let mut cells = Vec::new();
-    for (dataset, cell) in order {
+    for members in sweep_cells(manifest)? {
+        let (dataset, cell) = (members.dataset, members.label);
         let kind = kind_of(&dataset);
         let mut runs: Vec<&(&SweepRun, TrainSummary)> = finished
             .iter()
-            .filter(|(run, s)| run.dataset == dataset && run.cell == cell && s.final_eval.is_some())
+            .filter(|(run, s)| {
+                members.runs.iter().any(|m| m.index == run.index) && s.final_eval.is_some()
+            })
             .collect();
         if runs.is_empty() {
             continue;
@@ -443,6 +665,7 @@ pub fn plot_sweep_curves(
     report: &SweepReport,
 ) -> Result<Vec<PathBuf>, RunError> {
     let plots = manifest.out.join("plots");
+    let cells = sweep_cells(manifest)?;
     fs::create_dir_all(&plots).map_err(|e| RunError::io(&plots, e))?;
     let mut written = Vec::new();
     for dataset in first_seen(manifest.runs.iter().map(|r| r.dataset.as_str())) {
@@ -452,20 +675,9 @@ pub fn plot_sweep_curves(
             .find(|c| c.dataset == dataset)
             .map_or(ScoreKind::Return, |c| c.kind);
         let mut curves = Vec::new();
-        let cells = first_seen(
-            manifest
-                .runs
-                .iter()
-                .filter(|r| r.dataset == dataset)
-                .map(|r| r.cell.as_str()),
-        );
-        for cell in cells {
+        for members in cells.iter().filter(|c| c.dataset == dataset) {
             let mut per_run: Vec<BTreeMap<u64, f64>> = Vec::new();
-            for run in manifest
-                .runs
-                .iter()
-                .filter(|r| r.dataset == dataset && r.cell == cell)
-            {
+            for run in &members.runs {
                 let path = run.dir.join("eval.csv");
                 if !path.exists() {
                     continue;
@@ -495,7 +707,7 @@ pub fn plot_sweep_curves(
             }
             if !points.is_empty() {
                 curves.push(Curve {
-                    label: format!("{cell} ({})", seed_count(per_run.len())),
+                    label: format!("{} ({})", members.label, seed_count(per_run.len())),
                     points,
                     band: Some(band),
                 });
@@ -592,6 +804,158 @@ mod tests {
 
         let beyond = summarize_at_step(&runs, 45).unwrap();
         assert_eq!((beyond.rows.len(), beyond.unfinished.len()), (0, 3));
+    }
+
+    /// A counted run of td3-bc on lineworld-easy in `dir`, with `settings` over the common ones.
+    fn counted(dir: &str, seed: u64, mean_return: f64, settings: &[(&str, &str)]) -> Counted {
+        let mut all = Settings::from([
+            ("algo".to_string(), "td3-bc".to_string()),
+            ("dataset".to_string(), "lineworld-easy".to_string()),
+            ("steps".to_string(), "500".to_string()),
+            ("td3.alpha".to_string(), "2.5".to_string()),
+        ]);
+        for (key, value) in settings {
+            all.insert(key.to_string(), value.to_string());
+        }
+        Counted {
+            dir: PathBuf::from(dir),
+            steps: all["steps"].parse().unwrap(),
+            settings: all,
+            dataset: "lineworld-easy".into(),
+            algo: "td3-bc".into(),
+            seed,
+            success_rate: 0.0,
+            mean_return,
+            normalized_score: None,
+        }
+    }
+
+    #[test]
+    fn runs_that_differ_in_a_setting_are_rows_apart_that_name_it() {
+        let rows = group(vec![
+            counted("a", 0, 1.0, &[("steps", "2000")]),
+            counted("b", 0, 2.0, &[]),
+            counted("c", 1, 4.0, &[("steps", "2000")]),
+            counted("d", 0, 8.0, &[("td3.alpha", "1.0")]),
+        ])
+        .unwrap();
+        let found: Vec<(String, Vec<u64>, u64, f64)> = rows
+            .iter()
+            .map(|r| (r.label(), r.seeds.clone(), r.steps, r.return_mean))
+            .collect();
+        assert_eq!(
+            found,
+            [
+                (
+                    "td3-bc (steps=500, td3.alpha=1.0)".to_string(),
+                    vec![0],
+                    500,
+                    8.0
+                ),
+                (
+                    "td3-bc (steps=500, td3.alpha=2.5)".to_string(),
+                    vec![0],
+                    500,
+                    2.0
+                ),
+                (
+                    "td3-bc (steps=2000, td3.alpha=2.5)".to_string(),
+                    vec![0, 1],
+                    2000,
+                    2.5
+                ),
+            ]
+        );
+        let table = to_markdown(&rows);
+        assert!(
+            table.contains("| lineworld-easy | td3-bc (steps=2000, td3.alpha=2.5) | 2000 | 2 |"),
+            "{table}"
+        );
+    }
+
+    #[test]
+    fn runs_that_differ_only_in_their_seed_share_a_row_named_by_the_algorithm() {
+        let rows = group(vec![counted("a", 3, 1.0, &[]), counted("b", 1, 3.0, &[])]).unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(
+            (rows[0].label(), rows[0].seeds.clone()),
+            ("td3-bc".into(), vec![1, 3])
+        );
+        assert!(rows[0].settings.is_empty());
+    }
+
+    #[test]
+    fn a_setting_one_run_lacks_sets_it_apart() {
+        let rows = group(vec![
+            counted("a", 0, 1.0, &[("env", "lineworld")]),
+            counted("b", 0, 3.0, &[]),
+        ])
+        .unwrap();
+        let labels: Vec<String> = rows.iter().map(ReportRow::label).collect();
+        assert_eq!(labels, ["td3-bc (env=(unset))", "td3-bc (env=lineworld)"]);
+    }
+
+    #[test]
+    fn two_runs_of_one_row_with_one_seed_are_an_error_naming_both() {
+        let error = group(vec![
+            counted("runs/first", 0, 1.0, &[]),
+            counted("runs/other", 1, 1.0, &[("steps", "9")]),
+            counted("runs/again", 0, 2.0, &[]),
+        ])
+        .unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            "configuration: runs/first and runs/again are runs of td3-bc on lineworld-easy (steps=500) with the \
+             same settings and the same seed 0; a row counts each seed once, so leave one of \
+             them out"
+        );
+    }
+
+    #[test]
+    fn a_sweep_cell_whose_runs_differ_is_split_and_a_repeated_seed_refused() {
+        use crate::run::sweep::SweepPlan;
+        let plan: SweepPlan = toml::from_str(
+            r#"
+            algos = ["td3-bc"]
+            datasets = ["lineworld-easy"]
+            seeds = [0, 1, 2]
+            steps = 40
+        "#,
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let mut manifest = plan.expand(Some(dir.path())).unwrap();
+        let labels = |manifest: &SweepManifest| -> Vec<(String, Vec<u64>)> {
+            sweep_cells(manifest)
+                .unwrap()
+                .into_iter()
+                .map(|cell| (cell.label, cell.runs.iter().map(|r| r.seed).collect()))
+                .collect()
+        };
+        assert_eq!(labels(&manifest), [("td3-bc".to_string(), vec![0, 1, 2])]);
+
+        manifest.runs[1].config.steps = 20;
+        assert_eq!(
+            labels(&manifest),
+            [
+                ("td3-bc (steps=40)".to_string(), vec![0, 2]),
+                ("td3-bc (steps=20)".to_string(), vec![1])
+            ]
+        );
+
+        manifest.runs[2].seed = 0;
+        manifest.runs[2].config.seed = 0;
+        let error = summarize_sweep(&manifest).unwrap_err().to_string();
+        assert!(
+            error.contains("are runs of td3-bc (steps=40) on lineworld-easy with the same settings and the same seed 0"),
+            "{error}"
+        );
+        let dirs = [&manifest.runs[0].dir, &manifest.runs[2].dir];
+        assert!(
+            dirs.iter()
+                .all(|d| error.contains(&d.display().to_string())),
+            "{error}"
+        );
     }
 
     #[test]

@@ -140,7 +140,11 @@ pub fn find_resume_point(run_dir: &Path) -> Result<ResumePoint, RunError> {
 
 /// Continues the run of `point` to its configured number of steps.
 pub fn resume(point: ResumePoint, options: &TrainOptions) -> Result<TrainSummary, RunError> {
-    let loaded = datasets::load(&point.config.dataset, point.config.seed)?;
+    let loaded = datasets::load_with(
+        &point.config.dataset,
+        point.config.seed,
+        point.config.episode_ends,
+    )?;
     run_loop(
         &point.config,
         loaded,
@@ -230,7 +234,7 @@ pub fn fill_peer_cache(
             "filling a peer cache needs a cache directory".into(),
         ));
     }
-    let loaded = datasets::load(&config.dataset, config.seed)?;
+    let loaded = datasets::load_with(&config.dataset, config.seed, config.episode_ends)?;
     let started = Instant::now();
     let searched = std::sync::atomic::AtomicBool::new(false);
     let (_, _, lists) = search_peers(&loaded.dataset, config, options, &|| {
@@ -308,7 +312,7 @@ pub fn train(
     out_dir: &Path,
     options: &TrainOptions,
 ) -> Result<TrainSummary, RunError> {
-    let loaded = datasets::load(&config.dataset, config.seed)?;
+    let loaded = datasets::load_with(&config.dataset, config.seed, config.episode_ends)?;
     train_on(config, loaded, out_dir, options)
 }
 
