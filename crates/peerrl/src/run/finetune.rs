@@ -231,7 +231,12 @@ fn run_finetune(
     let mut env = make_env_for_agent(&source, sidecar, &env_name)?;
     let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
 
-    let dataset = datasets::load(&train_config.dataset, train_config.seed)?.dataset;
+    let dataset = datasets::load_with(
+        &train_config.dataset,
+        train_config.seed,
+        train_config.episode_ends,
+    )?
+    .dataset;
     let normalizer = sidecar.normalizer.clone();
     let candidates = if train_config.algo.uses_peers() {
         Some(Arc::new(build_candidates(
