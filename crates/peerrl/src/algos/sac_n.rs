@@ -14,10 +14,14 @@
 //! SAC-N is the same with η = 0.
 //!
 //! EPIC: "Efficient Offline RL via Peer-Influenced Constraint", §3.2, Eq. 10–12, Algorithm 1.
-//! The critics are EDAC's (Eq. 12); the actor minimises β·L1 + δ·E‖π_φ(s) − a*‖ (Eq. 10) with
-//! a* = argmax over the PIC candidates of min over all N critics (Eq. 11) and
-//! β = α / E_B|min_i Q_i(s, ã)|, detached, computed as PIC-TD3 computes it (the paper gives no
-//! other form; α is Table 4's shared 2.5). PIC-SAC is the same actor with N = 2 and no ES.
+//! The critics are EDAC's (Eq. 12); the actor minimises
+//! E[α_ent·log π(ã|s)] + β·L1 + δ·E‖π_φ(s) − a*‖, Eq. 10's β·L1 + δ·E[d_PIC] with
+//! L1 = E[−min_i Q_i(s, ã)] as Eq. 3 defines it, a* = argmax over the PIC candidates of min over
+//! all N critics (Eq. 11) and β = α / E_B|min_i Q_i(s, ã)|, detached, computed as PIC-TD3
+//! computes it (the paper gives no other form; α is Table 4's shared 2.5). SAC's entropy term
+//! stays outside β, so one temperature α_ent weighs the entropy in the actor loss, the critic
+//! target and the temperature loss: inside β it would weigh α_ent·β in the actor, and the
+//! tuned α_ent would grow by about 1/β. PIC-SAC is the same actor with N = 2 and no ES.
 //! Plain SAC (Haarnoja et al., 2018, arXiv:1812.05905: twin critics, automatic temperature) is
 //! SAC-N with N = 2, the default of online runs.
 //!
@@ -508,9 +512,11 @@ impl SacN {
         }
     }
 
-    /// L1 = E[α_ent·log π(ã|s) − min_i Q_i(s, ã)] (Eq. 3 with SAC's entropy term); with PIC,
-    /// β·L1 + δ·E‖ã − a*‖ (Eq. 10), β = α / E|min_i Q_i(s, ã)| detached. One Adam step on φ.
-    /// Returns E[log π(ã|s)] for the temperature step.
+    /// E[α_ent·log π(ã|s)] + β·L1 + δ·E‖ã − a*‖: L1 = E[−min_i Q_i(s, ã)] (Eq. 3), β·L1 + δ·d
+    /// Eq. 10's PIC loss with β = α / E|min_i Q_i(s, ã)| detached, and SAC's entropy term beside
+    /// them, unscaled by β, so that one α_ent weighs the entropy in the actor loss, the critic
+    /// target and the temperature loss alike. Without PIC β = 1 and δ = 0: SAC-N's and EDAC's
+    /// actor loss. One Adam step on φ. Returns E[log π(ã|s)] for the temperature step.
     fn update_actor(&mut self, batch: &Batch, metrics: &mut Metrics) -> f32 {
         let b = batch.size;
         let n = self.critics.num_members();
@@ -544,9 +550,10 @@ impl SacN {
         let mean = |values: &[f32]| values.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         let mean_log_pi = mean(&s.log_probs);
         let q_policy = mean(&s.q_min);
-        let l1 = f64::from(alpha_ent) * mean_log_pi - q_policy;
+        let entropy_term = f64::from(alpha_ent) * mean_log_pi;
+        let l1 = -q_policy;
         // β is detached: a plain number from this batch's min Q. Without PIC there is nothing to
-        // balance and the loss is L1 itself.
+        // balance and β is 1.
         let beta = if self.config.variant.uses_pic() {
             let q_abs_mean = s.q_min.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
             (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32
@@ -586,7 +593,7 @@ impl SacN {
             }
         }
         s.d_log_probs.clear();
-        s.d_log_probs.resize(b, beta * alpha_ent / b as f32);
+        s.d_log_probs.resize(b, alpha_ent / b as f32);
         self.actor.backward_sample(
             &mut s.actor,
             &s.d_actions,
@@ -596,7 +603,7 @@ impl SacN {
         self.actor_optimizer
             .step(self.actor.params_mut(), &s.actor_grads);
 
-        let actor_loss = f64::from(beta) * l1 + f64::from(pic_loss);
+        let actor_loss = entropy_term + f64::from(beta) * l1 + f64::from(pic_loss);
         metrics.push("actor_loss", actor_loss);
         metrics.push("q_policy", q_policy);
         metrics.push("entropy", -mean_log_pi);
@@ -1035,13 +1042,14 @@ mod tests {
         assert!(es.abs() > 1e-2, "the ES term is not trivially zero: {es}");
     }
 
-    /// β·L1 + δ·E‖ã − a*‖ at the current actor for fixed noise, β, α_ent and a*, in f64 from
-    /// standalone critics; `beta = None` computes β from the batch (Eq. 10).
+    /// E[α_ent·log π] + β·L1 + δ·E‖ã − a*‖ at the current actor for fixed noise, β, α_ent and
+    /// a*, in f64 from standalone critics; `beta = None` computes β from the batch (Eq. 10).
     fn actor_loss(sac: &SacN, batch: &Batch, eps: &[f32], beta: Option<f64>) -> (f64, f64) {
         let rows = batch.size;
         let (a, logp) = sac.sample_actions(batch, eps);
         let nets = members(&sac.critics);
         let alpha = f64::from(sac.temperature.alpha());
+        let mut entropy_term = 0.0;
         let mut l1 = 0.0;
         let mut abs_q = 0.0;
         for b in 0..rows {
@@ -1050,11 +1058,12 @@ mod tests {
                 &batch.observations[b * OBS..(b + 1) * OBS],
                 &a[b * ACT..(b + 1) * ACT],
             );
-            l1 += (alpha * f64::from(logp[b]) - min_of(&q)) / rows as f64;
+            entropy_term += alpha * f64::from(logp[b]) / rows as f64;
+            l1 -= min_of(&q) / rows as f64;
             abs_q += min_of(&q).abs() / rows as f64;
         }
         if !sac.config.variant.uses_pic() {
-            return (l1, 1.0);
+            return (entropy_term + l1, 1.0);
         }
         let beta = beta.unwrap_or(f64::from(sac.config.alpha) / abs_q);
         let a_star = sac.scratch.pic.a_star();
@@ -1069,7 +1078,10 @@ mod tests {
                 .sqrt()
                 / rows as f64;
         }
-        (beta * l1 + f64::from(sac.config.pic.delta) * distance, beta)
+        (
+            entropy_term + beta * l1 + f64::from(sac.config.pic.delta) * distance,
+            beta,
+        )
     }
 
     impl SacN {
@@ -1166,6 +1178,44 @@ mod tests {
             }
             sac.actor.network_mut().set_params(&params).expect("set");
             assert!(checked > 20);
+        }
+    }
+
+    /// Multiplies every critic's output by `factor` (a power of two, so exactly) by scaling its
+    /// last layer.
+    fn scale_critics(sac: &mut SacN, factor: f32) {
+        let last = sac.critics.num_layers() - 1;
+        for member in 0..sac.critics.num_members() {
+            let (weight, bias) = sac.critics.member_layer_param_ranges(member, last);
+            for value in &mut sac.critics.params_mut()[weight.start..bias.end] {
+                *value *= factor;
+            }
+        }
+    }
+
+    /// β = α / E|min Q| makes β·Q independent of the critics' scale, and the entropy term, outside
+    /// β, does not depend on it either: EPIC's actor step is the same, to the bit, for critics
+    /// whose every Q is four times larger. With the entropy inside β·L1 it is not, since the
+    /// entropy's weight β·α_ent then shrinks as Q grows.
+    #[test]
+    fn epic_actor_step_does_not_depend_on_the_scale_of_q() {
+        for variant in [SacVariant::Epic, SacVariant::PicSac] {
+            let mut sac = trained_agent(variant, 7);
+            let rows: Vec<usize> = (0..16).collect();
+            let batch = batch(&rows);
+            prepare_a_star(&mut sac, &batch);
+            let eps = noise(16, 8);
+            let (metrics, grads) = actor_step(&mut sac, &batch, &eps);
+            scale_critics(&mut sac, 4.0);
+            prepare_a_star(&mut sac, &batch);
+            let (scaled_metrics, scaled_grads) = actor_step(&mut sac, &batch, &eps);
+            assert_eq!(
+                scaled_metrics.get("beta").unwrap(),
+                metrics.get("beta").unwrap() / 4.0,
+                "{variant:?}"
+            );
+            let bits = |g: &[f32]| g.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&scaled_grads), bits(&grads), "{variant:?}");
         }
     }
 
@@ -1267,9 +1317,9 @@ mod tests {
     }
 
     #[test]
-    fn epic_without_pic_strength_is_edac_scaled_by_beta() {
-        // δ = 0 leaves β·L1: the same loss as EDAC's times the detached β, so the same gradient
-        // times β.
+    fn epic_without_pic_strength_is_edac_with_its_q_term_scaled_by_beta() {
+        // δ = 0 leaves E[α_ent·log π] + β·L1: EDAC's loss with only its Q term times the detached
+        // β. EDAC's gradient with critics that output 0 is its entropy term's alone.
         let mut epic = trained_agent(SacVariant::Epic, 9);
         epic.config.pic.delta = 0.0;
         let mut edac = trained_agent(SacVariant::Epic, 9);
@@ -1280,20 +1330,34 @@ mod tests {
         let eps = noise(16, 2);
         let (epic_metrics, epic_grads) = actor_step(&mut epic, &batch, &eps);
         let (edac_metrics, edac_grads) = actor_step(&mut edac, &batch, &eps);
+        scale_critics(&mut edac, 0.0);
+        let (entropy_metrics, entropy_grads) = actor_step(&mut edac, &batch, &eps);
         let beta = epic_metrics.get("beta").expect("beta");
         assert_eq!(epic_metrics.get("pic_loss"), Some(0.0));
-        let (epic_loss, edac_loss) = (
-            epic_metrics.get("actor_loss").expect("loss"),
-            edac_metrics.get("actor_loss").expect("loss"),
-        );
-        assert!((epic_loss - beta * edac_loss).abs() < 1e-6 * (1.0 + epic_loss.abs()));
-        for (i, (e, d)) in epic_grads.iter().zip(&edac_grads).enumerate() {
-            let scaled = beta * f64::from(*d);
+        let loss = |metrics: &Metrics| metrics.get("actor_loss").expect("loss");
+        let entropy_loss = loss(&entropy_metrics);
+        let expected = entropy_loss + beta * (loss(&edac_metrics) - entropy_loss);
+        let epic_loss = loss(&epic_metrics);
+        assert!((epic_loss - expected).abs() < 1e-6 * (1.0 + epic_loss.abs()));
+        let mut entropy_matters = false;
+        for (i, ((e, d), h)) in epic_grads
+            .iter()
+            .zip(&edac_grads)
+            .zip(&entropy_grads)
+            .enumerate()
+        {
+            let (d, h) = (f64::from(*d), f64::from(*h));
+            let expected = h + beta * (d - h);
+            entropy_matters |= (expected - beta * d).abs() > 1e-4 * expected.abs() + 1e-6;
             assert!(
-                (f64::from(*e) - scaled).abs() <= 1e-6 + 1e-4 * scaled.abs(),
-                "parameter {i}: {e} vs β·{d}"
+                (f64::from(*e) - expected).abs() <= 1e-6 + 1e-4 * expected.abs(),
+                "parameter {i}: {e} vs {h} + β·({d} − {h})"
             );
         }
+        assert!(
+            entropy_matters,
+            "the entropy term leaves no mark on the gradient"
+        );
     }
 
     #[test]
