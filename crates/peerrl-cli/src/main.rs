@@ -696,15 +696,26 @@ fn train_command(args: TrainArgs) -> Result<()> {
 
 /// The arguments of `peerrl train` that continue the run in `run_dir` as `args` ran it.
 fn train_resume_args(args: &TrainArgs, run_dir: &Path) -> Vec<String> {
+    resume_args("train", run_dir, args.peer_cache.as_deref(), args.quiet)
+}
+
+/// The arguments of `peerrl COMMAND --resume RUN_DIR`, with the flags of the interrupted
+/// command that a resume takes again.
+fn resume_args(
+    command: &str,
+    run_dir: &Path,
+    peer_cache: Option<&Path>,
+    quiet: bool,
+) -> Vec<String> {
     let mut words = vec![
-        "train".to_string(),
+        command.to_string(),
         "--resume".to_string(),
         run_dir.display().to_string(),
     ];
-    if let Some(cache) = &args.peer_cache {
+    if let Some(cache) = peer_cache {
         words.extend(["--peer-cache".to_string(), cache.display().to_string()]);
     }
-    if args.quiet {
+    if quiet {
         words.push("--quiet".to_string());
     }
     words
@@ -941,20 +952,8 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
         stop: signals.stop(),
         peer_cache: args.peer_cache.clone(),
     };
-    let resume_args = |run_dir: &Path| {
-        let mut words = vec![
-            "finetune".to_string(),
-            "--resume".to_string(),
-            run_dir.display().to_string(),
-        ];
-        if let Some(cache) = &args.peer_cache {
-            words.extend(["--peer-cache".to_string(), cache.display().to_string()]);
-        }
-        if args.quiet {
-            words.push("--quiet".to_string());
-        }
-        words
-    };
+    let resume_args =
+        |run_dir: &Path| resume_args("finetune", run_dir, args.peer_cache.as_deref(), args.quiet);
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the fine-tuning run in {}", run_dir.display());
         let (summary, skipped) = signals
@@ -1119,17 +1118,7 @@ fn online_command(args: OnlineArgs) -> Result<()> {
         stop: signals.stop(),
         peer_cache: None,
     };
-    let resume_args = |run_dir: &Path| {
-        let mut words = vec![
-            "online".to_string(),
-            "--resume".to_string(),
-            run_dir.display().to_string(),
-        ];
-        if args.quiet {
-            words.push("--quiet".to_string());
-        }
-        words
-    };
+    let resume_args = |run_dir: &Path| resume_args("online", run_dir, None, args.quiet);
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the online run in {}", run_dir.display());
         let (summary, skipped) = signals
