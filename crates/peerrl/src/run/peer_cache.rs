@@ -40,8 +40,12 @@ pub(crate) fn peer_lists(
     let lists = PeerLists::search(keys, key_dim, k, progress)?;
     fs::create_dir_all(dir).map_err(|e| RunError::io(dir, e))?;
     let path = dir.join(file_name(fingerprint, k));
+    // Runs of one sweep share a process and may miss the cache at the same moment: each writes
+    // its own partial file, and the last rename leaves the same lists in place.
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let write = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let partial = dir.join(format!(
-        "{}.{}.partial",
+        "{}.{}-{write}.partial",
         file_name(fingerprint, k),
         std::process::id()
     ));
@@ -149,6 +153,26 @@ mod tests {
             lists(dir.path(), &keys, 6).1,
             "lists of 5 peers cannot serve K = 6"
         );
+    }
+
+    #[test]
+    fn runs_that_miss_the_cache_at_once_each_get_their_lists() {
+        let dir = tempfile::tempdir().unwrap();
+        let keys = keys();
+        let expected = PeerLists::search(&keys, 2, 3, &|_| {}).unwrap();
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = (0..8)
+                .map(|_| scope.spawn(|| peer_lists(Some(dir.path()), &keys, 2, 3, &|_| {})))
+                .collect();
+            for run in runs {
+                assert_eq!(run.join().unwrap().unwrap(), expected);
+            }
+        });
+        let names: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
     }
 
     #[test]
