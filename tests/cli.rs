@@ -2184,18 +2184,7 @@ fn a_resume_skips_a_corrupted_newest_checkpoint_and_goes_on_from_the_one_before(
         "{err}"
     );
     assert!(err.contains("at step 200 of 300"), "{err}");
-    assert_eq!(
-        final_checkpoint_bytes(&cut, 300),
-        final_checkpoint_bytes(&whole, 300)
-    );
-    assert_eq!(
-        train_csv_without_timing(&cut),
-        train_csv_without_timing(&whole)
-    );
-    assert_eq!(
-        std::fs::read_to_string(cut.join("eval.csv")).unwrap(),
-        std::fs::read_to_string(whole.join("eval.csv")).unwrap()
-    );
+    assert_runs_end_alike(&cut, &whole, 300);
 }
 
 #[test]
@@ -2615,6 +2604,18 @@ fn run_resume_command(dir: &Path, words: &[String]) -> Output {
         .expect("the resume command runs")
 }
 
+/// Two runs of `steps` steps end alike: the same final checkpoint bytes, the same `eval.csv`,
+/// the same `train.csv` but for its timing column.
+fn assert_runs_end_alike(a: &Path, b: &Path, steps: u64) {
+    assert_eq!(
+        final_checkpoint_bytes(a, steps),
+        final_checkpoint_bytes(b, steps)
+    );
+    let eval = |run: &Path| std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
+    assert_eq!(eval(a), eval(b));
+    assert_eq!(train_csv_without_timing(a), train_csv_without_timing(b));
+}
+
 fn train_csv_without_timing(run: &Path) -> String {
     let text = std::fs::read_to_string(run.join("train.csv")).expect("train.csv");
     let timing = text
@@ -2692,16 +2693,7 @@ fn sigterm_mid_run_writes_a_checkpoint_whose_resume_ends_as_the_uninterrupted_ru
 
     let resumed = run_resume_command(dir.path(), &resume);
     assert_success(&resumed);
-    assert_eq!(
-        final_checkpoint_bytes(&straight, 30000),
-        final_checkpoint_bytes(&stopped, 30000)
-    );
-    let eval = |run: &Path| std::fs::read_to_string(run.join("eval.csv")).expect("eval.csv");
-    assert_eq!(eval(&straight), eval(&stopped));
-    assert_eq!(
-        train_csv_without_timing(&straight),
-        train_csv_without_timing(&stopped)
-    );
+    assert_runs_end_alike(&straight, &stopped, 30000);
     assert_eq!(
         file_names(&straight.join("checkpoints")),
         file_names(&stopped.join("checkpoints")),
