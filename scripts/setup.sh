@@ -18,6 +18,8 @@ cd "$(dirname "$0")/.."
 
 MUJOCO_VERSION=3.17.0
 TORCH_VERSION=2.15.0
+# bench/reference/: PyTorch, SciPy's cKDTree for the peer search, matplotlib for the figures.
+REFERENCE_PYTHON_PACKAGES=("torch==$TORCH_VERSION" "scipy==1.17.1" "matplotlib==3.11.2")
 # gymnasium-robotics carries the AntMaze and Adroit models, which peerrl's Rust environments read.
 PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "gymnasium-robotics==1.4.2" "h5py==3.16.0" "numpy==2.4.6")
 
@@ -36,8 +38,9 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${need_apt[@]}"
 fi
 
+# venv_is_current PIN...: whether .venv holds each package at its pinned version.
 venv_is_current() {
-  [ -x .venv/bin/python ] && .venv/bin/python - "${PINNED_PYTHON_PACKAGES[@]}" <<'PY' >/dev/null 2>&1
+  [ -x .venv/bin/python ] && .venv/bin/python - "$@" <<'PY' >/dev/null 2>&1
 import sys
 from importlib.metadata import version
 for pin in sys.argv[1:]:
@@ -45,7 +48,7 @@ for pin in sys.argv[1:]:
     assert version(name.split("[")[0]) == wanted, pin
 PY
 }
-if ! venv_is_current; then
+if ! venv_is_current "${PINNED_PYTHON_PACKAGES[@]}"; then
   echo "setup: installing ${PINNED_PYTHON_PACKAGES[*]} into .venv"
   [ -x .venv/bin/python ] || python3 -m venv .venv
   .venv/bin/python -m pip install --quiet --disable-pip-version-check "${PINNED_PYTHON_PACKAGES[@]}"
@@ -65,9 +68,9 @@ ln -sfn "$mujoco_library" ".venv/mujoco-lib/libmujoco.so.$MUJOCO_VERSION"
 ln -sfn "$gymnasium_assets" .venv/gymnasium-assets
 ln -sfn "$robotics_assets" .venv/gymnasium-robotics-assets
 
-if [ "${1:-}" = bench-reference ] && ! .venv/bin/python -c "import torch; assert torch.__version__.startswith('$TORCH_VERSION')" >/dev/null 2>&1; then
-  echo "setup: installing torch==$TORCH_VERSION into .venv (for bench/reference/)"
-  .venv/bin/python -m pip install --quiet --disable-pip-version-check "torch==$TORCH_VERSION"
+if [ "${1:-}" = bench-reference ] && ! venv_is_current "${REFERENCE_PYTHON_PACKAGES[@]}"; then
+  echo "setup: installing ${REFERENCE_PYTHON_PACKAGES[*]} into .venv (for bench/reference/)"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check "${REFERENCE_PYTHON_PACKAGES[@]}"
 fi
 
 command -v cargo >/dev/null || { echo "setup: cargo (Rust 1.95 or newer) is required" >&2; exit 1; }

@@ -1,0 +1,164 @@
+"""What the PyTorch reference trainers share (td3_bc_train.py, pic_td3_train.py, epic_train.py):
+reading a D4RL-layout HDF5 file, standardising its states, the peer candidate sets of PIC from
+SciPy's cKDTree, evaluation in Gymnasium, and one CSV row per evaluation.
+
+The peer search follows the paper's Eq. 7, not peerrl: for each dataset state s, the K nearest
+dataset states other than s itself, in raw (unstandardised) state space, s excluded by its row
+index so that an exact duplicate of s at distance 0 still counts as a peer.
+"""
+
+import csv
+import sys
+import time
+from collections import deque
+
+import gymnasium as gym
+import h5py
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+# D4RL's reference returns (random, expert) per environment family.
+REFERENCE_RETURNS = {
+    "hopper": (-20.272305, 3234.3),
+    "halfcheetah": (-280.178953, 12135.0),
+    "walker2d": (1.629008, 4592.3),
+}
+
+# The standardisation's floor on a state dimension's standard deviation (TD3+BC's 1e-3).
+STD_EPS = 1e-3
+
+
+def load(path):
+    """The dataset as float32 tensors with standardised states, and the raw states for peers."""
+    with h5py.File(path, "r") as f:
+        data = {key: np.asarray(f[key]) for key in ("observations", "actions", "rewards", "next_observations", "terminals")}
+    mean = data["observations"].mean(axis=0)
+    std = data["observations"].std(axis=0) + STD_EPS
+    tensors = {
+        "obs": torch.from_numpy(((data["observations"] - mean) / std).astype(np.float32)),
+        "act": torch.from_numpy(data["actions"].astype(np.float32)),
+        "rew": torch.from_numpy(data["rewards"].astype(np.float32)),
+        "next_obs": torch.from_numpy(((data["next_observations"] - mean) / std).astype(np.float32)),
+        "done": torch.from_numpy(data["terminals"].astype(np.float32)),
+    }
+    return tensors, data["observations"], mean.astype(np.float32), std.astype(np.float32)
+
+
+def peer_candidates(raw_states, k):
+    """Row indices [n, K + 1]: each state's own row, then its K nearest other rows (Eq. 7)."""
+    started = time.perf_counter()
+    tree = cKDTree(raw_states)
+    _, neighbours = tree.query(raw_states, k=k + 1, workers=-1)
+    rows = np.arange(len(raw_states))
+    own = neighbours == rows[:, None]
+    # Drop the state's own row where the query returned it; where it did not (k + 1 duplicates
+    # at distance 0), drop the farthest of the k + 1 instead.
+    drop = np.where(own.any(axis=1), own.argmax(axis=1), k)
+    keep = np.ones_like(neighbours, dtype=bool)
+    keep[rows, drop] = False
+    peers = neighbours[keep].reshape(len(raw_states), k)
+    print(f"peer search: {len(raw_states)} states, K = {k}, {time.perf_counter() - started:.1f} s", file=sys.stderr)
+    return torch.from_numpy(np.concatenate([rows[:, None], peers], axis=1).astype(np.int64))
+
+
+def select_a_star(data, rows, obs, candidates, q_min):
+    """a* = argmax over the batch states' candidate actions of q_min(s, a), without gradient."""
+    with torch.no_grad():
+        cand_rows = candidates[rows]  # [B, C]
+        cand_actions = data["act"][cand_rows]  # [B, C, A]
+        b, c, a = cand_actions.shape
+        tiled = obs[:, None, :].expand(b, c, obs.shape[1]).reshape(b * c, -1)
+        scores = q_min(tiled, cand_actions.reshape(b * c, a)).reshape(b, c)
+        best = scores.argmax(dim=1)
+        a_star = cand_actions[torch.arange(b), best]
+        peer_share = (best > 0).float().mean().item()
+    return a_star, peer_share
+
+
+def evaluate(act, env_name, mean, std, episodes, seed):
+    """Mean return of the deterministic policy `act` (standardised state → action) in Gymnasium."""
+    env = gym.make(env_name)
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        total, finished = 0.0, False
+        while not finished:
+            with torch.no_grad():
+                state = torch.from_numpy(((obs - mean) / std).astype(np.float32))[None]
+                action = act(state)[0].numpy()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += reward
+            finished = terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+def normalised_score(env_name, mean_return):
+    family = env_name.split("-")[0].lower()
+    random_return, expert_return = REFERENCE_RETURNS.get(family, (None, None))
+    if random_return is None:
+        return float("nan")
+    return 100 * (mean_return - random_return) / (expert_return - random_return)
+
+
+class EvalLog:
+    """One CSV row per evaluation (step, return, normalised score, then the trainer's columns),
+    echoed to stdout."""
+
+    def __init__(self, path, extra_columns):
+        self.file = open(path, "w", newline="") if path else None
+        self.columns = ["step", "mean_return", "normalized_score", *extra_columns]
+        if self.file:
+            self.writer = csv.writer(self.file)
+            self.writer.writerow(self.columns)
+
+    def write(self, step, mean_return, score, **extra):
+        row = [step, mean_return, score, *(extra[c] for c in self.columns[3:])]
+        if self.file:
+            self.writer.writerow(row)
+            self.file.flush()
+        print(", ".join(f"{c} {v:.4g}" if isinstance(v, float) else f"{c} {v}" for c, v in zip(self.columns, row)), flush=True)
+
+
+def add_common_arguments(parser):
+    """The dataset, the environment, the schedule and the settings PIC-TD3 and EPIC share (Table 4)."""
+    parser.add_argument("dataset")
+    parser.add_argument("--env", default="Hopper-v5")
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--eval-every", type=int, default=5000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--csv", help="write one row per evaluation to this file")
+    parser.add_argument("--k", type=int, default=10, help="peer states per state")
+    parser.add_argument("--delta", type=float, default=1.0, help="PIC strength")
+    parser.add_argument("--alpha", type=float, default=2.5, help="the alpha of beta = alpha / mean|Q|")
+    parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--discount", type=float, default=0.99)
+    parser.add_argument("--tau", type=float, default=5e-3)
+    parser.add_argument("--log-window", type=int, default=500, help="steps each logged metric is averaged over")
+    parser.add_argument("--threads", type=int, default=1)
+
+
+def train(args, make_agent, columns):
+    """Seeds, reads the data, searches the peers, then runs make_agent(obs_dim, act_dim)'s
+    `update(step, data, candidates, rows, generator)` (a dict of `columns`) for args.steps steps,
+    evaluating its `act` every args.eval_every steps."""
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    generator = torch.Generator().manual_seed(args.seed)
+    data, raw_states, mean, std = load(args.dataset)
+    candidates = peer_candidates(raw_states, args.k)
+    agent = make_agent(data["obs"].shape[1], data["act"].shape[1])
+    log = EvalLog(args.csv, columns)
+    window = {c: deque(maxlen=args.log_window) for c in columns}
+    transitions = data["obs"].shape[0]
+    for step in range(1, args.steps + 1):
+        rows = torch.randint(0, transitions, (args.batch_size,), generator=generator)
+        for name, value in agent.update(step, data, candidates, rows, generator).items():
+            window[name].append(value)
+        if step % args.eval_every == 0 or step == args.steps:
+            mean_return = evaluate(agent.act, args.env, mean, std, args.eval_episodes, args.seed + step)
+            extra = {c: sum(v) / len(v) if v else float("nan") for c, v in window.items()}
+            log.write(step, mean_return, normalised_score(args.env, mean_return), **extra)

@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# Table 1 on locomotion datasets made here (docs/results.md, "Table 1 at 300k steps"): the three
+# medium datasets made the D4RL way (an online SAC, its checkpoint at about a third of expert
+# return, 1M transitions collected from it), then the offline runs in the issue's order of
+# priority, then a 100-episode evaluation of every finished run. Every step is resumable:
+# finished steps are skipped, an interrupted online run or offline run continues from its
+# last resume point or checkpoint, so rerunning this script is the one command that resumes it all.
+#   bash scripts/table1.sh            # everything, in order
+#   LEVEL=1 bash scripts/table1.sh    # datasets and level-1 runs only
+# BIN names the peerrl binary; PARALLEL runs offline runs at once (default 1).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
+bin="${BIN:-./target/release/peerrl}"
+level="${LEVEL:-3}"
+mkdir -p runs/datasets
+
+# online SAC run ENV RUN_DIR STEPS THRESHOLDS
+online_sac() {
+  local env="$1" dir="$2" steps="$3" thresholds="$4"
+  if [ -f "$dir/summary.json" ]; then return; fi
+  if [ -d "$dir/checkpoints" ]; then
+    "$bin" online --resume "$dir" --quiet >> "$dir.log" 2>&1
+  else
+    mkdir -p "$(dirname "$dir")"
+    "$bin" online --env "$env" --algo sac --steps "$steps" --seed 0 \
+      --set "checkpoint_returns=$thresholds" --set save_replay=checkpoints --set resume_every=10000 \
+      --out "$dir" --quiet > "$dir.log" 2>&1
+  fi
+}
+
+# medium ENV RUN_DIR THRESHOLD OUT
+medium() {
+  local env="$1" dir="$2" threshold="$3" out="$4"
+  [ -f "$out" ] && return
+  "$bin" datasets collect --env "$env" --kind medium --policy "$dir/checkpoints/return-$threshold" \
+    --seed 0 --out "${out%.hdf5}.partial.hdf5" --force
+  mv "${out%.hdf5}.partial.hdf5" "$out"
+  "$bin" datasets info "$out" > "$out.info.txt"
+}
+
+online_sac Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,3000]'
+medium Hopper-v5 runs/sac-hopper/s0 1000 runs/datasets/hopper-medium.hdf5
+online_sac HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]'
+medium HalfCheetah-v5 runs/sac-halfcheetah/s0 4000 runs/datasets/halfcheetah-medium.hdf5
+online_sac Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]'
+medium Walker2d-v5 runs/sac-walker2d/s0 1500 runs/datasets/walker2d-medium.hdf5
+
+# offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10
+# episodes (Table 4's preset), then its final policy over 100 episodes.
+offline() {
+  local task="$1" algos="$2" steps="$3" seeds="${4:-0 1 2}"
+  DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$algos" STEPS="$steps" SEEDS="$seeds" \
+    BIN="$bin" PARALLEL="${PARALLEL:-1}" bash scripts/d4rl_compare.sh
+  for a in $algos; do
+    for s in $seeds; do
+      local run="runs/d4rl/$task/$a-s$s"
+      if [ -f "$run/summary.json" ] && [ ! -f "$run/eval-100.txt" ]; then
+        "$bin" eval "$run" --episodes 100 > "$run/eval-100.txt.partial" && mv "$run/eval-100.txt.partial" "$run/eval-100.txt"
+      fi
+    done
+  done
+}
+
+offline halfcheetah-medium "td3-bc pic-td3 epic" 300000
+offline hopper-medium "td3-bc pic-td3" 300000
+[ "$level" -ge 2 ] || exit 0
+offline walker2d-medium "td3-bc pic-td3" 300000
+offline halfcheetah-medium iql 300000
+offline hopper-medium iql 300000
+[ "$level" -ge 3 ] || exit 0
+offline halfcheetah-medium edac 100000
