@@ -15,23 +15,25 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 
 use peerrl::algos::AlgoName;
+use peerrl::analyses::coupling::{self, CouplingConfig};
+use peerrl::analyses::in_distribution::{self, ActionSet, InDistributionConfig};
+use peerrl::analyses::views;
+use peerrl::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::data::{EpisodeEnds, ReadWarning};
 use peerrl::envs::BUILTIN_DATASETS;
+use peerrl::experiments::bench::{BenchConfig, SyntheticStates, bench};
+use peerrl::experiments::report;
+use peerrl::experiments::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::peers::PeerMetric;
-use peerrl::run::bench::{BenchConfig, SyntheticStates, bench};
-use peerrl::run::collect::{CollectConfig, DatasetKind, collect};
 use peerrl::run::config::UnreadSetting;
-use peerrl::run::coupling::{self, CouplingConfig};
-use peerrl::run::evaluate::EvalResult;
 use peerrl::run::finetune::{self, FinetuneConfig};
-use peerrl::run::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::run::online::{resume_online, train_online};
+use peerrl::run::rollout::EvalResult;
 use peerrl::run::stop::StopSignal;
-use peerrl::run::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::run::train::{
     TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train_on,
 };
-use peerrl::run::{OnlineConfig, Preset, TrainConfig, analysis, datasets, report};
+use peerrl::run::{OnlineConfig, Preset, TrainConfig, datasets};
 
 use signals::{Signals, StoppedBySignal};
 
@@ -981,7 +983,7 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     let out = match args.out {
         Some(out) => out,
         None => {
-            let agent = analysis::load_agent(&checkpoint)?;
+            let agent = views::load_agent(&checkpoint)?;
             let env = config
                 .env
                 .clone()
@@ -1230,8 +1232,8 @@ fn collect_command(args: CollectArgs) -> Result<()> {
 }
 
 fn eval_command(args: EvalArgs) -> Result<()> {
-    let agent = analysis::load_agent(&args.checkpoint)?;
-    let result = analysis::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
+    let agent = views::load_agent(&args.checkpoint)?;
+    let result = views::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
     println!(
         "{} at step {}: {} over {} episodes",
         agent.sidecar.algorithm,
@@ -1343,7 +1345,7 @@ fn bench_command(args: BenchArgs) -> Result<()> {
 fn plot_command(args: PlotArgs) -> Result<()> {
     for run in &args.runs {
         let written =
-            analysis::plot_run(run).with_context(|| format!("plotting {}", run.display()))?;
+            views::plot_run(run).with_context(|| format!("plotting {}", run.display()))?;
         for path in written {
             println!("{}", path.display());
         }
@@ -1352,7 +1354,7 @@ fn plot_command(args: PlotArgs) -> Result<()> {
         let agents = args
             .runs
             .iter()
-            .map(|run| analysis::load_agent(run))
+            .map(|run| views::load_agent(run))
             .collect::<Result<Vec<_>, _>>()?;
         if agents
             .iter()
@@ -1360,20 +1362,20 @@ fn plot_command(args: PlotArgs) -> Result<()> {
         {
             bail!("--compare draws lineworld policies; every run must be a lineworld run");
         }
-        analysis::plot_lineworld(&agents, out)?;
+        views::plot_lineworld(&agents, out)?;
         println!("{}", out.display());
     }
     Ok(())
 }
 
 fn inspect_command(run: &Path) -> Result<()> {
-    let agent = analysis::load_agent(run)?;
+    let agent = views::load_agent(run)?;
     if agent.sidecar.env.as_deref() != Some("lineworld") {
         bail!("inspect reads lineworld runs; {} is not one", run.display());
     }
     println!("{} at step {}", agent.label(), agent.sidecar.step);
     println!("cell  Q(s,-1)   Q(s,+1)   pi(s)");
-    for c in analysis::lineworld_table(&agent) {
+    for c in views::lineworld_table(&agent) {
         println!(
             "{:4} {:9.3} {:9.3} {:7.3}",
             c.cell, c.q_left, c.q_right, c.action

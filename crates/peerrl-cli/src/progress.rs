@@ -8,8 +8,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressState, ProgressStyle};
-use peerrl::run::evaluate::EvalResult;
-use peerrl::run::progress::{Progress, ProgressSink};
+use peerrl::run::control::{Progress, ProgressSink};
+use peerrl::run::rollout::EvalResult;
 
 /// The longest a run writes no line when no terminal shows its bar.
 pub const LINE_EVERY: Duration = Duration::from_secs(60);

@@ -6,9 +6,9 @@
 //! `cargo bench -p peerrl --bench kernels`
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use peerrl::experiments::bench::{SyntheticStates, synthetic_dataset};
 use peerrl::nn::{EnsembleMlp, Mlp, OutputActivation};
 use peerrl::peers::{PeerConfig, PeerIndex};
-use peerrl::run::bench::{SyntheticStates, synthetic_dataset};
 
 const OBS: usize = 17;
 const ACT: usize = 6;

@@ -2,7 +2,7 @@
 //! (Rust typically 1.5–2x faster on the MuJoCo tasks); a few seconds at the default 20000 steps.
 //!
 //! `cargo run --release --features mujoco --example env_speed [STEPS]`. Each task is timed by
-//! [`peerrl::run::bench::env_speed`] and then by `scripts/bench_envs.py` under the `.venv`
+//! [`peerrl::experiments::bench::env_speed`] and then by `scripts/bench_envs.py` under the `.venv`
 //! python (or `$PEERRL_PYTHON`), one after the other, on one thread each. Without the `mujoco`
 //! feature only the toy environments are timed.
 
@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use peerrl::envs::{ADROIT_ENVS, ANT_MAZE_ENVS, LOCOMOTION_ENVS, known_envs};
-use peerrl::run::bench::env_speed;
+use peerrl::experiments::bench::env_speed;
 
 const SEED: u64 = 0;
 

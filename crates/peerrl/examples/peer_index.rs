@@ -12,8 +12,8 @@
 //! dataset file instead (D4RL or Minari layout).
 
 use peerrl::data::{Dataset, read_dataset};
+use peerrl::experiments::bench::{SyntheticStates, synthetic_dataset};
 use peerrl::peers::{PeerConfig, PeerIndex};
-use peerrl::run::bench::{SyntheticStates, synthetic_dataset};
 use std::path::Path;
 use std::time::Instant;
 

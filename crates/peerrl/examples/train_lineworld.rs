@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p peerrl --example train_lineworld`
 
-use peerrl::run::progress::{Progress, ProgressSink};
+use peerrl::run::control::{Progress, ProgressSink};
 use peerrl::run::train::{TrainOptions, train};
 use peerrl::run::{Preset, TrainConfig};
 

@@ -164,7 +164,7 @@ pub fn write_builtin(
     out: &Path,
     replace: bool,
 ) -> Result<Dataset, RunError> {
-    super::outputs::refuse_to_replace(out, replace)?;
+    super::run_dir::refuse_to_replace(out, replace)?;
     let loaded = make_builtin(name, seed)?;
     let metadata = D4rlMetadata {
         env_name: loaded.env.clone(),

@@ -24,19 +24,19 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
-use super::analysis::make_env_for_agent;
 use super::checkpoint::{self, RunInfo, WindowSum, write_atomically};
-use super::collect::STREAM_ACTIONS;
 use super::config::ONLINE_DATASET_PREFIX;
+use super::control::Progress;
 use super::datasets;
-use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
-use super::outputs::{self, RunCommand};
-use super::progress::Progress;
 use super::resume_point::{self, RESUME_DIR, ResumePoint};
+use super::rollout::{EvalResult, evaluate, evaluation_seed};
+use super::run_dir::{self, RunCommand};
 use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates};
+use crate::analyses::views::make_env_for_agent;
+use crate::collect::STREAM_ACTIONS;
 use crate::data::{Batch, ReplayBuffer, Transition};
 use crate::peers::NearestPoints;
 use crate::rng::{self, Rng};
@@ -120,7 +120,7 @@ pub fn finetune(
             out_dir.display()
         )));
     }
-    outputs::refuse_foreign_run_dir(out_dir, RunCommand::Finetune)?;
+    run_dir::refuse_foreign_run_dir(out_dir, RunCommand::Finetune)?;
     run_finetune(source, config, out_dir, options, None)
 }
 
@@ -591,7 +591,7 @@ mod tests {
             if algo == "epic" {
                 assert!(columns.iter().any(|c| c == "pic_loss"), "{columns:?}");
             }
-            let reloaded = crate::run::analysis::load_agent(&summary.checkpoint).unwrap();
+            let reloaded = crate::analyses::views::load_agent(&summary.checkpoint).unwrap();
             assert_eq!(reloaded.sidecar.step, 150);
         }
     }

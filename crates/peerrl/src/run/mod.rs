@@ -4,29 +4,19 @@
 //! This is the layer that touches files: algorithms below it only compute, the CLI above it only
 //! parses arguments and prints what these functions return.
 
-pub mod analysis;
-#[cfg(feature = "mujoco")]
-pub mod ant_maze_data;
-pub mod bench;
 pub mod checkpoint;
-pub mod collect;
 pub mod config;
-pub mod coupling;
+pub mod control;
 pub mod datasets;
-pub mod evaluate;
 pub mod finetune;
-pub mod in_distribution;
 pub mod lock;
 pub mod metrics_log;
 pub mod online;
-mod outputs;
 mod peer_cache;
-pub mod plots;
-pub mod progress;
-pub mod report;
 mod resume_point;
+pub mod rollout;
+pub(crate) mod run_dir;
 pub mod stop;
-pub mod sweep;
 pub mod train;
 
 use std::path::PathBuf;
@@ -71,7 +61,7 @@ pub enum RunError {
     Algo(#[from] crate::algos::AlgoError),
     /// A picture could not be drawn.
     #[error(transparent)]
-    Plot(#[from] plots::PlotError),
+    Plot(#[from] crate::plots::PlotError),
     /// Training produced a non-finite value.
     #[error("training diverged at step {step}: {term} is {value}")]
     Diverged {

@@ -33,19 +33,19 @@ use crate::envs;
 use crate::rng::{self, Rng};
 
 use super::checkpoint::{self, RunInfo, WindowSum};
-use super::collect::{self, EnvRunner, STREAM_ACTIONS};
 use super::config::{OnlineConfig, SaveReplay};
-use super::evaluate::{EvalResult, evaluate, evaluation_seed};
+use super::control::Progress;
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
-use super::outputs::{self, RunCommand};
-use super::progress::Progress;
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
+use super::rollout::{EvalResult, evaluate, evaluation_seed};
+use super::run_dir::{self, RunCommand};
 use super::train::{
     STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, refuse_a_run_made_already,
 };
 use super::{RunError, TrainConfig};
+use crate::collect::{self, EnvRunner, STREAM_ACTIONS};
 
 /// Training episodes whose mean return `train.csv` reports.
 pub const RETURN_WINDOW: usize = 10;
@@ -99,7 +99,7 @@ pub fn train_online(
     options: &TrainOptions,
 ) -> Result<OnlineSummary, RunError> {
     config.validate()?;
-    outputs::refuse_foreign_run_dir(out_dir, RunCommand::Online)?;
+    run_dir::refuse_foreign_run_dir(out_dir, RunCommand::Online)?;
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;
     refuse_a_run_made_already(out_dir)?;

@@ -48,7 +48,7 @@ impl StopSignal {
 #[cfg(test)]
 pub(crate) mod testing {
     use super::StopSignal;
-    use crate::run::progress::{Progress, ProgressSink};
+    use crate::run::control::{Progress, ProgressSink};
     use crate::run::train::TrainOptions;
 
     /// Options whose stop signal is raised as step `at` is done, as a signal would arrive then.

@@ -29,13 +29,13 @@ use crate::peers::{PeerConfig, PeerIndex, PeerLists, peer_keys};
 use crate::rng;
 
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
+use super::control::{Progress, ProgressSink};
 use super::datasets::{self, LoadedDataset};
-use super::evaluate::{EvalResult, evaluate, evaluation_seed};
 use super::lock::RunLock;
 use super::metrics_log::MetricsLog;
-use super::outputs::{self, RunCommand};
 use super::peer_cache;
-use super::progress::{Progress, ProgressSink};
+use super::rollout::{EvalResult, evaluate, evaluation_seed};
+use super::run_dir::{self, RunCommand};
 use super::stop::StopSignal;
 use super::{RunError, TrainConfig};
 
@@ -427,7 +427,7 @@ fn run_loop(
     config.validate()?;
     let started = Instant::now();
     if resume_from.is_none() {
-        outputs::refuse_foreign_run_dir(out_dir, RunCommand::Train)?;
+        run_dir::refuse_foreign_run_dir(out_dir, RunCommand::Train)?;
     }
     fs::create_dir_all(out_dir).map_err(|e| RunError::io(out_dir, e))?;
     let _lock = RunLock::acquire(out_dir)?;

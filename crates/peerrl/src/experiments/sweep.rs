@@ -19,11 +19,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::{Deserialize, Serialize};
 
-use super::RunError;
-use super::checkpoint::write_atomically;
-use super::config::{Preset, TrainConfig};
-use super::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 use crate::algos::AlgoName;
+use crate::run::RunError;
+use crate::run::checkpoint::write_atomically;
+use crate::run::config::{Preset, TrainConfig};
+use crate::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 
 /// The file name of a sweep's manifest inside its directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -383,7 +383,7 @@ impl SweepManifest {
 
     /// Writes the manifest into the sweep directory (creating it) and returns its path.
     pub fn write(&self) -> Result<PathBuf, RunError> {
-        super::outputs::refuse_foreign_sweep_dir(&self.out)?;
+        crate::run::run_dir::refuse_foreign_sweep_dir(&self.out)?;
         fs::create_dir_all(&self.out).map_err(|e| RunError::io(&self.out, e))?;
         let path = self.out.join(MANIFEST_FILE);
         let json = serde_json::to_string_pretty(self)
@@ -436,7 +436,7 @@ pub fn run_state(run: &SweepRun) -> Result<RunState, RunError> {
     if run.dir.join("summary.json").exists() {
         return Ok(RunState::Finished);
     }
-    if super::lock::is_held(&run.dir) {
+    if crate::run::lock::is_held(&run.dir) {
         return Ok(RunState::Running);
     }
     let checkpoints = run.dir.join("checkpoints");
@@ -513,7 +513,7 @@ pub fn run_one(
         return Err(RunError::Config(format!(
             "{} is being trained by another process now (it holds {})",
             run.dir.display(),
-            super::lock::LOCK_FILE
+            crate::run::lock::LOCK_FILE
         )));
     }
     let resumed = state == RunState::Resumable;
@@ -881,7 +881,7 @@ mod tests {
 
         // A run another live process holds is reported running and not touched.
         fs::remove_file(stopped.dir.join("summary.json")).unwrap();
-        let lock = super::super::lock::RunLock::acquire(&stopped.dir).unwrap();
+        let lock = crate::run::lock::RunLock::acquire(&stopped.dir).unwrap();
         assert_eq!(run_state(stopped).unwrap(), RunState::Running);
         let third = run_sweep(&manifest, 1, 1, &|_| {});
         assert_eq!((third.finished, third.skipped), (0, 3));
@@ -927,7 +927,7 @@ mod tests {
         assert!(
             !stopped.runs[0]
                 .dir
-                .join(super::super::lock::LOCK_FILE)
+                .join(crate::run::lock::LOCK_FILE)
                 .exists()
         );
         assert_eq!(run_state(&stopped.runs[0]).unwrap(), RunState::Resumable);

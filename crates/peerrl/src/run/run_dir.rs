@@ -20,7 +20,7 @@ use std::path::Path;
 use super::RunError;
 use super::config::{OnlineConfig, TrainConfig};
 use super::lock::LOCK_FILE;
-use super::sweep::{MANIFEST_FILE, SweepManifest};
+use crate::experiments::sweep::{MANIFEST_FILE, SweepManifest};
 
 /// The files and folders a run writes directly into its directory.
 const RUN_ENTRIES: [&str; 10] = [
@@ -72,7 +72,7 @@ impl RunCommand {
 
 /// Refuses to write a dataset to `path` when something is there already, unless `replace`.
 /// A directory is refused either way: `--out` names the file to write.
-pub(super) fn refuse_to_replace(path: &Path, replace: bool) -> Result<(), RunError> {
+pub(crate) fn refuse_to_replace(path: &Path, replace: bool) -> Result<(), RunError> {
     if path.is_dir() {
         return Err(RunError::Config(format!(
             "{} is a directory; --out names the dataset file to write",
@@ -145,7 +145,7 @@ pub(super) fn refuse_foreign_run_dir(dir: &Path, command: RunCommand) -> Result<
 
 /// Refuses to write a sweep into `dir` unless it is missing, empty or a peerrl sweep
 /// directory (one whose `manifest.json` reads as a sweep manifest).
-pub(super) fn refuse_foreign_sweep_dir(dir: &Path) -> Result<(), RunError> {
+pub(crate) fn refuse_foreign_sweep_dir(dir: &Path) -> Result<(), RunError> {
     let Some(names) = entry_names(dir)? else {
         return Ok(());
     };

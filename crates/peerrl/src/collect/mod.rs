@@ -12,12 +12,15 @@
 //!   checkpoint or at the end of the run;
 //! - `medium-expert`: a medium file followed by an expert file;
 //! - `goal`, `play`, `diverse` (AntMaze): a goal-reaching policy steered through the maze by
-//!   waypoints ([`super::ant_maze_data`]).
+//!   waypoints ([`ant_maze`]).
 //!
 //! Every episode in a written file ends with a flag: `terminals` where the task ended,
 //! `timeouts` where the time limit cut it, and `timeouts` on the last row when collection
 //! stopped mid-episode (a cut, not an end, so bootstrapping is unaffected). A step that both
 //! terminates and truncates is a terminal only. Files go through [`write_collected`] alone.
+
+#[cfg(feature = "mujoco")]
+pub mod ant_maze;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -34,10 +37,10 @@ use crate::data::{
 use crate::envs::{self, Env, PhysicsState};
 use crate::rng::{self, Rng};
 
-use super::RunError;
-use super::analysis::{load_agent, make_env_for_agent};
-use super::config::OnlineConfig;
-use super::train::build_algorithm;
+use crate::analyses::views::{load_agent, make_env_for_agent};
+use crate::run::RunError;
+use crate::run::config::OnlineConfig;
+use crate::run::train::build_algorithm;
 
 /// The random stream of the actions taken: warm-up draws and `explore` noise.
 pub(crate) const STREAM_ACTIONS: u64 = 3;
@@ -272,7 +275,7 @@ pub struct CollectSummary {
 /// first, unless `config.replace`).
 pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, RunError> {
     config.validate()?;
-    super::outputs::refuse_to_replace(out, config.replace)?;
+    crate::run::run_dir::refuse_to_replace(out, config.replace)?;
     let collected = match config.kind {
         DatasetKind::Random => collect_random(config)?,
         DatasetKind::Medium | DatasetKind::Expert => collect_with_policy(config)?,
@@ -552,7 +555,7 @@ type Attributes = Vec<(&'static str, String)>;
 fn load_policy(
     config: &CollectConfig,
     env: &str,
-) -> Result<(super::analysis::LoadedAgent, Attributes), RunError> {
+) -> Result<(crate::analyses::views::LoadedAgent, Attributes), RunError> {
     let path = config
         .policy
         .as_deref()
@@ -584,7 +587,7 @@ fn collect_with_policy(config: &CollectConfig) -> Result<CollectedDataset, RunEr
 
 #[cfg(feature = "mujoco")]
 fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError> {
-    use super::ant_maze_data::{self, Commands};
+    use crate::collect::ant_maze::{self, Commands};
     let (mut agent, attributes) = load_policy(config, envs::ANT_GOAL_ENV)?;
     let commands = match config.kind {
         DatasetKind::Goal => Commands::Goal,
@@ -592,7 +595,7 @@ fn collect_ant_maze(config: &CollectConfig) -> Result<CollectedDataset, RunError
         _ => Commands::Diverse,
     };
     let normalizer = agent.sidecar.normalizer.clone();
-    let buffer = ant_maze_data::collect(
+    let buffer = ant_maze::collect(
         &config.env,
         commands,
         agent.algorithm.as_mut(),

@@ -22,8 +22,8 @@ use crate::envs::mujoco::{AntMaze, AntMazeConfig, goal_in_heading_frame};
 use crate::envs::{Env as _, EnvError};
 use crate::rng::{self, Rng};
 
-use super::RunError;
-use super::collect::{STREAM_ACTIONS, STREAM_RESETS};
+use super::{STREAM_ACTIONS, STREAM_RESETS};
+use crate::run::RunError;
 
 /// Steps of one AntMaze data episode (D4RL's).
 pub const EPISODE_STEPS: usize = 1000;

@@ -9,12 +9,12 @@ use crate::envs::gridworld::{GridLayout, Move};
 use crate::envs::lineworld::{lineworld_cells, lineworld_observation};
 use crate::envs::{self, Env};
 
-use super::RunError;
-use super::checkpoint::{self, Sidecar};
-use super::evaluate::{EvalResult, episodes, evaluate};
-use super::metrics_log::read_csv;
-use super::plots::{self, Curve};
-use super::train::build_algorithm;
+use crate::plots::{self, Curve};
+use crate::run::RunError;
+use crate::run::checkpoint::{self, Sidecar};
+use crate::run::metrics_log::read_csv;
+use crate::run::rollout::{EvalResult, episodes, evaluate};
+use crate::run::train::build_algorithm;
 
 /// A trained agent read back from a checkpoint.
 pub struct LoadedAgent {

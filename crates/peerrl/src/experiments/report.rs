@@ -16,10 +16,10 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::RunError;
-use super::plots::{Curve, plot_curves};
 use super::sweep::{SweepManifest, SweepRun};
-use super::train::TrainSummary;
+use crate::plots::{Curve, plot_curves};
+use crate::run::RunError;
+use crate::run::train::TrainSummary;
 
 /// One (dataset, algorithm, settings) cell over its seeds.
 #[derive(Clone, Debug, PartialEq)]
@@ -134,7 +134,7 @@ fn read_settings(dir: &Path) -> Result<Settings, RunError> {
 }
 
 /// The settings of a resolved configuration, as [`read_settings`] reads them from a file.
-fn config_settings(config: &super::TrainConfig) -> Result<Settings, RunError> {
+fn config_settings(config: &crate::run::TrainConfig) -> Result<Settings, RunError> {
     let text = config.to_toml()?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| RunError::Config(e.to_string()))?;
     Ok(settings_of(&table))
@@ -256,12 +256,12 @@ pub fn summarize_at_step(run_dirs: &[PathBuf], step: u64) -> Result<Report, RunE
         let config_path = dir.join("config.toml");
         let text =
             std::fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
-        let config: super::TrainConfig = toml::from_str(&text)
+        let config: crate::run::TrainConfig = toml::from_str(&text)
             .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
         let settings = read_settings(dir)?;
         let eval_path = dir.join("eval.csv");
         let (columns, rows) = if eval_path.exists() {
-            super::metrics_log::read_csv(&eval_path)?
+            crate::run::metrics_log::read_csv(&eval_path)?
         } else {
             (Vec::new(), Vec::new())
         };
@@ -682,7 +682,7 @@ pub fn plot_sweep_curves(
                 if !path.exists() {
                     continue;
                 }
-                let (columns, rows) = super::metrics_log::read_csv(&path)?;
+                let (columns, rows) = crate::run::metrics_log::read_csv(&path)?;
                 let (Some(step), Some(value)) = (
                     columns.iter().position(|c| c == "step"),
                     columns.iter().position(|c| c == kind.column()),
@@ -792,12 +792,11 @@ mod tests {
         let halfway = summarize_at_step(&runs, 30).unwrap();
         assert!(halfway.unfinished.is_empty(), "every run evaluated at 30");
         assert_eq!(halfway.rows.len(), 2);
-        let (columns, rows) =
-            super::super::metrics_log::read_csv(&runs[1].join("eval.csv")).unwrap();
+        let (columns, rows) = crate::run::metrics_log::read_csv(&runs[1].join("eval.csv")).unwrap();
         let ret = columns.iter().position(|c| c == "mean_return").unwrap();
         let td3_bc = halfway.rows.iter().find(|r| r.algo == "td3-bc").unwrap();
         assert_eq!(td3_bc.steps, 30);
-        let seed1 = super::super::metrics_log::read_csv(&runs[0].join("eval.csv"))
+        let seed1 = crate::run::metrics_log::read_csv(&runs[0].join("eval.csv"))
             .unwrap()
             .1;
         assert_eq!(td3_bc.return_mean, (rows[0][ret] + seed1[0][ret]) / 2.0);
@@ -913,7 +912,7 @@ mod tests {
 
     #[test]
     fn a_sweep_cell_whose_runs_differ_is_split_and_a_repeated_seed_refused() {
-        use crate::run::sweep::SweepPlan;
+        use crate::experiments::sweep::SweepPlan;
         let plan: SweepPlan = toml::from_str(
             r#"
             algos = ["td3-bc"]
@@ -974,7 +973,7 @@ mod tests {
 
     #[test]
     fn a_sweep_report_is_a_table_1_layout_with_iqm_timing_and_curves() {
-        use crate::run::sweep::{SweepPlan, run_sweep};
+        use crate::experiments::sweep::{SweepPlan, run_sweep};
         let dir = tempfile::tempdir().unwrap();
         let plan: SweepPlan = toml::from_str(
             r#"

@@ -16,8 +16,10 @@ use crate::algos::AlgoName;
 use crate::data::{Batch, Dataset, DatasetParts};
 use crate::rng;
 
-use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates};
-use super::{RunError, TrainConfig};
+use crate::run::train::{
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates,
+};
+use crate::run::{RunError, TrainConfig};
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]

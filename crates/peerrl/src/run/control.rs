@@ -6,7 +6,7 @@
 use std::fmt;
 use std::sync::Arc;
 
-use super::evaluate::EvalResult;
+use super::rollout::EvalResult;
 
 /// One report of a running loop.
 #[derive(Clone, Copy, Debug)]

@@ -16,13 +16,13 @@ use rand::Rng as _;
 use rand::seq::index::sample;
 use serde::Serialize;
 
-use super::RunError;
-use super::analysis::{LoadedAgent, load_agent};
-use super::checkpoint;
-use super::datasets;
-use super::plots::{Curve, Heatmap, plot_curves, plot_heatmap};
-use super::sweep::{MANIFEST_FILE, SweepManifest};
+use super::views::{LoadedAgent, load_agent};
 use crate::data::Dataset;
+use crate::experiments::sweep::{MANIFEST_FILE, SweepManifest};
+use crate::plots::{Curve, Heatmap, plot_curves, plot_heatmap};
+use crate::run::RunError;
+use crate::run::checkpoint;
+use crate::run::datasets;
 
 /// Which actions the sampled pairs hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -522,7 +522,7 @@ impl CouplingReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::sweep::{SweepPlan, run_sweep};
+    use crate::experiments::sweep::{SweepPlan, run_sweep};
 
     #[test]
     fn metrics_are_min_mean_sample_std_and_their_gap() {

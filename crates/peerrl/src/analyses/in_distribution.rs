@@ -20,14 +20,14 @@ use std::path::{Path, PathBuf};
 use rand::seq::index::sample;
 use serde::Serialize;
 
-use super::RunError;
-use super::analysis::{LoadedAgent, load_agent, make_env_for_agent};
-use super::checkpoint;
-use super::datasets;
-use super::evaluate::episodes;
-use super::plots::{Curve, plot_curves};
+use super::views::{LoadedAgent, load_agent, make_env_for_agent};
 use crate::data::Dataset;
 use crate::peers::{NearestPoints, PeerConfig, PeerError, PeerIndex};
+use crate::plots::{Curve, plot_curves};
+use crate::run::RunError;
+use crate::run::checkpoint;
+use crate::run::datasets;
+use crate::run::rollout::episodes;
 
 /// The settings of the analysis (the paper's values are the defaults).
 #[derive(Clone, Debug, PartialEq)]

@@ -1,0 +1,5 @@
+//! Analyses.
+
+pub mod coupling;
+pub mod in_distribution;
+pub mod views;

@@ -1,0 +1,5 @@
+//! Experiments.
+
+pub mod bench;
+pub mod report;
+pub mod sweep;
