@@ -1,5 +1,5 @@
 """Gymnasium's (and Gymnasium-Robotics') environment steps per second, timed as peerrl's
-`run::bench::env_speed` times its own.
+`experiments::bench::env_speed` times its own.
 
 Usage: bench_envs.py STEPS SEED ENV_ID [ENV_ID ...]
 

@@ -18,7 +18,7 @@ use peerrl::algos::AlgoName;
 use peerrl::analyses::coupling::{self, CouplingConfig};
 use peerrl::analyses::in_distribution::{self, ActionSet, InDistributionConfig};
 use peerrl::analyses::views;
-use peerrl::collect::{CollectConfig, DatasetKind, collect};
+use peerrl::collect::{CollectConfig, DatasetKind, collect, write_builtin};
 use peerrl::data::{EpisodeEnds, ReadWarning};
 use peerrl::envs::BUILTIN_DATASETS;
 use peerrl::experiments::bench::{BenchConfig, SyntheticStates, bench};
@@ -26,14 +26,14 @@ use peerrl::experiments::report;
 use peerrl::experiments::sweep::{self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan};
 use peerrl::peers::PeerMetric;
 use peerrl::run::config::UnreadSetting;
+use peerrl::run::control::StopSignal;
 use peerrl::run::finetune::{self, FinetuneConfig};
 use peerrl::run::online::{resume_online, train_online};
 use peerrl::run::rollout::EvalResult;
-use peerrl::run::stop::StopSignal;
 use peerrl::run::train::{
     TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train_on,
 };
-use peerrl::run::{OnlineConfig, Preset, TrainConfig, datasets};
+use peerrl::run::{OnlineConfig, Preset, TrainConfig, checkpoint, datasets, rollout};
 
 use signals::{Signals, StoppedBySignal};
 
@@ -983,7 +983,7 @@ fn finetune_command(args: FinetuneArgs) -> Result<()> {
     let out = match args.out {
         Some(out) => out,
         None => {
-            let agent = views::load_agent(&checkpoint)?;
+            let agent = checkpoint::load_agent(&checkpoint)?;
             let env = config
                 .env
                 .clone()
@@ -1232,8 +1232,8 @@ fn collect_command(args: CollectArgs) -> Result<()> {
 }
 
 fn eval_command(args: EvalArgs) -> Result<()> {
-    let agent = views::load_agent(&args.checkpoint)?;
-    let result = views::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
+    let agent = checkpoint::load_agent(&args.checkpoint)?;
+    let result = rollout::evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
     println!(
         "{} at step {}: {} over {} episodes",
         agent.sidecar.algorithm,
@@ -1265,7 +1265,7 @@ fn datasets_command(command: DatasetsCommand) -> Result<()> {
             seed,
             force,
         } => {
-            let dataset = datasets::write_builtin(&name, seed, &out, force)
+            let dataset = write_builtin(&name, seed, &out, force)
                 .with_context(|| format!("making {name} into {}", out.display()))?;
             println!(
                 "wrote {} transitions (obs {}, act {}) to {}",
@@ -1354,7 +1354,7 @@ fn plot_command(args: PlotArgs) -> Result<()> {
         let agents = args
             .runs
             .iter()
-            .map(|run| views::load_agent(run))
+            .map(|run| checkpoint::load_agent(run))
             .collect::<Result<Vec<_>, _>>()?;
         if agents
             .iter()
@@ -1369,7 +1369,7 @@ fn plot_command(args: PlotArgs) -> Result<()> {
 }
 
 fn inspect_command(run: &Path) -> Result<()> {
-    let agent = views::load_agent(run)?;
+    let agent = checkpoint::load_agent(run)?;
     if agent.sidecar.env.as_deref() != Some("lineworld") {
         bail!("inspect reads lineworld runs; {} is not one", run.display());
     }

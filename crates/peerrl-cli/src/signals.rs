@@ -1,5 +1,5 @@
 //! Ctrl-C (SIGINT) and SIGTERM (a cluster's time limit, a preemption) during a run. The first
-//! asks the run to stop at its next point to resume from (`peerrl::run::stop`): it writes its
+//! asks the run to stop at its next point to resume from (`peerrl::run::control`): it writes its
 //! checkpoint there, releases its lock and returns; the command then prints the command line
 //! that resumes it and exits with 128 + the signal's number (130, 143), as a shell reports a
 //! process the signal ended. A second signal ends the program at once, keeping what was
@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicI32, Ordering};
 
 use anyhow::{Context, Result};
 use peerrl::run::RunError;
-use peerrl::run::stop::StopSignal;
+use peerrl::run::control::StopSignal;
 use signal_hook::consts::{SIGINT, SIGTERM};
 
 /// The handlers of SIGINT and SIGTERM, and the stop request they raise.

@@ -1,4 +1,18 @@
 //! peerrl: offline reinforcement learning with the Peer-Influenced Constraint.
+//!
+//! The modules in layers, each calling only those below it (`docs/architecture.md` lists every
+//! file):
+//! - [`rng`], [`data`], [`envs`], [`plots`]: seeded generators; datasets, buffers and their file
+//!   formats; the environments; PNG figures drawn from plain numbers;
+//! - [`nn`], then [`peers`]: the networks and their hand-written gradients; the peer index;
+//! - [`algos`]: the algorithms, which only compute;
+//! - [`run`]: running an algorithm — the offline, online and fine-tuning loops and what they
+//!   read and write;
+//! - [`collect`] (making datasets) and [`experiments`] (sweeps, reports, benchmarks), both on
+//!   top of `run`; [`analyses`] (the paper's analyses of trained agents) on top of `run` and
+//!   `experiments`, whose sweeps it reads.
+//!
+//! The command-line tool (`crates/peerrl-cli`) sits above them all.
 #![deny(missing_docs)]
 
 pub mod algos;

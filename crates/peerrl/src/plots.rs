@@ -6,6 +6,8 @@
 //! found through fontconfig; when none is found the functions return [`PlotError::Font`] before
 //! drawing anything. Bad input (mismatched lengths, NaN, cells outside the grid) is rejected
 //! with an error naming the offending value, never drawn silently.
+//!
+//! It calls nothing else of the crate; the analyses and the experiments draw with it.
 
 use std::path::{Path, PathBuf};
 

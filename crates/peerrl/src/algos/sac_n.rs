@@ -15,7 +15,7 @@
 //!
 //! EPIC: "Efficient Offline RL via Peer-Influenced Constraint", §3.2, Eq. 10–12, Algorithm 1.
 //! The critics are EDAC's (Eq. 12); the actor minimises
-//! E[α_ent·log π(ã|s)] + β·L1 + δ·E‖π_φ(s) − a*‖, Eq. 10's β·L1 + δ·E[d_PIC] with
+//! E[α_ent·log π(ã|s)] + β·L1 + δ·E‖π_φ(s) − a*‖, Eq. 10's β·L1 + δ·E\[d_PIC\] with
 //! L1 = E[−min_i Q_i(s, ã)] as Eq. 3 defines it, a* = argmax over the PIC candidates of min over
 //! all N critics (Eq. 11) and β = α / E_B|min_i Q_i(s, ã)|, detached, computed as PIC-TD3
 //! computes it (the paper gives no other form; α is Table 4's shared 2.5). SAC's entropy term

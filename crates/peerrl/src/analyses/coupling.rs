@@ -16,12 +16,11 @@ use rand::Rng as _;
 use rand::seq::index::sample;
 use serde::Serialize;
 
-use super::views::{LoadedAgent, load_agent};
 use crate::data::Dataset;
 use crate::experiments::sweep::{MANIFEST_FILE, SweepManifest};
 use crate::plots::{Curve, Heatmap, plot_curves, plot_heatmap};
 use crate::run::RunError;
-use crate::run::checkpoint;
+use crate::run::checkpoint::{self, LoadedAgent, load_agent};
 use crate::run::datasets;
 
 /// Which actions the sampled pairs hold.

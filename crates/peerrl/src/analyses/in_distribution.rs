@@ -20,12 +20,11 @@ use std::path::{Path, PathBuf};
 use rand::seq::index::sample;
 use serde::Serialize;
 
-use super::views::{LoadedAgent, load_agent, make_env_for_agent};
 use crate::data::Dataset;
 use crate::peers::{NearestPoints, PeerConfig, PeerError, PeerIndex};
 use crate::plots::{Curve, plot_curves};
 use crate::run::RunError;
-use crate::run::checkpoint;
+use crate::run::checkpoint::{self, LoadedAgent, load_agent, make_env_for_agent};
 use crate::run::datasets;
 use crate::run::rollout::episodes;
 

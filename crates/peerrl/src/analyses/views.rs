@@ -1,102 +1,19 @@
-//! Looking at trained agents: reload a checkpoint, evaluate it, and draw what it learned
-//! (training curves; the lineworld action per cell; the gridworld visitation and Q arrows).
+//! Looking at trained agents (restored by [`load_agent`]): what they learned, as tables
+//! (`peerrl inspect`: the lineworld action and Q per cell) and pictures (`peerrl plot`: training
+//! curves; the lineworld action per cell; the gridworld visitation and Q arrows).
 
 use std::path::{Path, PathBuf};
 
-use crate::algos::{Algorithm, Policy};
+use crate::algos::Policy;
 use crate::data::Normalizer;
 use crate::envs::gridworld::{GridLayout, Move};
 use crate::envs::lineworld::{lineworld_cells, lineworld_observation};
-use crate::envs::{self, Env};
 
 use crate::plots::{self, Curve};
 use crate::run::RunError;
-use crate::run::checkpoint::{self, Sidecar};
-use crate::run::metrics_log::read_csv;
-use crate::run::rollout::{EvalResult, episodes, evaluate};
-use crate::run::train::build_algorithm;
-
-/// A trained agent read back from a checkpoint.
-pub struct LoadedAgent {
-    /// The sidecar path it was read from.
-    pub path: PathBuf,
-    /// Its sidecar.
-    pub sidecar: Sidecar,
-    /// The restored algorithm.
-    pub algorithm: Box<dyn Algorithm>,
-}
-
-impl LoadedAgent {
-    /// The normaliser the agent was trained with.
-    pub fn normalizer(&self) -> &Normalizer {
-        &self.sidecar.normalizer
-    }
-
-    /// The agent's label in pictures: algorithm and seed.
-    pub fn label(&self) -> String {
-        format!("{} (seed {})", self.sidecar.algorithm, self.sidecar.seed)
-    }
-}
-
-/// Loads a checkpoint sidecar, or the newest checkpoint of a run directory.
-pub fn load_agent(path: &Path) -> Result<LoadedAgent, RunError> {
-    let (path, checkpoint) = checkpoint::load(path)?;
-    let sidecar = checkpoint.sidecar.clone();
-    let mut algorithm = build_algorithm(
-        &sidecar.config,
-        sidecar.obs_dim,
-        sidecar.act_dim,
-        None,
-        None,
-    )?;
-    checkpoint.restore_into(algorithm.as_mut(), &path)?;
-    Ok(LoadedAgent {
-        path,
-        sidecar,
-        algorithm,
-    })
-}
-
-/// Evaluates a loaded agent in `env` (default: the environment it was trained for).
-pub fn evaluate_agent(
-    agent: &LoadedAgent,
-    env: Option<&str>,
-    count: usize,
-    seed: u64,
-) -> Result<EvalResult, RunError> {
-    let env = env
-        .map(str::to_string)
-        .or_else(|| agent.sidecar.env.clone())
-        .ok_or_else(|| {
-            RunError::Config("the checkpoint names no environment; pass --env".to_string())
-        })?;
-    make_env_for_agent(&agent.path, &agent.sidecar, &env)?;
-    let policy = agent.algorithm.policy();
-    evaluate(policy.as_ref(), agent.normalizer(), &env, count, seed)
-}
-
-/// Makes the environment `env` for the agent of the checkpoint `path` (its `sidecar`), after
-/// checking that the agent acts in it: observations and actions of the sizes it was trained on.
-pub fn make_env_for_agent(
-    path: &Path,
-    sidecar: &Sidecar,
-    env: &str,
-) -> Result<Box<dyn Env>, RunError> {
-    let made = envs::make_env(env)?;
-    let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
-    if (obs_dim, act_dim) != (made.obs_dim(), made.act_dim()) {
-        return Err(RunError::Checkpoint {
-            path: path.to_path_buf(),
-            reason: format!(
-                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{env}` \
-                 has obs_dim {} and act_dim {}",
-                made.obs_dim(),
-                made.act_dim()
-            ),
-        });
-    }
-    Ok(made)
-}
+use crate::run::checkpoint::{LoadedAgent, load_agent};
+use crate::run::rollout::episodes;
+use crate::run::run_dir::read_csv;
 
 /// The action the policy takes in every lineworld cell, cell 0 first.
 pub fn lineworld_actions(policy: &dyn Policy, normalizer: &Normalizer) -> Vec<f32> {

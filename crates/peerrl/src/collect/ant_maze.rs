@@ -22,8 +22,8 @@ use crate::envs::mujoco::{AntMaze, AntMazeConfig, goal_in_heading_frame};
 use crate::envs::{Env as _, EnvError};
 use crate::rng::{self, Rng};
 
-use super::{STREAM_ACTIONS, STREAM_RESETS};
 use crate::run::RunError;
+use crate::run::rollout::{STREAM_ACTIONS, STREAM_RESETS};
 
 /// Steps of one AntMaze data episode (D4RL's).
 pub const EPISODE_STEPS: usize = 1000;
@@ -184,8 +184,7 @@ fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
 mod tests {
     use super::*;
     use crate::envs::ANT_GOAL_ENV;
-    use crate::run::config::OnlineConfig;
-    use crate::run::train::build_algorithm;
+    use crate::run::config::{OnlineConfig, build_algorithm};
 
     fn fresh_policy() -> Box<dyn Algorithm> {
         let online = OnlineConfig {

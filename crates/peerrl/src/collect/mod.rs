@@ -1,5 +1,10 @@
 //! Making D4RL-style datasets: acting in an environment with a policy's behaviour
-//! ([`Algorithm::explore`]), or converting the replay buffers and files that online runs wrote.
+//! ([`Algorithm::explore`]), or converting the replay buffers and files that online runs wrote;
+//! and writing peerrl's built-in datasets to files ([`write_builtin`]).
+//!
+//! Built on [`crate::run`]: policies are built or restored from checkpoints there, and its
+//! [`EnvRunner`](crate::run::rollout::EnvRunner) steps the environment; only the command-line
+//! tool calls it.
 //!
 //! The kinds follow D4RL's recipe (Fu et al., 2020, arXiv:2004.07219, §5):
 //! - `random`: a randomly initialised policy (fresh weights from the seed) acting as its
@@ -17,35 +22,34 @@
 //! Every episode in a written file ends with a flag: `terminals` where the task ended,
 //! `timeouts` where the time limit cut it, and `timeouts` on the last row when collection
 //! stopped mid-episode (a cut, not an end, so bootstrapping is unaffected). A step that both
-//! terminates and truncates is a terminal only. Files go through [`write_collected`] alone.
+//! terminates and truncates is a terminal only. Collected files go through [`write_collected`]
+//! alone. No dataset, collected or built-in, is written over an existing file unless asked to
+//! (`--force`).
 
 #[cfg(feature = "mujoco")]
 pub mod ant_maze;
 
 use std::fmt;
+use std::fs;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use crate::algos::{AlgoName, Algorithm};
 use crate::data::{
-    D4rlMetadata, Dataset, DatasetParts, Normalizer, ReplayBuffer, SimulatorStates, Transition,
-    read_d4rl, read_d4rl_metadata, read_d4rl_states, write_d4rl_with_states,
+    D4rlMetadata, Dataset, DatasetParts, Normalizer, SimulatorStates, read_d4rl,
+    read_d4rl_metadata, read_d4rl_states, write_d4rl,
 };
-use crate::envs::{self, Env, PhysicsState};
-use crate::rng::{self, Rng};
-
-use crate::analyses::views::{load_agent, make_env_for_agent};
+use crate::envs;
+use crate::rng;
 use crate::run::RunError;
-use crate::run::config::OnlineConfig;
-use crate::run::train::build_algorithm;
-
-/// The random stream of the actions taken: warm-up draws and `explore` noise.
-pub(crate) const STREAM_ACTIONS: u64 = 3;
-/// The random stream of the seeds episodes reset with.
-pub(crate) const STREAM_RESETS: u64 = 4;
+use crate::run::checkpoint::{LoadedAgent, load_agent, make_env_for_agent};
+use crate::run::config::{OnlineConfig, build_algorithm};
+use crate::run::datasets::make_builtin;
+use crate::run::rollout::{
+    CollectedDataset, STREAM_ACTIONS, close_last_episode, roll_out, write_collected,
+};
 
 /// Transitions a `random`, `medium` or `expert` dataset holds unless told otherwise (D4RL: 10^6).
 pub const DEFAULT_TRANSITIONS: usize = 1_000_000;
@@ -240,18 +244,6 @@ impl CollectConfig {
     }
 }
 
-/// A dataset ready to be written: transitions, simulator states when the environment has
-/// them, and the file's metadata.
-#[derive(Clone, Debug)]
-pub struct CollectedDataset {
-    /// The transitions.
-    pub dataset: Dataset,
-    /// `infos/qpos` and `infos/qvel`, one row per transition.
-    pub physics: Option<SimulatorStates>,
-    /// Environment, kind, policy, seed and peerrl version.
-    pub metadata: D4rlMetadata,
-}
-
 /// What a collection wrote.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CollectSummary {
@@ -275,7 +267,7 @@ pub struct CollectSummary {
 /// first, unless `config.replace`).
 pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, RunError> {
     config.validate()?;
-    crate::run::run_dir::refuse_to_replace(out, config.replace)?;
+    refuse_to_replace(out, config.replace)?;
     let collected = match config.kind {
         DatasetKind::Random => collect_random(config)?,
         DatasetKind::Medium | DatasetKind::Expert => collect_with_policy(config)?,
@@ -297,208 +289,43 @@ pub fn collect(config: &CollectConfig, out: &Path) -> Result<CollectSummary, Run
     })
 }
 
-/// Writes `collected` to `path` in the D4RL layout: its simulator states as `infos/qpos` and
-/// `infos/qvel` when it has them, its metadata in the `metadata` group.
-pub fn write_collected(collected: &CollectedDataset, path: &Path) -> Result<(), RunError> {
-    write_d4rl_with_states(
-        &collected.dataset,
-        collected.physics.as_ref(),
-        path,
-        &collected.metadata,
-    )?;
-    Ok(())
-}
-
-/// The replay buffer's transitions, oldest first, with its last episode closed, as a dataset
-/// with `metadata`.
-pub fn replay_dataset(
-    buffer: &ReplayBuffer,
-    metadata: D4rlMetadata,
-) -> Result<CollectedDataset, RunError> {
-    let (mut parts, physics) = buffer.to_parts();
-    close_last_episode(&mut parts);
-    Ok(CollectedDataset {
-        dataset: Dataset::new(parts)?,
-        physics,
-        metadata,
-    })
-}
-
-/// Flags the last row as a timeout when it ends no episode, so the episode cut by the end of
-/// collection is not joined to whatever follows it.
-pub fn close_last_episode(parts: &mut DatasetParts) {
-    let last = parts.len().checked_sub(1);
-    if let Some(last) = last
-        && !parts.terminals[last]
-    {
-        parts.timeouts[last] = true;
-    }
-}
-
-/// How an episode that just ended went.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EpisodeEnd {
-    /// Undiscounted return.
-    pub episode_return: f64,
-    /// Steps.
-    pub length: usize,
-    /// Whether the task's success criterion held on some step.
-    pub success: bool,
-}
-
-/// An environment being acted in: its current observation and simulator state, and the
-/// episode in progress. Resets itself (seeded from its own stream) after every episode end.
-pub struct EnvRunner {
-    env: Box<dyn Env>,
-    resets: Rng,
-    /// The seed the episode in progress was reset with.
-    episode_seed: u64,
-    observation: Vec<f32>,
-    physics: Option<PhysicsState>,
-    episode_return: f64,
-    episode_length: usize,
-    episode_success: bool,
-    steps: u64,
-}
-
-impl EnvRunner {
-    /// Starts the first episode of `env`, its reset seeds drawn from `seed`'s reset stream.
-    pub fn new(env: Box<dyn Env>, seed: u64) -> Self {
-        let mut resets = rng::stream(seed, STREAM_RESETS);
-        let episode_seed = resets.random();
-        Self::restore(env, resets, episode_seed, 0)
-    }
-
-    /// The runner [`EnvRunner::reset_state`] described, `steps` steps into its life, at the
-    /// start of the episode `episode_seed` resets (every environment's reset is a function of
-    /// its seed, so this is the same episode).
-    pub fn restore(mut env: Box<dyn Env>, resets: Rng, episode_seed: u64, steps: u64) -> Self {
-        let observation = env.reset(episode_seed);
-        let physics = env.physics_state();
-        Self {
-            env,
-            resets,
-            episode_seed,
-            observation,
-            physics,
-            episode_return: 0.0,
-            episode_length: 0,
-            episode_success: false,
-            steps,
-        }
-    }
-
-    /// Whether the episode in progress has taken no step yet.
-    pub fn at_episode_start(&self) -> bool {
-        self.episode_length == 0
-    }
-
-    /// The reset generator and the current episode's seed (see [`EnvRunner::restore`]).
-    pub fn reset_state(&self) -> (Rng, u64) {
-        (self.resets.clone(), self.episode_seed)
-    }
-
-    /// Steps taken since the runner was made.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    /// Components per observation.
-    pub fn obs_dim(&self) -> usize {
-        self.env.obs_dim()
-    }
-
-    /// Components per action.
-    pub fn act_dim(&self) -> usize {
-        self.env.act_dim()
-    }
-
-    /// The observation the next action answers.
-    pub fn observation(&self) -> &[f32] {
-        &self.observation
-    }
-
-    /// An empty replay buffer for this environment's transitions, keeping simulator states
-    /// when the environment has them.
-    pub fn new_buffer(&self, capacity: usize) -> Result<ReplayBuffer, RunError> {
-        let buffer = ReplayBuffer::new(self.obs_dim(), self.act_dim(), capacity)?;
-        Ok(match &self.physics {
-            Some(state) => buffer.with_physics(state.columns()),
-            None => buffer,
-        })
-    }
-
-    /// Takes `action`, stores the transition in `buffer`, and resets after an episode end,
-    /// which it returns.
-    ///
-    /// # Errors
-    /// [`RunError::Diverged`] for a non-finite action (the policy produced NaN).
-    ///
-    /// # Panics
-    /// If `buffer` was not made by [`EnvRunner::new_buffer`] of an environment like this one.
-    pub fn step(
-        &mut self,
-        action: &[f32],
-        buffer: &mut ReplayBuffer,
-    ) -> Result<Option<EpisodeEnd>, RunError> {
-        self.steps += 1;
-        if let Some(&bad) = action.iter().find(|a| !a.is_finite()) {
-            return Err(RunError::Diverged {
-                step: self.steps,
-                term: "the policy's action".to_string(),
-                value: f64::from(bad),
-            });
-        }
-        let step = self.env.step(action);
-        buffer.push(&Transition {
-            observation: &self.observation,
-            action,
-            reward: step.reward,
-            next_observation: &step.observation,
-            terminal: step.terminated,
-            timeout: step.truncated && !step.terminated,
-            physics: self.physics.as_ref().map(PhysicsState::row),
-        });
-        self.episode_return += f64::from(step.reward);
-        self.episode_length += 1;
-        self.episode_success |= step.success;
-        if !(step.terminated || step.truncated) {
-            self.observation = step.observation;
-            self.physics = self.env.physics_state();
-            return Ok(None);
-        }
-        let end = EpisodeEnd {
-            episode_return: self.episode_return,
-            length: self.episode_length,
-            success: self.episode_success,
-        };
-        self.episode_seed = self.resets.random();
-        self.observation = self.env.reset(self.episode_seed);
-        self.physics = self.env.physics_state();
-        self.episode_return = 0.0;
-        self.episode_length = 0;
-        self.episode_success = false;
-        Ok(Some(end))
-    }
-}
-
-/// `transitions` steps of `act` (observation → action) in `env`, the last episode closed.
-pub fn roll_out(
-    env: Box<dyn Env>,
+/// Writes the built-in dataset `name` made with `seed` to `out` in the D4RL layout; a file
+/// already at `out` is refused unless `replace`.
+pub fn write_builtin(
+    name: &str,
     seed: u64,
-    transitions: usize,
-    act: &mut dyn FnMut(&[f32], &mut [f32]),
-) -> Result<(DatasetParts, Option<SimulatorStates>), RunError> {
-    let mut runner = EnvRunner::new(env, seed);
-    let mut buffer = runner.new_buffer(transitions)?;
-    let mut action = vec![0.0; runner.act_dim()];
-    for _ in 0..transitions {
-        act(runner.observation(), &mut action);
-        runner.step(&action, &mut buffer)?;
+    out: &Path,
+    replace: bool,
+) -> Result<Dataset, RunError> {
+    refuse_to_replace(out, replace)?;
+    let loaded = make_builtin(name, seed)?;
+    let metadata = D4rlMetadata {
+        env_name: loaded.env.clone(),
+        source: format!("peerrl datasets make {name} --seed {seed}"),
+        ..D4rlMetadata::default()
+    };
+    write_d4rl(&loaded.dataset, out, &metadata)?;
+    Ok(loaded.dataset)
+}
+
+/// Refuses to write a dataset to `path` when something is there already, unless `replace`.
+/// A directory is refused either way: `--out` names the file to write.
+pub(crate) fn refuse_to_replace(path: &Path, replace: bool) -> Result<(), RunError> {
+    if path.is_dir() {
+        return Err(RunError::Config(format!(
+            "{} is a directory; --out names the dataset file to write",
+            path.display()
+        )));
     }
-    let (mut parts, physics) = buffer.to_parts();
-    close_last_episode(&mut parts);
-    Ok((parts, physics))
+    // `symlink_metadata`, so that a link, even a dangling one, counts as there.
+    if !replace && fs::symlink_metadata(path).is_ok() {
+        return Err(RunError::Config(format!(
+            "{} exists already; peerrl does not write over a file: pass --force to replace it, \
+             or give another --out",
+            path.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Rolls `algorithm`'s `explore` out for the configured number of transitions, observations
@@ -552,10 +379,7 @@ type Attributes = Vec<(&'static str, String)>;
 
 /// The `--policy` checkpoint, which must act in `env` (its observation and action sizes), and
 /// the metadata attributes naming it.
-fn load_policy(
-    config: &CollectConfig,
-    env: &str,
-) -> Result<(crate::analyses::views::LoadedAgent, Attributes), RunError> {
+fn load_policy(config: &CollectConfig, env: &str) -> Result<(LoadedAgent, Attributes), RunError> {
     let path = config
         .policy
         .as_deref()
@@ -725,98 +549,20 @@ fn metadata(config: &CollectConfig, extra: Vec<(&str, String)>) -> D4rlMetadata 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::envs::Step;
-    use crate::envs::lineworld::{LINEWORLD_GOAL_REWARD, LINEWORLD_MAX_EPISODE_STEPS};
 
     #[test]
-    fn rollouts_flag_time_limits_as_timeouts_and_close_the_last_episode() {
-        let env = envs::make_env("lineworld").unwrap();
-        let (parts, physics) = roll_out(env, 0, 450, &mut |_, action| action[0] = -1.0).unwrap();
-        assert!(physics.is_none(), "lineworld has no simulator state");
-        assert_eq!(parts.len(), 450);
-        let limit = LINEWORLD_MAX_EPISODE_STEPS;
-        let timeouts: Vec<usize> = (0..450).filter(|&i| parts.timeouts[i]).collect();
-        assert_eq!(timeouts, vec![limit - 1, 2 * limit - 1, 449]);
-        assert!(parts.terminals.iter().all(|&t| !t));
-        assert_eq!(
-            parts.observation(limit),
-            &[0.0],
-            "a reset follows the timeout"
-        );
-    }
-
-    #[test]
-    fn reaching_the_goal_is_a_terminal_and_the_next_row_starts_over() {
-        let env = envs::make_env("lineworld").unwrap();
-        let (parts, _) = roll_out(env, 0, 150, &mut |_, action| action[0] = 1.0).unwrap();
-        assert!(parts.terminals[98] && !parts.timeouts[98]);
-        assert_eq!(parts.rewards[98], LINEWORLD_GOAL_REWARD);
-        assert_eq!(parts.observation(99), &[0.0]);
-        assert!(parts.timeouts[149], "cut mid-episode");
-        assert_eq!(parts.terminals.iter().filter(|&&t| t).count(), 1);
-    }
-
-    /// A one-dimensional world with a simulator state: qpos = position, qvel = last move.
-    struct Slider {
-        position: f64,
-        velocity: f64,
-        steps: usize,
-    }
-
-    impl Env for Slider {
-        fn obs_dim(&self) -> usize {
-            1
-        }
-        fn act_dim(&self) -> usize {
-            1
-        }
-        fn max_episode_steps(&self) -> usize {
-            3
-        }
-        fn reset(&mut self, _seed: u64) -> Vec<f32> {
-            (self.position, self.velocity, self.steps) = (0.0, 0.0, 0);
-            vec![0.0]
-        }
-        fn step(&mut self, action: &[f32]) -> Step {
-            self.velocity = f64::from(action[0]);
-            self.position += self.velocity;
-            self.steps += 1;
-            Step {
-                observation: vec![self.position as f32],
-                reward: 1.0,
-                terminated: false,
-                truncated: self.steps >= 3,
-                success: false,
-            }
-        }
-        fn physics_state(&self) -> Option<PhysicsState> {
-            Some(PhysicsState {
-                qpos: vec![self.position, -self.position],
-                qvel: vec![self.velocity],
-                extras: Vec::new(),
-            })
-        }
-    }
-
-    #[test]
-    fn simulator_states_are_those_behind_each_observation() {
-        let env = Box::new(Slider {
-            position: 0.0,
-            velocity: 0.0,
-            steps: 0,
-        });
-        let (parts, physics) = roll_out(env, 0, 5, &mut |_, action| action[0] = 0.5).unwrap();
-        let physics = physics.expect("the slider has a simulator state");
-        assert_eq!((physics.nq, physics.nv, physics.len()), (2, 1, 5));
-        for i in 0..5 {
-            assert_eq!(
-                physics.qpos[2 * i],
-                f64::from(parts.observation(i)[0]),
-                "row {i}"
-            );
-        }
-        assert_eq!(physics.qvel, vec![0.0, 0.5, 0.5, 0.0, 0.5]);
-        assert_eq!(parts.timeouts, vec![false, false, true, false, true]);
+    fn a_file_is_replaced_only_when_asked() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let file = root.path().join("data.hdf5");
+        refuse_to_replace(&file, false).expect("nothing there");
+        fs::write(&file, "mine").expect("writes");
+        let message = refuse_to_replace(&file, false).unwrap_err().to_string();
+        assert!(message.contains("--force"), "{message}");
+        refuse_to_replace(&file, true).expect("asked to replace");
+        let message = refuse_to_replace(root.path(), true)
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("is a directory"), "{message}");
     }
 
     #[test]

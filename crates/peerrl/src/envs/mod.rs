@@ -9,7 +9,7 @@
 //!
 //! The built-in tasks are the two toy problems of the paper's Appendix E, defined precisely in
 //! [`lineworld`] and [`gridworld`]. Their dataset generators return
-//! [`DatasetParts`](crate::data::DatasetParts), which [`Dataset::new`](crate::data::Dataset::new)
+//! [`DatasetParts`], which [`Dataset::new`](crate::data::Dataset::new)
 //! validates.
 //!
 //! With the `mujoco` feature, the `mujoco` module adds Gymnasium's v5 locomotion tasks

@@ -16,9 +16,8 @@ use crate::algos::AlgoName;
 use crate::data::{Batch, Dataset, DatasetParts};
 use crate::rng;
 
-use crate::run::train::{
-    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates,
-};
+use crate::run::config::build_algorithm;
+use crate::run::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_candidates};
 use crate::run::{RunError, TrainConfig};
 
 /// What to measure.
@@ -354,7 +353,7 @@ fn peak_rss_bytes() -> Option<u64> {
 /// `scripts/bench_envs.py` times Gymnasium the same way.
 ///
 /// ```
-/// let steps_per_second = peerrl::run::bench::env_speed("lineworld", 1000, 0).unwrap();
+/// let steps_per_second = peerrl::experiments::bench::env_speed("lineworld", 1000, 0).unwrap();
 /// assert!(steps_per_second > 0.0);
 /// ```
 pub fn env_speed(name: &str, steps: usize, seed: u64) -> Result<f64, RunError> {

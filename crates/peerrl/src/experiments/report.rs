@@ -261,7 +261,7 @@ pub fn summarize_at_step(run_dirs: &[PathBuf], step: u64) -> Result<Report, RunE
         let settings = read_settings(dir)?;
         let eval_path = dir.join("eval.csv");
         let (columns, rows) = if eval_path.exists() {
-            crate::run::metrics_log::read_csv(&eval_path)?
+            crate::run::run_dir::read_csv(&eval_path)?
         } else {
             (Vec::new(), Vec::new())
         };
@@ -498,7 +498,7 @@ fn sweep_cells(manifest: &SweepManifest) -> Result<Vec<CellRuns<'_>>, RunError> 
 }
 
 /// The final evaluation of every finished run of a sweep, grouped into cells as
-/// [`sweep_cells`] groups them.
+/// `sweep_cells` groups them.
 pub fn summarize_sweep(manifest: &SweepManifest) -> Result<SweepReport, RunError> {
     let mut finished: Vec<(&SweepRun, TrainSummary)> = Vec::new();
     let mut unfinished = Vec::new();
@@ -682,7 +682,7 @@ pub fn plot_sweep_curves(
                 if !path.exists() {
                     continue;
                 }
-                let (columns, rows) = crate::run::metrics_log::read_csv(&path)?;
+                let (columns, rows) = crate::run::run_dir::read_csv(&path)?;
                 let (Some(step), Some(value)) = (
                     columns.iter().position(|c| c == "step"),
                     columns.iter().position(|c| c == kind.column()),
@@ -792,11 +792,11 @@ mod tests {
         let halfway = summarize_at_step(&runs, 30).unwrap();
         assert!(halfway.unfinished.is_empty(), "every run evaluated at 30");
         assert_eq!(halfway.rows.len(), 2);
-        let (columns, rows) = crate::run::metrics_log::read_csv(&runs[1].join("eval.csv")).unwrap();
+        let (columns, rows) = crate::run::run_dir::read_csv(&runs[1].join("eval.csv")).unwrap();
         let ret = columns.iter().position(|c| c == "mean_return").unwrap();
         let td3_bc = halfway.rows.iter().find(|r| r.algo == "td3-bc").unwrap();
         assert_eq!(td3_bc.steps, 30);
-        let seed1 = crate::run::metrics_log::read_csv(&runs[0].join("eval.csv"))
+        let seed1 = crate::run::run_dir::read_csv(&runs[0].join("eval.csv"))
             .unwrap()
             .1;
         assert_eq!(td3_bc.return_mean, (rows[0][ret] + seed1[0][ret]) / 2.0);

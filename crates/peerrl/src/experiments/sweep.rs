@@ -8,7 +8,8 @@
 //! each run is. Running is resumable: a run with a `summary.json` is skipped, one with
 //! checkpoints continues from its newest (bit-identical to an uninterrupted run), any other
 //! starts afresh; a run directory whose `config.toml` is not the one the plan now resolves to is
-//! refused rather than mixed.
+//! refused rather than mixed. A sweep is written only into a directory that is missing, empty
+//! or a *peerrl sweep directory*: one holding a `manifest.json` that reads as a sweep manifest.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -23,6 +24,7 @@ use crate::algos::AlgoName;
 use crate::run::RunError;
 use crate::run::checkpoint::write_atomically;
 use crate::run::config::{Preset, TrainConfig};
+use crate::run::run_dir::{entry_names, quote_some};
 use crate::run::train::{TrainOptions, TrainSummary, find_resume_point, resume, train};
 
 /// The file name of a sweep's manifest inside its directory.
@@ -55,7 +57,7 @@ pub struct SweepPlan {
     /// The sweep's name [default: the plan file's stem].
     #[serde(default)]
     pub name: Option<String>,
-    /// The sweep directory [default: `runs/sweeps/<name>`].
+    /// The sweep directory \[default: `runs/sweeps/<name>`\].
     #[serde(default)]
     pub out: Option<PathBuf>,
     /// A preset every run starts from; `{dataset}` in it is replaced by the dataset's name.
@@ -383,7 +385,7 @@ impl SweepManifest {
 
     /// Writes the manifest into the sweep directory (creating it) and returns its path.
     pub fn write(&self) -> Result<PathBuf, RunError> {
-        crate::run::run_dir::refuse_foreign_sweep_dir(&self.out)?;
+        refuse_foreign_sweep_dir(&self.out)?;
         fs::create_dir_all(&self.out).map_err(|e| RunError::io(&self.out, e))?;
         let path = self.out.join(MANIFEST_FILE);
         let json = serde_json::to_string_pretty(self)
@@ -436,7 +438,7 @@ pub fn run_state(run: &SweepRun) -> Result<RunState, RunError> {
     if run.dir.join("summary.json").exists() {
         return Ok(RunState::Finished);
     }
-    if crate::run::lock::is_held(&run.dir) {
+    if crate::run::run_dir::is_held(&run.dir) {
         return Ok(RunState::Running);
     }
     let checkpoints = run.dir.join("checkpoints");
@@ -513,7 +515,7 @@ pub fn run_one(
         return Err(RunError::Config(format!(
             "{} is being trained by another process now (it holds {})",
             run.dir.display(),
-            crate::run::lock::LOCK_FILE
+            crate::run::run_dir::LOCK_FILE
         )));
     }
     let resumed = state == RunState::Resumable;
@@ -691,6 +693,35 @@ fn shell_word(path: &Path) -> String {
     } else {
         format!("'{}'", text.replace('\'', "'\\''"))
     }
+}
+
+/// Refuses to write a sweep into `dir` unless it is missing, empty or a peerrl sweep
+/// directory (one whose `manifest.json` reads as a sweep manifest).
+pub(crate) fn refuse_foreign_sweep_dir(dir: &Path) -> Result<(), RunError> {
+    let Some(names) = entry_names(dir)? else {
+        return Ok(());
+    };
+    if names.is_empty() {
+        return Ok(());
+    }
+    let shown = dir.display();
+    if !names.iter().any(|name| name == MANIFEST_FILE) {
+        return Err(RunError::Config(format!(
+            "{shown} is not empty (it holds {}) and is not a peerrl sweep directory (it has no \
+             {MANIFEST_FILE}); a sweep writes its manifest and run directories there: give a \
+             new or empty --out",
+            quote_some(&names)
+        )));
+    }
+    SweepManifest::read(dir).map(drop).map_err(|e| {
+        let why = match e {
+            RunError::Config(message) => message,
+            other => other.to_string(),
+        };
+        RunError::Config(format!(
+            "{shown} is not a peerrl sweep directory ({why}); give a new or empty --out"
+        ))
+    })
 }
 
 #[cfg(test)]
@@ -881,7 +912,7 @@ mod tests {
 
         // A run another live process holds is reported running and not touched.
         fs::remove_file(stopped.dir.join("summary.json")).unwrap();
-        let lock = crate::run::lock::RunLock::acquire(&stopped.dir).unwrap();
+        let lock = crate::run::run_dir::RunLock::acquire(&stopped.dir).unwrap();
         assert_eq!(run_state(stopped).unwrap(), RunState::Running);
         let third = run_sweep(&manifest, 1, 1, &|_| {});
         assert_eq!((third.finished, third.skipped), (0, 3));
@@ -897,7 +928,7 @@ mod tests {
 
     #[test]
     fn a_stopped_sweep_starts_no_more_runs_and_resumes_to_the_uninterrupted_sweep() {
-        use crate::run::stop::testing::stopping_after;
+        use crate::run::train::testing::stopping_after;
         let dir = tempfile::tempdir().unwrap();
         let mut straight = plan(TINY)
             .expand(Some(&dir.path().join("straight")))
@@ -927,7 +958,7 @@ mod tests {
         assert!(
             !stopped.runs[0]
                 .dir
-                .join(crate::run::lock::LOCK_FILE)
+                .join(crate::run::run_dir::LOCK_FILE)
                 .exists()
         );
         assert_eq!(run_state(&stopped.runs[0]).unwrap(), RunState::Resumable);

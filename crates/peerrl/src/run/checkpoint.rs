@@ -1,5 +1,7 @@
 //! Checkpoints: an algorithm's tensors in safetensors, beside a JSON sidecar holding what is
-//! needed to rebuild it (algorithm, resolved configuration, normaliser, step, seed, counters).
+//! needed to rebuild it (algorithm, resolved configuration, normaliser, step, seed, counters);
+//! and a checkpoint read back as an agent ([`load_agent`]), checked against the environment it
+//! is sent to act in ([`make_env_for_agent`]).
 //!
 //! Both files are written to a temporary name in the same directory, synced, and renamed into
 //! place, so a run killed mid-write never leaves a half-written checkpoint under the final name.
@@ -26,8 +28,10 @@ use sha2::{Digest, Sha256};
 
 use crate::algos::Algorithm;
 use crate::data::Normalizer;
+use crate::envs::{self, Env};
 use crate::rng::Rng;
 
+use super::config::build_algorithm;
 use super::{RunError, TrainConfig};
 
 /// The version tag of the sidecar format.
@@ -79,7 +83,7 @@ pub struct ResumeState {
     /// Seconds spent in updates so far (for the run's steps/s).
     pub update_seconds: f64,
     /// Whether the run wrote this checkpoint off its schedule because it was asked to stop
-    /// (`stop.rs`); the resumed run removes it once it has written a newer one.
+    /// (`control.rs`); the resumed run removes it once it has written a newer one.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub stopped_early: bool,
 }
@@ -448,10 +452,73 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     Ok(())
 }
 
+/// A trained agent read back from a checkpoint.
+pub struct LoadedAgent {
+    /// The sidecar path it was read from.
+    pub path: PathBuf,
+    /// Its sidecar.
+    pub sidecar: Sidecar,
+    /// The restored algorithm.
+    pub algorithm: Box<dyn Algorithm>,
+}
+
+impl LoadedAgent {
+    /// The normaliser the agent was trained with.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.sidecar.normalizer
+    }
+
+    /// The agent's label in pictures: algorithm and seed.
+    pub fn label(&self) -> String {
+        format!("{} (seed {})", self.sidecar.algorithm, self.sidecar.seed)
+    }
+}
+
+/// Loads a checkpoint sidecar, or the newest checkpoint of a run directory.
+pub fn load_agent(path: &Path) -> Result<LoadedAgent, RunError> {
+    let (path, checkpoint) = load(path)?;
+    let sidecar = checkpoint.sidecar.clone();
+    let mut algorithm = build_algorithm(
+        &sidecar.config,
+        sidecar.obs_dim,
+        sidecar.act_dim,
+        None,
+        None,
+    )?;
+    checkpoint.restore_into(algorithm.as_mut(), &path)?;
+    Ok(LoadedAgent {
+        path,
+        sidecar,
+        algorithm,
+    })
+}
+
+/// Makes the environment `env` for the agent of the checkpoint `path` (its `sidecar`), after
+/// checking that the agent acts in it: observations and actions of the sizes it was trained on.
+pub fn make_env_for_agent(
+    path: &Path,
+    sidecar: &Sidecar,
+    env: &str,
+) -> Result<Box<dyn Env>, RunError> {
+    let made = envs::make_env(env)?;
+    let (obs_dim, act_dim) = (sidecar.obs_dim, sidecar.act_dim);
+    if (obs_dim, act_dim) != (made.obs_dim(), made.act_dim()) {
+        return Err(RunError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: format!(
+                "its policy has obs_dim {obs_dim} and act_dim {act_dim}, but environment `{env}` \
+                 has obs_dim {} and act_dim {}",
+                made.obs_dim(),
+                made.act_dim()
+            ),
+        });
+    }
+    Ok(made)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::train::build_algorithm;
 
     /// Saves a small behaviour-cloning agent at step 3 into `dir`; returns the sidecar path.
     fn save_small_agent(dir: &Path) -> PathBuf {

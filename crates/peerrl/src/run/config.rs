@@ -1,5 +1,6 @@
-//! The resolved configuration of a training run, and how presets and overrides build it; and
-//! the configuration of an online run ([`OnlineConfig`]), built the same way.
+//! The resolved configuration of a training run, and how presets and overrides build it; the
+//! configuration of an online run ([`OnlineConfig`]), built the same way; and the algorithm a
+//! configuration names, built with fresh weights ([`build_algorithm`]).
 //!
 //! A run's configuration is built in three layers: the defaults of [`TrainConfig`] (the paper's
 //! Table 4), then a preset TOML file, then `key=value` overrides with dotted keys
@@ -8,20 +9,22 @@
 
 use std::fs;
 use std::path::Path;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
-use crate::algos::AlgoName;
-use crate::algos::bc::BcConfig;
-use crate::algos::bear::BearConfig;
-use crate::algos::cql::CqlConfig;
-use crate::algos::iql::IqlConfig;
-use crate::algos::pic::PicConfig;
-use crate::algos::prdc::PrdcConfig;
-use crate::algos::sac_n::{SacNConfig, SacVariant};
-use crate::algos::td3_bc::{Constraint, Td3Config};
-use crate::data::EpisodeEnds;
+use crate::algos::bc::{Bc, BcConfig};
+use crate::algos::bear::{Bear, BearConfig};
+use crate::algos::cql::{Cql, CqlConfig};
+use crate::algos::iql::{Iql, IqlConfig};
+use crate::algos::pic::{CandidateActions, PicConfig};
+use crate::algos::prdc::{Prdc, PrdcConfig};
+use crate::algos::sac_n::{SacN, SacNConfig, SacVariant};
+use crate::algos::td3_bc::{Constraint, Td3, Td3Config};
+use crate::algos::{AlgoName, Algorithm};
+use crate::data::{Dataset, EpisodeEnds};
+use crate::rng;
 
 /// Everything a training run needs to be reproduced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -233,7 +236,7 @@ pub const ALGORITHM_SECTIONS: [&str; 8] =
     ["td3", "iql", "bc", "prdc", "cql", "sac_n", "bear", "pic"];
 
 /// The sections of [`ALGORITHM_SECTIONS`] that `algo` reads: its family's own (the one
-/// [`build_algorithm`](super::train::build_algorithm) builds it from) and `pic` for the
+/// [`build_algorithm`] builds it from) and `pic` for the
 /// algorithms that use PIC.
 pub fn sections_read_by(algo: AlgoName) -> Vec<&'static str> {
     let family = match algo {
@@ -632,6 +635,58 @@ fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunE
     Ok(())
 }
 
+/// The random stream of a run's network initialisation, derived from its seed (the other
+/// streams are numbered in `train.rs` and `rollout.rs`).
+const STREAM_INIT: u64 = 0;
+
+/// Builds the algorithm `config.algo` for the given dimensions with fresh weights. PIC
+/// algorithms train with `candidates`, PRDC with the (normalised) training `dataset`; both are
+/// `None` when the algorithm is only restored to act.
+pub fn build_algorithm(
+    config: &TrainConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    candidates: Option<Arc<CandidateActions>>,
+    dataset: Option<&Dataset>,
+) -> Result<Box<dyn Algorithm>, RunError> {
+    let mut init = rng::stream(config.seed, STREAM_INIT);
+    Ok(match config.algo {
+        AlgoName::Iql | AlgoName::PicIql => Box::new(Iql::new(
+            config.iql(),
+            obs_dim,
+            act_dim,
+            candidates,
+            &mut init,
+        )?),
+        AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => Box::new(Td3::new(
+            config.td3(),
+            obs_dim,
+            act_dim,
+            candidates,
+            &mut init,
+        )?),
+        AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+            Box::new(SacN::new(
+                config.sac_n(),
+                obs_dim,
+                act_dim,
+                candidates,
+                &mut init,
+            )?)
+        }
+        AlgoName::Bc => Box::new(Bc::new(config.bc.clone(), obs_dim, act_dim, &mut init)?),
+        AlgoName::Prdc => Box::new(Prdc::new(
+            config.prdc.clone(),
+            obs_dim,
+            act_dim,
+            dataset,
+            &mut init,
+        )?),
+        AlgoName::Cql => Box::new(Cql::new(config.cql.clone(), obs_dim, act_dim, &mut init)?),
+        AlgoName::Bear => Box::new(Bear::new(config.bear.clone(), obs_dim, act_dim, &mut init)?),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -920,7 +975,7 @@ mod tests {
     fn a_section_changes_the_built_networks_only_of_the_algorithms_that_read_it() {
         let parameters = |overrides: &[String]| {
             let config = TrainConfig::resolve(None, overrides).expect("resolves");
-            super::super::train::build_algorithm(&config, 2, 1, None, None)
+            build_algorithm(&config, 2, 1, None, None)
                 .expect("builds")
                 .tensors()
                 .iter()

@@ -1,10 +1,30 @@
+//! What passes between a running loop and the program that runs it: reports out, a stop request
+//! in.
+//!
 //! What a running loop tells whoever watches it: how far the peer search and the steps have
 //! come, and each evaluation. The loops hand these reports to a [`ProgressSink`]; the
 //! command-line tool draws them as a bar or writes them as lines, so the library itself never
 //! prints.
+//!
+//! A request to stop a run before its end ([`StopSignal`]), as a cluster's time limit or a
+//! user's Ctrl-C makes it. The library installs no signal handler: the program that runs it sets
+//! the flag (from a handler of its own), and the loops look at it once per step. What a loop
+//! does when it sees the request:
+//! - offline training (`train.rs`) finishes the step under way, writes a checkpoint at that
+//!   step (a resume point like any other) and returns [`RunError::Stopped`];
+//! - online training and fine-tuning (`online.rs`, `finetune.rs`) can resume only from an
+//!   episode start, so they play the episode under way to its end (at most the environment's
+//!   time limit), write a resume point there and return [`RunError::Stopped`]; where the run's
+//!   last step comes first, it simply finishes.
+//!
+//! In every case the run's lock is released on the way out, and `--resume` continues the run
+//! bit for bit as if it had never stopped.
+//!
+//! [`RunError::Stopped`]: super::RunError::Stopped
 
 use std::fmt;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::rollout::EvalResult;
 
@@ -40,7 +60,7 @@ pub enum Progress<'a> {
 ///
 /// ```
 /// use std::sync::{Arc, Mutex};
-/// use peerrl::run::progress::{Progress, ProgressSink};
+/// use peerrl::run::control::{Progress, ProgressSink};
 ///
 /// let steps = Arc::new(Mutex::new(Vec::new()));
 /// let heard = Arc::clone(&steps);
@@ -81,5 +101,31 @@ impl fmt::Debug for ProgressSink {
         } else {
             "ProgressSink(none)"
         })
+    }
+}
+
+/// A shared flag that asks the runs holding it to stop; the default is never raised.
+///
+/// ```
+/// use peerrl::run::control::StopSignal;
+///
+/// let signal = StopSignal::default();
+/// let held_by_a_run = signal.clone();
+/// assert!(!held_by_a_run.is_requested());
+/// signal.request();
+/// assert!(held_by_a_run.is_requested());
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct StopSignal(Arc<AtomicBool>);
+
+impl StopSignal {
+    /// Asks every run holding this signal (or a clone of it) to stop.
+    pub fn request(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether a stop has been asked for.
+    pub fn is_requested(&self) -> bool {
+        self.0.load(Ordering::Acquire)
     }
 }

@@ -1,5 +1,5 @@
 //! Finding a run's dataset: a D4RL or Minari HDF5 dataset, or one of peerrl's built-in datasets
-//! made on the fly; describing a dataset; and writing built-in datasets to files.
+//! made on the fly; and describing a dataset.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -7,8 +7,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::data::{
-    D4rlMetadata, Dataset, DatasetFormat, DatasetStats, EpisodeEnds, ReadWarning,
-    read_dataset_metadata, read_dataset_with, write_d4rl,
+    Dataset, DatasetFormat, DatasetStats, EpisodeEnds, ReadWarning, read_dataset_metadata,
+    read_dataset_with,
 };
 use crate::envs::{self, BUILTIN_DATASETS};
 
@@ -154,23 +154,4 @@ impl std::fmt::Display for DatasetInfo {
         }
         Ok(())
     }
-}
-
-/// Writes the built-in dataset `name` made with `seed` to `out` in the D4RL layout; a file
-/// already at `out` is refused unless `replace`.
-pub fn write_builtin(
-    name: &str,
-    seed: u64,
-    out: &Path,
-    replace: bool,
-) -> Result<Dataset, RunError> {
-    super::run_dir::refuse_to_replace(out, replace)?;
-    let loaded = make_builtin(name, seed)?;
-    let metadata = D4rlMetadata {
-        env_name: loaded.env.clone(),
-        source: format!("peerrl datasets make {name} --seed {seed}"),
-        ..D4rlMetadata::default()
-    };
-    write_d4rl(&loaded.dataset, out, &metadata)?;
-    Ok(loaded.dataset)
 }

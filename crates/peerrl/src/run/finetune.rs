@@ -24,19 +24,15 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::RunError;
-use super::checkpoint::{self, RunInfo, WindowSum, write_atomically};
-use super::config::ONLINE_DATASET_PREFIX;
+use super::checkpoint::{self, RunInfo, WindowSum, make_env_for_agent, write_atomically};
+use super::config::{ONLINE_DATASET_PREFIX, build_algorithm};
 use super::control::Progress;
 use super::datasets;
-use super::lock::RunLock;
-use super::metrics_log::MetricsLog;
 use super::online::MetricWindow;
 use super::resume_point::{self, RESUME_DIR, ResumePoint};
-use super::rollout::{EvalResult, evaluate, evaluation_seed};
-use super::run_dir::{self, RunCommand};
-use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, build_candidates};
-use crate::analyses::views::make_env_for_agent;
-use crate::collect::STREAM_ACTIONS;
+use super::rollout::{EvalResult, STREAM_ACTIONS, evaluate, evaluation_seed};
+use super::run_dir::{self, MetricsLog, RunCommand, RunLock};
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_candidates};
 use crate::data::{Batch, ReplayBuffer, Transition};
 use crate::peers::NearestPoints;
 use crate::rng::{self, Rng};
@@ -578,7 +574,7 @@ mod tests {
                 1,
                 "{algo}: the step-0 evaluation is the offline agent's"
             );
-            let (_, rows) = crate::run::metrics_log::read_csv(&out.join("eval.csv")).unwrap();
+            let (_, rows) = crate::run::run_dir::read_csv(&out.join("eval.csv")).unwrap();
             assert_eq!(
                 rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>(),
                 [0, 100, 150],
@@ -586,12 +582,12 @@ mod tests {
             );
             assert!(offline_eval.mean_return.is_finite());
             let (columns, train_rows) =
-                crate::run::metrics_log::read_csv(&out.join("train.csv")).unwrap();
+                crate::run::run_dir::read_csv(&out.join("train.csv")).unwrap();
             assert_eq!(train_rows.len(), 3, "{algo}: logged at 50, 100, 150");
             if algo == "epic" {
                 assert!(columns.iter().any(|c| c == "pic_loss"), "{columns:?}");
             }
-            let reloaded = crate::analyses::views::load_agent(&summary.checkpoint).unwrap();
+            let reloaded = crate::run::checkpoint::load_agent(&summary.checkpoint).unwrap();
             assert_eq!(reloaded.sidecar.step, 150);
         }
     }
@@ -651,7 +647,7 @@ mod tests {
 
     #[test]
     fn a_stopped_finetune_resumes_from_the_episode_end_to_the_uninterrupted_one() {
-        use crate::run::stop::testing::stopping_after;
+        use crate::run::train::testing::stopping_after;
         let dir = tempfile::tempdir().unwrap();
         let run = offline(dir.path(), "epic");
         let config = FinetuneConfig {
@@ -666,7 +662,7 @@ mod tests {
             panic!("not stopped: {error}");
         };
         assert!((120..500).contains(&step), "stopped at {step}");
-        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+        assert!(!stopped.join(super::super::run_dir::LOCK_FILE).exists());
         let (point, _) = resume_point::newest::<LoopState>(&stopped.join(RESUME_DIR)).unwrap();
         assert_eq!(point.state.step, step);
         assert_eq!(point.state.online_anchors.len() as u64, step);

@@ -1,22 +1,24 @@
-//! Running algorithms: the offline and online training loops, evaluation, datasets and their
-//! collection, checkpoints, logs, benchmarks and plots. Written once here and shared by every algorithm.
+//! Running algorithms: the offline, online and fine-tuning loops, and what they read and write —
+//! configurations, datasets, agents built or restored from checkpoints, rollouts and evaluation,
+//! checkpoints and resume points, run directories and their logs. Written once here and shared
+//! by every algorithm.
 //!
 //! This is the layer that touches files: algorithms below it only compute, the CLI above it only
-//! parses arguments and prints what these functions return.
+//! parses arguments and prints what these functions return. It calls [`crate::algos`] and the
+//! layers under it (`data`, `envs`, `peers`, `nn`, `rng`), and nothing above: dataset making
+//! ([`crate::collect`]), experiments ([`crate::experiments`]) and analyses
+//! ([`crate::analyses`]) are built on it and share its error type, [`RunError`].
 
 pub mod checkpoint;
 pub mod config;
 pub mod control;
 pub mod datasets;
 pub mod finetune;
-pub mod lock;
-pub mod metrics_log;
 pub mod online;
 mod peer_cache;
 mod resume_point;
 pub mod rollout;
-pub(crate) mod run_dir;
-pub mod stop;
+pub mod run_dir;
 pub mod train;
 
 use std::path::PathBuf;
@@ -25,7 +27,8 @@ use thiserror::Error;
 
 pub use config::{OnlineConfig, Preset, SaveReplay, TrainConfig};
 
-/// Errors of the run layer: configuration, I/O, and those of the layers below.
+/// Errors of the run layer and of the modules built on it: configuration, I/O, and those of the
+/// layers below.
 #[derive(Debug, Error)]
 pub enum RunError {
     /// A configuration that cannot run.
@@ -59,7 +62,7 @@ pub enum RunError {
     /// The algorithm rejected its configuration or state.
     #[error(transparent)]
     Algo(#[from] crate::algos::AlgoError),
-    /// A picture could not be drawn.
+    /// A picture (of an analysis or an experiment) could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::plots::PlotError),
     /// Training produced a non-finite value.
@@ -73,7 +76,7 @@ pub enum RunError {
         /// Its value.
         value: f64,
     },
-    /// The run stopped before its end because its [`stop::StopSignal`] asked it to, leaving a
+    /// The run stopped before its end because its [`control::StopSignal`] asked it to, leaving a
     /// checkpoint (offline) or resume point (online, fine-tuning) that `--resume` continues from.
     #[error("stopped on request after step {step}; {} continues it", .checkpoint.display())]
     Stopped {

@@ -33,19 +33,14 @@ use crate::envs;
 use crate::rng::{self, Rng};
 
 use super::checkpoint::{self, RunInfo, WindowSum};
-use super::config::{OnlineConfig, SaveReplay};
+use super::config::{OnlineConfig, SaveReplay, build_algorithm};
 use super::control::Progress;
-use super::lock::RunLock;
-use super::metrics_log::MetricsLog;
 pub use super::resume_point::RESUME_DIR;
 use super::resume_point::{self, ResumePoint};
-use super::rollout::{EvalResult, evaluate, evaluation_seed};
-use super::run_dir::{self, RunCommand};
-use super::train::{
-    STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_algorithm, refuse_a_run_made_already,
-};
+use super::rollout::{self, EnvRunner, EvalResult, STREAM_ACTIONS, evaluate, evaluation_seed};
+use super::run_dir::{self, MetricsLog, RunCommand, RunLock};
+use super::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, refuse_a_run_made_already};
 use super::{RunError, TrainConfig};
-use crate::collect::{self, EnvRunner, STREAM_ACTIONS};
 
 /// Training episodes whose mean return `train.csv` reports.
 pub const RETURN_WINDOW: usize = 10;
@@ -441,7 +436,7 @@ impl Saver<'_> {
             ),
             attributes,
         };
-        collect::write_collected(&collect::replay_dataset(buffer, metadata)?, path)
+        rollout::write_collected(&rollout::replay_dataset(buffer, metadata)?, path)
     }
 }
 
@@ -603,7 +598,7 @@ mod tests {
 
     #[test]
     fn a_stop_waits_for_the_episode_end_and_resumes_to_the_uninterrupted_run() {
-        use crate::run::stop::testing::stopping_after;
+        use crate::run::train::testing::stopping_after;
         let dir = tempfile::tempdir().unwrap();
         let (whole, stopped) = (dir.path().join("whole"), dir.path().join("stopped"));
         let mut config = small(4);
@@ -630,7 +625,7 @@ mod tests {
                 .join(RESUME_DIR)
                 .join(format!("step_{step:09}.json"))
         );
-        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+        assert!(!stopped.join(super::super::run_dir::LOCK_FILE).exists());
 
         let (resumed, skipped) = resume_online(&stopped, &TrainOptions::quiet()).unwrap();
         assert!(skipped.is_empty());
@@ -675,7 +670,7 @@ mod tests {
         assert_eq!(summary.updates, 2 * (700 - 200));
         assert!(summary.replay.is_none() && !dir.path().join("replay.hdf5").exists());
         let (columns, rows) =
-            super::super::metrics_log::read_csv(&dir.path().join("train.csv")).unwrap();
+            super::super::run_dir::read_csv(&dir.path().join("train.csv")).unwrap();
         assert_eq!(
             &columns[..4],
             ["step", "updates", "episodes", "train_return"]

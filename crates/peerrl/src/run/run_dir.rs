@@ -1,26 +1,35 @@
-//! Where a command may write without losing what a user made: a dataset is never written over
-//! an existing file unless asked to (`--force`), and a new run or sweep starts only in a
-//! directory that is missing, empty, or one peerrl made for it.
+//! A run's directory: what a run may start in, the one process that owns it while the run goes,
+//! and the metric logs written into it.
 //!
-//! A *peerrl run directory* of `train` (of `online`) is one whose `config.toml` reads as a
-//! `peerrl train` (`peerrl online`) configuration and whose every other entry is one a run
-//! writes into its directory ([`RUN_ENTRIES`], or one of those with the `.tmp` or `.partial`
-//! suffix of a write cut short). What happens in such a directory is the run's own rule
-//! (`train::refuse_a_run_made_already`, applied once the run holds the directory's lock): a
-//! finished or checkpointed run is refused, one stopped before its first checkpoint starts
-//! again; a directory holding a `summary.json` or checkpoints is left to that rule. A fine-tuning run starts only in a new or empty
-//! directory. Any other non-empty directory — `--out .` in a project, a folder holding a
-//! user's own `config.toml` or `train.csv` — is refused before anything is written into it.
-//! A *peerrl sweep directory* is one holding a `manifest.json` that reads as a sweep manifest.
+//! A new run starts only in a directory that is missing, empty, or one peerrl made for it, so
+//! that it loses nothing a user made. A *peerrl run directory* of `train` (of `online`) is one
+//! whose `config.toml` reads as a `peerrl train` (`peerrl online`) configuration and whose every
+//! other entry is one a run writes into its directory (`RUN_ENTRIES`, or one of those with the
+//! `.tmp` or `.partial` suffix of a write cut short). What happens in such a directory is the
+//! run's own rule (`train::refuse_a_run_made_already`, applied once the run holds the
+//! directory's lock): a finished or checkpointed run is refused, one stopped before its first
+//! checkpoint starts again; a directory holding a `summary.json` or checkpoints is left to that
+//! rule. A fine-tuning run starts only in a new or empty directory. Any other non-empty
+//! directory — `--out .` in a project, a folder holding a user's own `config.toml` or
+//! `train.csv` — is refused before anything is written into it.
+//!
+//! One training process per run directory ([`RunLock`]). A run that starts or resumes takes
+//! `run.lock` in its directory (created exclusively, holding the process id and host) and
+//! removes it when it ends, so a second `peerrl train`, `online`, `finetune` or sweep worker
+//! pointed at the same directory — two sweeps of one plan, a resume while the run still goes —
+//! stops with a clear error instead of interleaving its checkpoints and logs with the first
+//! one's. A lock left by a process that no longer runs on this host (killed, machine rebooted)
+//! is taken over.
+//!
+//! The metric sinks of a run ([`MetricsLog`]): `train.csv` and `eval.csv` for spreadsheets and
+//! plots, and `metrics.jsonl` with every record for programs.
 
-use std::fs;
-use std::io::ErrorKind;
-use std::path::Path;
+use std::fs::{self, File, OpenOptions};
+use std::io::{BufWriter, ErrorKind, Write};
+use std::path::{Path, PathBuf};
 
 use super::RunError;
 use super::config::{OnlineConfig, TrainConfig};
-use super::lock::LOCK_FILE;
-use crate::experiments::sweep::{MANIFEST_FILE, SweepManifest};
 
 /// The files and folders a run writes directly into its directory.
 const RUN_ENTRIES: [&str; 10] = [
@@ -68,26 +77,6 @@ impl RunCommand {
             RunCommand::Finetune => false,
         }
     }
-}
-
-/// Refuses to write a dataset to `path` when something is there already, unless `replace`.
-/// A directory is refused either way: `--out` names the file to write.
-pub(crate) fn refuse_to_replace(path: &Path, replace: bool) -> Result<(), RunError> {
-    if path.is_dir() {
-        return Err(RunError::Config(format!(
-            "{} is a directory; --out names the dataset file to write",
-            path.display()
-        )));
-    }
-    // `symlink_metadata`, so that a link, even a dangling one, counts as there.
-    if !replace && fs::symlink_metadata(path).is_ok() {
-        return Err(RunError::Config(format!(
-            "{} exists already; peerrl does not write over a file: pass --force to replace it, \
-             or give another --out",
-            path.display()
-        )));
-    }
-    Ok(())
 }
 
 /// Refuses to start a new run of `command` in `dir` unless it is missing, empty (but for a
@@ -143,37 +132,8 @@ pub(super) fn refuse_foreign_run_dir(dir: &Path, command: RunCommand) -> Result<
     )))
 }
 
-/// Refuses to write a sweep into `dir` unless it is missing, empty or a peerrl sweep
-/// directory (one whose `manifest.json` reads as a sweep manifest).
-pub(crate) fn refuse_foreign_sweep_dir(dir: &Path) -> Result<(), RunError> {
-    let Some(names) = entry_names(dir)? else {
-        return Ok(());
-    };
-    if names.is_empty() {
-        return Ok(());
-    }
-    let shown = dir.display();
-    if !names.iter().any(|name| name == MANIFEST_FILE) {
-        return Err(RunError::Config(format!(
-            "{shown} is not empty (it holds {}) and is not a peerrl sweep directory (it has no \
-             {MANIFEST_FILE}); a sweep writes its manifest and run directories there: give a \
-             new or empty --out",
-            quote_some(&names)
-        )));
-    }
-    SweepManifest::read(dir).map(drop).map_err(|e| {
-        let why = match e {
-            RunError::Config(message) => message,
-            other => other.to_string(),
-        };
-        RunError::Config(format!(
-            "{shown} is not a peerrl sweep directory ({why}); give a new or empty --out"
-        ))
-    })
-}
-
 /// The names of `dir`'s entries, sorted; `None` when it does not exist.
-fn entry_names(dir: &Path) -> Result<Option<Vec<String>>, RunError> {
+pub(crate) fn entry_names(dir: &Path) -> Result<Option<Vec<String>>, RunError> {
     let entries = match fs::read_dir(dir) {
         Ok(entries) => entries,
         Err(e) if e.kind() == ErrorKind::NotFound => return Ok(None),
@@ -200,7 +160,7 @@ fn is_run_entry(name: &str) -> bool {
 }
 
 /// The first few of `names`, quoted, for a message.
-fn quote_some(names: &[String]) -> String {
+pub(crate) fn quote_some(names: &[String]) -> String {
     const SHOWN: usize = 3;
     let mut text = names
         .iter()
@@ -212,6 +172,284 @@ fn quote_some(names: &[String]) -> String {
         text += &format!(" and {} more", names.len() - SHOWN);
     }
     text
+}
+
+/// The lock file's name inside a run directory.
+pub const LOCK_FILE: &str = "run.lock";
+
+/// A held run-directory lock; dropping it releases the directory.
+#[derive(Debug)]
+pub struct RunLock {
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// Takes the lock of the existing directory `dir`.
+    ///
+    /// # Errors
+    /// [`RunError::Config`] when a live process holds it (or one on another host, which cannot
+    /// be checked from here), [`RunError::Io`] when the file cannot be written.
+    pub fn acquire(dir: &Path) -> Result<RunLock, RunError> {
+        let path = dir.join(LOCK_FILE);
+        let host = host_name();
+        for _ in 0..2 {
+            match OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut file) => {
+                    writeln!(file, "{} {host}", std::process::id())
+                        .map_err(|e| RunError::io(&path, e))?;
+                    return Ok(RunLock { path });
+                }
+                Err(e) if e.kind() == ErrorKind::AlreadyExists => {
+                    let (pid, holder_host) = read_holder(&path);
+                    match pid {
+                        Some(pid) if holder_host == host && !process_runs(pid) => {
+                            fs::remove_file(&path).map_err(|e| RunError::io(&path, e))?;
+                        }
+                        _ => {
+                            return Err(RunError::Config(format!(
+                                "{} is in use by peerrl process {} on {}; if no such process \
+                                 runs, remove {}",
+                                dir.display(),
+                                pid.map_or_else(|| "?".to_string(), |p| p.to_string()),
+                                if holder_host.is_empty() {
+                                    "?"
+                                } else {
+                                    &holder_host
+                                },
+                                path.display()
+                            )));
+                        }
+                    }
+                }
+                Err(e) => return Err(RunError::io(&path, e)),
+            }
+        }
+        Err(RunError::Config(format!(
+            "{} could not be locked: another process keeps taking {}",
+            dir.display(),
+            path.display()
+        )))
+    }
+}
+
+/// Whether a running process holds the lock of `dir` (or one on another host, which cannot be
+/// checked from here and so counts as running).
+pub fn is_held(dir: &Path) -> bool {
+    let path = dir.join(LOCK_FILE);
+    if !path.exists() {
+        return false;
+    }
+    match read_holder(&path) {
+        (Some(pid), host) if host == host_name() => process_runs(pid),
+        _ => true,
+    }
+}
+
+/// The process id and host a lock file names (`None` and empty where it names none).
+fn read_holder(path: &Path) -> (Option<u32>, String) {
+    let text = fs::read_to_string(path).unwrap_or_default();
+    let mut fields = text.split_whitespace();
+    let pid = fields.next().and_then(|p| p.parse().ok());
+    (pid, fields.next().unwrap_or_default().to_string())
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        // Nothing to do about a lock that cannot be removed: the next run takes it over once
+        // this process has ended.
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+/// This machine's name, as the kernel reports it (empty where it does not).
+fn host_name() -> String {
+    fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| fs::read_to_string("/etc/hostname"))
+        .map(|name| name.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// Whether process `pid` runs on this host. Where the process table cannot be read, every
+/// process is taken to run, so a lock is never taken from a live run.
+fn process_runs(pid: u32) -> bool {
+    let proc = Path::new("/proc");
+    !proc.join("self").exists() || proc.join(pid.to_string()).exists()
+}
+
+/// One CSV file whose columns are fixed by its first row.
+struct CsvSink {
+    path: PathBuf,
+    writer: BufWriter<File>,
+    columns: Option<Vec<String>>,
+}
+
+impl CsvSink {
+    fn create(path: PathBuf) -> Result<Self, RunError> {
+        let file = File::create(&path).map_err(|e| RunError::io(&path, e))?;
+        Ok(Self {
+            path,
+            writer: BufWriter::new(file),
+            columns: None,
+        })
+    }
+
+    /// Reopens a sink written by an earlier run for appending, keeping only its rows whose step
+    /// (first column) is at most `up_to_step`.
+    fn reopen(path: PathBuf, up_to_step: u64) -> Result<Self, RunError> {
+        let (writer, header) = keep_lines(&path, |index, line| {
+            if index == 0 {
+                !line.is_empty()
+            } else {
+                step_of_csv_row(line).is_some_and(|s| s <= up_to_step)
+            }
+        })?;
+        let columns = header
+            .filter(|h| !h.is_empty())
+            .map(|h| h.split(',').map(str::to_string).collect());
+        Ok(Self {
+            path,
+            writer,
+            columns,
+        })
+    }
+
+    fn write(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
+        let io = |path: &Path, e| RunError::io(path, e);
+        if self.columns.is_none() {
+            let names: Vec<String> = row.iter().map(|(n, _)| n.clone()).collect();
+            writeln!(self.writer, "{}", names.join(",")).map_err(|e| io(&self.path, e))?;
+            self.columns = Some(names);
+        }
+        let columns = self.columns.as_deref().unwrap_or_default();
+        let cells: Vec<String> = columns
+            .iter()
+            .map(|c| {
+                row.iter()
+                    .find(|(n, _)| n == c)
+                    .map(|(_, v)| v.to_string())
+                    .unwrap_or_default()
+            })
+            .collect();
+        writeln!(self.writer, "{}", cells.join(",")).map_err(|e| io(&self.path, e))?;
+        self.writer.flush().map_err(|e| io(&self.path, e))
+    }
+}
+
+/// The metric files of one run directory.
+pub struct MetricsLog {
+    train: CsvSink,
+    eval: CsvSink,
+    jsonl_path: PathBuf,
+    jsonl: BufWriter<File>,
+}
+
+impl MetricsLog {
+    /// Creates `train.csv`, `eval.csv` and `metrics.jsonl` in `dir` (replacing old ones).
+    pub fn create(dir: &Path) -> Result<Self, RunError> {
+        let jsonl_path = dir.join("metrics.jsonl");
+        let jsonl = File::create(&jsonl_path).map_err(|e| RunError::io(&jsonl_path, e))?;
+        Ok(Self {
+            train: CsvSink::create(dir.join("train.csv"))?,
+            eval: CsvSink::create(dir.join("eval.csv"))?,
+            jsonl_path,
+            jsonl: BufWriter::new(jsonl),
+        })
+    }
+
+    /// Reopens the metric files of `dir` to continue a run from `up_to_step`: records of later
+    /// steps, written after the checkpoint being resumed, are dropped.
+    pub fn reopen(dir: &Path, up_to_step: u64) -> Result<Self, RunError> {
+        let jsonl_path = dir.join("metrics.jsonl");
+        let (jsonl, _) = keep_lines(&jsonl_path, |_, line| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v.get("step").and_then(serde_json::Value::as_f64))
+                .is_some_and(|s| s <= up_to_step as f64)
+        })?;
+        Ok(Self {
+            train: CsvSink::reopen(dir.join("train.csv"), up_to_step)?,
+            eval: CsvSink::reopen(dir.join("eval.csv"), up_to_step)?,
+            jsonl_path,
+            jsonl,
+        })
+    }
+
+    /// Appends a training record (`step` first).
+    pub fn train(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
+        self.json("train", row)?;
+        self.train.write(row)
+    }
+
+    /// Appends an evaluation record (`step` first).
+    pub fn eval(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
+        self.json("eval", row)?;
+        self.eval.write(row)
+    }
+
+    fn json(&mut self, kind: &str, row: &[(String, f64)]) -> Result<(), RunError> {
+        let mut object = serde_json::Map::new();
+        object.insert("kind".into(), kind.into());
+        for (name, value) in row {
+            object.insert(name.clone(), serde_json::json!(value));
+        }
+        let line = serde_json::Value::Object(object).to_string();
+        writeln!(self.jsonl, "{line}").map_err(|e| RunError::io(&self.jsonl_path, e))?;
+        self.jsonl
+            .flush()
+            .map_err(|e| RunError::io(&self.jsonl_path, e))
+    }
+}
+
+/// Rewrites `path` with only the lines `keep(index, line)` accepts and opens it for appending;
+/// also returns the file's first line as it was.
+fn keep_lines(
+    path: &Path,
+    keep: impl Fn(usize, &str) -> bool,
+) -> Result<(BufWriter<File>, Option<String>), RunError> {
+    let text = fs::read_to_string(path).map_err(|e| RunError::io(path, e))?;
+    let mut kept = String::new();
+    for (index, line) in text.lines().enumerate() {
+        if keep(index, line) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    super::checkpoint::write_atomically(path, kept.as_bytes())?;
+    let file = OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| RunError::io(path, e))?;
+    Ok((
+        BufWriter::new(file),
+        text.lines().next().map(str::to_string),
+    ))
+}
+
+/// The step in the first cell of a CSV row, if it parses.
+fn step_of_csv_row(line: &str) -> Option<u64> {
+    line.split(',')
+        .next()?
+        .parse::<f64>()
+        .ok()
+        .map(|s| s as u64)
+}
+
+/// Reads a CSV written by [`MetricsLog`] back as (columns, rows).
+pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), RunError> {
+    let text = std::fs::read_to_string(path).map_err(|e| RunError::io(path, e))?;
+    let mut lines = text.lines();
+    let columns = lines
+        .next()
+        .map(|h| h.split(',').map(str::to_string).collect())
+        .unwrap_or_default();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    Ok((columns, rows))
 }
 
 #[cfg(test)]
@@ -269,17 +507,49 @@ mod tests {
     }
 
     #[test]
-    fn a_file_is_replaced_only_when_asked() {
-        let root = tempfile::tempdir().expect("temp dir");
-        let file = root.path().join("data.hdf5");
-        refuse_to_replace(&file, false).expect("nothing there");
-        fs::write(&file, "mine").expect("writes");
-        let message = refuse_to_replace(&file, false).unwrap_err().to_string();
-        assert!(message.contains("--force"), "{message}");
-        refuse_to_replace(&file, true).expect("asked to replace");
-        let message = refuse_to_replace(root.path(), true)
-            .unwrap_err()
-            .to_string();
-        assert!(message.contains("is a directory"), "{message}");
+    fn a_held_lock_refuses_a_second_holder_until_released() {
+        let dir = tempfile::tempdir().unwrap();
+        let lock = RunLock::acquire(dir.path()).unwrap();
+        let text = fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+        assert!(
+            text.starts_with(&format!("{} ", std::process::id())),
+            "{text}"
+        );
+        let refused = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        assert!(
+            refused.contains(&format!("in use by peerrl process {}", std::process::id())),
+            "{refused}"
+        );
+        assert!(is_held(dir.path()));
+        drop(lock);
+        assert!(!dir.path().join(LOCK_FILE).exists());
+        assert!(!is_held(dir.path()));
+        RunLock::acquire(dir.path()).unwrap();
+    }
+
+    #[test]
+    fn a_lock_of_an_ended_process_is_taken_over_and_one_from_another_host_is_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let ended = child.id();
+        child.wait().unwrap();
+        let path = dir.path().join(LOCK_FILE);
+        fs::write(&path, format!("{ended} {}\n", host_name())).unwrap();
+        assert!(!is_held(dir.path()), "its process has ended");
+        let lock = RunLock::acquire(dir.path()).unwrap();
+        assert!(
+            fs::read_to_string(&path)
+                .unwrap()
+                .starts_with(&std::process::id().to_string())
+        );
+        drop(lock);
+
+        fs::write(&path, format!("{ended} another-host\n")).unwrap();
+        assert!(is_held(dir.path()), "cannot be checked, so counts as held");
+        let refused = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        assert!(refused.contains("on another-host"), "{refused}");
+        fs::write(&path, "not a lock").unwrap();
+        let refused = RunLock::acquire(dir.path()).unwrap_err().to_string();
+        assert!(refused.contains("remove"), "{refused}");
     }
 }

@@ -14,34 +14,29 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::algos::bc::Bc;
-use crate::algos::bear::Bear;
-use crate::algos::cql::Cql;
-use crate::algos::iql::{Iql, LrSchedule};
+use crate::algos::AlgoName;
+use crate::algos::iql::LrSchedule;
 use crate::algos::pic::CandidateActions;
-use crate::algos::prdc::Prdc;
-use crate::algos::sac_n::SacN;
-use crate::algos::td3_bc::Td3;
-use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex, PeerLists, peer_keys};
 use crate::rng;
 
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
+use super::config::build_algorithm;
+use super::control::StopSignal;
 use super::control::{Progress, ProgressSink};
 use super::datasets::{self, LoadedDataset};
-use super::lock::RunLock;
-use super::metrics_log::MetricsLog;
 use super::peer_cache;
 use super::rollout::{EvalResult, evaluate, evaluation_seed};
+use super::run_dir::MetricsLog;
+use super::run_dir::RunLock;
 use super::run_dir::{self, RunCommand};
-use super::stop::StopSignal;
 use super::{RunError, TrainConfig};
 
-/// Random streams of a run, all derived from its seed: network initialisation, batch sampling,
-/// and the noise updates draw.
-const STREAM_INIT: u64 = 0;
+/// Random streams of a run, all derived from its seed: batch sampling and the noise updates
+/// draw (network initialisation is stream 0, in `config.rs`; the actions and the episode resets
+/// of a loop that acts are streams 3 and 4, in `rollout.rs`).
 pub(crate) const STREAM_BATCHES: u64 = 1;
 pub(crate) const STREAM_NOISE: u64 = 2;
 
@@ -51,7 +46,7 @@ pub(crate) const STREAM_NOISE: u64 = 2;
 pub struct TrainOptions {
     /// Where the loop reports its peer search, steps and evaluations (nowhere by default).
     pub progress: ProgressSink,
-    /// Asks the loop to stop before its end, leaving a point to resume from (`stop.rs`).
+    /// Asks the loop to stop before its end, leaving a point to resume from (`control.rs`).
     pub stop: StopSignal,
     /// A directory where PIC's peer lists are kept between runs (`peer_cache.rs`): a run over
     /// a dataset whose lists are there skips the peer search. `None` searches every time.
@@ -196,54 +191,6 @@ pub fn resume(point: ResumePoint, options: &TrainOptions) -> Result<TrainSummary
     )
 }
 
-/// Builds the algorithm `config.algo` for the given dimensions with fresh weights. PIC
-/// algorithms train with `candidates`, PRDC with the (normalised) training `dataset`; both are
-/// `None` when the algorithm is only restored to act.
-pub fn build_algorithm(
-    config: &TrainConfig,
-    obs_dim: usize,
-    act_dim: usize,
-    candidates: Option<Arc<CandidateActions>>,
-    dataset: Option<&Dataset>,
-) -> Result<Box<dyn Algorithm>, RunError> {
-    let mut init = rng::stream(config.seed, STREAM_INIT);
-    Ok(match config.algo {
-        AlgoName::Iql | AlgoName::PicIql => Box::new(Iql::new(
-            config.iql(),
-            obs_dim,
-            act_dim,
-            candidates,
-            &mut init,
-        )?),
-        AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => Box::new(Td3::new(
-            config.td3(),
-            obs_dim,
-            act_dim,
-            candidates,
-            &mut init,
-        )?),
-        AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
-            Box::new(SacN::new(
-                config.sac_n(),
-                obs_dim,
-                act_dim,
-                candidates,
-                &mut init,
-            )?)
-        }
-        AlgoName::Bc => Box::new(Bc::new(config.bc.clone(), obs_dim, act_dim, &mut init)?),
-        AlgoName::Prdc => Box::new(Prdc::new(
-            config.prdc.clone(),
-            obs_dim,
-            act_dim,
-            dataset,
-            &mut init,
-        )?),
-        AlgoName::Cql => Box::new(Cql::new(config.cql.clone(), obs_dim, act_dim, &mut init)?),
-        AlgoName::Bear => Box::new(Bear::new(config.bear.clone(), obs_dim, act_dim, &mut init)?),
-    })
-}
-
 /// What [`fill_peer_cache`] did.
 #[derive(Clone, Debug)]
 pub struct PeerSearch {
@@ -324,7 +271,7 @@ fn search_peers<'a>(
     Ok((keys, key_dim, lists))
 }
 
-/// Builds the PIC peer index over the dataset states (peer lists as [`search_peers`] finds
+/// Builds the PIC peer index over the dataset states (peer lists as `search_peers` finds
 /// them, candidates drawn with the run's seed).
 pub fn build_candidates(
     dataset: &Dataset,
@@ -669,6 +616,30 @@ fn check_env_matches(name: &str, obs_dim: usize, act_dim: usize) -> Result<(), R
     Ok(())
 }
 
+/// What the stop tests of each loop share.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::TrainOptions;
+    use crate::run::control::{Progress, ProgressSink, StopSignal};
+
+    /// Options whose stop signal is raised as step `at` is done, as a signal would arrive then.
+    pub(crate) fn stopping_after(at: u64) -> TrainOptions {
+        let stop = StopSignal::default();
+        let raise = stop.clone();
+        TrainOptions {
+            progress: ProgressSink::new(move |progress| {
+                if let Progress::Step { step, .. } = progress
+                    && *step == at
+                {
+                    raise.request();
+                }
+            }),
+            stop,
+            ..TrainOptions::default()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -716,7 +687,7 @@ mod tests {
 
     fn train_csv_without_timing(dir: &Path) -> Vec<Vec<u64>> {
         let (columns, rows) =
-            super::super::metrics_log::read_csv(&dir.join("train.csv")).expect("train.csv reads");
+            super::super::run_dir::read_csv(&dir.join("train.csv")).expect("train.csv reads");
         let timing = columns.iter().position(|c| c == "steps_per_second");
         rows.iter()
             .map(|row| {
@@ -862,7 +833,7 @@ mod tests {
 
     #[test]
     fn a_run_stopped_on_request_twice_resumes_to_the_uninterrupted_run() {
-        use crate::run::stop::testing::stopping_after;
+        use crate::run::train::testing::stopping_after;
         let root = tempfile::tempdir().expect("temp dir");
         let (straight, stopped) = (root.path().join("straight"), root.path().join("stopped"));
         let mut config = tiny_config(AlgoName::PicTd3);
@@ -875,7 +846,7 @@ mod tests {
             matches!(&error, RunError::Stopped { step: 27, checkpoint } if *checkpoint == stop_checkpoint),
             "{error}"
         );
-        assert!(!stopped.join(super::super::lock::LOCK_FILE).exists());
+        assert!(!stopped.join(super::super::run_dir::LOCK_FILE).exists());
         assert!(!stopped.join("summary.json").exists());
         assert_eq!(
             checkpoint_names(&stopped),
@@ -919,7 +890,7 @@ mod tests {
 
     #[test]
     fn a_stop_at_the_last_step_finishes_the_run() {
-        use crate::run::stop::testing::stopping_after;
+        use crate::run::train::testing::stopping_after;
         let root = tempfile::tempdir().expect("temp dir");
         let run = root.path().join("run");
         let summary =
