@@ -1,0 +1,38 @@
+//! `peerrl eval`: evaluate a checkpoint in its environment.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+use peerrl::run::analysis::{evaluate_agent, load_agent};
+
+use super::common::{at_least_one, describe};
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// A checkpoint sidecar (step_*.json) or a run directory (its newest checkpoint).
+    checkpoint: PathBuf,
+    /// Episodes.
+    #[arg(long, default_value_t = 10, value_parser = at_least_one)]
+    episodes: usize,
+    /// Environment [default: the one the checkpoint was trained for].
+    #[arg(long)]
+    env: Option<String>,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let agent = load_agent(&args.checkpoint)?;
+    let result = evaluate_agent(&agent, args.env.as_deref(), args.episodes, args.seed)?;
+    println!(
+        "{} at step {}: {} over {} episodes",
+        agent.sidecar.algorithm,
+        agent.sidecar.step,
+        describe(&result),
+        result.returns.len()
+    );
+    Ok(())
+}
