@@ -8,24 +8,26 @@
 //! `kernel_type=laplacian`, `lamda=0`, `version=0`, `eval_freq=1000`). One update, in the
 //! reference code's order:
 //!
-//! 1. **Behaviour model.** A conditional VAE: the encoder maps `[s, a]` to the mean and log σ
-//!    (clipped to `[−4, 15]`) of a latent of size `2·act_dim`; the decoder maps `[s, z]` to
-//!    `tanh(raw)`. Loss: `F.mse_loss` of the reconstruction plus `0.5·KL`, the KL term
-//!    `−½·mean(1 + log σ² − μ² − σ²)` averaged over batch *and* latent dimensions.
+//! 1. **Behaviour model.** A conditional VAE (`bear/vae.rs`): the encoder maps `[s, a]` to the
+//!    mean and log σ (clipped to `[−4, 15]`) of a latent of size `2·act_dim`; the decoder maps
+//!    `[s, z]` to `tanh(raw)`. Loss: `F.mse_loss` of the reconstruction plus `0.5·KL`, the KL
+//!    term `−½·mean(1 + log σ² − μ² − σ²)` averaged over batch *and* latent dimensions.
 //! 2. **Critics.** An ensemble of Q networks on the target
 //!    `y = r + γ·(1 − d)·max_j [λ·min_i Q'_i(s', a'_j) + (1 − λ)·max_i Q'_i(s', a'_j)]` with
 //!    `a'_j` drawn from the *target actor* (`num_samples` per next state, λ = 0.75); loss: the
 //!    sum over members of per-member batch means of squared errors.
 //! 3. **Actor.** `num_samples_match` samples of the actor, `u = μ + σ·clip(ε, ±0.5)`, and as
-//!    many of the VAE, decoded from `clip(z ~ N(0, I), ±0.5)`; the MMD between the two sets is
-//!    taken on the *pre-tanh* values (the reference code does so to keep gradients alive at
-//!    saturation). Loss: `mean_s[−min_i mean_j Q_i(s, tanh(u_j)) + α·MMD(s)]`; for the first
-//!    `warmup_steps` updates only `mean_s[α·MMD(s)]`.
+//!    many of the VAE, decoded from `clip(z ~ N(0, I), ±0.5)`; the MMD between the two sets
+//!    ([`mmd_and_gradient`], `bear/mmd.rs`) is taken on the *pre-tanh* values (the reference
+//!    code does so to keep gradients alive at saturation). Loss:
+//!    `mean_s[−min_i mean_j Q_i(s, tanh(u_j)) + α·MMD(s)]`; for the first `warmup_steps`
+//!    updates only `mean_s[α·MMD(s)]`.
 //! 4. **Lagrange multiplier.** `log α` takes one Adam step of dual ascent on
 //!    `α·(mean MMD − ε)` and is clipped to `[−5, 10]`.
 //! 5. Polyak updates of the target critics and the target actor.
 //!
-//! The actor's update drives [`TanhGaussianPolicy::network`] directly rather than through
+//! The actor's update samples with [`TanhGaussianPolicy::sample_per_state_with_noise`] and
+//! takes its gradient back with [`TanhGaussianPolicy::backward_pre_tanh`] rather than through
 //! `sample`/`backward_sample`: the MMD is a function of the pre-tanh sample, whose gradient
 //! must not pass through `1 − tanh²`, and the μ and σ of a state are computed once for all of
 //! its samples.
@@ -40,33 +42,27 @@
 //! constraint. The actor's log σ is clipped to `[log_std_min, log_std_max]`; the reference
 //! actor leaves it unclipped.
 
+mod mmd;
+mod vae;
+
 use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::common::{CheckpointReader, ensemble_min_q, layer_sizes};
+use self::vae::BehaviourVae;
+use super::common::{
+    CheckpointReader, GaussianActor, adam_counter, ensemble_min_q, fill_normal, layer_sizes, mean,
+    repeat_rows,
+};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation, PolicyWorkspace,
-    TanhGaussianPolicy, concat_columns, soft_update_params,
+    Adam, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy, concat_columns,
+    soft_update_params,
 };
 use crate::rng::Rng;
 
-/// Added under the square root of the MMD, as the reference code does, so its gradient stays
-/// finite when the two sample sets coincide.
-pub const MMD_EPS: f64 = 1e-6;
-
-/// The kernel of the MMD estimate.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum MmdKernel {
-    /// `k(x, y) = exp(−‖x − y‖₁ / (2σ))`.
-    #[default]
-    Laplacian,
-    /// `k(x, y) = exp(−‖x − y‖² / (2σ))` (σ, not σ², as the reference code writes it).
-    Gaussian,
-}
+pub use self::mmd::{MMD_EPS, MmdKernel, mmd_and_gradient};
 
 /// How the actor's loss combines the critics.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -287,82 +283,6 @@ impl BearConfig {
     }
 }
 
-/// `sqrt(MMD² + 1e-6)` between `behaviour` (`[n_x, dim]`) and `policy` (`[n_y, dim]`) sample
-/// rows under `kernel` with bandwidth `sigma`, the biased (V-statistic) estimate
-/// `mean k(x, x') + mean k(y, y') − 2·mean k(x, y)` of the reference code; writes its
-/// gradient w.r.t. every `policy` value into `d_policy` (`[n_y, dim]`). The Laplacian's `|·|`
-/// has slope 0 at 0, as torch's.
-///
-/// # Panics
-/// Panics if `dim == 0`, a sample set is empty or `d_policy` does not match `policy`.
-pub fn mmd_and_gradient(
-    kernel: MmdKernel,
-    sigma: f32,
-    behaviour: &[f32],
-    policy: &[f32],
-    dim: usize,
-    d_policy: &mut [f32],
-) -> f32 {
-    assert!(dim > 0 && !behaviour.is_empty() && !policy.is_empty());
-    assert_eq!(d_policy.len(), policy.len(), "d_policy must match policy");
-    let scale = 1.0 / (2.0 * f64::from(sigma));
-    let distance = |p: &[f32], q: &[f32]| -> f64 {
-        p.iter()
-            .zip(q)
-            .map(|(&a, &b)| {
-                let d = f64::from(a - b);
-                match kernel {
-                    MmdKernel::Laplacian => d.abs(),
-                    MmdKernel::Gaussian => d * d,
-                }
-            })
-            .sum()
-    };
-    let slope = |d: f64| -> f64 {
-        match kernel {
-            MmdKernel::Laplacian if d > 0.0 => 1.0,
-            MmdKernel::Laplacian if d < 0.0 => -1.0,
-            MmdKernel::Laplacian => 0.0,
-            MmdKernel::Gaussian => 2.0 * d,
-        }
-    };
-    let k = |p: &[f32], q: &[f32]| (-scale * distance(p, q)).exp();
-    let mean_kernel = |a: &[f32], b: &[f32]| -> f64 {
-        let mut total = 0.0;
-        for p in a.chunks_exact(dim) {
-            for q in b.chunks_exact(dim) {
-                total += k(p, q);
-            }
-        }
-        total / ((a.len() / dim) * (b.len() / dim)) as f64
-    };
-    let k_xx = mean_kernel(behaviour, behaviour);
-    let k_yy = mean_kernel(policy, policy);
-    let k_xy = mean_kernel(behaviour, policy);
-    let mmd = (k_xx + k_yy - 2.0 * k_xy + MMD_EPS).sqrt();
-
-    let (n_x, n_y) = ((behaviour.len() / dim) as f64, (policy.len() / dim) as f64);
-    let outer = 1.0 / (2.0 * mmd);
-    // d k(p, q)/dp = −scale·k(p, q)·slope(p − q); k_yy counts each pair twice.
-    for (j, y_j) in policy.chunks_exact(dim).enumerate() {
-        let d_row = &mut d_policy[j * dim..(j + 1) * dim];
-        d_row.fill(0.0);
-        for y_k in policy.chunks_exact(dim) {
-            let weight = -2.0 / (n_y * n_y) * scale * k(y_j, y_k) * outer;
-            for (g, (&a, &b)) in d_row.iter_mut().zip(y_j.iter().zip(y_k)) {
-                *g += (weight * slope(f64::from(a - b))) as f32;
-            }
-        }
-        for x in behaviour.chunks_exact(dim) {
-            let weight = 2.0 / (n_x * n_y) * scale * k(x, y_j) * outer;
-            for (g, (&a, &b)) in d_row.iter_mut().zip(y_j.iter().zip(x)) {
-                *g += (weight * slope(f64::from(a - b))) as f32;
-            }
-        }
-    }
-    mmd as f32
-}
-
 /// The Lagrange multiplier α of the MMD constraint, learnt in log space.
 #[derive(Clone, Debug)]
 struct Lagrange {
@@ -377,18 +297,6 @@ struct Scratch {
     state_actions: Vec<f32>,
     /// ε of the VAE's reparameterised latent, `[B, latent]`.
     latent_noise: Vec<f32>,
-    /// The encoder's output `[μ | raw log σ]`, `[B, 2·latent]`.
-    encoder_output: Vec<f32>,
-    /// Decoder input `[s, z]`, `[rows, obs + latent]`.
-    decoder_input: Vec<f32>,
-    /// dL/d(decoder raw output), `[B, act]`.
-    d_decoder_output: Vec<f32>,
-    /// dL/d(decoder input), `[B, obs + latent]`.
-    d_decoder_input: Vec<f32>,
-    /// dL/d(encoder output), `[B, 2·latent]`.
-    d_encoder_output: Vec<f32>,
-    encoder_grads: Vec<f32>,
-    decoder_grads: Vec<f32>,
     /// Standard-normal draws of the target actor's samples, `[B·num_samples, act]`.
     target_noise: Vec<f32>,
     /// Each next state repeated `num_samples` times.
@@ -408,10 +316,6 @@ struct Scratch {
     repeated_observations: Vec<f32>,
     /// The VAE's pre-tanh samples, `[B·m, act]`.
     behaviour_raw: Vec<f32>,
-    /// The actor's pre-tanh samples u, `[B·m, act]`.
-    policy_raw: Vec<f32>,
-    /// tanh(u), `[B·m, act]`.
-    policy_actions: Vec<f32>,
     /// dMMD(s)/du, `[B·m, act]`.
     d_mmd: Vec<f32>,
     /// dL/du, `[B·m, act]`.
@@ -420,8 +324,6 @@ struct Scratch {
     d_critic_input: Vec<f32>,
     /// mean over a state's samples of each member's Q, `[N, B]`.
     member_q: Vec<f32>,
-    /// dL/d(actor output `[μ | raw log σ]`), `[B, 2·act]`.
-    d_actor_output: Vec<f32>,
     actor_grads: Vec<f32>,
 }
 
@@ -438,28 +340,25 @@ pub struct Bear {
     config: BearConfig,
     obs_dim: usize,
     act_dim: usize,
-    latent_dim: usize,
-    actor: TanhGaussianPolicy,
+    /// π_φ and its Adam.
+    actor: GaussianActor,
     actor_target: TanhGaussianPolicy,
-    actor_optimizer: Adam,
     critic: EnsembleMlp,
     critic_target: EnsembleMlp,
     critic_optimizer: Adam,
-    encoder: Mlp,
-    decoder: Mlp,
-    encoder_optimizer: Adam,
-    decoder_optimizer: Adam,
+    /// The behaviour model.
+    vae: BehaviourVae,
     lagrange: Lagrange,
     /// The standard-normal draws of the evaluated policy, `[eval_samples, act]`.
     eval_noise: Vec<f32>,
     /// Updates so far.
     iterations: u64,
-    actor_ws: MlpWorkspace,
+    /// The actor's samples for the MMD, `[B·m, act]`.
+    actor_ws: PolicyWorkspace,
+    /// The target actor's samples, `[B·num_samples, act]`.
     actor_target_ws: PolicyWorkspace,
     critic_ws: EnsembleWorkspace,
     critic_target_ws: EnsembleWorkspace,
-    encoder_ws: MlpWorkspace,
-    decoder_ws: MlpWorkspace,
     scratch: Scratch,
 }
 
@@ -473,7 +372,6 @@ impl Bear {
         rng: &mut Rng,
     ) -> Result<Self, AlgoError> {
         config.validate()?;
-        let latent_dim = 2 * act_dim;
         let actor = TanhGaussianPolicy::new(obs_dim, &config.hidden, act_dim, rng)?
             .with_log_std_bounds(config.log_std_min, config.log_std_max)?;
         let critic = EnsembleMlp::new(
@@ -481,16 +379,7 @@ impl Bear {
             &layer_sizes(obs_dim + act_dim, &config.hidden, 1),
             rng,
         )?;
-        let encoder = Mlp::new(
-            &layer_sizes(obs_dim + act_dim, &config.vae_hidden, 2 * latent_dim),
-            OutputActivation::Identity,
-            rng,
-        )?;
-        let decoder = Mlp::new(
-            &layer_sizes(obs_dim + latent_dim, &config.vae_hidden, act_dim),
-            OutputActivation::Identity,
-            rng,
-        )?;
+        let vae = BehaviourVae::new(&config, obs_dim, act_dim, rng)?;
         let initial_log_alpha = match config.initial_log_lagrange {
             Some(value) => value,
             None => rng.sample(StandardNormal),
@@ -498,36 +387,28 @@ impl Bear {
         let eval_noise = (0..config.eval_samples * act_dim)
             .map(|_| rng.sample(StandardNormal))
             .collect();
-        let adam = |n: usize, lr: f32| Adam::with_lr(n, lr);
         Ok(Self {
-            actor_optimizer: adam(actor.num_params(), config.actor_lr),
-            critic_optimizer: adam(critic.num_params(), config.critic_lr),
-            encoder_optimizer: adam(encoder.num_params(), config.vae_lr),
-            decoder_optimizer: adam(decoder.num_params(), config.vae_lr),
+            critic_optimizer: Adam::with_lr(critic.num_params(), config.critic_lr),
             lagrange: Lagrange {
                 log_alpha: vec![
                     initial_log_alpha.clamp(config.log_lagrange_min, config.log_lagrange_max),
                 ],
-                optimizer: adam(1, config.lagrange_lr),
+                optimizer: Adam::with_lr(1, config.lagrange_lr),
             },
-            actor_ws: actor.network().workspace(1),
+            actor_ws: actor.workspace(1),
             actor_target_ws: actor.workspace(1),
             critic_ws: critic.workspace(1),
             critic_target_ws: critic.workspace(1),
-            encoder_ws: encoder.workspace(1),
-            decoder_ws: decoder.workspace(1),
             actor_target: actor.clone(),
             critic_target: critic.clone(),
-            actor,
+            actor: GaussianActor::new(actor, config.actor_lr),
             critic,
-            encoder,
-            decoder,
+            vae,
             eval_noise,
             iterations: 0,
             scratch: Scratch::default(),
             obs_dim,
             act_dim,
-            latent_dim,
             config,
         })
     }
@@ -544,92 +425,6 @@ impl Bear {
         } else {
             self.config.fixed_lagrange
         }
-    }
-
-    /// The VAE loss on `batch` with the latent draws in `scratch.latent_noise`, as
-    /// `(reconstruction, KL)`; leaves dL/dparams of encoder and decoder in the scratch.
-    fn vae_loss_and_gradients(&mut self, batch: &Batch) -> (f64, f64) {
-        let (b, obs, act, latent) = (batch.size, self.obs_dim, self.act_dim, self.latent_dim);
-        let s = &mut self.scratch;
-        s.state_actions.resize(b * (obs + act), 0.0);
-        concat_columns(
-            &batch.observations,
-            obs,
-            &batch.actions,
-            act,
-            b,
-            &mut s.state_actions,
-        );
-        let encoded = self
-            .encoder
-            .forward(&s.state_actions, b, &mut self.encoder_ws);
-        s.encoder_output.clear();
-        s.encoder_output.extend_from_slice(encoded);
-
-        let (min, max) = (self.config.vae_log_std_min, self.config.vae_log_std_max);
-        s.decoder_input.resize(b * (obs + latent), 0.0);
-        let mut kl_sum = 0.0f64;
-        for row in 0..b {
-            let out = &s.encoder_output[row * 2 * latent..(row + 1) * 2 * latent];
-            let input = &mut s.decoder_input[row * (obs + latent)..(row + 1) * (obs + latent)];
-            input[..obs].copy_from_slice(&batch.observations[row * obs..(row + 1) * obs]);
-            for l in 0..latent {
-                let (mean, log_std) = (out[l], out[latent + l].clamp(min, max));
-                let std = log_std.exp();
-                input[obs + l] = mean + std * s.latent_noise[row * latent + l];
-                kl_sum += f64::from(1.0 + 2.0 * log_std - mean * mean - std * std);
-            }
-        }
-        let kl = -0.5 * kl_sum / (b * latent) as f64;
-
-        let raw = self
-            .decoder
-            .forward(&s.decoder_input, b, &mut self.decoder_ws);
-        let n = (b * act) as f32;
-        s.d_decoder_output.resize(b * act, 0.0);
-        let mut recon_sum = 0.0f64;
-        for ((d, &raw), &target) in s.d_decoder_output.iter_mut().zip(raw).zip(&batch.actions) {
-            let reconstructed = raw.tanh();
-            let error = reconstructed - target;
-            recon_sum += f64::from(error * error);
-            *d = 2.0 * error / n * (1.0 - reconstructed * reconstructed);
-        }
-        s.decoder_grads.resize(self.decoder.num_params(), 0.0);
-        s.d_decoder_input.resize(b * (obs + latent), 0.0);
-        self.decoder.backward(
-            &mut self.decoder_ws,
-            &s.d_decoder_output,
-            &mut s.decoder_grads,
-            Some(&mut s.d_decoder_input),
-        );
-
-        let weight = self.config.kl_weight / (b * latent) as f32;
-        s.d_encoder_output.resize(b * 2 * latent, 0.0);
-        for row in 0..b {
-            for l in 0..latent {
-                let out = row * 2 * latent;
-                let (mean, raw_log_std) = (
-                    s.encoder_output[out + l],
-                    s.encoder_output[out + latent + l],
-                );
-                let std = raw_log_std.clamp(min, max).exp();
-                let d_z = s.d_decoder_input[row * (obs + latent) + obs + l];
-                s.d_encoder_output[out + l] = d_z + weight * mean;
-                s.d_encoder_output[out + latent + l] = if (min..=max).contains(&raw_log_std) {
-                    d_z * std * s.latent_noise[row * latent + l] + weight * (std * std - 1.0)
-                } else {
-                    0.0
-                };
-            }
-        }
-        s.encoder_grads.resize(self.encoder.num_params(), 0.0);
-        self.encoder.backward(
-            &mut self.encoder_ws,
-            &s.d_encoder_output,
-            &mut s.encoder_grads,
-            None,
-        );
-        (recon_sum / f64::from(n), kl)
     }
 
     /// Fills `scratch.target_q` with y for every batch row, the target actor's samples drawn
@@ -722,7 +517,7 @@ impl Bear {
     /// The actor loss on `batch` with the clipped draws in `scratch.prior_latent` and
     /// `scratch.policy_noise`; leaves dL/dparams of the actor in `scratch.actor_grads`.
     fn actor_loss_and_gradient(&mut self, batch: &Batch) -> ActorStats {
-        let (b, obs, act, latent) = (batch.size, self.obs_dim, self.act_dim, self.latent_dim);
+        let (b, obs, act) = (batch.size, self.obs_dim, self.act_dim);
         let m = self.config.num_samples_match;
         let rows = b * m;
         let alpha = self.lagrange_multiplier();
@@ -731,42 +526,20 @@ impl Bear {
 
         // Samples of the behaviour model: pre-tanh decodings of clipped prior latents.
         repeat_rows(&batch.observations, obs, m, &mut s.repeated_observations);
-        s.decoder_input.resize(rows * (obs + latent), 0.0);
-        concat_columns(
-            &s.repeated_observations,
-            obs,
-            &s.prior_latent,
-            latent,
-            rows,
-            &mut s.decoder_input,
-        );
         let raw = self
-            .decoder
-            .forward(&s.decoder_input, rows, &mut self.decoder_ws);
+            .vae
+            .decode_raw(&s.repeated_observations, &s.prior_latent, rows);
         s.behaviour_raw.clear();
         s.behaviour_raw.extend_from_slice(raw);
 
         // Samples of the actor, u = μ + σ·ε with the clipped ε.
-        let (log_std_min, log_std_max) = self.actor.log_std_bounds();
-        let out = self
-            .actor
-            .network()
-            .forward(&batch.observations, b, &mut self.actor_ws);
-        s.policy_raw.resize(rows * act, 0.0);
-        s.policy_actions.resize(rows * act, 0.0);
-        for row in 0..b {
-            for j in 0..m {
-                for d in 0..act {
-                    let k = (row * m + j) * act + d;
-                    let mean = out[row * 2 * act + d];
-                    let std = out[row * 2 * act + act + d]
-                        .clamp(log_std_min, log_std_max)
-                        .exp();
-                    s.policy_raw[k] = mean + std * s.policy_noise[k];
-                    s.policy_actions[k] = s.policy_raw[k].tanh();
-                }
-            }
-        }
+        let (policy_raw, policy_actions) = self.actor.policy.sample_per_state_with_noise(
+            &batch.observations,
+            b,
+            m,
+            &s.policy_noise,
+            &mut self.actor_ws,
+        );
 
         let mut mmd_sum = 0.0f64;
         s.d_mmd.resize(rows * act, 0.0);
@@ -776,7 +549,7 @@ impl Bear {
                 self.config.kernel,
                 self.config.mmd_sigma,
                 &s.behaviour_raw[span.clone()],
-                &s.policy_raw[span.clone()],
+                &policy_raw[span.clone()],
                 act,
                 &mut s.d_mmd[span],
             ));
@@ -788,7 +561,7 @@ impl Bear {
         concat_columns(
             &s.repeated_observations,
             obs,
-            &s.policy_actions,
+            policy_actions,
             act,
             rows,
             &mut s.state_actions,
@@ -845,40 +618,18 @@ impl Bear {
             .grad_input(&mut self.critic_ws, &s.d_q, &mut s.d_critic_input);
         s.d_policy_raw.resize(rows * act, 0.0);
         let mmd_weight = alpha / b as f32;
-        for k in 0..rows * act {
+        for (k, &a) in policy_actions.iter().enumerate() {
             let (sample, d) = (k / act, k % act);
-            let a = s.policy_actions[k];
             let d_action = s.d_critic_input[sample * (obs + act) + obs + d];
             s.d_policy_raw[k] = d_action * (1.0 - a * a) + mmd_weight * s.d_mmd[k];
         }
 
-        // Back through u = μ + exp(clip(raw log σ))·ε to the actor's outputs.
-        s.d_actor_output.resize(b * 2 * act, 0.0);
-        for row in 0..b {
-            for d in 0..act {
-                let raw_log_std = out[row * 2 * act + act + d];
-                let std = raw_log_std.clamp(log_std_min, log_std_max).exp();
-                let (mut d_mean, mut d_log_std) = (0.0, 0.0);
-                for j in 0..m {
-                    let k = (row * m + j) * act + d;
-                    d_mean += s.d_policy_raw[k];
-                    d_log_std += s.d_policy_raw[k] * std * s.policy_noise[k];
-                }
-                s.d_actor_output[row * 2 * act + d] = d_mean;
-                s.d_actor_output[row * 2 * act + act + d] =
-                    if (log_std_min..=log_std_max).contains(&raw_log_std) {
-                        d_log_std
-                    } else {
-                        0.0
-                    };
-            }
-        }
-        s.actor_grads.resize(self.actor.num_params(), 0.0);
-        self.actor.network().backward(
+        // Back through u = μ + exp(clip(raw log σ))·ε to the actor's parameters.
+        s.actor_grads.resize(self.actor.policy.num_params(), 0.0);
+        self.actor.policy.backward_pre_tanh(
             &mut self.actor_ws,
-            &s.d_actor_output,
+            &s.d_policy_raw,
             &mut s.actor_grads,
-            None,
         );
         let q_term = if maximise_q { -q_policy } else { 0.0 };
         ActorStats {
@@ -915,17 +666,12 @@ impl Algorithm for Bear {
         let mut metrics = Metrics::default();
 
         // 1. The behaviour model.
-        fill_normal(
-            &mut self.scratch.latent_noise,
-            b * self.latent_dim,
-            None,
-            rng,
-        );
-        let (recon, kl) = self.vae_loss_and_gradients(batch);
-        self.encoder_optimizer
-            .step(self.encoder.params_mut(), &self.scratch.encoder_grads);
-        self.decoder_optimizer
-            .step(self.decoder.params_mut(), &self.scratch.decoder_grads);
+        let latent_noise = &mut self.scratch.latent_noise;
+        fill_normal(latent_noise, b * self.vae.latent_dim(), None, rng);
+        let (recon, kl) =
+            self.vae
+                .loss_and_gradients(&batch.observations, &batch.actions, b, latent_noise);
+        self.vae.step();
 
         // 2. The critics on the soft clipped double-Q target.
         fill_normal(
@@ -936,19 +682,13 @@ impl Algorithm for Bear {
         );
         self.compute_critic_target(batch);
         let (critic_loss, q_data) = self.update_critics(batch);
-        let mean_target = self
-            .scratch
-            .target_q
-            .iter()
-            .map(|&y| f64::from(y))
-            .sum::<f64>()
-            / b as f64;
+        let mean_target = mean(&self.scratch.target_q);
 
         // 3. The actor under the MMD constraint.
         let m = self.config.num_samples_match;
         fill_normal(
             &mut self.scratch.prior_latent,
-            b * m * self.latent_dim,
+            b * m * self.vae.latent_dim(),
             Some(self.config.latent_clip),
             rng,
         );
@@ -959,8 +699,7 @@ impl Algorithm for Bear {
             rng,
         );
         let actor = self.actor_loss_and_gradient(batch);
-        self.actor_optimizer
-            .step(self.actor.params_mut(), &self.scratch.actor_grads);
+        self.actor.step(&self.scratch.actor_grads);
         let alpha = self.lagrange_multiplier();
 
         // 4. Dual ascent on α; 5. the targets.
@@ -972,7 +711,7 @@ impl Algorithm for Bear {
         );
         soft_update_params(
             self.actor_target.params_mut(),
-            self.actor.params(),
+            self.actor.policy.params(),
             self.config.tau,
         );
 
@@ -991,7 +730,7 @@ impl Algorithm for Bear {
 
     fn policy(&self) -> Box<dyn Policy> {
         Box::new(BearPolicy {
-            actor: self.actor.clone(),
+            actor: self.actor.policy.clone(),
             critic: self.critic.clone(),
             mode: self.config.eval,
             noise: self.eval_noise.clone(),
@@ -1000,9 +739,7 @@ impl Algorithm for Bear {
 
     /// A sample of the actor, as the reference code's online `RegularActor` acts.
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        let (sampled, _) = self.actor.sample(observations, rows, rng, &mut ws);
-        actions.copy_from_slice(sampled);
+        self.actor.explore(observations, rows, rng, actions);
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
@@ -1018,21 +755,19 @@ impl Algorithm for Bear {
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        vec![
-            NamedTensor::new("actor", self.actor.params()),
+        let actor = &self.actor.optimizer;
+        let mut tensors = vec![
+            NamedTensor::new("actor", self.actor.policy.params()),
             NamedTensor::new("actor_target", self.actor_target.params()),
-            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
-            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
+            NamedTensor::new("actor_adam_m", actor.first_moment()),
+            NamedTensor::new("actor_adam_v", actor.second_moment()),
             NamedTensor::new("critic", self.critic.params()),
             NamedTensor::new("critic_target", self.critic_target.params()),
             NamedTensor::new("critic_adam_m", self.critic_optimizer.first_moment()),
             NamedTensor::new("critic_adam_v", self.critic_optimizer.second_moment()),
-            NamedTensor::new("vae_encoder", self.encoder.params()),
-            NamedTensor::new("vae_encoder_adam_m", self.encoder_optimizer.first_moment()),
-            NamedTensor::new("vae_encoder_adam_v", self.encoder_optimizer.second_moment()),
-            NamedTensor::new("vae_decoder", self.decoder.params()),
-            NamedTensor::new("vae_decoder_adam_m", self.decoder_optimizer.first_moment()),
-            NamedTensor::new("vae_decoder_adam_v", self.decoder_optimizer.second_moment()),
+        ];
+        self.vae.push_tensors(&mut tensors);
+        tensors.extend([
             NamedTensor::new("log_lagrange", &self.lagrange.log_alpha),
             NamedTensor::new(
                 "log_lagrange_adam_m",
@@ -1043,33 +778,19 @@ impl Algorithm for Bear {
                 self.lagrange.optimizer.second_moment(),
             ),
             NamedTensor::new("eval_noise", &self.eval_noise),
-        ]
+        ]);
+        tensors
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
-        vec![
+        let mut counters = vec![
             ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
-            (
-                "critic_adam_t".to_string(),
-                self.critic_optimizer.step_count(),
-            ),
-            (
-                "vae_encoder_adam_t".to_string(),
-                self.encoder_optimizer.step_count(),
-            ),
-            (
-                "vae_decoder_adam_t".to_string(),
-                self.decoder_optimizer.step_count(),
-            ),
-            (
-                "log_lagrange_adam_t".to_string(),
-                self.lagrange.optimizer.step_count(),
-            ),
-        ]
+            adam_counter("actor", &self.actor.optimizer),
+            adam_counter("critic", &self.critic_optimizer),
+        ];
+        self.vae.push_counters(&mut counters);
+        counters.push(adam_counter("log_lagrange", &self.lagrange.optimizer));
+        counters
     }
 
     fn load(
@@ -1079,22 +800,18 @@ impl Algorithm for Bear {
     ) -> Result<(), AlgoError> {
         let checkpoint = CheckpointReader::new(tensor, counter);
         self.actor
+            .policy
             .network_mut()
             .set_params(&checkpoint.tensor("actor")?)?;
         self.actor_target
             .network_mut()
             .set_params(&checkpoint.tensor("actor_target")?)?;
-        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        checkpoint.restore_adam("actor", &mut self.actor.optimizer)?;
         self.critic.set_params(&checkpoint.tensor("critic")?)?;
         self.critic_target
             .set_params(&checkpoint.tensor("critic_target")?)?;
         checkpoint.restore_adam("critic", &mut self.critic_optimizer)?;
-        self.encoder
-            .set_params(&checkpoint.tensor("vae_encoder")?)?;
-        checkpoint.restore_adam("vae_encoder", &mut self.encoder_optimizer)?;
-        self.decoder
-            .set_params(&checkpoint.tensor("vae_decoder")?)?;
-        checkpoint.restore_adam("vae_decoder", &mut self.decoder_optimizer)?;
+        self.vae.load(&checkpoint)?;
         let log_alpha = checkpoint.tensor("log_lagrange")?;
         if log_alpha.len() != 1 {
             return Err(AlgoError::InvalidConfig {
@@ -1165,31 +882,10 @@ impl Policy for BearPolicy {
     }
 }
 
-/// Writes each row of `src` (`[rows, width]`) `times` times in a row into `out`.
-fn repeat_rows(src: &[f32], width: usize, times: usize, out: &mut Vec<f32>) {
-    out.clear();
-    for row in src.chunks_exact(width) {
-        for _ in 0..times {
-            out.extend_from_slice(row);
-        }
-    }
-}
-
-/// Fills `buffer` with `len` standard-normal draws from `rng`, each clipped to `±clip` if given.
-fn fill_normal(buffer: &mut Vec<f32>, len: usize, clip: Option<f32>, rng: &mut Rng) {
-    buffer.resize(len, 0.0);
-    for x in buffer.iter_mut() {
-        let draw: f32 = rng.sample(StandardNormal);
-        *x = match clip {
-            Some(c) => draw.clamp(-c, c),
-            None => draw,
-        };
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algos::fixtures::assert_matches_finite_differences;
 
     const OBS: usize = 3;
     const ACT: usize = 2;
@@ -1239,212 +935,6 @@ mod tests {
         let mut buffer = Vec::new();
         fill_normal(&mut buffer, len, clip, &mut crate::rng::seeded(seed));
         buffer
-    }
-
-    /// Central differences of `loss` at `params`, every `stride`-th parameter, against
-    /// `analytic`. A parameter whose one-sided differences disagree sits within `eps` of a
-    /// ReLU kink, where no derivative exists to compare; it is skipped, and at most a tenth
-    /// may be.
-    fn assert_matches_finite_differences(
-        params: &[f32],
-        analytic: &[f32],
-        stride: usize,
-        mut loss: impl FnMut(&[f32]) -> f64,
-        what: &str,
-    ) {
-        let eps = 1e-3f32;
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-3 + 3e-2 * b.abs();
-        let centre = loss(params);
-        let (mut checked, mut kinks) = (0, 0);
-        for i in (0..params.len()).step_by(stride) {
-            let mut plus = params.to_vec();
-            let mut minus = params.to_vec();
-            plus[i] += eps;
-            minus[i] -= eps;
-            let (up, down) = (loss(&plus), loss(&minus));
-            let h = f64::from(eps);
-            if !close((up - centre) / h, (centre - down) / h) {
-                kinks += 1;
-                continue;
-            }
-            let numeric = (up - down) / (2.0 * h);
-            let analytic = f64::from(analytic[i]);
-            assert!(
-                close(numeric, analytic),
-                "{what} parameter {i}: numeric {numeric}, analytic {analytic}"
-            );
-            checked += 1;
-        }
-        assert!(
-            checked >= 10 && kinks * 10 <= checked + kinks,
-            "{what}: {checked} parameters checked, {kinks} skipped at kinks"
-        );
-    }
-
-    #[test]
-    fn mmd_matches_a_hand_computation_for_both_kernels() {
-        // Behaviour samples {0, 1}, one policy sample 0.25, σ = 1, one dimension.
-        let (x, y) = ([0.0f32, 1.0], [0.25f32]);
-        let e = |v: f64| v.exp();
-        let cases = [
-            (
-                MmdKernel::Laplacian,
-                (2.0 + 2.0 * e(-0.5)) / 4.0,
-                (e(-0.125) + e(-0.375)) / 2.0,
-                // d k_xy/dy = ½·Σ_j −½·k(x_j, y)·sign(y − x_j)
-                0.5 * (-0.5 * e(-0.125) + 0.5 * e(-0.375)),
-            ),
-            (
-                MmdKernel::Gaussian,
-                (2.0 + 2.0 * e(-0.5)) / 4.0,
-                (e(-0.25f64.powi(2) / 2.0) + e(-0.75f64.powi(2) / 2.0)) / 2.0,
-                // d k_xy/dy = ½·Σ_j −½·k(x_j, y)·2(y − x_j)
-                0.5 * (-e(-0.25f64.powi(2) / 2.0) * 0.25 + e(-0.75f64.powi(2) / 2.0) * 0.75),
-            ),
-        ];
-        for (kernel, k_xx, k_xy, d_k_xy) in cases {
-            let mut grad = [0.0f32];
-            let mmd = mmd_and_gradient(kernel, 1.0, &x, &y, 1, &mut grad);
-            let expected = (k_xx + 1.0 - 2.0 * k_xy + MMD_EPS).sqrt();
-            assert!(
-                (f64::from(mmd) - expected).abs() < 1e-6,
-                "{kernel:?}: {mmd} vs {expected}"
-            );
-            let expected_grad = -2.0 * d_k_xy / (2.0 * expected);
-            assert!(
-                (f64::from(grad[0]) - expected_grad).abs() < 1e-6,
-                "{kernel:?}: gradient {} vs {expected_grad}",
-                grad[0]
-            );
-        }
-    }
-
-    #[test]
-    fn mmd_gradient_matches_finite_differences() {
-        let (n, dim) = (5, 3);
-        let behaviour = normals(n * dim, None, 1);
-        let policy: Vec<f32> = normals(n * dim, None, 2).iter().map(|v| v + 0.7).collect();
-        for (kernel, sigma) in [(MmdKernel::Laplacian, 2.0), (MmdKernel::Gaussian, 1.5)] {
-            let mut grad = vec![0.0; n * dim];
-            mmd_and_gradient(kernel, sigma, &behaviour, &policy, dim, &mut grad);
-            let mut scratch = vec![0.0; n * dim];
-            let eps = 1e-3f32;
-            for i in 0..n * dim {
-                let mut at = |delta: f32| {
-                    let mut p = policy.clone();
-                    p[i] += delta;
-                    f64::from(mmd_and_gradient(
-                        kernel,
-                        sigma,
-                        &behaviour,
-                        &p,
-                        dim,
-                        &mut scratch,
-                    ))
-                };
-                let numeric = (at(eps) - at(-eps)) / (2.0 * f64::from(eps));
-                let analytic = f64::from(grad[i]);
-                assert!(
-                    (numeric - analytic).abs() <= 1e-4 + 1e-2 * analytic.abs(),
-                    "{kernel:?} value {i}: numeric {numeric}, analytic {analytic}"
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn vae_loss_matches_a_hand_computation() {
-        // One state and action, latent 2, one hidden unit per network. The encoder's weights
-        // are zero so its output is its last bias [μ1, μ2, raw log σ1, raw log σ2]; the second
-        // raw log σ lies below the clip at −4.
-        let config = BearConfig {
-            hidden: vec![1],
-            vae_hidden: vec![1],
-            ..BearConfig::default()
-        };
-        let mut bear = Bear::new(config, 1, 1, &mut crate::rng::seeded(0)).expect("builds");
-        let (mu, raw_log_std) = ([0.3f32, -0.2], [-0.5f32, -5.0]);
-        let mut encoder = vec![0.0; 11];
-        encoder[7..9].copy_from_slice(&mu);
-        encoder[9..11].copy_from_slice(&raw_log_std);
-        bear.encoder.set_params(&encoder).expect("encoder");
-        // Decoder: h = relu(w_s·s + w_1·z1 + w_2·z2 + c), raw = v·h + e.
-        let (w_s, w_1, w_2, c, v, e) = (0.4f32, 0.9, -0.6, 0.1, 1.5, -0.2);
-        bear.decoder
-            .set_params(&[w_s, w_1, w_2, c, v, e])
-            .expect("decoder");
-        let mut batch = Batch::new(1, 1, 1);
-        batch.observations[0] = 0.5;
-        batch.actions[0] = 0.7;
-        let noise = [0.8f32, -1.1];
-        bear.scratch.latent_noise = noise.to_vec();
-        let (recon, kl) = bear.vae_loss_and_gradients(&batch);
-
-        let log_std = [-0.5f32, -4.0];
-        let z: Vec<f32> = (0..2)
-            .map(|l| mu[l] + log_std[l].exp() * noise[l])
-            .collect();
-        let h = (w_s * 0.5 + w_1 * z[0] + w_2 * z[1] + c).max(0.0);
-        let reconstructed = (v * h + e).tanh();
-        let expected_recon = f64::from((reconstructed - 0.7).powi(2));
-        let expected_kl = -0.5
-            * (0..2)
-                .map(|l| {
-                    f64::from(1.0 + 2.0 * log_std[l] - mu[l] * mu[l] - (2.0 * log_std[l]).exp())
-                })
-                .sum::<f64>()
-            / 2.0;
-        assert!(h > 0.0, "the hidden unit is active");
-        assert!(
-            (recon - expected_recon).abs() < 1e-6,
-            "{recon} vs {expected_recon}"
-        );
-        assert!((kl - expected_kl).abs() < 1e-6, "{kl} vs {expected_kl}");
-        // The clipped log σ passes no gradient back to its raw output.
-        assert_eq!(bear.scratch.encoder_grads[10], 0.0);
-        assert!(bear.scratch.encoder_grads[9] != 0.0);
-        assert_eq!(
-            bear.config.kl_weight, 0.5,
-            "the reference weight of the KL term"
-        );
-    }
-
-    #[test]
-    fn vae_gradient_matches_finite_differences() {
-        let mut bear = agent(small_config(), 1);
-        let batch = random_batch(6, 2);
-        bear.scratch.latent_noise = normals(6 * 2 * ACT, None, 3);
-        let weight = f64::from(bear.config.kl_weight);
-        bear.vae_loss_and_gradients(&batch);
-        let (encoder_grads, decoder_grads) = (
-            bear.scratch.encoder_grads.clone(),
-            bear.scratch.decoder_grads.clone(),
-        );
-        let encoder = bear.encoder.params().to_vec();
-        let decoder = bear.decoder.params().to_vec();
-        assert_matches_finite_differences(
-            &encoder,
-            &encoder_grads,
-            3,
-            |p| {
-                bear.encoder.set_params(p).expect("set");
-                let (recon, kl) = bear.vae_loss_and_gradients(&batch);
-                recon + weight * kl
-            },
-            "encoder",
-        );
-        bear.encoder.set_params(&encoder).expect("restore");
-        assert_matches_finite_differences(
-            &decoder,
-            &decoder_grads,
-            3,
-            |p| {
-                bear.decoder.set_params(p).expect("set");
-                let (recon, kl) = bear.vae_loss_and_gradients(&batch);
-                recon + weight * kl
-            },
-            "decoder",
-        );
     }
 
     #[test]
@@ -1563,7 +1053,11 @@ mod tests {
 
     /// The actor loss at the actor's current parameters with the draws in the scratch fixed.
     fn actor_loss(bear: &mut Bear, batch: &Batch, params: &[f32]) -> f64 {
-        bear.actor.network_mut().set_params(params).expect("set");
+        bear.actor
+            .policy
+            .network_mut()
+            .set_params(params)
+            .expect("set");
         bear.actor_loss_and_gradient(batch).loss
     }
 
@@ -1600,7 +1094,7 @@ mod tests {
                 assert!((stats.loss - (-stats.q_policy + alpha * stats.mmd)).abs() < 1e-6);
             }
             let grads = bear.scratch.actor_grads.clone();
-            let params = bear.actor.params().to_vec();
+            let params = bear.actor.policy.params().to_vec();
             assert_matches_finite_differences(
                 &params,
                 &grads,
@@ -1622,9 +1116,9 @@ mod tests {
                 b.update(&batch, &mut rng_b).expect("update")
             );
         }
-        assert_eq!(a.actor.params(), b.actor.params());
+        assert_eq!(a.actor.policy.params(), b.actor.policy.params());
         assert_eq!(a.critic.params(), b.critic.params());
-        assert_eq!(a.decoder.params(), b.decoder.params());
+        assert_eq!(a.vae.decoder.params(), b.vae.decoder.params());
         assert_eq!(a.lagrange.log_alpha, b.lagrange.log_alpha);
     }
 
@@ -1676,9 +1170,10 @@ mod tests {
         for row in 0..4 {
             let obs = &batch.observations[row * OBS..(row + 1) * OBS];
             let repeated = obs.repeat(k);
-            let mut ws = bear.actor.workspace(k);
+            let mut ws = bear.actor.policy.workspace(k);
             let (samples, _) =
                 bear.actor
+                    .policy
                     .sample_with_noise(&repeated, k, &bear.eval_noise, &mut ws);
             let mut input = vec![0.0; k * (OBS + ACT)];
             concat_columns(&repeated, OBS, samples, ACT, k, &mut input);
@@ -1703,10 +1198,11 @@ mod tests {
         );
         let mut actions = vec![0.0; 4 * ACT];
         mean.policy().act(&batch.observations, 4, &mut actions);
-        let mut ws = mean.actor.workspace(4);
+        let mut ws = mean.actor.policy.workspace(4);
         assert_eq!(
             actions,
             mean.actor
+                .policy
                 .deterministic_action(&batch.observations, 4, &mut ws)
         );
     }

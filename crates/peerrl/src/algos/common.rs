@@ -1,9 +1,13 @@
 //! Pieces the algorithms of this module share: the layer list of a network, the check of
-//! `hidden`, `[s, a]` critic inputs, the min over a list of critics, the evaluation policies of
-//! deterministic and tanh-Gaussian actors, and reading a checkpoint back (a missing tensor or
-//! counter becomes [`AlgoError::MissingTensor`], an Adam's state lives under
-//! `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`).
+//! `hidden`, `[s, a]` critic inputs, repeated rows, noise draws and batch means, the min over a
+//! list of critics, the evaluation policies of deterministic and tanh-Gaussian actors, the
+//! tanh-Gaussian actor of SAC-N, CQL and BEAR (its Adam, its exploration, and the
+//! reparameterised samples scored by an ensemble critic that their actor losses and soft TD
+//! targets are built from), and reading a checkpoint back (a missing tensor or counter becomes
+//! [`AlgoError::MissingTensor`], an Adam's state lives under `{prefix}_adam_m`,
+//! `{prefix}_adam_v` and `{prefix}_adam_t`).
 
+use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
@@ -11,8 +15,9 @@ use super::pic::CriticAggregation;
 use super::{AlgoError, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, EnsembleMlp, Mlp, MlpWorkspace, OutputActivation, TanhGaussianPolicy, concat_columns,
-    min_over_members, right_columns, soft_update,
+    Adam, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation, PolicyWorkspace,
+    TanhGaussianPolicy, Temperature, argmin_over_members, concat_columns, min_over_members,
+    right_columns, soft_update,
 };
 use crate::rng::Rng;
 
@@ -60,6 +65,34 @@ pub(crate) fn state_action_rows(
     let mut inputs = Vec::new();
     fill_state_actions(observations, obs_dim, actions, act_dim, rows, &mut inputs);
     inputs
+}
+
+/// Each row of `src` (`[rows, width]`) `times` times in a row, into `out` (`[rows·times, width]`).
+pub(crate) fn repeat_rows(src: &[f32], width: usize, times: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for row in src.chunks_exact(width) {
+        for _ in 0..times {
+            out.extend_from_slice(row);
+        }
+    }
+}
+
+/// Fills `buffer` with `len` standard-normal draws from `rng`, in order, each clipped to
+/// `±clip` if given.
+pub(crate) fn fill_normal(buffer: &mut Vec<f32>, len: usize, clip: Option<f32>, rng: &mut Rng) {
+    buffer.resize(len, 0.0);
+    for x in buffer.iter_mut() {
+        let draw: f32 = rng.sample(StandardNormal);
+        *x = match clip {
+            Some(c) => draw.clamp(-c, c),
+            None => draw,
+        };
+    }
+}
+
+/// The mean of `values`, summed in f64.
+pub(crate) fn mean(values: &[f32]) -> f64 {
+    values.iter().map(|&v| f64::from(v)).sum::<f64>() / values.len() as f64
 }
 
 /// Every critic's Q(s, a) for `rows` pairs, critic-major `[critics, rows]`: the
@@ -184,6 +217,229 @@ impl Policy for TanhMeanPolicy {
     }
 }
 
+/// A tanh-Gaussian actor π_φ with its Adam, as SAC-N, CQL and BEAR train it.
+pub(crate) struct GaussianActor {
+    pub(crate) policy: TanhGaussianPolicy,
+    pub(crate) optimizer: Adam,
+    /// The buffers of exploration's samples.
+    explore: PolicyWorkspace,
+}
+
+impl GaussianActor {
+    /// `policy` with an Adam of learning rate `lr` and otherwise default settings.
+    pub(crate) fn new(policy: TanhGaussianPolicy, lr: f32) -> Self {
+        Self {
+            optimizer: Adam::with_lr(policy.num_params(), lr),
+            explore: policy.workspace(1),
+            policy,
+        }
+    }
+
+    /// One Adam step on φ along `grads`.
+    pub(crate) fn step(&mut self, grads: &[f32]) {
+        self.optimizer.step(self.policy.params_mut(), grads);
+    }
+
+    /// A sample a = tanh(μ(s) + σ(s)·ε) for each of `rows` observations, ε ~ N(0, I) drawn from
+    /// `rng`: the `Algorithm::explore` of a stochastic actor.
+    pub(crate) fn explore(
+        &mut self,
+        observations: &[f32],
+        rows: usize,
+        rng: &mut Rng,
+        actions: &mut [f32],
+    ) {
+        let (sampled, _) = self
+            .policy
+            .sample(observations, rows, rng, &mut self.explore);
+        actions.copy_from_slice(sampled);
+    }
+
+    /// tanh(μ(s)), the evaluated policy.
+    pub(crate) fn mean_policy(&self) -> Box<dyn Policy> {
+        Box::new(TanhMeanPolicy {
+            actor: self.policy.clone(),
+        })
+    }
+
+    /// `actor` and `actor_adam_{m,v}`; the step count is `adam_counter("actor", ..)`.
+    pub(crate) fn tensors(&self) -> [NamedTensor; 3] {
+        [
+            NamedTensor::new("actor", self.policy.params()),
+            NamedTensor::new("actor_adam_m", self.optimizer.first_moment()),
+            NamedTensor::new("actor_adam_v", self.optimizer.second_moment()),
+        ]
+    }
+
+    /// Restores φ and its Adam from `actor` and `actor_adam_{m,v,t}`.
+    pub(crate) fn load(&mut self, checkpoint: &CheckpointReader<'_>) -> Result<(), AlgoError> {
+        self.policy
+            .network_mut()
+            .set_params(&checkpoint.tensor("actor")?)?;
+        checkpoint.restore_adam("actor", &mut self.optimizer)
+    }
+}
+
+/// `log_alpha` and `log_alpha_adam_{m,v}` of an entropy temperature; its step count is
+/// `adam_counter("log_alpha", ..)`.
+pub(crate) fn temperature_tensors(temperature: &Temperature) -> [NamedTensor; 3] {
+    [
+        NamedTensor::new("log_alpha", &[temperature.log_alpha()]),
+        NamedTensor::new("log_alpha_adam_m", temperature.adam().first_moment()),
+        NamedTensor::new("log_alpha_adam_v", temperature.adam().second_moment()),
+    ]
+}
+
+/// `({prefix}_adam_t, steps taken)`, the counter of an Adam that
+/// [`CheckpointReader::restore_adam`] reads back.
+pub(crate) fn adam_counter(prefix: &str, adam: &Adam) -> (String, u64) {
+    (format!("{prefix}_adam_t"), adam.step_count())
+}
+
+/// Reparameterised samples ã = tanh(μ(s) + σ(s)·ε) of a tanh-Gaussian actor for given ε with
+/// their log π(ã|s), optionally scored by the minimum over the members of an ensemble critic,
+/// and the way back to the actor's parameters. They make the actor loss
+/// E[α·log π(ã|s) − β·min_i Q_i(s, ã)] of SAC-N, EDAC, EPIC and CQL, and the
+/// min_i Q′_i(s′, ã′) − α·log π(ã′|s′) of their soft TD targets.
+pub(crate) struct PolicySamples {
+    obs_dim: usize,
+    act_dim: usize,
+    policy: PolicyWorkspace,
+    critics: EnsembleWorkspace,
+    /// The number of states of the last draw.
+    rows: usize,
+    /// ã, `[rows, act_dim]`.
+    pub(crate) actions: Vec<f32>,
+    /// log π(ã|s), `[rows]`.
+    pub(crate) log_probs: Vec<f32>,
+    /// `[s, ã]`, `[rows, obs_dim + act_dim]`.
+    state_actions: Vec<f32>,
+    /// min_i Q_i(s, ã), `[rows]`.
+    pub(crate) q_min: Vec<f32>,
+    /// argmin_i Q_i(s, ã), `[rows]`.
+    min_member: Vec<usize>,
+    /// dL/dQ_i, `[N, rows]`.
+    d_q: Vec<f32>,
+    /// dL/d[s, ã], `[rows, obs_dim + act_dim]`.
+    d_state_actions: Vec<f32>,
+    /// dL/dã, `[rows, act_dim]`: the Q term's after [`Self::min_q_gradient`], to which a loss
+    /// adds its other terms.
+    pub(crate) d_actions: Vec<f32>,
+    /// dL/d log π, `[rows]`.
+    d_log_probs: Vec<f32>,
+    /// dL/dφ after [`Self::backward`].
+    pub(crate) grads: Vec<f32>,
+}
+
+impl PolicySamples {
+    /// Empty buffers for `actor` and `critics`, grown on the first draw.
+    pub(crate) fn new(actor: &TanhGaussianPolicy, critics: &EnsembleMlp) -> Self {
+        Self {
+            obs_dim: actor.obs_dim(),
+            act_dim: actor.act_dim(),
+            policy: actor.workspace(1),
+            critics: critics.workspace(1),
+            rows: 0,
+            actions: Vec::new(),
+            log_probs: Vec::new(),
+            state_actions: Vec::new(),
+            q_min: Vec::new(),
+            min_member: Vec::new(),
+            d_q: Vec::new(),
+            d_state_actions: Vec::new(),
+            d_actions: Vec::new(),
+            d_log_probs: Vec::new(),
+            grads: vec![0.0; actor.num_params()],
+        }
+    }
+
+    /// ã ~ π(·|s) and log π(ã|s) for `rows` states `observations` with the standard-normal
+    /// draws `noise` (`[rows, act_dim]`).
+    pub(crate) fn sample(
+        &mut self,
+        actor: &TanhGaussianPolicy,
+        observations: &[f32],
+        rows: usize,
+        noise: &[f32],
+    ) {
+        let (actions, log_probs) =
+            actor.sample_with_noise(observations, rows, noise, &mut self.policy);
+        self.actions.clear();
+        self.actions.extend_from_slice(actions);
+        self.log_probs.clear();
+        self.log_probs.extend_from_slice(log_probs);
+        self.rows = rows;
+    }
+
+    /// As [`Self::sample`], then min_i Q_i(s, ã) over the members of `critics` and the member
+    /// that attains it, row by row.
+    pub(crate) fn sample_and_score(
+        &mut self,
+        actor: &TanhGaussianPolicy,
+        critics: &EnsembleMlp,
+        observations: &[f32],
+        rows: usize,
+        noise: &[f32],
+    ) {
+        self.sample(actor, observations, rows, noise);
+        fill_state_actions(
+            observations,
+            self.obs_dim,
+            &self.actions,
+            self.act_dim,
+            rows,
+            &mut self.state_actions,
+        );
+        let q = critics.forward(&self.state_actions, rows, &mut self.critics); // [N, rows]
+        self.q_min.resize(rows, 0.0);
+        min_over_members(q, critics.num_members(), &mut self.q_min);
+        self.min_member.resize(rows, 0);
+        argmin_over_members(q, critics.num_members(), &mut self.min_member);
+    }
+
+    /// `d_actions` = dL/dã of L = −β·mean_b min_i Q_i(s_b, ã_b) for the last
+    /// [`Self::sample_and_score`] with the same `critics`: dL/dQ_i is −β/B on the member that
+    /// attains the minimum of each row, 0 elsewhere.
+    pub(crate) fn min_q_gradient(&mut self, critics: &EnsembleMlp, beta: f32) {
+        let (b, obs_dim, act_dim) = (self.rows, self.obs_dim, self.act_dim);
+        self.d_q.clear();
+        self.d_q.resize(critics.num_members() * b, 0.0);
+        for (row, &member) in self.min_member.iter().enumerate() {
+            self.d_q[member * b + row] = -beta / b as f32;
+        }
+        self.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
+        critics.grad_input(&mut self.critics, &self.d_q, &mut self.d_state_actions);
+        self.d_actions.resize(b * act_dim, 0.0);
+        right_columns(
+            &self.d_state_actions,
+            obs_dim + act_dim,
+            obs_dim,
+            b,
+            &mut self.d_actions,
+        );
+    }
+
+    /// `d_actions` = 0: a loss with no term in ã but its entropy.
+    pub(crate) fn zero_action_gradient(&mut self) {
+        self.d_actions.clear();
+        self.d_actions.resize(self.rows * self.act_dim, 0.0);
+    }
+
+    /// `grads` = dL/dφ of the loss whose dL/dã is `d_actions`, plus α·mean_b log π(ã_b|s_b),
+    /// through the reparameterisation of the last draw with ε fixed.
+    pub(crate) fn backward(&mut self, actor: &TanhGaussianPolicy, alpha: f32) {
+        let b = self.rows;
+        self.d_log_probs.clear();
+        self.d_log_probs.resize(b, alpha / b as f32);
+        actor.backward_sample(
+            &mut self.policy,
+            &self.d_actions,
+            &self.d_log_probs,
+            &mut self.grads,
+        );
+    }
+}
+
 /// The lookups [`super::Algorithm::load`] is handed, answering a missing name with
 /// [`AlgoError::MissingTensor`].
 pub(crate) struct CheckpointReader<'a> {
@@ -208,6 +464,28 @@ impl<'a> CheckpointReader<'a> {
     /// The counter called `name`.
     pub(crate) fn counter(&self, name: &str) -> Result<u64, AlgoError> {
         (self.counter)(name).ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
+    }
+
+    /// The one value of the tensor called `name`.
+    pub(crate) fn scalar(&self, name: &str) -> Result<f32, AlgoError> {
+        self.tensor(name)?
+            .first()
+            .copied()
+            .ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
+    }
+
+    /// Restores an entropy temperature from `log_alpha` and `log_alpha_adam_{m,v,t}`.
+    pub(crate) fn restore_temperature(
+        &self,
+        temperature: &mut Temperature,
+    ) -> Result<(), AlgoError> {
+        temperature.restore(
+            self.scalar("log_alpha")?,
+            &self.tensor("log_alpha_adam_m")?,
+            &self.tensor("log_alpha_adam_v")?,
+            self.counter("log_alpha_adam_t")?,
+        )?;
+        Ok(())
     }
 
     /// Restores `adam` from `{prefix}_adam_m`, `{prefix}_adam_v` and `{prefix}_adam_t`.
@@ -253,7 +531,7 @@ impl CriticSet<'_> {
     /// Appends every critic optimiser's step count to `counters`.
     pub(crate) fn push_counters(&self, counters: &mut Vec<(String, u64)>) {
         for (i, optimizer) in self.optimizers.iter().enumerate() {
-            counters.push((format!("critic_{i}_adam_t"), optimizer.step_count()));
+            counters.push(adam_counter(&format!("critic_{i}"), optimizer));
         }
     }
 }
@@ -355,10 +633,7 @@ impl Td3Networks {
     pub(crate) fn counters(&self) -> Vec<(String, u64)> {
         let mut counters = vec![
             ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
+            adam_counter("actor", &self.actor_optimizer),
         ];
         self.critic_set().push_counters(&mut counters);
         counters
@@ -626,5 +901,90 @@ impl Td3Critics<'_> {
         let q_sum: f64 = per_critic.iter().map(|p| p.1).sum();
         let q_mean = q_sum / (b * self.critics.len()) as f64;
         (loss as f32, q_mean as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::algos::fixtures::{assert_matches_finite_differences, random_rows};
+
+    /// E[α·log π(ã|s) − β·min_i Q_i(s, ã)] for the draws `noise`, from fresh buffers.
+    fn soft_actor_loss(
+        actor: &TanhGaussianPolicy,
+        critics: &EnsembleMlp,
+        observations: &[f32],
+        noise: &[f32],
+        (alpha, beta): (f32, f32),
+    ) -> f64 {
+        let rows = observations.len() / actor.obs_dim();
+        let mut samples = PolicySamples::new(actor, critics);
+        samples.sample_and_score(actor, critics, observations, rows, noise);
+        let terms = samples.log_probs.iter().zip(&samples.q_min);
+        terms
+            .map(|(&log_pi, &q)| {
+                f64::from(alpha) * f64::from(log_pi) - f64::from(beta) * f64::from(q)
+            })
+            .sum::<f64>()
+            / rows as f64
+    }
+
+    #[test]
+    fn policy_samples_gradient_matches_finite_difference_of_the_soft_actor_loss() {
+        let (obs_dim, act_dim, rows) = (3, 2, 8);
+        let mut rng = crate::rng::seeded(1);
+        let actor = TanhGaussianPolicy::new(obs_dim, &[8], act_dim, &mut rng).expect("actor");
+        let critic_sizes = layer_sizes(obs_dim + act_dim, &[8], 1);
+        let critics = EnsembleMlp::new(3, &critic_sizes, &mut rng).expect("critics");
+        let (observations, _) = random_rows(rows, obs_dim, act_dim, 1.0, 2);
+        let mut noise = Vec::new();
+        fill_normal(&mut noise, rows * act_dim, None, &mut rng);
+        let weights = (0.3, 1.7);
+
+        let mut samples = PolicySamples::new(&actor, &critics);
+        samples.sample_and_score(&actor, &critics, &observations, rows, &noise);
+        samples.min_q_gradient(&critics, weights.1);
+        samples.backward(&actor, weights.0);
+        let mut perturbed = actor.clone();
+        assert_matches_finite_differences(
+            actor.params(),
+            &samples.grads,
+            1,
+            |p| {
+                perturbed.params_mut().copy_from_slice(p);
+                soft_actor_loss(&perturbed, &critics, &observations, &noise, weights)
+            },
+            "α·log π − β·min Q",
+        );
+    }
+
+    #[test]
+    fn without_a_q_term_only_the_entropy_term_reaches_the_actor() {
+        let (obs_dim, act_dim, rows) = (2, 1, 5);
+        let mut rng = crate::rng::seeded(3);
+        let actor = TanhGaussianPolicy::new(obs_dim, &[4], act_dim, &mut rng).expect("actor");
+        let critic_sizes = layer_sizes(obs_dim + act_dim, &[4], 1);
+        let critics = EnsembleMlp::new(2, &critic_sizes, &mut rng).expect("critics");
+        let (observations, _) = random_rows(rows, obs_dim, act_dim, 1.0, 4);
+        let mut noise = Vec::new();
+        fill_normal(&mut noise, rows * act_dim, None, &mut rng);
+
+        let mut samples = PolicySamples::new(&actor, &critics);
+        samples.sample_and_score(&actor, &critics, &observations, rows, &noise);
+        samples.zero_action_gradient();
+        samples.backward(&actor, 0.5);
+        let entropy_only = samples.grads.clone();
+        let mut ws = actor.workspace(rows);
+        actor.sample_with_noise(&observations, rows, &noise, &mut ws);
+        let mut expected = vec![0.0; actor.num_params()];
+        let d_log_probs = vec![0.5 / rows as f32; rows];
+        actor.backward_sample(
+            &mut ws,
+            &vec![0.0; rows * act_dim],
+            &d_log_probs,
+            &mut expected,
+        );
+        assert_eq!(entropy_only, expected);
+        assert!(entropy_only.iter().any(|&g| g != 0.0));
     }
 }

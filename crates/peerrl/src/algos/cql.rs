@@ -35,18 +35,17 @@
 //! `tanh(μ(s))`; exploration samples the policy.
 
 use rand::Rng as _;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    CheckpointReader, TanhMeanPolicy, ensemble_min_q, layer_sizes, validate_hidden,
+    CheckpointReader, GaussianActor, PolicySamples, adam_counter, ensemble_min_q, fill_normal,
+    layer_sizes, mean, repeat_rows, temperature_tensors, validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy,
-    Temperature, argmin_over_members, concat_columns, min_over_members, right_columns,
-    soft_update_ensemble,
+    Temperature, concat_columns, orthogonal, soft_update_ensemble, xavier_uniform,
 };
 use crate::rng::Rng;
 
@@ -197,8 +196,8 @@ pub struct Cql {
     config: CqlConfig,
     obs_dim: usize,
     act_dim: usize,
-    actor: TanhGaussianPolicy,
-    actor_optimizer: Adam,
+    /// π_φ and its Adam.
+    actor: GaussianActor,
     /// Q_1 and Q_2 as one two-member ensemble.
     critics: EnsembleMlp,
     critic_targets: EnsembleMlp,
@@ -230,37 +229,18 @@ struct Scratch {
     /// Each next state repeated n times, `[B·n, obs]`.
     repeated_next_obs: Vec<f32>,
     /// The policy's actions at s and their log π, `[B·n, act]`, `[B·n]`.
-    current_actions: Vec<f32>,
-    current_log_pis: Vec<f32>,
+    current: PolicySamples,
     /// The policy's actions at s′ and their log π, `[B·n, act]`, `[B·n]`.
-    next_cql_actions: Vec<f32>,
-    next_cql_log_pis: Vec<f32>,
-    actor_ws: PolicyWorkspace,
+    next_cql: PolicySamples,
+    /// ã ~ π(·|s) of the actor loss, scored by the critics, `[B, act]`.
+    actor: PolicySamples,
+    /// a′ ~ π(·|s′) of the TD target, scored by the target critics, `[B·m, act]`.
+    next: PolicySamples,
     bc_ws: PolicyWorkspace,
-    sample_ws: PolicyWorkspace,
     critic_ws: EnsembleWorkspace,
-    /// ã ~ π(·|s), `[B, act]`.
-    policy_actions: Vec<f32>,
-    /// `[s, ã]`, `[B, obs + act]`, and dL/d of it.
-    actor_input: Vec<f32>,
-    d_actor_input: Vec<f32>,
-    /// min_i Q_i(s, ã) and its argmin, `[B]`.
-    policy_q: Vec<f32>,
-    policy_argmin: Vec<usize>,
-    /// dL/dQ of the actor loss, `[2, B]`.
-    d_policy_q: Vec<f32>,
-    /// dL/dã and dL/d log π, `[B, act]`, `[B]`.
-    d_actions: Vec<f32>,
-    d_log_probs: Vec<f32>,
+    /// dL/d log π(a_data|s) of the cloning loss, `[B]`.
     d_data_log_probs: Vec<f32>,
-    actor_grads: Vec<f32>,
     bc_grads: Vec<f32>,
-    /// a′ and log π(a′|s′), `[B·m, act]`, `[B·m]`.
-    next_actions: Vec<f32>,
-    next_log_pis: Vec<f32>,
-    /// `[s′, a′]` and min_i Q̂_i of it, `[B·m, obs + act]`, `[B·m]`.
-    target_input: Vec<f32>,
-    target_min: Vec<f32>,
     /// y, `[B]`.
     td_target: Vec<f32>,
     /// All critic rows `[B·(1 + 3n), obs + act]`: data actions, then uniform, π at s′, π at s.
@@ -283,29 +263,14 @@ impl Scratch {
             next_cql_noise: Vec::new(),
             repeated_obs: Vec::new(),
             repeated_next_obs: Vec::new(),
-            current_actions: Vec::new(),
-            current_log_pis: Vec::new(),
-            next_cql_actions: Vec::new(),
-            next_cql_log_pis: Vec::new(),
-            actor_ws: actor.workspace(1),
+            current: PolicySamples::new(actor, critics),
+            next_cql: PolicySamples::new(actor, critics),
+            actor: PolicySamples::new(actor, critics),
+            next: PolicySamples::new(actor, critics),
             bc_ws: actor.workspace(1),
-            sample_ws: actor.workspace(1),
             critic_ws: critics.workspace(1),
-            policy_actions: Vec::new(),
-            actor_input: Vec::new(),
-            d_actor_input: Vec::new(),
-            policy_q: Vec::new(),
-            policy_argmin: Vec::new(),
-            d_policy_q: Vec::new(),
-            d_actions: Vec::new(),
-            d_log_probs: Vec::new(),
             d_data_log_probs: Vec::new(),
-            actor_grads: vec![0.0; actor.num_params()],
             bc_grads: vec![0.0; actor.num_params()],
-            next_actions: Vec::new(),
-            next_log_pis: Vec::new(),
-            target_input: Vec::new(),
-            target_min: Vec::new(),
             td_target: Vec::new(),
             critic_input: Vec::new(),
             q: Vec::new(),
@@ -356,18 +321,17 @@ impl Cql {
         )?;
         init_critics(&mut critics, config.orthogonal_init, rng);
         let critic_targets = critics.clone();
-        let adam = |lr: f32| AdamConfig {
-            lr,
+        let temperature_adam = AdamConfig {
+            lr: config.policy_lr,
             ..AdamConfig::default()
         };
         Ok(Self {
-            actor_optimizer: Adam::new(actor.num_params(), adam(config.policy_lr)),
-            critic_optimizer: Adam::new(critics.num_params(), adam(config.critic_lr)),
-            temperature: Temperature::new(act_dim, 0.0, adam(config.policy_lr)),
+            critic_optimizer: Adam::with_lr(critics.num_params(), config.critic_lr),
+            temperature: Temperature::new(act_dim, 0.0, temperature_adam),
             log_alpha_prime: INITIAL_LOG_ALPHA_PRIME,
-            alpha_prime_optimizer: Adam::new(1, adam(config.critic_lr)),
+            alpha_prime_optimizer: Adam::with_lr(1, config.critic_lr),
             scratch: Scratch::new(&actor, &critics),
-            actor,
+            actor: GaussianActor::new(actor, config.policy_lr),
             critics,
             critic_targets,
             iterations: 0,
@@ -416,20 +380,14 @@ impl Cql {
         let n = self.config.num_sampled_actions;
         let m = self.next_samples_per_state();
         let s = &mut self.scratch;
-        let normal = |buffer: &mut Vec<f32>, len: usize, rng: &mut Rng| {
-            buffer.resize(len, 0.0);
-            buffer
-                .iter_mut()
-                .for_each(|e| *e = rng.sample(StandardNormal));
-        };
-        normal(&mut s.actor_noise, rows * act, rng);
-        normal(&mut s.next_noise, rows * m * act, rng);
+        fill_normal(&mut s.actor_noise, rows * act, None, rng);
+        fill_normal(&mut s.next_noise, rows * m * act, None, rng);
         s.random_actions.resize(rows * n * act, 0.0);
         s.random_actions
             .iter_mut()
             .for_each(|a| *a = rng.random_range(-1.0..1.0));
-        normal(&mut s.current_noise, rows * n * act, rng);
-        normal(&mut s.next_cql_noise, rows * n * act, rng);
+        fill_normal(&mut s.current_noise, rows * n * act, None, rng);
+        fill_normal(&mut s.next_cql_noise, rows * n * act, None, rng);
     }
 
     /// Fills the n-fold repeated states and next states of `batch`.
@@ -449,67 +407,31 @@ impl Cql {
     /// `scratch.actor_grads`: E[α·log π(ã|s) − min_i Q_i(s, ã)], or E[α·log π(ã|s) −
     /// log π(a|s)] during the first `bc_steps` updates.
     fn actor_loss_and_gradient(&mut self, batch: &Batch, alpha: f32) -> ActorStep {
-        let (b, obs, act) = (batch.size, self.obs_dim, self.act_dim);
-        let width = obs + act;
+        let b = batch.size;
+        let actor = &self.actor.policy;
         let s = &mut self.scratch;
-        let (actions, log_pis) =
-            self.actor
-                .sample_with_noise(&batch.observations, b, &s.actor_noise, &mut s.actor_ws);
-        s.policy_actions.clear();
-        s.policy_actions.extend_from_slice(actions);
-        let mean_log_pi = mean(log_pis);
+        let sampled = &mut s.actor;
+        sampled.sample_and_score(actor, &self.critics, &batch.observations, b, &s.actor_noise);
+        let mean_log_pi = mean(&sampled.log_probs);
+        let q_policy = mean(&sampled.q_min);
 
-        s.actor_input.resize(b * width, 0.0);
-        concat_columns(
-            &batch.observations,
-            obs,
-            &s.policy_actions,
-            act,
-            b,
-            &mut s.actor_input,
-        );
-        let q = self.critics.forward(&s.actor_input, b, &mut s.critic_ws);
-        s.policy_q.resize(b, 0.0);
-        s.policy_argmin.resize(b, 0);
-        min_over_members(q, NUM_CRITICS, &mut s.policy_q);
-        argmin_over_members(q, NUM_CRITICS, &mut s.policy_argmin);
-        let q_policy = mean(&s.policy_q);
-
-        s.d_log_probs.clear();
-        s.d_log_probs.resize(b, alpha / b as f32);
-        s.d_actions.resize(b * act, 0.0);
         let cloning = self.iterations <= self.config.bc_steps;
         let loss = if cloning {
             let data_log_pis =
-                self.actor
-                    .log_prob_of(&batch.observations, &batch.actions, b, &mut s.bc_ws);
+                actor.log_prob_of(&batch.observations, &batch.actions, b, &mut s.bc_ws);
             let mean_data_log_pi = mean(data_log_pis);
             s.d_data_log_probs.clear();
             s.d_data_log_probs.resize(b, -1.0 / b as f32);
-            self.actor
-                .backward_log_prob_of(&mut s.bc_ws, &s.d_data_log_probs, &mut s.bc_grads);
-            s.d_actions.fill(0.0);
+            actor.backward_log_prob_of(&mut s.bc_ws, &s.d_data_log_probs, &mut s.bc_grads);
+            sampled.zero_action_gradient();
             f64::from(alpha) * mean_log_pi - mean_data_log_pi
         } else {
-            s.d_policy_q.clear();
-            s.d_policy_q.resize(NUM_CRITICS * b, 0.0);
-            for (row, &member) in s.policy_argmin.iter().enumerate() {
-                s.d_policy_q[member * b + row] = -1.0 / b as f32;
-            }
-            s.d_actor_input.resize(b * width, 0.0);
-            self.critics
-                .grad_input(&mut s.critic_ws, &s.d_policy_q, &mut s.d_actor_input);
-            right_columns(&s.d_actor_input, width, obs, b, &mut s.d_actions);
+            sampled.min_q_gradient(&self.critics, 1.0);
             f64::from(alpha) * mean_log_pi - q_policy
         };
-        self.actor.backward_sample(
-            &mut s.actor_ws,
-            &s.d_actions,
-            &s.d_log_probs,
-            &mut s.actor_grads,
-        );
+        sampled.backward(actor, alpha);
         if cloning {
-            for (g, bc) in s.actor_grads.iter_mut().zip(&s.bc_grads) {
+            for (g, bc) in sampled.grads.iter_mut().zip(&s.bc_grads) {
                 *g += bc;
             }
         }
@@ -524,7 +446,7 @@ impl Cql {
     /// (the max of it over n draws of a′ with `max_target_backup`), minus α·log π(a′|s′) with
     /// `backup_entropy`; returns the mean V(s′).
     fn compute_td_target(&mut self, batch: &Batch, alpha: f32) -> f64 {
-        let (b, obs, act) = (batch.size, self.obs_dim, self.act_dim);
+        let b = batch.size;
         let m = self.next_samples_per_state();
         let rows = b * m;
         let s = &mut self.scratch;
@@ -533,35 +455,22 @@ impl Cql {
         } else {
             &s.repeated_next_obs
         };
-        let (actions, log_pis) =
-            self.actor
-                .sample_with_noise(next_obs, rows, &s.next_noise, &mut s.sample_ws);
-        s.next_actions.clear();
-        s.next_actions.extend_from_slice(actions);
-        s.next_log_pis.clear();
-        s.next_log_pis.extend_from_slice(log_pis);
-        s.target_input.resize(rows * (obs + act), 0.0);
-        concat_columns(
+        let next = &mut s.next;
+        next.sample_and_score(
+            &self.actor.policy,
+            &self.critic_targets,
             next_obs,
-            obs,
-            &s.next_actions,
-            act,
             rows,
-            &mut s.target_input,
+            &s.next_noise,
         );
-        let q = self
-            .critic_targets
-            .forward(&s.target_input, rows, &mut s.critic_ws);
-        s.target_min.resize(rows, 0.0);
-        min_over_members(q, NUM_CRITICS, &mut s.target_min);
         s.td_target.resize(b, 0.0);
         let mut total = 0.0;
         for row in 0..b {
-            let draws = &s.target_min[row * m..(row + 1) * m];
+            let draws = &next.q_min[row * m..(row + 1) * m];
             let best = first_argmax(draws);
             let mut value = draws[best];
             if self.config.backup_entropy {
-                value -= alpha * s.next_log_pis[row * m + best];
+                value -= alpha * next.log_probs[row * m + best];
             }
             total += f64::from(value);
             s.td_target[row] =
@@ -573,24 +482,11 @@ impl Cql {
     /// The CQL sample actions of the current policy, at s and at s′, with their log π (data for
     /// the critic loss).
     fn sample_policy_actions(&mut self, rows: usize) {
-        let s = &mut self.scratch;
-        let (actions, log_pis) =
-            self.actor
-                .sample_with_noise(&s.repeated_obs, rows, &s.current_noise, &mut s.sample_ws);
-        s.current_actions.clear();
-        s.current_actions.extend_from_slice(actions);
-        s.current_log_pis.clear();
-        s.current_log_pis.extend_from_slice(log_pis);
-        let (actions, log_pis) = self.actor.sample_with_noise(
-            &s.repeated_next_obs,
-            rows,
-            &s.next_cql_noise,
-            &mut s.sample_ws,
-        );
-        s.next_cql_actions.clear();
-        s.next_cql_actions.extend_from_slice(actions);
-        s.next_cql_log_pis.clear();
-        s.next_cql_log_pis.extend_from_slice(log_pis);
+        let (actor, s) = (&self.actor.policy, &mut self.scratch);
+        s.current
+            .sample(actor, &s.repeated_obs, rows, &s.current_noise);
+        s.next_cql
+            .sample(actor, &s.repeated_next_obs, rows, &s.next_cql_noise);
     }
 
     /// Fills `scratch.critic_input`: for each state its data action, then (group by group) the
@@ -603,7 +499,7 @@ impl Cql {
         s.critic_input.resize(b * (1 + 3 * n) * width, 0.0);
         let (data, sampled) = s.critic_input.split_at_mut(b * width);
         concat_columns(&batch.observations, obs, &batch.actions, act, b, data);
-        let groups = [&s.random_actions, &s.next_cql_actions, &s.current_actions];
+        let groups = [&s.random_actions, &s.next_cql.actions, &s.current.actions];
         for (group, actions) in sampled.chunks_exact_mut(b * n * width).zip(groups) {
             concat_columns(&s.repeated_obs, obs, actions, act, b * n, group);
         }
@@ -651,8 +547,8 @@ impl Cql {
                     if importance_sample {
                         s.logits.extend([
                             uniform - log_uniform_density,
-                            next - f64::from(s.next_cql_log_pis[i]),
-                            current - f64::from(s.current_log_pis[i]),
+                            next - f64::from(s.next_cql.log_probs[i]),
+                            current - f64::from(s.current.log_probs[i]),
                         ]);
                     } else {
                         s.logits.extend([uniform, next, current]);
@@ -744,8 +640,7 @@ impl Algorithm for Cql {
         } else {
             0.0
         };
-        self.actor_optimizer
-            .step(self.actor.params_mut(), &self.scratch.actor_grads);
+        self.actor.step(&self.scratch.actor.grads);
         self.critic_optimizer
             .step(self.critics.params_mut(), &self.scratch.critic_grads);
         if self
@@ -778,16 +673,12 @@ impl Algorithm for Cql {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(TanhMeanPolicy {
-            actor: self.actor.clone(),
-        })
+        self.actor.mean_policy()
     }
 
     /// A sample of the tanh-Gaussian policy, its ε drawn from `rng`.
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
-        let mut ws = self.actor.workspace(rows);
-        let (sampled, _) = self.actor.sample(observations, rows, rng, &mut ws);
-        actions.copy_from_slice(sampled);
+        self.actor.explore(observations, rows, rng, actions);
     }
 
     fn min_q(&self, observations: &[f32], actions: &[f32], rows: usize, out: &mut [f32]) {
@@ -803,49 +694,33 @@ impl Algorithm for Cql {
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        let temperature = self.temperature.adam();
-        vec![
-            NamedTensor::new("actor", self.actor.params()),
-            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
-            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
+        let critics = [
             NamedTensor::new("critics", self.critics.params()),
             NamedTensor::new("critics_target", self.critic_targets.params()),
             NamedTensor::new("critics_adam_m", self.critic_optimizer.first_moment()),
             NamedTensor::new("critics_adam_v", self.critic_optimizer.second_moment()),
-            NamedTensor::new("log_alpha", &[self.temperature.log_alpha()]),
-            NamedTensor::new("log_alpha_adam_m", temperature.first_moment()),
-            NamedTensor::new("log_alpha_adam_v", temperature.second_moment()),
+        ];
+        let temperature = temperature_tensors(&self.temperature);
+        let adam = &self.alpha_prime_optimizer;
+        let alpha_prime = [
             NamedTensor::new("log_alpha_prime", &[self.log_alpha_prime]),
-            NamedTensor::new(
-                "log_alpha_prime_adam_m",
-                self.alpha_prime_optimizer.first_moment(),
-            ),
-            NamedTensor::new(
-                "log_alpha_prime_adam_v",
-                self.alpha_prime_optimizer.second_moment(),
-            ),
-        ]
+            NamedTensor::new("log_alpha_prime_adam_m", adam.first_moment()),
+            NamedTensor::new("log_alpha_prime_adam_v", adam.second_moment()),
+        ];
+        (self.actor.tensors().into_iter())
+            .chain(critics)
+            .chain(temperature)
+            .chain(alpha_prime)
+            .collect()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
         vec![
             ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
-            (
-                "critics_adam_t".to_string(),
-                self.critic_optimizer.step_count(),
-            ),
-            (
-                "log_alpha_adam_t".to_string(),
-                self.temperature.adam().step_count(),
-            ),
-            (
-                "log_alpha_prime_adam_t".to_string(),
-                self.alpha_prime_optimizer.step_count(),
-            ),
+            adam_counter("actor", &self.actor.optimizer),
+            adam_counter("critics", &self.critic_optimizer),
+            adam_counter("log_alpha", self.temperature.adam()),
+            adam_counter("log_alpha_prime", &self.alpha_prime_optimizer),
         ]
     }
 
@@ -855,29 +730,14 @@ impl Algorithm for Cql {
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
         let checkpoint = CheckpointReader::new(tensor, counter);
-        let scalar = |name: &str| {
-            checkpoint
-                .tensor(name)?
-                .first()
-                .copied()
-                .ok_or_else(|| AlgoError::MissingTensor(name.to_string()))
-        };
-        self.actor
-            .network_mut()
-            .set_params(&checkpoint.tensor("actor")?)?;
-        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.actor.load(&checkpoint)?;
         self.critics.set_params(&checkpoint.tensor("critics")?)?;
         self.critic_targets
             .set_params(&checkpoint.tensor("critics_target")?)?;
         checkpoint.restore_adam("critics", &mut self.critic_optimizer)?;
-        self.temperature.restore(
-            scalar("log_alpha")?,
-            &checkpoint.tensor("log_alpha_adam_m")?,
-            &checkpoint.tensor("log_alpha_adam_v")?,
-            checkpoint.counter("log_alpha_adam_t")?,
-        )?;
+        checkpoint.restore_temperature(&mut self.temperature)?;
         checkpoint.restore_adam("log_alpha_prime", &mut self.alpha_prime_optimizer)?;
-        self.log_alpha_prime = scalar("log_alpha_prime")?;
+        self.log_alpha_prime = checkpoint.scalar("log_alpha_prime")?;
         self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
@@ -909,21 +769,6 @@ fn first_argmax(values: &[f32]) -> usize {
     best
 }
 
-/// The mean of `values` in f64.
-fn mean(values: &[f32]) -> f64 {
-    values.iter().map(|&v| f64::from(v)).sum::<f64>() / values.len() as f64
-}
-
-/// Each row of `rows` (`[r, cols]`) `times` times in a row, into `out` (`[r·times, cols]`).
-fn repeat_rows(rows: &[f32], cols: usize, times: usize, out: &mut Vec<f32>) {
-    out.clear();
-    for row in rows.chunks_exact(cols) {
-        for _ in 0..times {
-            out.extend_from_slice(row);
-        }
-    }
-}
-
 /// CORL's actor initialisation of the output layer: Xavier-uniform weights of gain 1e-2, zero
 /// mean biases, and log σ biases at the folded `log_std_offset`.
 fn init_actor_output_layer(actor: &mut TanhGaussianPolicy, rng: &mut Rng) {
@@ -939,10 +784,10 @@ fn init_actor_output_layer(actor: &mut TanhGaussianPolicy, rng: &mut Rng) {
     bias[act..].fill(LOG_STD_OFFSET);
 }
 
-/// CORL's critic initialisation: with `orthogonal`, orthogonal hidden layers of gain √2 and an
-/// orthogonal last layer of gain 1e-2, biases zero; otherwise PyTorch's default hidden layers
-/// and a Xavier-uniform last layer of gain 1e-2 with a zero bias.
-fn init_critics(critics: &mut EnsembleMlp, orthogonal: bool, rng: &mut Rng) {
+/// CORL's critic initialisation: with `orthogonal_init`, orthogonal hidden layers of gain √2
+/// and an orthogonal last layer of gain 1e-2, biases zero; otherwise PyTorch's default hidden
+/// layers and a Xavier-uniform last layer of gain 1e-2 with a zero bias.
+fn init_critics(critics: &mut EnsembleMlp, orthogonal_init: bool, rng: &mut Rng) {
     let sizes = critics.layer_sizes().to_vec();
     let last = critics.num_layers() - 1;
     for member in 0..critics.num_members() {
@@ -955,59 +800,14 @@ fn init_critics(critics: &mut EnsembleMlp, orthogonal: bool, rng: &mut Rng) {
             } else {
                 std::f64::consts::SQRT_2
             };
-            if orthogonal {
-                orthogonal_matrix(&mut params[weight], fan_in, fan_out, gain, rng);
+            if orthogonal_init {
+                orthogonal(&mut params[weight], fan_in, fan_out, gain, rng);
             } else if layer == last {
                 xavier_uniform(&mut params[weight], fan_in, fan_out, gain, rng);
             } else {
                 continue;
             }
             params[bias].fill(0.0);
-        }
-    }
-}
-
-/// `U(−b, b)` with `b = gain·√(6 / (fan_in + fan_out))` (`torch.nn.init.xavier_uniform_`).
-fn xavier_uniform(weight: &mut [f32], fan_in: usize, fan_out: usize, gain: f64, rng: &mut Rng) {
-    let bound = (gain * (6.0 / (fan_in + fan_out) as f64).sqrt()) as f32;
-    weight
-        .iter_mut()
-        .for_each(|w| *w = rng.random_range(-bound..=bound));
-}
-
-/// A random `[fan_in, fan_out]` (row-major) matrix whose vectors along its smaller dimension
-/// are orthonormal, times `gain`: the Gram–Schmidt orthonormalisation of Gaussian vectors,
-/// which is the Q of a QR decomposition with positive diagonal, as
-/// `torch.nn.init.orthogonal_` draws it (Haar-distributed).
-fn orthogonal_matrix(weight: &mut [f32], fan_in: usize, fan_out: usize, gain: f64, rng: &mut Rng) {
-    let (count, len) = (fan_in.min(fan_out), fan_in.max(fan_out));
-    let mut basis = vec![0.0f64; count * len];
-    for v in 0..count {
-        let (done, rest) = basis.split_at_mut(v * len);
-        let vector = &mut rest[..len];
-        loop {
-            vector
-                .iter_mut()
-                .for_each(|x| *x = rng.sample::<f64, _>(StandardNormal));
-            for u in done.chunks_exact(len) {
-                let dot: f64 = vector.iter().zip(u).map(|(x, y)| x * y).sum();
-                vector.iter_mut().zip(u).for_each(|(x, y)| *x -= dot * y);
-            }
-            let norm = vector.iter().map(|x| x * x).sum::<f64>().sqrt();
-            if norm > 1e-6 {
-                vector.iter_mut().for_each(|x| *x /= norm);
-                break;
-            }
-        }
-    }
-    for i in 0..fan_in {
-        for j in 0..fan_out {
-            let value = if fan_out <= fan_in {
-                basis[j * len + i]
-            } else {
-                basis[i * len + j]
-            };
-            weight[i * fan_out + j] = (gain * value) as f32;
         }
     }
 }
@@ -1117,12 +917,12 @@ mod tests {
                 for k in 0..n {
                     let i = r * n + k;
                     let q_uniform = q(row(&s.random_actions, ACT, i));
-                    let q_next = q(row(&s.next_cql_actions, ACT, i));
-                    let q_current = q(row(&s.current_actions, ACT, i));
+                    let q_next = q(row(&s.next_cql.actions, ACT, i));
+                    let q_current = q(row(&s.current.actions, ACT, i));
                     if cql.config.importance_sample {
                         logits.push(q_uniform - ACT as f64 * 0.5f64.ln());
-                        logits.push(q_next - f64::from(s.next_cql_log_pis[i]));
-                        logits.push(q_current - f64::from(s.current_log_pis[i]));
+                        logits.push(q_next - f64::from(s.next_cql.log_probs[i]));
+                        logits.push(q_current - f64::from(s.current.log_probs[i]));
                     } else {
                         logits.extend([q_uniform, q_next, q_current]);
                     }
@@ -1141,13 +941,17 @@ mod tests {
     /// The actor loss at the current parameters for the ε in `cql.scratch`, by hand.
     fn hand_actor_loss(cql: &Cql, batch: &Batch, alpha: f64, cloning: bool) -> f64 {
         let b = batch.size;
-        let mut ws = cql.actor.workspace(b);
-        let (actions, log_pis) =
-            cql.actor
-                .sample_with_noise(&batch.observations, b, &cql.scratch.actor_noise, &mut ws);
+        let mut ws = cql.actor.policy.workspace(b);
+        let (actions, log_pis) = cql.actor.policy.sample_with_noise(
+            &batch.observations,
+            b,
+            &cql.scratch.actor_noise,
+            &mut ws,
+        );
         let (actions, log_pis) = (actions.to_vec(), log_pis.to_vec());
         let data_log_pis = cql
             .actor
+            .policy
             .log_prob_of(&batch.observations, &batch.actions, b, &mut ws)
             .to_vec();
         (0..b)
@@ -1195,7 +999,7 @@ mod tests {
         let batch = random_batch(4, 2);
         prepare(&mut cql, &batch, 3);
         let s = &cql.scratch;
-        let mut ws = cql.actor.workspace(1);
+        let mut ws = cql.actor.policy.workspace(1);
         for r in 0..batch.size {
             for k in 0..N {
                 let i = r * N + k;
@@ -1203,17 +1007,17 @@ mod tests {
                     (
                         &batch.observations,
                         &s.current_noise,
-                        &s.current_actions,
-                        &s.current_log_pis,
+                        &s.current.actions,
+                        &s.current.log_probs,
                     ),
                     (
                         &batch.next_observations,
                         &s.next_cql_noise,
-                        &s.next_cql_actions,
-                        &s.next_cql_log_pis,
+                        &s.next_cql.actions,
+                        &s.next_cql.log_probs,
                     ),
                 ] {
-                    let (a, lp) = cql.actor.sample_with_noise(
+                    let (a, lp) = cql.actor.policy.sample_with_noise(
                         row(obs, OBS, r),
                         1,
                         row(noise, ACT, i),
@@ -1323,13 +1127,16 @@ mod tests {
             assert_eq!(alpha, 0.3);
             let m = if max_target_backup { N } else { 1 };
             let s = &cql.scratch;
-            let mut ws = cql.actor.workspace(1);
+            let mut ws = cql.actor.policy.workspace(1);
             for r in 0..batch.size {
                 let next_state = row(&batch.next_observations, OBS, r);
                 let values: Vec<f64> = (0..m)
                     .map(|j| {
                         let noise = row(&s.next_noise, ACT, r * m + j);
-                        let (a, lp) = cql.actor.sample_with_noise(next_state, 1, noise, &mut ws);
+                        let (a, lp) = cql
+                            .actor
+                            .policy
+                            .sample_with_noise(next_state, 1, noise, &mut ws);
                         let v = min_q_by_hand(&cql.critic_targets, next_state, a);
                         let entropy = if backup_entropy {
                             f64::from(alpha) * f64::from(lp[0])
@@ -1342,7 +1149,7 @@ mod tests {
                     .collect();
                 let best = (0..m)
                     .map(|j| {
-                        let a = row(&s.next_actions, ACT, r * m + j);
+                        let a = row(&s.next.actions, ACT, r * m + j);
                         min_q_by_hand(&cql.critic_targets, next_state, a)
                     })
                     .enumerate()
@@ -1384,16 +1191,16 @@ mod tests {
                 1e-5,
                 &format!("actor loss, bc {cloning}"),
             );
-            let grads = cql.scratch.actor_grads.clone();
-            let params = cql.actor.params().to_vec();
+            let grads = cql.scratch.actor.grads.clone();
+            let params = cql.actor.policy.params().to_vec();
             let eps = 1e-3;
             for i in (0..params.len()).step_by(2) {
                 let mut shifted = params.clone();
                 shifted[i] = params[i] + eps;
-                cql.actor.params_mut().copy_from_slice(&shifted);
+                cql.actor.policy.params_mut().copy_from_slice(&shifted);
                 let up = hand_actor_loss(&cql, &batch, f64::from(alpha), cloning);
                 shifted[i] = params[i] - eps;
-                cql.actor.params_mut().copy_from_slice(&shifted);
+                cql.actor.policy.params_mut().copy_from_slice(&shifted);
                 let down = hand_actor_loss(&cql, &batch, f64::from(alpha), cloning);
                 let numeric = (up - down) / (2.0 * f64::from(eps));
                 let analytic = f64::from(grads[i]);
@@ -1467,7 +1274,7 @@ mod tests {
         }
         assert_eq!(cql.critic_targets.params(), critics.params());
 
-        let net = cql.actor.network();
+        let net = cql.actor.policy.network();
         let last = net.num_layers() - 1;
         let (weight, bias) = net.layer_param_ranges(last);
         let bound = (LAST_LAYER_GAIN * (6.0 / (8.0 + 2.0 * ACT as f64)).sqrt()) as f32;
@@ -1476,7 +1283,10 @@ mod tests {
             &net.params()[bias],
             &[0.0, 0.0, LOG_STD_OFFSET, LOG_STD_OFFSET]
         );
-        assert_eq!(cql.actor.log_std_bounds(), (LOG_STD_MIN, LOG_STD_MAX));
+        assert_eq!(
+            cql.actor.policy.log_std_bounds(),
+            (LOG_STD_MIN, LOG_STD_MAX)
+        );
     }
 
     #[test]
@@ -1490,7 +1300,7 @@ mod tests {
             let mb = b.update(&batch, &mut rng_b).expect("update");
             assert_eq!(ma, mb);
         }
-        assert_eq!(a.actor.params(), b.actor.params());
+        assert_eq!(a.actor.policy.params(), b.actor.policy.params());
         assert_eq!(a.critics.params(), b.critics.params());
         assert_eq!(a.critic_targets.params(), b.critic_targets.params());
     }

@@ -1,5 +1,5 @@
 //! Test fixtures of the algorithms' unit tests: a small random dataset, PIC candidates over it,
-//! and batches of its rows.
+//! batches of its rows, and a finite-difference check of a gradient.
 
 use std::sync::Arc;
 
@@ -70,4 +70,44 @@ pub(crate) fn batch_of_rows(
         .map(|&r| if r % 5 == 0 { 0.0 } else { 1.0 })
         .collect();
     batch
+}
+
+/// Central differences of `loss` at `params`, every `stride`-th parameter, against
+/// `analytic`. A parameter whose one-sided differences disagree sits within `eps` of a
+/// ReLU kink, where no derivative exists to compare; it is skipped, and at most a tenth
+/// may be.
+pub(crate) fn assert_matches_finite_differences(
+    params: &[f32],
+    analytic: &[f32],
+    stride: usize,
+    mut loss: impl FnMut(&[f32]) -> f64,
+    what: &str,
+) {
+    let eps = 1e-3f32;
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-3 + 3e-2 * b.abs();
+    let centre = loss(params);
+    let (mut checked, mut kinks) = (0, 0);
+    for i in (0..params.len()).step_by(stride) {
+        let mut plus = params.to_vec();
+        let mut minus = params.to_vec();
+        plus[i] += eps;
+        minus[i] -= eps;
+        let (up, down) = (loss(&plus), loss(&minus));
+        let h = f64::from(eps);
+        if !close((up - centre) / h, (centre - down) / h) {
+            kinks += 1;
+            continue;
+        }
+        let numeric = (up - down) / (2.0 * h);
+        let analytic = f64::from(analytic[i]);
+        assert!(
+            close(numeric, analytic),
+            "{what} parameter {i}: numeric {numeric}, analytic {analytic}"
+        );
+        checked += 1;
+    }
+    assert!(
+        checked >= 10 && kinks * 10 <= checked + kinks,
+        "{what}: {checked} parameters checked, {kinks} skipped at kinks"
+    );
 }

@@ -1,4 +1,5 @@
-//! Offline RL algorithms, one file each, and the Peer-Influenced Constraint they share.
+//! Offline RL algorithms, one file each (BEAR's behaviour model and MMD in `bear/` beside it),
+//! and the Peer-Influenced Constraint they share.
 //!
 //! Every algorithm implements [`Algorithm`]: `update` takes a sampled batch and returns its
 //! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `explore`

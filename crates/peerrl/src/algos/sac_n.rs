@@ -46,20 +46,18 @@
 use std::sync::Arc;
 
 use rand::Rng as _;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    CheckpointReader, TanhMeanPolicy, ensemble_min_q, fill_state_actions, layer_sizes,
-    state_action_rows, validate_hidden,
+    CheckpointReader, GaussianActor, PolicySamples, adam_counter, ensemble_min_q, fill_normal,
+    fill_state_actions, layer_sizes, mean, state_action_rows, temperature_tensors, validate_hidden,
 };
 use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
-    Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhCorrection,
-    TanhGaussianPolicy, Temperature, argmin_over_members, min_over_members, right_columns,
-    soft_update_ensemble, std_over_members,
+    Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, TanhCorrection, TanhGaussianPolicy,
+    Temperature, soft_update_ensemble, std_over_members,
 };
 use crate::rng::Rng;
 
@@ -246,14 +244,11 @@ impl SacNConfig {
 
 /// Buffers reused by every update, sized for one batch.
 struct Scratch {
-    /// The actor step's sample ã ~ π(·|s).
-    actor: PolicyWorkspace,
-    /// The target's sample ã′ ~ π(·|s′).
-    target_policy: PolicyWorkspace,
-    /// Samples drawn when acting online.
-    explore: PolicyWorkspace,
+    /// The actor step's sample ã ~ π(·|s), scored by the critics.
+    actor: PolicySamples,
+    /// The target's sample ã′ ~ π(·|s′), scored by the target critics.
+    target: PolicySamples,
     critics: EnsembleWorkspace,
-    critic_targets: EnsembleWorkspace,
     /// The critics on the PIC candidate rows.
     candidates: EnsembleWorkspace,
     pic: PicWorkspace,
@@ -267,27 +262,12 @@ struct Scratch {
     state_actions: Vec<f32>,
     /// y, the TD target, `[batch]`.
     q_target: Vec<f32>,
-    /// min_i Q_i of one batch of rows, `[batch]`.
-    q_min: Vec<f32>,
     /// A per-row statistic over members (the Q spread), `[batch]`.
     q_row: Vec<f32>,
-    /// argmin_i Q_i(s, ã), `[batch]`.
-    min_member: Vec<usize>,
     /// dL/dQ_i, `[N, batch]`.
     d_q: Vec<f32>,
-    /// dL/d[s, a], `[batch, obs_dim + act_dim]`.
-    d_state_actions: Vec<f32>,
-    /// ã, `[batch, act_dim]`.
-    actions: Vec<f32>,
-    /// log π(ã|s), `[batch]`.
-    log_probs: Vec<f32>,
-    /// dL/dã, `[batch, act_dim]`.
-    d_actions: Vec<f32>,
     /// dL/dã of the PIC term alone, `[batch, act_dim]`.
     d_pic: Vec<f32>,
-    /// dL/d log π, `[batch]`.
-    d_log_probs: Vec<f32>,
-    actor_grads: Vec<f32>,
     critic_grads: Vec<f32>,
 }
 
@@ -296,12 +276,12 @@ pub struct SacN {
     config: SacNConfig,
     obs_dim: usize,
     act_dim: usize,
-    actor: TanhGaussianPolicy,
+    /// π_φ and its Adam.
+    actor: GaussianActor,
     /// Q_θ1..Q_θN, one ensemble.
     critics: EnsembleMlp,
     /// Q_θ′1..Q_θ′N.
     critic_targets: EnsembleMlp,
-    actor_optimizer: Adam,
     /// One Adam over the whole ensemble: Adam is elementwise, so this is N optimisers at once.
     critic_optimizer: Adam,
     /// α_ent and its optimiser.
@@ -331,7 +311,6 @@ impl SacN {
             edac_init_actor(&mut actor, rng);
             edac_init_critics(&mut critics, rng);
         }
-        let adam = |lr: f32, n: usize| Adam::with_lr(n, lr);
         let temperature = Temperature::with_target_entropy(
             config.target_entropy_per_dim * act_dim as f32,
             config.initial_temperature.ln(),
@@ -341,11 +320,9 @@ impl SacN {
             },
         );
         let scratch = Scratch {
-            actor: actor.workspace(1),
-            target_policy: actor.workspace(1),
-            explore: actor.workspace(1),
+            actor: PolicySamples::new(&actor, &critics),
+            target: PolicySamples::new(&actor, &critics),
             critics: critics.workspace(1),
-            critic_targets: critics.workspace(1),
             candidates: critics.workspace(1),
             pic: PicWorkspace::default(),
             scoring_critics: (0..critics.num_members()).collect(),
@@ -353,26 +330,17 @@ impl SacN {
             actor_noise: Vec::new(),
             state_actions: Vec::new(),
             q_target: Vec::new(),
-            q_min: Vec::new(),
             q_row: Vec::new(),
-            min_member: Vec::new(),
             d_q: Vec::new(),
-            d_state_actions: Vec::new(),
-            actions: Vec::new(),
-            log_probs: Vec::new(),
-            d_actions: Vec::new(),
             d_pic: Vec::new(),
-            d_log_probs: Vec::new(),
-            actor_grads: vec![0.0; actor.num_params()],
             critic_grads: vec![0.0; critics.num_params()],
         };
         Ok(Self {
             obs_dim,
             act_dim,
-            actor_optimizer: adam(config.actor_lr, actor.num_params()),
-            critic_optimizer: adam(config.critic_lr, critics.num_params()),
+            actor: GaussianActor::new(actor, config.actor_lr),
+            critic_optimizer: Adam::with_lr(critics.num_params(), config.critic_lr),
             critic_targets: critics.clone(),
-            actor,
             critics,
             temperature,
             candidates,
@@ -397,10 +365,7 @@ impl SacN {
         let len = rows * self.act_dim;
         let s = &mut self.scratch;
         for noise in [&mut s.target_noise, &mut s.actor_noise] {
-            noise.resize(len, 0.0);
-            noise
-                .iter_mut()
-                .for_each(|e| *e = rng.sample(StandardNormal));
+            fill_normal(noise, len, None, rng);
         }
     }
 
@@ -428,31 +393,19 @@ impl SacN {
     /// (Eq. 2's target with SAC's entropy term, as SAC-N and EDAC).
     fn compute_q_target(&mut self, batch: &Batch) {
         let b = batch.size;
-        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
         let alpha = self.temperature.alpha();
         let s = &mut self.scratch;
-        let (next_actions, next_log_probs) = self.actor.sample_with_noise(
+        let next = &mut s.target;
+        next.sample_and_score(
+            &self.actor.policy,
+            &self.critic_targets,
             &batch.next_observations,
             b,
-            &s.target_noise[..b * act_dim],
-            &mut s.target_policy,
+            &s.target_noise[..b * self.act_dim],
         );
-        fill_state_actions(
-            &batch.next_observations,
-            obs_dim,
-            next_actions,
-            act_dim,
-            b,
-            &mut s.state_actions,
-        );
-        let q_next = self
-            .critic_targets
-            .forward(&s.state_actions, b, &mut s.critic_targets); // [N, B]
-        s.q_min.resize(b, 0.0);
-        min_over_members(q_next, self.critic_targets.num_members(), &mut s.q_min);
         s.q_target.resize(b, 0.0);
-        for (i, (y, &q_min)) in s.q_target.iter_mut().zip(&s.q_min).enumerate() {
-            let soft_value = q_min - alpha * next_log_probs[i];
+        for (i, (y, &q_min)) in s.q_target.iter_mut().zip(&next.q_min).enumerate() {
+            let soft_value = q_min - alpha * next.log_probs[i];
             *y = batch.rewards[i] + self.config.discount * batch.not_done[i] * soft_value;
         }
     }
@@ -519,89 +472,52 @@ impl SacN {
     /// actor loss. One Adam step on φ. Returns E[log π(ã|s)] for the temperature step.
     fn update_actor(&mut self, batch: &Batch, metrics: &mut Metrics) -> f32 {
         let b = batch.size;
-        let n = self.critics.num_members();
-        let (obs_dim, act_dim) = (self.obs_dim, self.act_dim);
+        let act_dim = self.act_dim;
         let alpha_ent = self.temperature.alpha();
         let s = &mut self.scratch;
-        let (actions, log_probs) = self.actor.sample_with_noise(
+        let sampled = &mut s.actor;
+        sampled.sample_and_score(
+            &self.actor.policy,
+            &self.critics,
             &batch.observations,
             b,
             &s.actor_noise[..b * act_dim],
-            &mut s.actor,
         );
-        s.actions.clear();
-        s.actions.extend_from_slice(actions);
-        s.log_probs.clear();
-        s.log_probs.extend_from_slice(log_probs);
-        fill_state_actions(
-            &batch.observations,
-            obs_dim,
-            &s.actions,
-            act_dim,
-            b,
-            &mut s.state_actions,
-        );
-        let q = self.critics.forward(&s.state_actions, b, &mut s.critics); // [N, B]
-        s.q_min.resize(b, 0.0);
-        min_over_members(q, n, &mut s.q_min);
-        s.min_member.resize(b, 0);
-        argmin_over_members(q, n, &mut s.min_member);
-
-        let mean = |values: &[f32]| values.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
-        let mean_log_pi = mean(&s.log_probs);
-        let q_policy = mean(&s.q_min);
+        let mean_log_pi = mean(&sampled.log_probs);
+        let q_policy = mean(&sampled.q_min);
         let entropy_term = f64::from(alpha_ent) * mean_log_pi;
         let l1 = -q_policy;
         // β is detached: a plain number from this batch's min Q. Without PIC there is nothing to
         // balance and β is 1.
         let beta = if self.config.variant.uses_pic() {
-            let q_abs_mean = s.q_min.iter().map(|q| f64::from(q.abs())).sum::<f64>() / b as f64;
+            let q_abs_mean = sampled
+                .q_min
+                .iter()
+                .map(|q| f64::from(q.abs()))
+                .sum::<f64>()
+                / b as f64;
             (f64::from(self.config.alpha) / q_abs_mean.max(1e-12)) as f32
         } else {
             1.0
         };
 
-        // dL/dQ_i is −β/B on the member that attains the minimum of each row, 0 elsewhere.
-        s.d_q.clear();
-        s.d_q.resize(n * b, 0.0);
-        for (row, &member) in s.min_member.iter().enumerate() {
-            s.d_q[member * b + row] = -beta / b as f32;
-        }
-        s.d_state_actions.resize(b * (obs_dim + act_dim), 0.0);
-        self.critics
-            .grad_input(&mut s.critics, &s.d_q, &mut s.d_state_actions);
-        s.d_actions.resize(b * act_dim, 0.0);
-        right_columns(
-            &s.d_state_actions,
-            obs_dim + act_dim,
-            obs_dim,
-            b,
-            &mut s.d_actions,
-        );
+        sampled.min_q_gradient(&self.critics, beta);
         let mut pic_loss = 0.0f32;
         if self.config.variant.uses_pic() {
             s.d_pic.resize(b * act_dim, 0.0);
             pic_loss = pic_term(
-                &s.actions,
+                &sampled.actions,
                 s.pic.a_star(),
                 act_dim,
                 &self.config.pic,
                 &mut s.d_pic,
             );
-            for (d, p) in s.d_actions.iter_mut().zip(&s.d_pic) {
+            for (d, p) in sampled.d_actions.iter_mut().zip(&s.d_pic) {
                 *d += p;
             }
         }
-        s.d_log_probs.clear();
-        s.d_log_probs.resize(b, alpha_ent / b as f32);
-        self.actor.backward_sample(
-            &mut s.actor,
-            &s.d_actions,
-            &s.d_log_probs,
-            &mut s.actor_grads,
-        );
-        self.actor_optimizer
-            .step(self.actor.params_mut(), &s.actor_grads);
+        sampled.backward(&self.actor.policy, alpha_ent);
+        self.actor.step(&sampled.grads);
 
         let actor_loss = entropy_term + f64::from(beta) * l1 + f64::from(pic_loss);
         metrics.push("actor_loss", actor_loss);
@@ -667,17 +583,12 @@ impl Algorithm for SacN {
     }
 
     fn policy(&self) -> Box<dyn Policy> {
-        Box::new(TanhMeanPolicy {
-            actor: self.actor.clone(),
-        })
+        self.actor.mean_policy()
     }
 
     /// A sample a = tanh(μ(s) + σ(s)·ε), ε ~ N(0, I) from `rng` (SAC's exploration).
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
-        let (sampled, _) = self
-            .actor
-            .sample(observations, rows, rng, &mut self.scratch.explore);
-        actions.copy_from_slice(sampled);
+        self.actor.explore(observations, rows, rng, actions);
     }
 
     fn critic_values(
@@ -704,35 +615,27 @@ impl Algorithm for SacN {
     }
 
     fn tensors(&self) -> Vec<NamedTensor> {
-        vec![
-            NamedTensor::new("actor", self.actor.params()),
-            NamedTensor::new("actor_adam_m", self.actor_optimizer.first_moment()),
-            NamedTensor::new("actor_adam_v", self.actor_optimizer.second_moment()),
+        let critics = [
             NamedTensor::new("critics", self.critics.params()),
             NamedTensor::new("critic_targets", self.critic_targets.params()),
             NamedTensor::new("critics_adam_m", self.critic_optimizer.first_moment()),
             NamedTensor::new("critics_adam_v", self.critic_optimizer.second_moment()),
-            NamedTensor::new("log_alpha", &[self.temperature.log_alpha()]),
-            NamedTensor::new("log_alpha_adam_m", self.temperature.adam().first_moment()),
-            NamedTensor::new("log_alpha_adam_v", self.temperature.adam().second_moment()),
-        ]
+        ];
+        let temperature = temperature_tensors(&self.temperature);
+        self.actor
+            .tensors()
+            .into_iter()
+            .chain(critics)
+            .chain(temperature)
+            .collect()
     }
 
     fn counters(&self) -> Vec<(String, u64)> {
         vec![
             ("iterations".to_string(), self.iterations),
-            (
-                "actor_adam_t".to_string(),
-                self.actor_optimizer.step_count(),
-            ),
-            (
-                "critics_adam_t".to_string(),
-                self.critic_optimizer.step_count(),
-            ),
-            (
-                "log_alpha_adam_t".to_string(),
-                self.temperature.adam().step_count(),
-            ),
+            adam_counter("actor", &self.actor.optimizer),
+            adam_counter("critics", &self.critic_optimizer),
+            adam_counter("log_alpha", self.temperature.adam()),
         ]
     }
 
@@ -742,24 +645,12 @@ impl Algorithm for SacN {
         counter: &dyn Fn(&str) -> Option<u64>,
     ) -> Result<(), AlgoError> {
         let checkpoint = CheckpointReader::new(tensor, counter);
-        self.actor
-            .network_mut()
-            .set_params(&checkpoint.tensor("actor")?)?;
-        checkpoint.restore_adam("actor", &mut self.actor_optimizer)?;
+        self.actor.load(&checkpoint)?;
         self.critics.set_params(&checkpoint.tensor("critics")?)?;
         self.critic_targets
             .set_params(&checkpoint.tensor("critic_targets")?)?;
         checkpoint.restore_adam("critics", &mut self.critic_optimizer)?;
-        let log_alpha = checkpoint.tensor("log_alpha")?;
-        let log_alpha = *log_alpha
-            .first()
-            .ok_or_else(|| AlgoError::MissingTensor("log_alpha".to_string()))?;
-        self.temperature.restore(
-            log_alpha,
-            &checkpoint.tensor("log_alpha_adam_m")?,
-            &checkpoint.tensor("log_alpha_adam_v")?,
-            checkpoint.counter("log_alpha_adam_t")?,
-        )?;
+        checkpoint.restore_temperature(&mut self.temperature)?;
         self.iterations = checkpoint.counter("iterations")?;
         Ok(())
     }
@@ -804,6 +695,8 @@ fn edac_init_critics(critics: &mut EnsembleMlp, rng: &mut Rng) {
 
 #[cfg(test)]
 mod tests {
+    use rand_distr::StandardNormal;
+
     use super::*;
     use crate::algos::fixtures;
     use crate::nn::{Mlp, OutputActivation};
@@ -949,7 +842,7 @@ mod tests {
         assert!((alpha - (-0.4f64).exp()).abs() < 1e-6);
         let targets = members(&sac.critic_targets);
         let (next_a, next_logp) = sample(
-            &sac.actor,
+            &sac.actor.policy,
             &batch.next_observations,
             &sac.scratch.target_noise,
         );
@@ -1086,24 +979,25 @@ mod tests {
 
     impl SacN {
         fn sample_actions(&self, batch: &Batch, eps: &[f32]) -> (Vec<f32>, Vec<f32>) {
-            sample(&self.actor, &batch.observations, eps)
+            sample(&self.actor.policy, &batch.observations, eps)
         }
     }
 
     /// Runs one actor step with noise `eps` from a restored state and returns (metrics,
     /// gradient); the actor's parameters and optimiser are put back afterwards.
     fn actor_step(sac: &mut SacN, batch: &Batch, eps: &[f32]) -> (Metrics, Vec<f32>) {
-        let params = sac.actor.params().to_vec();
-        let optimizer = sac.actor_optimizer.clone();
+        let params = sac.actor.policy.params().to_vec();
+        let optimizer = sac.actor.optimizer.clone();
         sac.scratch.actor_noise = eps.to_vec();
         let mut metrics = Metrics::default();
         sac.update_actor(batch, &mut metrics);
-        let grads = sac.scratch.actor_grads.clone();
+        let grads = sac.scratch.actor.grads.clone();
         sac.actor
+            .policy
             .network_mut()
             .set_params(&params)
             .expect("restore");
-        sac.actor_optimizer = optimizer;
+        sac.actor.optimizer = optimizer;
         (metrics, grads)
     }
 
@@ -1155,7 +1049,7 @@ mod tests {
             let eps = noise(12, 6);
             let (metrics, grads) = actor_step(&mut sac, &batch, &eps);
             let beta = metrics.get("beta").unwrap_or(1.0);
-            let params = sac.actor.params().to_vec();
+            let params = sac.actor.policy.params().to_vec();
 
             let h = 1e-3;
             let mut checked = 0;
@@ -1164,9 +1058,17 @@ mod tests {
                 let mut minus = params.clone();
                 plus[i] += h;
                 minus[i] -= h;
-                sac.actor.network_mut().set_params(&plus).expect("set");
+                sac.actor
+                    .policy
+                    .network_mut()
+                    .set_params(&plus)
+                    .expect("set");
                 let (up, _) = actor_loss(&sac, &batch, &eps, Some(beta));
-                sac.actor.network_mut().set_params(&minus).expect("set");
+                sac.actor
+                    .policy
+                    .network_mut()
+                    .set_params(&minus)
+                    .expect("set");
                 let (down, _) = actor_loss(&sac, &batch, &eps, Some(beta));
                 let numeric = (up - down) / (2.0 * f64::from(h));
                 let analytic = f64::from(grads[i]);
@@ -1176,7 +1078,11 @@ mod tests {
                 );
                 checked += 1;
             }
-            sac.actor.network_mut().set_params(&params).expect("set");
+            sac.actor
+                .policy
+                .network_mut()
+                .set_params(&params)
+                .expect("set");
             assert!(checked > 20);
         }
     }
@@ -1312,7 +1218,7 @@ mod tests {
             assert_eq!(ma.get("critic_loss"), mb.get("critic_loss"));
         }
         assert_eq!(edac.critics.params(), sac_n.critics.params());
-        assert_eq!(edac.actor.params(), sac_n.actor.params());
+        assert_eq!(edac.actor.policy.params(), sac_n.actor.policy.params());
         assert_eq!(edac.temperature.log_alpha(), sac_n.temperature.log_alpha());
     }
 
@@ -1438,7 +1344,7 @@ mod tests {
                 let mb = b.update(&batch(&rows), &mut rng_b).expect("update");
                 assert_eq!(ma, mb, "{variant:?}");
             }
-            assert_eq!(a.actor.params(), b.actor.params());
+            assert_eq!(a.actor.policy.params(), b.actor.policy.params());
             assert_eq!(a.critics.params(), b.critics.params());
         }
     }
@@ -1519,13 +1425,13 @@ mod tests {
         sac.explore(&obs, 300, &mut crate::rng::seeded(2), &mut sampled);
         let mut rng = crate::rng::seeded(2);
         let eps: Vec<f32> = (0..300 * ACT).map(|_| rng.sample(StandardNormal)).collect();
-        let (expected, _) = sample(&sac.actor, &obs, &eps);
+        let (expected, _) = sample(&sac.actor.policy, &obs, &eps);
         assert_eq!(sampled, expected, "explore is a reparameterised sample");
 
         let mut mean_action = vec![0.0; 300 * ACT];
         sac.policy().act(&obs, 300, &mut mean_action);
-        let mut ws = sac.actor.workspace(300);
-        sac.actor.deterministic_action(&obs, 300, &mut ws);
+        let mut ws = sac.actor.policy.workspace(300);
+        sac.actor.policy.deterministic_action(&obs, 300, &mut ws);
         let tanh_mu: Vec<f32> = ws.means().iter().map(|m| m.tanh()).collect();
         assert_eq!(mean_action, tanh_mu);
         assert_ne!(sampled, mean_action);
@@ -1619,7 +1525,7 @@ mod tests {
     #[test]
     fn edac_initialisation_sets_hidden_biases_and_small_last_layers() {
         let sac = agent(SacVariant::Edac, 0);
-        let net = sac.actor.network();
+        let net = sac.actor.policy.network();
         let (_, bias) = net.layer_param_ranges(0);
         assert!(net.params()[bias].iter().all(|&b| b == 0.1));
         let (weight, bias) = net.layer_param_ranges(net.num_layers() - 1);

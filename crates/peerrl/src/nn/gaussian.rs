@@ -10,6 +10,11 @@
 //! The backward passes are written out by hand. Along a sampled action, `log N(u; μ, σ)` equals
 //! `−ε²/2 − log σ − log(2π)/2` for fixed `ε`, so `∂/∂μ` reaches `log π` only through the tanh
 //! correction, and `∂ log π/∂ log σ = −1 + (∂ correction/∂u)·σ·ε`.
+//!
+//! Besides one sample per state with its log-probability (SAC's actor loss and soft target), a
+//! policy draws several pre-tanh samples per state from one pass of its network, for losses of
+//! `u` itself such as BEAR's MMD; their gradient adds up on the state's `μ` and `σ` and does not
+//! pass through `1 − tanh²`.
 
 use rand::Rng as _;
 use rand_distr::StandardNormal;
@@ -54,6 +59,8 @@ pub struct TanhGaussianPolicy {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Pass {
     Sampled,
+    /// That many pre-tanh samples per state, without log-probabilities.
+    SampledPerState(usize),
     GivenActions,
     Deterministic,
 }
@@ -67,7 +74,7 @@ pub struct PolicyWorkspace {
     capacity: usize,
     /// Rows and kind of the last pass.
     last: Option<(usize, Pass)>,
-    /// ε of the last sample, `[capacity, act]`.
+    /// ε of the last sample, `[capacity, act]` (a state's draws in a row).
     noise: Vec<f32>,
     /// μ, `[capacity, act]`.
     means: Vec<f32>,
@@ -244,6 +251,39 @@ impl TanhGaussianPolicy {
         self.sample_from_workspace_noise(obs, batch, ws)
     }
 
+    /// `per_state` draws `u = μ(s) + σ(s)·ε` for each of `states` states (`obs`,
+    /// `[states, obs_dim]`), μ and σ computed once per state, with the values `noise`
+    /// (`[states·per_state, act_dim]`, a state's draws in a row); returns `(u, a = tanh(u))`, both
+    /// `[states·per_state, act_dim]`. No log-probabilities are computed: this is the sample of
+    /// losses of `u` itself, whose gradient [`TanhGaussianPolicy::backward_pre_tanh`] takes.
+    ///
+    /// # Panics
+    /// Panics if `obs` or `noise` does not match `states` and `per_state`.
+    pub fn sample_per_state_with_noise<'w>(
+        &self,
+        obs: &[f32],
+        states: usize,
+        per_state: usize,
+        noise: &[f32],
+        ws: &'w mut PolicyWorkspace,
+    ) -> (&'w [f32], &'w [f32]) {
+        let len = states * per_state * self.act_dim;
+        assert_eq!(
+            noise.len(),
+            len,
+            "policy noise has {} values, expected {states} states x {per_state} samples x \
+             act_dim {}",
+            noise.len(),
+            self.act_dim
+        );
+        ws.prepare(self.act_dim, states * per_state);
+        ws.noise[..len].copy_from_slice(noise);
+        self.run_network(obs, states, ws);
+        self.reparameterise(ws, states, per_state);
+        ws.last = Some((states, Pass::SampledPerState(per_state)));
+        (&ws.pre_tanh[..len], &ws.actions[..len])
+    }
+
     /// The evaluation action `tanh(μ(s))`, `[batch, act_dim]`.
     ///
     /// # Panics
@@ -329,6 +369,55 @@ impl TanhGaussianPolicy {
     }
 
     /// Overwrites `grads` with dL/dparams for a loss of the last
+    /// [`TanhGaussianPolicy::sample_per_state_with_noise`], given `d_pre_tanh` = dL/du
+    /// (`[states·per_state, act_dim]`), through `u = μ + σ·ε` with ε fixed: a state's draws add
+    /// up on its μ and σ, and nothing passes through the tanh.
+    ///
+    /// # Panics
+    /// Panics if the last pass on `ws` was not a per-state sample, or `d_pre_tanh` does not
+    /// match it.
+    pub fn backward_pre_tanh(
+        &self,
+        ws: &mut PolicyWorkspace,
+        d_pre_tanh: &[f32],
+        grads: &mut [f32],
+    ) {
+        let (states, per_state) = match ws.last {
+            Some((states, Pass::SampledPerState(per_state))) if ws.act_dim == self.act_dim => {
+                (states, per_state)
+            }
+            other => panic!(
+                "policy pre-tanh backward for a per-state sample, but the last pass on the \
+                 workspace was {other:?}"
+            ),
+        };
+        let act = self.act_dim;
+        assert_eq!(
+            d_pre_tanh.len(),
+            states * per_state * act,
+            "d_pre_tanh has {} values, expected {states} states x {per_state} samples x act_dim \
+             {act}",
+            d_pre_tanh.len()
+        );
+        for state in 0..states {
+            for j in 0..act {
+                let raw_log_std = ws.raw_log_stds[state * act + j];
+                let std = self.clipped(raw_log_std).exp();
+                let (mut d_mean, mut d_log_std) = (0.0, 0.0);
+                for draw in 0..per_state {
+                    let k = (state * per_state + draw) * act + j;
+                    d_mean += d_pre_tanh[k];
+                    d_log_std += d_pre_tanh[k] * std * ws.noise[k];
+                }
+                ws.d_net_output[state * 2 * act + j] = d_mean;
+                ws.d_net_output[state * 2 * act + act + j] =
+                    self.clip_gradient(raw_log_std, d_log_std);
+            }
+        }
+        self.backward_network(ws, states, grads);
+    }
+
+    /// Overwrites `grads` with dL/dparams for a loss of the last
     /// [`TanhGaussianPolicy::log_prob_of`], given `d_log_probs` = dL/d log π (`[batch]`); the
     /// actions are data, so only `μ` and `log σ` carry gradient.
     ///
@@ -404,16 +493,27 @@ impl TanhGaussianPolicy {
         ws: &'w mut PolicyWorkspace,
     ) -> (&'w [f32], &'w [f32]) {
         self.run_network(obs, batch, ws);
-        let len = batch * self.act_dim;
-        for k in 0..len {
-            let std = self.clipped(ws.raw_log_stds[k]).exp();
-            let u = ws.means[k] + std * ws.noise[k];
-            ws.pre_tanh[k] = u;
-            ws.actions[k] = u.tanh();
-        }
+        self.reparameterise(ws, batch, 1);
         self.fill_log_probs(ws, batch);
         ws.last = Some((batch, Pass::Sampled));
-        (&ws.actions[..len], &ws.log_probs[..batch])
+        (&ws.actions[..batch * self.act_dim], &ws.log_probs[..batch])
+    }
+
+    /// `u = μ + σ·ε` and `a = tanh(u)` for `per_state` draws of each of `states` states, from
+    /// the network outputs and the noise in `ws`.
+    fn reparameterise(&self, ws: &mut PolicyWorkspace, states: usize, per_state: usize) {
+        let act = self.act_dim;
+        for state in 0..states {
+            for draw in 0..per_state {
+                for j in 0..act {
+                    let k = (state * per_state + draw) * act + j;
+                    let std = self.clipped(ws.raw_log_stds[state * act + j]).exp();
+                    let u = ws.means[state * act + j] + std * ws.noise[k];
+                    ws.pre_tanh[k] = u;
+                    ws.actions[k] = u.tanh();
+                }
+            }
+        }
     }
 
     /// log π of every row from `means`, `raw_log_stds`, `pre_tanh` and `actions`.
@@ -799,5 +899,70 @@ mod tests {
         let mut ws = policy.workspace(1);
         policy.log_prob_of(&[0.3], &[0.2], 1, &mut ws);
         policy.backward_sample(&mut ws, &[1.0], &[1.0], &mut [0.0; 4]);
+    }
+
+    #[test]
+    fn per_state_sample_backward_matches_finite_difference_through_the_pre_tanh_values() {
+        // The states and network of the one-sample check above, whose hidden units sit away
+        // from their kinks there.
+        let (states, per_state) = (4, 3);
+        let policy = test_policy(1, TanhCorrection::Exact);
+        let mut rng = stream(1, 1);
+        let obs = uniform(&mut rng, states * 3, 1.0);
+        let noise = uniform(&mut rng, states * per_state * 2, 1.5);
+        let c_pre_tanh = uniform(&mut rng, states * per_state * 2, 1.0);
+        let loss = |p: &TanhGaussianPolicy| {
+            let mut ws = p.workspace(1);
+            let (u, _) = p.sample_per_state_with_noise(&obs, states, per_state, &noise, &mut ws);
+            weighted(u, &c_pre_tanh)
+        };
+        let mut ws = policy.workspace(1);
+        policy.sample_per_state_with_noise(&obs, states, per_state, &noise, &mut ws);
+        let mut grads = vec![f32::NAN; policy.num_params()];
+        policy.backward_pre_tanh(&mut ws, &c_pre_tanh, &mut grads);
+        check_against_finite_difference(&policy, &grads, "pre-tanh", loss);
+    }
+
+    #[test]
+    fn per_state_samples_are_samples_of_each_state_repeated() {
+        let (states, per_state) = (4, 3);
+        let policy = test_policy(3, TanhCorrection::Exact);
+        let mut rng = stream(3, 1);
+        let obs = uniform(&mut rng, states * 3, 1.0);
+        let noise = uniform(&mut rng, states * per_state * 2, 1.5);
+        let mut ws = policy.workspace(1);
+        let (u, a) = policy.sample_per_state_with_noise(&obs, states, per_state, &noise, &mut ws);
+        let (u, a) = (u.to_vec(), a.to_vec());
+        for (&u, &a) in u.iter().zip(&a) {
+            assert_eq!(a, u.tanh());
+        }
+        let repeated: Vec<f32> = obs
+            .chunks_exact(3)
+            .flat_map(|row| row.repeat(per_state))
+            .collect();
+        let mut one_by_one = policy.workspace(1);
+        let rows = states * per_state;
+        let (expected, _) = policy.sample_with_noise(&repeated, rows, &noise, &mut one_by_one);
+        for (k, (&got, &want)) in a.iter().zip(expected).enumerate() {
+            assert!((got - want).abs() < 1e-6, "value {k}: {got} vs {want}");
+        }
+
+        let single = &noise[..states * 2];
+        let (_, one_draw) = policy.sample_per_state_with_noise(&obs, states, 1, single, &mut ws);
+        let one_draw = one_draw.to_vec();
+        let (sampled, _) = policy.sample_with_noise(&obs, states, single, &mut one_by_one);
+        assert_eq!(
+            one_draw, sampled,
+            "one draw per state is `sample_with_noise`"
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "per-state sample")]
+    fn backward_pre_tanh_after_sample_panics() {
+        let policy = linear_policy(0.5, 0.1, 0.0, 0.0);
+        let mut ws = policy.workspace(1);
+        policy.sample_with_noise(&[0.3], 1, &[0.2], &mut ws);
+        policy.backward_pre_tanh(&mut ws, &[1.0], &mut [0.0; 4]);
     }
 }

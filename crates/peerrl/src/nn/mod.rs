@@ -12,7 +12,8 @@
 //! On top of the plain [`Mlp`] sit the pieces of the SAC family: [`EnsembleMlp`] (N critics in
 //! one parameter vector, with EDAC's diversity term in closed form; its members may be spread
 //! over rayon's threads, each computing exactly what it would alone), [`TanhGaussianPolicy`] and
-//! the entropy [`Temperature`].
+//! the entropy [`Temperature`]. `torch.nn.init`'s [`xavier_uniform`] and [`orthogonal`]
+//! initialise the layers of algorithms whose reference code draws them so.
 //!
 //! Layout is decided in one place: `linalg` is the only module that turns slices into strided
 //! matrices for `gemm`. A network's parameters are one flat `Vec<f32>` (per layer the weight
@@ -24,6 +25,7 @@
 mod adam;
 mod ensemble;
 mod gaussian;
+mod init;
 mod linalg;
 mod mlp;
 mod ops;
@@ -36,6 +38,7 @@ pub use ensemble::{
     std_over_members,
 };
 pub use gaussian::{LOG_STD_MAX, LOG_STD_MIN, PolicyWorkspace, TanhCorrection, TanhGaussianPolicy};
+pub use init::{orthogonal, xavier_uniform};
 pub use mlp::{Mlp, MlpWorkspace, OutputActivation, soft_update, soft_update_params};
 pub use ops::{concat_columns, right_columns};
 pub use temperature::Temperature;
