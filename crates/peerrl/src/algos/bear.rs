@@ -52,13 +52,12 @@ use serde::{Deserialize, Serialize};
 use self::vae::BehaviourVae;
 use super::common::{
     CheckpointReader, GaussianActor, adam_counter, ensemble_min_q, fill_normal, layer_sizes, mean,
-    repeat_rows,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy, concat_columns,
-    soft_update_params,
+    repeat_rows, soft_update_params,
 };
 use crate::rng::Rng;
 

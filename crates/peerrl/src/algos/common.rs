@@ -1,5 +1,5 @@
 //! Pieces the algorithms of this module share: the layer list of a network, the check of
-//! `hidden`, `[s, a]` critic inputs, repeated rows, noise draws and batch means, the min over a
+//! `hidden`, `[s, a]` critic inputs, noise draws and batch means, the min over a
 //! list of critics, the evaluation policies of deterministic and tanh-Gaussian actors, the
 //! tanh-Gaussian actor of SAC-N, CQL and BEAR (its Adam, its exploration, and the
 //! reparameterised samples scored by an ensemble critic that their actor losses and soft TD
@@ -65,16 +65,6 @@ pub(crate) fn state_action_rows(
     let mut inputs = Vec::new();
     fill_state_actions(observations, obs_dim, actions, act_dim, rows, &mut inputs);
     inputs
-}
-
-/// Each row of `src` (`[rows, width]`) `times` times in a row, into `out` (`[rows·times, width]`).
-pub(crate) fn repeat_rows(src: &[f32], width: usize, times: usize, out: &mut Vec<f32>) {
-    out.clear();
-    for row in src.chunks_exact(width) {
-        for _ in 0..times {
-            out.extend_from_slice(row);
-        }
-    }
 }
 
 /// Fills `buffer` with `len` standard-normal draws from `rng`, in order, each clipped to

@@ -39,13 +39,13 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{
     CheckpointReader, GaussianActor, PolicySamples, adam_counter, ensemble_min_q, fill_normal,
-    layer_sizes, mean, repeat_rows, temperature_tensors, validate_hidden,
+    layer_sizes, mean, temperature_tensors, validate_hidden,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy,
-    Temperature, concat_columns, orthogonal, soft_update_ensemble, xavier_uniform,
+    Temperature, concat_columns, orthogonal, repeat_rows, soft_update_ensemble, xavier_uniform,
 };
 use crate::rng::Rng;
 

@@ -501,6 +501,7 @@ impl SacN {
             1.0
         };
 
+        // dL/dã of β·L1 reaches each row through the critic that attains its minimum.
         sampled.min_q_gradient(&self.critics, beta);
         let mut pic_loss = 0.0f32;
         if self.config.variant.uses_pic() {

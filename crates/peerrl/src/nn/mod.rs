@@ -40,7 +40,7 @@ pub use ensemble::{
 pub use gaussian::{LOG_STD_MAX, LOG_STD_MIN, PolicyWorkspace, TanhCorrection, TanhGaussianPolicy};
 pub use init::{orthogonal, xavier_uniform};
 pub use mlp::{Mlp, MlpWorkspace, OutputActivation, soft_update, soft_update_params};
-pub use ops::{concat_columns, right_columns};
+pub use ops::{concat_columns, repeat_rows, right_columns};
 pub use temperature::Temperature;
 
 /// Errors from building networks and restoring their state.

@@ -1,4 +1,4 @@
-//! Column-wise helpers on row-major batches: joining `[s, a]` rows and taking column blocks.
+//! Helpers on row-major batches: joining `[s, a]` rows, taking column blocks, repeating rows.
 
 /// Writes the rows `[left_i, right_i]` into `out` (`[rows, left_cols + right_cols]`), e.g. a
 /// critic's input `[s, a]` from a state batch and an action batch.
@@ -66,6 +66,17 @@ pub fn right_columns(
     }
 }
 
+/// Each row of `src` (`[rows, width]`) `times` times in a row, into `out`
+/// (`[rows·times, width]`), e.g. a state beside each of its sampled actions.
+pub fn repeat_rows(src: &[f32], width: usize, times: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for row in src.chunks_exact(width) {
+        for _ in 0..times {
+            out.extend_from_slice(row);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,6 +91,16 @@ mod tests {
         let mut taken = [0.0; 2];
         right_columns(&joined, 4, 3, 2, &mut taken);
         assert_eq!(taken, actions);
+    }
+
+    #[test]
+    fn repeat_rows_puts_each_rows_copies_side_by_side() {
+        let mut out = vec![9.0; 3];
+        repeat_rows(&[1.0, 2.0, 3.0, 4.0], 2, 3, &mut out);
+        assert_eq!(
+            out,
+            [1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 3.0, 4.0, 3.0, 4.0, 3.0, 4.0]
+        );
     }
 
     #[test]
