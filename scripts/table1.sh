@@ -15,18 +15,28 @@ bin="${BIN:-./target/release/peerrl}"
 level="${LEVEL:-3}"
 mkdir -p runs/datasets
 
-# online SAC run ENV RUN_DIR STEPS THRESHOLDS
+# online_sac ENV RUN_DIR STEPS THRESHOLDS MEDIUM MAX_STEPS: an online SAC run of STEPS steps,
+# keeping a checkpoint at the first evaluation reaching each of THRESHOLDS; while none has
+# reached MEDIUM yet, the finished run is extended by 50k steps at a time, up to MAX_STEPS
+# (`online --resume RUN --steps N` gives the run of N steps from the start).
 online_sac() {
-  local env="$1" dir="$2" steps="$3" thresholds="$4"
-  if [ -f "$dir/summary.json" ]; then return; fi
-  if [ -d "$dir/checkpoints" ]; then
-    "$bin" online --resume "$dir" --quiet >> "$dir.log" 2>&1
-  else
-    mkdir -p "$(dirname "$dir")"
-    "$bin" online --env "$env" --algo sac --steps "$steps" --seed 0 \
-      --set "checkpoint_returns=$thresholds" --set save_replay=checkpoints --set resume_every=10000 \
-      --out "$dir" --quiet > "$dir.log" 2>&1
+  local env="$1" dir="$2" steps="$3" thresholds="$4" medium="$5" max_steps="$6"
+  if [ ! -f "$dir/summary.json" ]; then
+    if [ -d "$dir/checkpoints" ]; then
+      "$bin" online --resume "$dir" --quiet >> "$dir.log" 2>&1
+    else
+      mkdir -p "$(dirname "$dir")"
+      "$bin" online --env "$env" --algo sac --steps "$steps" --seed 0 \
+        --set "checkpoint_returns=$thresholds" --set save_replay=checkpoints --set resume_every=10000 \
+        --out "$dir" --quiet > "$dir.log" 2>&1
+    fi
   fi
+  local configured
+  configured="$(sed -n 's/^steps = //p' "$dir/config.toml")"
+  while [ ! -d "$dir/checkpoints/return-$medium" ] && [ "$configured" -lt "$max_steps" ]; do
+    configured=$((configured + 50000))
+    "$bin" online --resume "$dir" --steps "$configured" --quiet >> "$dir.log" 2>&1
+  done
 }
 
 # medium ENV RUN_DIR THRESHOLD OUT
@@ -39,11 +49,11 @@ medium() {
   "$bin" datasets info "$out" > "$out.info.txt"
 }
 
-online_sac Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,3000]'
+online_sac Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,3000]' 1000 500000
 medium Hopper-v5 runs/sac-hopper/s0 1000 runs/datasets/hopper-medium.hdf5
-online_sac HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]'
+online_sac HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]' 4000 500000
 medium HalfCheetah-v5 runs/sac-halfcheetah/s0 4000 runs/datasets/halfcheetah-medium.hdf5
-online_sac Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]'
+online_sac Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]' 1500 500000
 medium Walker2d-v5 runs/sac-walker2d/s0 1500 runs/datasets/walker2d-medium.hdf5
 
 # offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10

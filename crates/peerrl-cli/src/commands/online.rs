@@ -20,7 +20,8 @@ pub struct OnlineArgs {
     /// Algorithm [default: sac].
     #[arg(long)]
     algo: Option<String>,
-    /// Environment steps [default: 1000000].
+    /// Environment steps [default: 1000000]. With --resume, the run's new total: a finished
+    /// run continues to this many steps, as a run of that many steps from the start.
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of every random draw [default: 0].
@@ -34,9 +35,9 @@ pub struct OnlineArgs {
     out: Option<PathBuf>,
     /// Continue the run in this directory from its newest resume point (see `resume_every`),
     /// with its own config.toml, to its configured steps (bit-identical to an uninterrupted
-    /// run).
+    /// run), or with --steps N to N steps: a finished run is extended.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
-        "env", "algo", "steps", "seed", "overrides", "out",
+        "env", "algo", "seed", "overrides", "out",
     ])]
     resume: Option<PathBuf>,
     /// No progress on stderr (a bar in a terminal, else a line per evaluation and minute).
@@ -49,7 +50,7 @@ pub fn run(args: OnlineArgs) -> Result<()> {
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the online run in {}", run_dir.display());
         let (summary, skipped) = run
-            .unless_stopped(resume_online(run_dir, &run.options("online")), run_dir)
+            .unless_stopped(resume_online(run_dir, args.steps, &run.options("online")), run_dir)
             .with_context(|| format!("resuming {}", run_dir.display()))?;
         warn_skipped(&skipped);
         print_summary(&summary);

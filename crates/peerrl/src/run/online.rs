@@ -103,25 +103,46 @@ pub fn train_online(
 }
 
 /// Continues the online run in `run_dir` from its newest resume point that reads back whole,
-/// to its configured number of steps; the logs are cut back to that point first. Returns the
-/// summary and the resume points skipped as unreadable (newest first).
+/// to its configured number of steps, or to `steps` in all when that is more: then a finished
+/// run is extended too. The logs are cut back to the resume point first, so the run ends as one
+/// trained for its (new) number of steps from the start: nothing in the loop depends on the
+/// total but where it stops. Returns the summary and the resume points skipped as unreadable
+/// (newest first).
 pub fn resume_online(
     run_dir: &Path,
+    steps: Option<u64>,
     options: &TrainOptions,
 ) -> Result<(OnlineSummary, Vec<PathBuf>), RunError> {
     let config_path = run_dir.join("config.toml");
     let text = fs::read_to_string(&config_path).map_err(|e| RunError::io(&config_path, e))?;
-    let config: OnlineConfig = toml::from_str(&text)
+    let mut config: OnlineConfig = toml::from_str(&text)
         .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
     config.validate()?;
-    if run_dir.join("summary.json").exists() {
+    let configured = config.steps;
+    let extended = match steps {
+        Some(steps) if steps < configured => {
+            return Err(RunError::Config(format!(
+                "--steps {steps} is fewer than the {configured} steps the run is configured \
+                 for; --resume --steps extends a run, it does not shorten one"
+            )));
+        }
+        Some(steps) => steps > configured,
+        None => false,
+    };
+    if !extended && run_dir.join("summary.json").exists() {
         return Err(RunError::Config(format!(
-            "{} has finished (it has a summary.json); there is nothing to resume",
+            "{} has finished (it has a summary.json); there is nothing to resume (--steps N \
+             with more than its {configured} steps extends it)",
             run_dir.display()
         )));
     }
     let _lock = RunLock::acquire(run_dir)?;
     let (point, skipped) = resume_point::newest(&run_dir.join(RESUME_DIR))?;
+    if let Some(steps) = steps.filter(|_| extended) {
+        config.steps = steps;
+        config.validate()?;
+        run_dir::record_extension(run_dir, &config.to_toml()?)?;
+    }
     let summary = run_online(&config, run_dir, options, Some(point))?;
     Ok((summary, skipped))
 }
@@ -559,7 +580,7 @@ mod tests {
             &cut,
             &expected.checkpoint,
             || {
-                let (summary, skipped) = resume_online(&cut, &quiet).unwrap();
+                let (summary, skipped) = resume_online(&cut, None, &quiet).unwrap();
                 resumed = Some(summary);
                 skipped
             },
@@ -627,7 +648,7 @@ mod tests {
         );
         assert!(!stopped.join(super::super::run_dir::LOCK_FILE).exists());
 
-        let (resumed, skipped) = resume_online(&stopped, &TrainOptions::quiet()).unwrap();
+        let (resumed, skipped) = resume_online(&stopped, None, &TrainOptions::quiet()).unwrap();
         assert!(skipped.is_empty());
         assert_eq!(
             (resumed.updates, resumed.episodes, &resumed.final_eval),
@@ -644,16 +665,66 @@ mod tests {
     }
 
     #[test]
+    fn a_finished_run_extended_by_steps_is_the_longer_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let quiet = TrainOptions::quiet();
+        let (short, long) = (dir.path().join("short"), dir.path().join("long"));
+        let mut config = small(5);
+        config.resume_every = 150;
+        // 650 is no multiple of eval_every: the short run's last evaluation is one the longer
+        // run never makes, and must not survive the extension.
+        config.steps = 650;
+        train_online(&config, &short, &quiet).unwrap();
+        config.steps = 1050;
+        let expected = train_online(&config, &long, &quiet).unwrap();
+
+        let message = resume_online(&short, Some(600), &quiet).unwrap_err().to_string();
+        assert!(message.contains("fewer than the 650 steps"), "{message}");
+        let (extended, skipped) = resume_online(&short, Some(1050), &quiet).unwrap();
+        assert!(skipped.is_empty());
+        assert_eq!(
+            (extended.updates, extended.episodes, &extended.final_eval),
+            (expected.updates, expected.episodes, &expected.final_eval)
+        );
+        let resolved: OnlineConfig =
+            toml::from_str(&fs::read_to_string(short.join("config.toml")).unwrap()).unwrap();
+        assert_eq!(resolved.steps, 1050);
+        for file in [
+            "eval.csv",
+            "replay.hdf5",
+            "checkpoints/step_000001050.safetensors",
+        ] {
+            let read = |d: &Path| fs::read(d.join(file)).unwrap();
+            assert_eq!(read(&short), read(&long), "{file}");
+        }
+        let without_timing = |d: &Path| {
+            let (columns, rows) = super::super::run_dir::read_csv(&d.join("train.csv")).unwrap();
+            let timing = columns.iter().position(|c| c == "steps_per_second");
+            rows.into_iter()
+                .map(|mut row| {
+                    if let Some(i) = timing {
+                        row.remove(i);
+                    }
+                    row
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(without_timing(&short), without_timing(&long), "train.csv");
+        let message = resume_online(&short, Some(1050), &quiet).unwrap_err().to_string();
+        assert!(message.contains("has finished"), "{message}");
+    }
+
+    #[test]
     fn resuming_needs_an_unfinished_run_with_a_resume_point() {
         let dir = tempfile::tempdir().unwrap();
         let quiet = TrainOptions::quiet();
         let mut config = small(0);
         config.resume_every = 0;
         train_online(&config, dir.path(), &quiet).unwrap();
-        let message = resume_online(dir.path(), &quiet).err().unwrap().to_string();
+        let message = resume_online(dir.path(), None, &quiet).err().unwrap().to_string();
         assert!(message.contains("has finished"), "{message}");
         fs::remove_file(dir.path().join("summary.json")).unwrap();
-        let message = resume_online(dir.path(), &quiet).err().unwrap().to_string();
+        let message = resume_online(dir.path(), None, &quiet).err().unwrap().to_string();
         assert!(
             message.contains(&dir.path().join(RESUME_DIR).display().to_string()),
             "{message}"

@@ -159,6 +159,18 @@ fn is_run_entry(name: &str) -> bool {
     RUN_ENTRIES.contains(&stem)
 }
 
+/// Records that the run in `run_dir` now goes on to more steps than it was configured for
+/// (`--resume RUN --steps N`): its summary goes first, then `config_toml` replaces its
+/// `config.toml`, so that a kill in between leaves a run that resumes to one total or the other.
+pub(crate) fn record_extension(run_dir: &Path, config_toml: &str) -> Result<(), RunError> {
+    let summary = run_dir.join("summary.json");
+    match fs::remove_file(&summary) {
+        Err(e) if e.kind() != ErrorKind::NotFound => return Err(RunError::io(&summary, e)),
+        _ => {}
+    }
+    super::checkpoint::write_atomically(&run_dir.join("config.toml"), config_toml.as_bytes())
+}
+
 /// The first few of `names`, quoted, for a message.
 pub(crate) fn quote_some(names: &[String]) -> String {
     const SHOWN: usize = 3;

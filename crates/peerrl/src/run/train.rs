@@ -353,14 +353,7 @@ fn record_extension(run_dir: &Path, config: &TrainConfig) -> Result<(), RunError
     if on_disk.steps == config.steps {
         return Ok(());
     }
-    let summary = run_dir.join("summary.json");
-    match fs::remove_file(&summary) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-            return Err(RunError::io(&summary, e));
-        }
-        _ => {}
-    }
-    checkpoint::write_atomically(&config_path, config.to_toml()?.as_bytes())
+    run_dir::record_extension(run_dir, &config.to_toml()?)
 }
 
 /// The training loop, from step 0 or from the checkpoint `resume_from`.
