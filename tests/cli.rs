@@ -2311,6 +2311,113 @@ fn extending_an_iql_run_whose_learning_rate_anneals_over_its_steps_is_refused() 
     assert_eq!(summary(&constant)["steps"], 200);
 }
 
+#[test]
+fn a_deterministic_iql_run_with_a_schedule_of_its_own_reloads_and_extends_as_a_longer_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = [
+        "--set",
+        "iql.hidden=[16,16]",
+        "--set",
+        "iql.actor=\"deterministic\"",
+        "--set",
+        "iql.actor_lr_schedule_steps=1000",
+        "--set",
+        "eval_every=100",
+        "--checkpoint-every",
+        "100",
+    ];
+    let direct = dir.path().join("direct");
+    assert_success(&train_small_with(
+        "iql",
+        "lineworld-hard",
+        &direct,
+        200,
+        &settings,
+    ));
+    let extended = dir.path().join("extended");
+    let extended_arg = extended.to_str().unwrap();
+    assert_success(&train_small_with(
+        "iql",
+        "lineworld-hard",
+        &extended,
+        100,
+        &settings,
+    ));
+    let config = std::fs::read_to_string(extended.join("config.toml")).unwrap();
+    assert!(config.contains("actor = \"deterministic\""), "{config}");
+    assert!(
+        config.contains("actor_lr_schedule_steps = 1000"),
+        "{config}"
+    );
+
+    let trained = summary(&extended)["final_eval"]["mean_return"]
+        .as_f64()
+        .expect("return");
+    let output = peerrl(&["eval", extended_arg, "--episodes", "2"]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("at step 100"), "{text}");
+    assert!(
+        text.contains(&format!("return {trained:.2}")),
+        "lineworld is deterministic, so the reloaded policy must score {trained:.2}: {text}"
+    );
+
+    assert_success(&peerrl(&[
+        "train",
+        "--resume",
+        extended_arg,
+        "--steps",
+        "200",
+        "--quiet",
+    ]));
+    assert_runs_end_alike(&direct, &extended, 200);
+    let lr = |run: &Path| {
+        let text = std::fs::read_to_string(run.join("train.csv")).unwrap();
+        let column = text
+            .lines()
+            .next()
+            .and_then(|h| h.split(',').position(|c| c == "actor_lr"))
+            .expect("an actor_lr column");
+        let last = text.lines().last().unwrap().split(',').nth(column).unwrap();
+        last.parse::<f64>().unwrap()
+    };
+    assert!(
+        lr(&extended) > 1e-4,
+        "at step 200 of 1000 the cosine is still high, not 0 as over the run's own steps"
+    );
+}
+
+#[test]
+fn return_range_reward_normalization_trains_on_rewards_rescaled_to_a_return_spread_of_1000() {
+    // lineworld-hard's episode returns are 0 and 100, so r / 100 · 1000 is 10 r exactly.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, setting: &str| {
+        let out = dir.path().join(name);
+        let extra = ["--set", "eval_every=100", "--set", setting];
+        assert_success(&train_small_with(
+            "td3-bc",
+            "lineworld-hard",
+            &out,
+            200,
+            &extra,
+        ));
+        out
+    };
+    let normalized = run("normalized", "reward_normalization=return_range");
+    let scaled = run("scaled", "reward_scale=10");
+    let plain = run("plain", "reward_scale=1");
+    assert_runs_end_alike(&normalized, &scaled, 200);
+    assert_ne!(
+        final_checkpoint_bytes(&normalized, 200),
+        final_checkpoint_bytes(&plain, 200)
+    );
+    let config = std::fs::read_to_string(normalized.join("config.toml")).unwrap();
+    assert!(
+        config.contains("reward_normalization = \"return_range\""),
+        "{config}"
+    );
+}
+
 /// Runs `peerrl args` with its stdout a pipe whose reading end is already closed, as after
 /// `| head -1` has read its line; stderr is captured.
 fn peerrl_into_a_closed_pipe(args: &[&str]) -> Output {

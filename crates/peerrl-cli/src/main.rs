@@ -256,7 +256,8 @@ struct TrainArgs {
     dataset: Option<String>,
     /// Gradient steps [default: the preset's]. With --resume, the run's new total: a finished
     /// run continues to this many steps, with the weights of a run trained that long from the
-    /// start (refused for IQL's cosine learning-rate schedule, which anneals over the total).
+    /// start (refused for IQL's cosine learning-rate schedule when it anneals over the total,
+    /// i.e. without iql.actor_lr_schedule_steps).
     #[arg(long)]
     steps: Option<u64>,
     /// Seed of every random draw [default: 0].

@@ -24,11 +24,14 @@
 //! As in CORL, one step runs: V(s′) for the TD target with V before its update; the V step
 //! (its advantage Q̂ − V, with V before the step, is kept for the actor); the Q step on the mean
 //! of the two critics' MSE; the Polyak update of Q̂; the actor step, whose learning rate follows
-//! a cosine annealing over the run's total steps. The Gaussian actor is CORL's and the IQL
+//! a cosine annealing over the run's total steps, or over a fixed length as CORL's over its
+//! `max_timesteps` (`actor_lr_schedule_steps`). The Gaussian actor is CORL's and the IQL
 //! authors': mean = tanh(MLP(s)), one learnable, state-independent log σ per action dimension,
 //! no tanh squashing of samples; evaluation acts with the mean. Where the two references differ
-//! we take the IQL authors' log σ range [−5, 2] (CORL clamps at −20). CORL's optional actor
-//! dropout (used on Adroit) is not implemented.
+//! we take the IQL authors' log σ range [−5, 2] (CORL clamps at −20). The deterministic actor is
+//! CORL's `DeterministicPolicy` (`iql_deterministic: true`): π(s) = tanh(MLP(s)) trained by
+//! E[w·‖π(s) − a‖²], with no log σ. CORL's optional actor dropout (used on Adroit) is not
+//! implemented.
 
 use std::f64::consts::PI;
 use std::sync::Arc;
@@ -66,7 +69,8 @@ pub enum IqlActor {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LrSchedule {
-    /// lr·(1 + cos(π·t/T))/2 after t of T actor steps, as CORL's `CosineAnnealingLR`.
+    /// lr·(1 + cos(π·t/T))/2 after t of T actor steps (T: `actor_lr_schedule_steps`, else the
+    /// run's steps), as CORL's `CosineAnnealingLR`.
     #[default]
     Cosine,
     /// The learning rate stays `actor_lr`.
@@ -81,8 +85,8 @@ pub struct IqlConfig {
     /// and the run's shared `[pic]` section, not by presets.
     #[serde(skip)]
     pub pic: Option<PicConfig>,
-    /// T, the run's gradient steps, over which the cosine schedule anneals the actor's learning
-    /// rate (CORL's `max_timesteps`: 1M); filled in from the run's `steps`.
+    /// T, the actor steps over which the cosine schedule anneals the actor's learning rate:
+    /// `actor_lr_schedule_steps` where set, else the run's `steps`; filled in by the run.
     #[serde(skip)]
     pub total_steps: u64,
     /// Hidden layer sizes of actor, value and critics (CORL: 256, 256).
@@ -107,6 +111,12 @@ pub struct IqlConfig {
     pub actor: IqlActor,
     /// The actor's learning-rate schedule (CORL: cosine annealing over `total_steps`).
     pub actor_lr_schedule: LrSchedule,
+    /// T of the cosine schedule, fixed whatever the run's length: CORL anneals over its
+    /// `max_timesteps` (1M), so a shorter run stops part-way down the cosine. Unset (the
+    /// default), T is the run's `steps`, and a finished run cannot be extended
+    /// (`train --resume --steps`) without changing its schedule.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actor_lr_schedule_steps: Option<u64>,
     /// σ of the Gaussian noise added to the mean action when a deterministic actor collects
     /// data (Table 4: 0.1); a Gaussian actor samples from N(μ(s), σ(s)²) instead.
     pub exploration_noise: f32,
@@ -128,6 +138,7 @@ impl Default for IqlConfig {
             max_weight: 100.0,
             actor: IqlActor::Gaussian,
             actor_lr_schedule: LrSchedule::Cosine,
+            actor_lr_schedule_steps: None,
             exploration_noise: 0.1,
         }
     }
@@ -169,6 +180,9 @@ impl IqlConfig {
         }
         if !(self.max_weight > 0.0 && self.max_weight.is_finite()) {
             return bad("iql.max_weight", self.max_weight.to_string(), "> 0");
+        }
+        if self.actor_lr_schedule_steps == Some(0) {
+            return bad("iql.actor_lr_schedule_steps", "0".into(), ">= 1");
         }
         if self.total_steps == 0 {
             return bad("steps", "0".into(), ">= 1");

@@ -2,6 +2,7 @@
 
 use super::DataError;
 use super::normalize::Normalizer;
+use super::rewards::RewardNormalizer;
 
 /// The raw arrays of a dataset, before validation or after [`Dataset::into_parts`].
 ///
@@ -253,6 +254,18 @@ impl Dataset {
         if (scale, shift) != (1.0, 0.0) {
             for r in &mut self.parts.rewards {
                 *r = scale * *r + shift;
+            }
+        }
+        self
+    }
+
+    /// The dataset with every reward r replaced by `normalizer.apply(r)`, in place (see
+    /// [`RewardNormalization::fit`](super::RewardNormalization::fit), which checks that the
+    /// results are finite).
+    pub fn with_normalized_rewards(mut self, normalizer: &RewardNormalizer) -> Dataset {
+        if *normalizer != RewardNormalizer::Identity {
+            for r in &mut self.parts.rewards {
+                *r = normalizer.apply(*r);
             }
         }
         self

@@ -1,5 +1,6 @@
 //! Offline data: the transition [`Dataset`], its observation [`Normalizer`], batch sampling, the
-//! online [`ReplayBuffer`], [`DatasetStats`], and the D4RL and Minari HDF5 file layouts.
+//! online [`ReplayBuffer`], [`DatasetStats`], CORL's [`RewardNormalization`], and the D4RL and
+//! Minari HDF5 file layouts.
 //!
 //! A [`Dataset`] is a structure of arrays (`f32` rows, `bool` flags) that is validated once, when it
 //! is built, so every later consumer (normalisation, peer search, sampling) may rely on equal
@@ -15,6 +16,7 @@ mod h5;
 mod minari;
 mod normalize;
 mod replay;
+mod rewards;
 mod sampler;
 mod stats;
 
@@ -33,6 +35,7 @@ pub use format::{
 pub use minari::{MinariMetadata, minari_main_file, read_minari, read_minari_metadata};
 pub use normalize::Normalizer;
 pub use replay::{ReplayBuffer, ReplayState, StateRow, Transition};
+pub use rewards::{RewardNormalization, RewardNormalizer};
 pub use sampler::Batch;
 pub use stats::{DatasetStats, Summary};
 
@@ -255,6 +258,12 @@ pub enum DataError {
         found: usize,
         /// Steps of the episode (the length of its rewards).
         steps: usize,
+    },
+    /// CORL's return-range reward normalisation cannot be fitted to the dataset.
+    #[error("reward_normalization = \"return_range\": {reason}")]
+    ReturnRange {
+        /// Why not.
+        reason: String,
     },
     /// The path is neither a D4RL nor a Minari dataset.
     #[error("{}: not a dataset this reader knows: {reason}", path.display())]

@@ -21,7 +21,7 @@ use crate::algos::pic::PicConfig;
 use crate::algos::prdc::PrdcConfig;
 use crate::algos::sac_n::{SacNConfig, SacVariant};
 use crate::algos::td3_bc::{Constraint, Td3Config};
-use crate::data::EpisodeEnds;
+use crate::data::{EpisodeEnds, RewardNormalization};
 
 /// Everything a training run needs to be reproduced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,6 +64,15 @@ pub struct TrainConfig {
     /// See `reward_scale`; −1 is the AntMaze convention of IQL and CORL (sparse 0/1 rewards
     /// become −1/0).
     pub reward_shift: f32,
+    /// CORL's reward normalisation N (its `normalize_reward`), fitted to the dataset before
+    /// training: rewards are trained on as `reward_scale · N(r) + reward_shift`, the order in
+    /// which CORL's CQL applies its `reward_scale` and `reward_bias`. `"return_range"` (CORL's
+    /// rule on halfcheetah, hopper and walker2d) is r · 1000 / (max − min episode return),
+    /// `"none"` (the default) is r; CORL's rule on AntMaze, r − 1, is `reward_shift = -1`. A
+    /// fine-tuning phase applies the same N, fitted to the offline dataset, to the rewards it
+    /// collects.
+    #[serde(skip_serializing_if = "RewardNormalization::is_none")]
+    pub reward_normalization: RewardNormalization,
     /// TD3+BC and PIC-TD3 settings.
     pub td3: Td3Config,
     /// IQL and PIC-IQL settings.
@@ -101,6 +110,7 @@ impl Default for TrainConfig {
             normalizer_eps: 1e-3,
             reward_scale: 1.0,
             reward_shift: 0.0,
+            reward_normalization: RewardNormalization::None,
             td3: Td3Config::default(),
             iql: IqlConfig::default(),
             bc: BcConfig::default(),
@@ -147,11 +157,11 @@ impl TrainConfig {
     }
 
     /// The IQL settings with PIC on for `pic-iql` and the cosine schedule's length set to
-    /// `steps`.
+    /// `iql.actor_lr_schedule_steps`, or to `steps` where that is not set.
     pub fn iql(&self) -> IqlConfig {
         IqlConfig {
             pic: (self.algo == AlgoName::PicIql).then(|| self.pic.clone()),
-            total_steps: self.steps,
+            total_steps: self.iql.actor_lr_schedule_steps.unwrap_or(self.steps),
             ..self.iql.clone()
         }
     }
@@ -595,6 +605,16 @@ fn merge(base: &mut toml::Value, overlay: toml::Value) {
     }
 }
 
+/// The settings absent from the serialised defaults (optional, or written only when set, so
+/// that a run's `config.toml` names them only when they are used); every other key an override
+/// names must exist there.
+const OPTIONAL_KEYS: [&str; 4] = [
+    "env",
+    "episode_ends",
+    "reward_normalization",
+    "iql.actor_lr_schedule_steps",
+];
+
 /// Applies one `dotted.key=value` override; the value is read as TOML, else as a string.
 fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunError> {
     let (key, raw) = assignment.split_once('=').ok_or_else(|| {
@@ -623,9 +643,7 @@ fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunE
     let table = table
         .as_table_mut()
         .ok_or_else(|| RunError::Config(format!("unknown setting `{key}`")))?;
-    // `env` and `episode_ends` are optional and absent from the serialised defaults; every
-    // other key must exist.
-    if !table.contains_key(last) && !matches!(last, "env" | "episode_ends") {
+    if !table.contains_key(last) && !OPTIONAL_KEYS.contains(&key) {
         return Err(RunError::Config(format!("unknown setting `{key}`")));
     }
     table.insert(last.to_string(), value);
@@ -635,6 +653,7 @@ fn apply_override(config: &mut toml::Value, assignment: &str) -> Result<(), RunE
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algos::iql::IqlActor;
 
     #[test]
     fn defaults_are_the_papers_table_4() {
@@ -869,11 +888,136 @@ mod tests {
             }
         }
         assert!(files.len() >= 40, "found only {files:?}");
+        let mut baselines = 0;
         for path in files {
             let preset = Preset::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            TrainConfig::resolve(Some(&preset), &[])
+            let config = TrainConfig::resolve(Some(&preset), &[])
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            // A baseline preset stands alone, so each of its settings must be its algorithm's
+            // (table4.toml, a shared base, holds TD3's and SAC-N's sections by design).
+            if path
+                .parent()
+                .and_then(Path::parent)
+                .is_some_and(|p| p.ends_with("baselines"))
+            {
+                baselines += 1;
+                let unread = config.unread_settings(Some(&preset), &[]);
+                assert_eq!(unread, [], "{}", path.display());
+                let algo = path.parent().and_then(Path::file_name).unwrap();
+                assert_eq!(
+                    Some(config.algo.as_str()),
+                    algo.to_str(),
+                    "{}: in its algorithm's directory",
+                    path.display()
+                );
+            }
         }
+        assert_eq!(
+            baselines,
+            15 + 21 + 15 + 9 + 9,
+            "td3-bc, iql, cql, sac-n, edac"
+        );
+    }
+
+    #[test]
+    fn baseline_presets_carry_corls_settings_for_their_task() {
+        let read = |name: &str| {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../presets/baselines")
+                .join(name);
+            TrainConfig::resolve(Some(&Preset::read(&path).unwrap()), &[]).unwrap()
+        };
+        let iql = read("iql/hopper-medium.toml");
+        assert_eq!(iql.iql.actor, IqlActor::Deterministic);
+        assert_eq!(
+            (iql.iql.tau, iql.iql.expectile, iql.iql.beta),
+            (1e-3, 0.7, 3.0)
+        );
+        assert_eq!(iql.reward_normalization, RewardNormalization::ReturnRange);
+        let schedule = TrainConfig {
+            steps: 50_000,
+            ..iql.clone()
+        }
+        .iql();
+        assert_eq!(
+            schedule.total_steps, 1_000_000,
+            "CORL's T whatever the run's length"
+        );
+        let cheetah = read("iql/halfcheetah-medium.toml");
+        assert_eq!(cheetah.iql.actor, IqlActor::Gaussian);
+        assert_eq!(cheetah.iql.tau, 5e-3);
+        assert_eq!(cheetah.reward_normalization, RewardNormalization::None);
+        let maze = read("iql/antmaze-umaze.toml");
+        assert_eq!((maze.iql.expectile, maze.iql.beta), (0.9, 10.0));
+        assert_eq!((maze.reward_shift, maze.eval_episodes), (-1.0, 100));
+        let cql = read("cql/hopper-medium.toml");
+        assert_eq!(cql.cql.min_q_weight, 10.0);
+        assert_eq!(cql.reward_normalization, RewardNormalization::ReturnRange);
+        assert_eq!(
+            read("cql/hopper-random.toml").reward_normalization,
+            RewardNormalization::None
+        );
+        let edac = read("edac/hopper-medium.toml");
+        assert_eq!((edac.sac_n().num_critics, edac.sac_n.eta), (50, 1.0));
+        assert_eq!(read("edac/halfcheetah-medium.toml").sac_n.num_critics, 10);
+        let sac_n = read("sac-n/hopper-medium.toml");
+        assert_eq!(sac_n.sac_n().num_critics, 500);
+        assert_eq!(sac_n.steps, 3_000_000);
+        assert!(!sac_n.normalize_states, "CORL's SAC-N normalises no states");
+        let td3 = read("td3-bc/walker2d-medium-replay.toml");
+        assert_eq!(
+            (td3.td3().alpha, td3.td3().constraint),
+            (2.5, Constraint::Bc)
+        );
+        assert!(td3.normalize_states);
+    }
+
+    #[test]
+    fn settings_absent_from_the_defaults_take_overrides_and_are_written_only_when_set() {
+        let plain = TrainConfig::resolve(None, &[]).unwrap().to_toml().unwrap();
+        assert!(!plain.contains("reward_normalization"), "{plain}");
+        assert!(!plain.contains("actor_lr_schedule_steps"), "{plain}");
+        let config = TrainConfig::resolve(
+            None,
+            &[
+                "reward_normalization=return_range".to_string(),
+                "iql.actor_lr_schedule_steps=1000".to_string(),
+                "steps=10".to_string(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            config.reward_normalization,
+            RewardNormalization::ReturnRange
+        );
+        assert_eq!(config.iql().total_steps, 1000);
+        assert_eq!(
+            TrainConfig {
+                iql: IqlConfig::default(),
+                ..config.clone()
+            }
+            .iql()
+            .total_steps,
+            10,
+            "the run's steps where the schedule has no length of its own"
+        );
+        let text = config.to_toml().unwrap();
+        assert!(
+            text.contains("reward_normalization = \"return_range\""),
+            "{text}"
+        );
+        assert!(text.contains("actor_lr_schedule_steps = 1000"), "{text}");
+        assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), config);
+        let err =
+            TrainConfig::resolve(None, &["iql.actor_lr_schedule_steps=0".to_string()]).unwrap_err();
+        assert!(
+            err.to_string().contains("iql.actor_lr_schedule_steps"),
+            "{err}"
+        );
+        let err = TrainConfig::resolve(None, &["reward_normalization=sometimes".to_string()])
+            .unwrap_err();
+        assert!(err.to_string().contains("sometimes"), "{err}");
+        assert!(TrainConfig::resolve(None, &["pic.env=x".to_string()]).is_err());
     }
 
     #[test]

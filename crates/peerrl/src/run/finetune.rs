@@ -252,8 +252,10 @@ fn run_finetune(
         None => None,
     };
     let offline_rows = dataset.len();
+    let reward_normalizer = train_config.reward_normalization.fit(&dataset)?;
     let train_data = dataset
         .with_normalized_observations(&normalizer)
+        .with_normalized_rewards(&reward_normalizer)
         .with_transformed_rewards(train_config.reward_scale, train_config.reward_shift);
     let mut algorithm = build_algorithm(
         &train_config,
@@ -407,7 +409,8 @@ fn run_finetune(
         buffer.push(&Transition {
             observation: &normalized,
             action: &action,
-            reward: train_config.reward_scale * outcome.reward + train_config.reward_shift,
+            reward: train_config.reward_scale * reward_normalizer.apply(outcome.reward)
+                + train_config.reward_shift,
             next_observation: &next_normalized,
             terminal: outcome.terminated,
             timeout: outcome.truncated && !outcome.terminated,

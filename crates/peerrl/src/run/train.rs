@@ -155,8 +155,9 @@ impl ResumePoint {
     /// the timing column) where the old total is a multiple of `log_every` and `eval_every`:
     /// else they also hold the rows the shorter run wrote at its last step, and the first
     /// `train.csv` row after it averages only the steps after it. The one schedule over the
-    /// total, IQL's cosine annealing of the actor's learning rate, is refused by name: no
-    /// continuation of the old schedule is the longer run's.
+    /// total, IQL's cosine annealing of the actor's learning rate when its length follows
+    /// `steps` (no `iql.actor_lr_schedule_steps`), is refused by name: no continuation of the
+    /// old schedule is the longer run's.
     pub fn extend_to(&mut self, steps: u64) -> Result<(), RunError> {
         let configured = self.config.steps;
         if steps < configured {
@@ -166,13 +167,15 @@ impl ResumePoint {
             )));
         }
         let anneals_over_the_total = matches!(self.config.algo, AlgoName::Iql | AlgoName::PicIql)
-            && self.config.iql.actor_lr_schedule == LrSchedule::Cosine;
+            && self.config.iql.actor_lr_schedule == LrSchedule::Cosine
+            && self.config.iql.actor_lr_schedule_steps.is_none();
         if steps > configured && anneals_over_the_total {
             return Err(RunError::Config(format!(
                 "iql.actor_lr_schedule = \"cosine\" anneals the actor's learning rate over the \
                  run's {configured} steps, to 0 at step {configured}; a run of {steps} steps \
                  anneals it over {steps} from its first step, so extending this run to \
-                 {steps} would not give that run: train a new one with --steps {steps}"
+                 {steps} would not give that run: train a new one with --steps {steps} (and \
+                 iql.actor_lr_schedule_steps set, to anneal over a length of its own)"
             )));
         }
         self.config.steps = steps;
@@ -462,8 +465,10 @@ fn run_loop(
     } else {
         None
     };
+    let reward_normalizer = config.reward_normalization.fit(&dataset)?;
     let train_data = dataset
         .with_normalized_observations(&normalizer)
+        .with_normalized_rewards(&reward_normalizer)
         .with_transformed_rewards(config.reward_scale, config.reward_shift);
 
     let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
