@@ -50,7 +50,10 @@ pub fn run(args: OnlineArgs) -> Result<()> {
     if let Some(run_dir) = &args.resume {
         eprintln!("resuming the online run in {}", run_dir.display());
         let (summary, skipped) = run
-            .unless_stopped(resume_online(run_dir, args.steps, &run.options("online")), run_dir)
+            .unless_stopped(
+                resume_online(run_dir, args.steps, &run.options("online")),
+                run_dir,
+            )
             .with_context(|| format!("resuming {}", run_dir.display()))?;
         warn_skipped(&skipped);
         print_summary(&summary);

@@ -678,7 +678,9 @@ mod tests {
         config.steps = 1050;
         let expected = train_online(&config, &long, &quiet).unwrap();
 
-        let message = resume_online(&short, Some(600), &quiet).unwrap_err().to_string();
+        let message = resume_online(&short, Some(600), &quiet)
+            .unwrap_err()
+            .to_string();
         assert!(message.contains("fewer than the 650 steps"), "{message}");
         let (extended, skipped) = resume_online(&short, Some(1050), &quiet).unwrap();
         assert!(skipped.is_empty());
@@ -710,7 +712,9 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         assert_eq!(without_timing(&short), without_timing(&long), "train.csv");
-        let message = resume_online(&short, Some(1050), &quiet).unwrap_err().to_string();
+        let message = resume_online(&short, Some(1050), &quiet)
+            .unwrap_err()
+            .to_string();
         assert!(message.contains("has finished"), "{message}");
     }
 
@@ -721,10 +725,16 @@ mod tests {
         let mut config = small(0);
         config.resume_every = 0;
         train_online(&config, dir.path(), &quiet).unwrap();
-        let message = resume_online(dir.path(), None, &quiet).err().unwrap().to_string();
+        let message = resume_online(dir.path(), None, &quiet)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(message.contains("has finished"), "{message}");
         fs::remove_file(dir.path().join("summary.json")).unwrap();
-        let message = resume_online(dir.path(), None, &quiet).err().unwrap().to_string();
+        let message = resume_online(dir.path(), None, &quiet)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(
             message.contains(&dir.path().join(RESUME_DIR).display().to_string()),
             "{message}"
