@@ -121,14 +121,19 @@ class EvalLog:
         print(", ".join(f"{c} {v:.4g}" if isinstance(v, float) else f"{c} {v}" for c, v in zip(self.columns, row)), flush=True)
 
 
-def add_common_arguments(parser):
-    """The dataset, the environment, the schedule and the settings PIC-TD3 and EPIC share (Table 4)."""
+def add_run_arguments(parser):
+    """The dataset, the environment and the schedule of training and evaluation."""
     parser.add_argument("dataset")
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--eval-every", type=int, default=5000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+
+
+def add_common_arguments(parser):
+    """add_run_arguments's, then the settings PIC-TD3 and EPIC share (Table 4)."""
+    add_run_arguments(parser)
     parser.add_argument("--csv", help="write one row per evaluation to this file")
     parser.add_argument("--k", type=int, default=10, help="peer states per state")
     parser.add_argument("--delta", type=float, default=1.0, help="PIC strength")

@@ -500,11 +500,7 @@ impl Iql {
         metrics.push("actor_lr", f64::from(lr));
         if let Some(pic_loss) = pic_loss {
             metrics.push("pic_loss", pic_loss);
-            metrics.push("peer_action_share", f64::from(s.pic.peer_action_share()));
-            metrics.push(
-                "q_a_star",
-                s.pic.q_star().iter().map(|&q| f64::from(q)).sum::<f64>() / b,
-            );
+            s.pic.push_metrics(metrics);
         }
     }
 

@@ -313,6 +313,9 @@ pub struct PicWorkspace {
     q_star: Vec<f32>,
     /// Whether a* came from a peer state rather than s itself, `[batch]`.
     from_peer: Vec<bool>,
+    /// The share of each state's candidates that are peer states' actions, `[batch]`: what
+    /// `from_peer` would average to if a* were drawn at random from A'.
+    peer_candidate_share: Vec<f32>,
 }
 
 impl PicWorkspace {
@@ -332,6 +335,24 @@ impl PicWorkspace {
             return 0.0;
         }
         self.from_peer.iter().filter(|&&p| p).count() as f32 / self.from_peer.len() as f32
+    }
+
+    /// The peer action share a* chosen at random from each A' would have: its chance level,
+    /// K/(K + 1) when every state has one action of its own and K peers.
+    pub fn peer_action_chance(&self) -> f32 {
+        if self.peer_candidate_share.is_empty() {
+            return 0.0;
+        }
+        self.peer_candidate_share.iter().sum::<f32>() / self.peer_candidate_share.len() as f32
+    }
+
+    /// What the last selection says about PIC, for the run's logs: `peer_action_share` beside
+    /// its chance level `peer_action_chance`, and `q_a_star`, the batch mean of min_i Q(s, a*).
+    pub fn push_metrics(&self, metrics: &mut super::Metrics) {
+        metrics.push("peer_action_share", f64::from(self.peer_action_share()));
+        metrics.push("peer_action_chance", f64::from(self.peer_action_chance()));
+        let q_star_sum: f64 = self.q_star.iter().map(|&q| f64::from(q)).sum();
+        metrics.push("q_a_star", q_star_sum / self.q_star.len().max(1) as f64);
     }
 }
 
@@ -394,8 +415,20 @@ pub fn best_candidates(
     ws.a_star.resize(batch * act_dim, 0.0);
     ws.q_star.resize(batch, 0.0);
     ws.from_peer.resize(batch, false);
+    ws.peer_candidate_share.resize(batch, 0.0);
     for (b, &row) in rows.iter().enumerate() {
         let (start, end) = (ws.offsets[b], ws.offsets[b + 1]);
+        let from_peer = |candidate_row: usize| {
+            if row >= dataset_rows || candidate_row >= dataset_rows {
+                candidate_row != row
+            } else {
+                candidates.index.group_of(candidate_row) != candidates.index.group_of(row)
+            }
+        };
+        let peers = (start..end)
+            .filter(|&c| from_peer(ws.candidate_rows[c] as usize))
+            .count();
+        ws.peer_candidate_share[b] = peers as f32 / (end - start) as f32;
         let mut best = start;
         for c in start + 1..end {
             if ws.q_min[c] > ws.q_min[best] {
@@ -405,11 +438,7 @@ pub fn best_candidates(
         let best_row = ws.candidate_rows[best] as usize;
         ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(action_of(best_row));
         ws.q_star[b] = ws.q_min[best];
-        ws.from_peer[b] = if row >= dataset_rows || best_row >= dataset_rows {
-            best_row != row
-        } else {
-            candidates.index.group_of(best_row) != candidates.index.group_of(row)
-        };
+        ws.from_peer[b] = from_peer(best_row);
     }
 }
 
@@ -504,6 +533,32 @@ mod tests {
         // State 3 (own 1.0) has peer 2 (0.5), which the min of the critics prefers.
         assert_eq!(ws.a_star()[2], 0.5);
         assert!(ws.peer_action_share() > 0.0);
+    }
+
+    #[test]
+    fn pic_metrics_put_the_peer_share_beside_its_chance_level() {
+        let candidates = line_candidates();
+        let mut ws = PicWorkspace::default();
+        // K = 1 and one action per state: half of every A' is a peer's, whatever a* is.
+        best_candidates(
+            &[1.0, 2.0, 3.0],
+            1,
+            &[1, 2, 3],
+            &candidates,
+            &mut hand_made_min_q,
+            &mut ws,
+        );
+        assert_eq!(ws.peer_action_chance(), 0.5);
+        let mut metrics = crate::algos::Metrics::default();
+        ws.push_metrics(&mut metrics);
+        // a* of states 1, 2, 3 is −0.5 (own), 0.5 (own), 0.5 (state 2's): one of three.
+        assert_eq!(
+            metrics.get("peer_action_share"),
+            Some(f64::from(1.0f32 / 3.0))
+        );
+        assert_eq!(metrics.get("peer_action_chance"), Some(0.5));
+        let q_star: f64 = ws.q_star().iter().map(|&q| f64::from(q)).sum::<f64>() / 3.0;
+        assert_eq!(metrics.get("q_a_star"), Some(q_star));
     }
 
     #[test]

@@ -527,8 +527,7 @@ impl SacN {
         if self.config.variant.uses_pic() {
             metrics.push("beta", f64::from(beta));
             metrics.push("pic_loss", f64::from(pic_loss));
-            metrics.push("q_star", mean(s.pic.q_star()));
-            metrics.push("peer_action_share", f64::from(s.pic.peer_action_share()));
+            s.pic.push_metrics(metrics);
         }
         mean_log_pi as f32
     }

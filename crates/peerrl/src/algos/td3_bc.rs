@@ -303,12 +303,7 @@ impl Td3 {
                     &mut s.td3.d_constraint,
                 );
                 metrics.push("pic_loss", f64::from(distance));
-                metrics.push("peer_action_share", f64::from(s.pic.peer_action_share()));
-                let q_star = s.pic.q_star();
-                metrics.push(
-                    "q_a_star",
-                    q_star.iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64,
-                );
+                s.pic.push_metrics(metrics);
                 distance
             }
             Constraint::None => {

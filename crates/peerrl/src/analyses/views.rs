@@ -168,6 +168,58 @@ pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
         }
     }
 
+    let train_csv = run_dir.join("train.csv");
+    if train_csv.exists() {
+        let (columns, rows) = read_csv(&train_csv)?;
+        let column = |name: &str| columns.iter().position(|c| c == name);
+        // Each figure: the curves of those `(column, label)` that the run logged.
+        let figures = [
+            (
+                "q_vs_returns.png",
+                "Q against the data's discounted returns",
+                "value",
+                &[
+                    ("q_data", "Q(s, a) on dataset actions"),
+                    ("q_a_star", "min Q(s, a*)"),
+                    ("mc_return", "Monte-Carlo return from s"),
+                ][..],
+            ),
+            (
+                "peer_share.png",
+                "share of a* taken from peer states",
+                "share of the batch",
+                &[
+                    ("peer_action_share", "a* from a peer"),
+                    ("peer_action_chance", "chance level (random a* from A')"),
+                ][..],
+            ),
+        ];
+        if let Some(step) = column("step") {
+            for (file, title, y_label, wanted) in figures {
+                let curves: Vec<Curve> = wanted
+                    .iter()
+                    .filter_map(|&(name, label)| {
+                        let i = column(name)?;
+                        Some(Curve {
+                            label: label.to_string(),
+                            points: rows
+                                .iter()
+                                .filter(|r| r[i].is_finite())
+                                .map(|r| (r[step], r[i]))
+                                .collect(),
+                            band: None,
+                        })
+                    })
+                    .collect();
+                if curves.iter().any(|c| !c.points.is_empty()) {
+                    let path = out.join(file);
+                    plots::plot_curves(&path, title, "step", y_label, &curves)?;
+                    written.push(path);
+                }
+            }
+        }
+    }
+
     match agent.sidecar.env.as_deref() {
         Some("lineworld") => {
             let path = out.join("lineworld_policy.png");

@@ -271,6 +271,23 @@ impl Dataset {
         self
     }
 
+    /// The discounted Monte-Carlo return of every row's own trajectory from that row on,
+    /// Σ_k γ^k r_{t+k}, to the end of its episode (a transition flagged terminal or timeout, or
+    /// the last row). A timeout cuts the sum where the episode was cut, so these returns are the
+    /// ones the data can show, not the value of the states beyond it.
+    pub fn returns_to_go(&self, discount: f32) -> Vec<f32> {
+        let mut returns = vec![0.0f32; self.len()];
+        let mut next = 0.0f64;
+        for i in (0..self.len()).rev() {
+            if self.terminals[i] || self.timeouts[i] {
+                next = 0.0;
+            }
+            next = f64::from(self.rewards[i]) + f64::from(discount) * next;
+            returns[i] = next as f32;
+        }
+        returns
+    }
+
     /// The undiscounted return of every episode, in dataset order.
     ///
     /// An episode ends after a transition flagged terminal or timeout; rows after the last such
@@ -483,6 +500,22 @@ pub(crate) mod tests {
         assert_eq!(
             Dataset::new(parts).unwrap().episode_returns(),
             vec![1.0, 6.0]
+        );
+    }
+
+    #[test]
+    fn returns_to_go_discount_each_rows_own_episode_from_it_to_its_end() {
+        let mut parts = small_parts();
+        // Rewards 1, 2 | 4: the first episode ends at row 1 (terminal), the last row is its own.
+        assert_eq!(
+            Dataset::new(parts.clone()).unwrap().returns_to_go(0.5),
+            vec![1.0 + 0.5 * 2.0, 2.0, 4.0]
+        );
+        parts.terminals[1] = false;
+        parts.timeouts[0] = true;
+        assert_eq!(
+            Dataset::new(parts).unwrap().returns_to_go(0.5),
+            vec![1.0, 2.0 + 0.5 * 4.0, 4.0]
         );
     }
 

@@ -267,6 +267,24 @@ pub fn sections_read_by(algo: AlgoName) -> Vec<&'static str> {
     sections
 }
 
+impl TrainConfig {
+    /// γ of the run's algorithm, the discount its critics bootstrap with; behaviour cloning,
+    /// which has no critic, reports returns with Table 4's 0.99.
+    pub fn discount(&self) -> f32 {
+        match self.algo {
+            AlgoName::Td3Bc | AlgoName::PicTd3 | AlgoName::Td3 => self.td3.discount,
+            AlgoName::Iql | AlgoName::PicIql => self.iql.discount,
+            AlgoName::Bc => 0.99,
+            AlgoName::Prdc => self.prdc.discount,
+            AlgoName::Cql => self.cql.discount,
+            AlgoName::SacN | AlgoName::Edac | AlgoName::Epic | AlgoName::PicSac | AlgoName::Sac => {
+                self.sac_n.discount
+            }
+            AlgoName::Bear => self.bear.discount,
+        }
+    }
+}
+
 /// A setting a run was given that its algorithm never reads, so it changes nothing.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct UnreadSetting {

@@ -692,6 +692,7 @@ mod tests {
             toml::from_str(&fs::read_to_string(short.join("config.toml")).unwrap()).unwrap();
         assert_eq!(resolved.steps, 1050);
         for file in [
+            "train.csv",
             "eval.csv",
             "replay.hdf5",
             "checkpoints/step_000001050.safetensors",
@@ -699,19 +700,6 @@ mod tests {
             let read = |d: &Path| fs::read(d.join(file)).unwrap();
             assert_eq!(read(&short), read(&long), "{file}");
         }
-        let without_timing = |d: &Path| {
-            let (columns, rows) = super::super::run_dir::read_csv(&d.join("train.csv")).unwrap();
-            let timing = columns.iter().position(|c| c == "steps_per_second");
-            rows.into_iter()
-                .map(|mut row| {
-                    if let Some(i) = timing {
-                        row.remove(i);
-                    }
-                    row
-                })
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(without_timing(&short), without_timing(&long), "train.csv");
         let message = resume_online(&short, Some(1050), &quiet)
             .unwrap_err()
             .to_string();

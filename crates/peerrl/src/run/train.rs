@@ -411,6 +411,7 @@ fn run_loop(
         .with_normalized_rewards(&reward_normalizer)
         .with_transformed_rewards(config.reward_scale, config.reward_shift);
 
+    let returns_to_go = train_data.returns_to_go(config.discount());
     let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
     let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
@@ -465,7 +466,16 @@ fn run_loop(
     for step in first_step..=config.steps {
         let update_started = Instant::now();
         train_data.sample_into(&mut batch_rng, &mut batch);
-        let metrics = algorithm.update(&batch, &mut noise_rng)?;
+        let mut metrics = algorithm.update(&batch, &mut noise_rng)?;
+        // Beside the critics' Q on the batch (`q_data`, PIC's `q_a_star`), what the data's own
+        // trajectories returned from the same states: the gap between them is overestimation.
+        let mc_return = batch
+            .indices
+            .iter()
+            .map(|&row| f64::from(returns_to_go[row]))
+            .sum::<f64>()
+            / batch.size as f64;
+        metrics.push("mc_return", mc_return);
         let elapsed = update_started.elapsed().as_secs_f64();
         update_seconds += elapsed;
         window_update_seconds += elapsed;
@@ -763,6 +773,53 @@ mod tests {
             eval_rows.lines().count(),
             2,
             "the final evaluation is logged once"
+        );
+    }
+
+    #[test]
+    fn mc_return_logs_the_discounted_returns_of_the_rewards_the_run_trains_on() {
+        use crate::data::{D4rlMetadata, DatasetParts, write_d4rl};
+        let root = tempfile::tempdir().expect("temp dir");
+        // One episode of 64 steps along the line, reward 2 at every step.
+        let rows = 64;
+        let positions: Vec<f32> = (0..rows).map(|i| i as f32).collect();
+        let mut parts = DatasetParts::empty(1, 1);
+        parts.observations = positions.clone();
+        parts.next_observations = positions.iter().map(|p| p + 1.0).collect();
+        parts.actions = vec![1.0; rows];
+        parts.rewards = vec![2.0; rows];
+        parts.terminals = (0..rows).map(|i| i == rows - 1).collect();
+        parts.timeouts = vec![false; rows];
+        let dataset_path = root.path().join("line.hdf5");
+        let metadata = D4rlMetadata {
+            env_name: Some("lineworld".to_string()),
+            ..D4rlMetadata::default()
+        };
+        write_d4rl(&Dataset::new(parts).unwrap(), &dataset_path, &metadata).unwrap();
+        let mc_returns = |discount: f32| {
+            let run = root.path().join(format!("gamma-{discount}"));
+            let mut config = tiny_config(AlgoName::Td3Bc);
+            config.dataset = dataset_path.display().to_string();
+            // The run trains on rewards 2 · 0.5 + 1 = 2, so a row t steps from the end has
+            // the return to go 2 · (1 + γ + … + γ^(t − 1)).
+            config.reward_scale = 0.5;
+            config.reward_shift = 1.0;
+            config.td3.discount = discount;
+            train(&config, &run, &TrainOptions::default()).expect("trains");
+            let (columns, rows) =
+                super::super::run_dir::read_csv(&run.join("train.csv")).expect("train.csv reads");
+            let column = columns
+                .iter()
+                .position(|c| c == "mc_return")
+                .expect("logged");
+            rows.iter().map(|r| r[column]).collect::<Vec<f64>>()
+        };
+        assert!(mc_returns(0.0).iter().all(|&g| g == 2.0));
+        // With γ = 0.5 every row but the last has 2 < G ≤ 4, so each batch mean lies between.
+        let discounted = mc_returns(0.5);
+        assert!(
+            discounted.iter().all(|&g| g > 2.0 && g < 4.0),
+            "{discounted:?}"
         );
     }
 
