@@ -910,7 +910,13 @@ fn sac_family_trains_and_evaluates_on_lineworld(algo: &str) {
         matches!(algo, "edac" | "epic"),
         "{header}"
     );
-    for column in ["pic_loss", "q_star", "peer_action_share", "beta"] {
+    for column in [
+        "pic_loss",
+        "q_a_star",
+        "peer_action_share",
+        "peer_action_chance",
+        "beta",
+    ] {
         assert_eq!(header.contains(column), uses_pic, "{column}: {header}");
     }
     let config = std::fs::read_to_string(run.join("config.toml")).expect("config.toml");
