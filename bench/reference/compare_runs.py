@@ -78,7 +78,9 @@ def main():
     names = list(sides)
     print("| step | " + " | ".join(f"score, {n}" for n in names) + " | " + " | ".join(f"Q on data, {n}" for n in names) + " |")
     print("|---:|" + "---:|" * (2 * len(names)))
-    for step in sorted(table):
+    # The rows are the evaluation steps; Q is logged more often, and drawn at every step it has.
+    evaluated = {step for step, cells in table.items() if any(i == 0 for _, i in cells)}
+    for step in sorted(evaluated):
         cells = [table[step].get((n, i), "—") for i in (0, 1) for n in names]
         print(f"| {step} | " + " | ".join(cells) + " |")
 
