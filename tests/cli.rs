@@ -30,6 +30,18 @@ fn assert_success(output: &Output) {
     );
 }
 
+/// Fails, showing the whole stream, unless `output`'s stdout holds `needle`.
+fn assert_stdout_has(output: &Output, needle: &str) {
+    let text = stdout(output);
+    assert!(text.contains(needle), "{needle:?} not in stdout:\n{text}");
+}
+
+/// Fails, showing the whole stream, unless `output`'s stderr holds `needle`.
+fn assert_stderr_has(output: &Output, needle: &str) {
+    let text = stderr(output);
+    assert!(text.contains(needle), "{needle:?} not in stderr:\n{text}");
+}
+
 fn assert_fails_with(output: &Output, message: &str) {
     assert!(
         !output.status.success(),
@@ -98,11 +110,7 @@ fn td3_bc_and_pic_td3_train_on_lineworld_medium_and_hard() {
             let run = dir.path().join(format!("{algo}-{dataset}"));
             let output = train_small(algo, dataset, &run, 600);
             assert_success(&output);
-            assert!(
-                stdout(&output).contains("final evaluation"),
-                "{}",
-                stdout(&output)
-            );
+            assert_stdout_has(&output, "final evaluation");
 
             let summary = summary(&run);
             assert_eq!(summary["algo"], algo);
@@ -228,11 +236,7 @@ fn dataset_file_round_trips_through_make_and_train() {
     let file_arg = file.to_str().expect("utf-8");
     let output = peerrl(&["datasets", "make", "lineworld-random", "--out", file_arg]);
     assert_success(&output);
-    assert!(
-        stdout(&output).contains("wrote 9900 transitions"),
-        "{}",
-        stdout(&output)
-    );
+    assert_stdout_has(&output, "wrote 9900 transitions");
 
     let info = peerrl(&["datasets", "info", file_arg]);
     assert_success(&info);
@@ -619,11 +623,7 @@ fn online_td3_writes_logs_checkpoints_at_steps_and_returns_and_its_replay() {
         "2",
     ]);
     assert_success(&output);
-    assert!(
-        stdout(&output).contains("td3 at step 500"),
-        "{}",
-        stdout(&output)
-    );
+    assert_stdout_has(&output, "td3 at step 500");
 
     let replay = read_dataset(&run.join("replay.hdf5"));
     assert_eq!(replay.len(), 3000, "every environment step");
@@ -994,11 +994,7 @@ fn online_sac_is_the_default_and_writes_its_run() {
     let sidecar = run.join("checkpoints/step_000002000.json");
     let output = peerrl(&["eval", sidecar.to_str().expect("utf-8"), "--episodes", "2"]);
     assert_success(&output);
-    assert!(
-        stdout(&output).contains("at step 2000"),
-        "{}",
-        stdout(&output)
-    );
+    assert_stdout_has(&output, "at step 2000");
 }
 
 #[test]
@@ -1132,11 +1128,7 @@ fn search_peers_only_fills_the_cache_and_trains_nothing() {
         !no_cache.status.success(),
         "a search needs somewhere to keep its lists"
     );
-    assert!(
-        stderr(&no_cache).contains("--peer-cache"),
-        "{}",
-        stderr(&no_cache)
-    );
+    assert_stderr_has(&no_cache, "--peer-cache");
 }
 
 fn final_checkpoint_bytes(run: &Path, step: u64) -> Vec<u8> {
@@ -1219,11 +1211,7 @@ fn a_run_killed_at_a_random_moment_resumes_to_the_uninterrupted_weights() {
         "--quiet",
     ]);
     assert_success(&resumed);
-    assert!(
-        stderr(&resumed).contains("resuming pic-td3"),
-        "{}",
-        stderr(&resumed)
-    );
+    assert_stderr_has(&resumed, "resuming pic-td3");
     assert_eq!(
         final_checkpoint_bytes(&straight, steps),
         final_checkpoint_bytes(&killed, steps),
@@ -1559,11 +1547,7 @@ fn a_sweep_runs_resumes_reports_and_emits_a_slurm_array() {
         &["sweep", "runs/sweeps/small/manifest.json", "--task", "0"],
     );
     assert_success(&task);
-    assert!(
-        stderr(&task).contains("finished already"),
-        "{}",
-        stderr(&task)
-    );
+    assert_stderr_has(&task, "finished already");
     assert_fails_with(
         &peerrl_in(dir.path(), &["sweep", "runs/sweeps/small", "--task", "4"]),
         "there is no run 4",
@@ -1667,18 +1651,10 @@ fn analyze_in_distribution_writes_the_ratio_of_every_checkpoint() {
         out.to_str().unwrap(),
     ]);
     assert_success(&local);
-    assert!(
-        stdout(&local).contains("against the nearest states' dataset actions"),
-        "{}",
-        stdout(&local)
-    );
+    assert_stdout_has(&local, "against the nearest states' dataset actions");
     let unknown = peerrl(&["analyze", "in-distribution", run_arg, "--against", "nearby"]);
     assert_eq!(unknown.status.code(), Some(2), "a usage error");
-    assert!(
-        stderr(&unknown).contains("unknown action set"),
-        "{}",
-        stderr(&unknown)
-    );
+    assert_stderr_has(&unknown, "unknown action set");
     assert_fails_with(
         &peerrl(&["analyze", "in-distribution", run_arg, "--states", "0"]),
         "states and neighbours must be at least 1",
@@ -1900,11 +1876,7 @@ fn finetune_continues_an_offline_agent_online_and_reports_both_scores() {
     std::fs::remove_file(resumable.join("summary.json")).unwrap();
     let resumed = peerrl(&["finetune", "--resume", resumable_arg, "--quiet"]);
     assert_success(&resumed);
-    assert!(
-        stdout(&resumed).contains("100 offline steps, then 500 online steps"),
-        "{}",
-        stdout(&resumed)
-    );
+    assert_stdout_has(&resumed, "100 offline steps, then 500 online steps");
     assert_eq!(
         std::fs::read_to_string(resumable.join("eval.csv")).unwrap(),
         eval_csv
@@ -2019,11 +1991,7 @@ fn datasets_make_and_collect_refuse_an_existing_out_unless_forced() {
     };
     for refused in [make(&[]), collect(&[])] {
         assert_fails_with(&refused, &format!("{file_arg} exists already"));
-        assert!(
-            stderr(&refused).contains("pass --force"),
-            "{}",
-            stderr(&refused)
-        );
+        assert_stderr_has(&refused, "pass --force");
         assert_eq!(std::fs::read(&file).unwrap(), b"a user's file");
     }
 
@@ -2152,13 +2120,9 @@ fn eval_refuses_a_checkpoint_whose_tensors_changed_and_warns_about_one_without_a
     forget_checksum(&sidecar);
     let unverified = peerrl(&["eval", run.to_str().unwrap(), "--episodes", "1"]);
     assert_success(&unverified);
-    assert!(
-        stderr(&unverified).contains(&format!(
-            "warning: {} is loaded unverified",
-            tensors.display()
-        )),
-        "{}",
-        stderr(&unverified)
+    assert_stderr_has(
+        &unverified,
+        &format!("warning: {} is loaded unverified", tensors.display()),
     );
 }
 
@@ -2229,10 +2193,9 @@ fn a_finished_run_extended_by_resume_steps_is_the_longer_run() {
         "--quiet",
     ]);
     assert_success(&longer);
-    assert!(
-        stderr(&longer).contains(&format!("extending {extended_arg} from 300 to 600 steps")),
-        "{}",
-        stderr(&longer)
+    assert_stderr_has(
+        &longer,
+        &format!("extending {extended_arg} from 300 to 600 steps"),
     );
     assert_eq!(summary(&extended)["steps"], 600);
     assert_eq!(summary(&extended)["resumed_at_step"], 300);
@@ -2923,16 +2886,8 @@ fn sigterm_stops_a_sweep_whose_workers_leave_checkpoints_and_its_rerun_finishes_
 
     let rerun = run_resume_command(dir.path(), &resume);
     assert_success(&rerun);
-    assert!(
-        stdout(&rerun).contains("3 runs finished now, 0 finished before, 0 failed"),
-        "{}",
-        stdout(&rerun)
-    );
-    assert!(
-        stderr(&rerun).contains("[1/3] lineworld-hard / bc / s0 resuming"),
-        "{}",
-        stderr(&rerun)
-    );
+    assert_stdout_has(&rerun, "3 runs finished now, 0 finished before, 0 failed");
+    assert_stderr_has(&rerun, "[1/3] lineworld-hard / bc / s0 resuming");
 }
 
 fn write_h5_with_python(dir: &Path, program: &str) {
@@ -2969,18 +2924,13 @@ fn datasets_info_counts_true_episodes_and_a_file_without_episode_ends_needs_a_se
     let one_step = one_step.to_str().unwrap();
     let info = peerrl(&["datasets", "info", one_step]);
     assert_success(&info);
-    assert!(
-        stdout(&info).contains("episodes: 2000 (10 terminals, 1990 timeouts)"),
-        "{}",
-        stdout(&info)
-    );
-    assert!(
-        stderr(&info).contains(&format!(
+    assert_stdout_has(&info, "episodes: 2000 (10 terminals, 1990 timeouts)");
+    assert_stderr_has(
+        &info,
+        &format!(
             "warning: {one_step}: no 'timeouts' key: 1990 episode ends inferred where \
              next_observations[t] differs from observations[t + 1]"
-        )),
-        "{}",
-        stderr(&info)
+        ),
     );
 
     let neither = dir.path().join("neither.hdf5");
@@ -3005,11 +2955,7 @@ fn datasets_info_counts_true_episodes_and_a_file_without_episode_ends_needs_a_se
         "time-limit=0",
     ]);
     assert_eq!(usage.status.code(), Some(2), "a usage error");
-    assert!(
-        stderr(&usage).contains("`time-limit=0` is not an episode_ends setting"),
-        "{}",
-        stderr(&usage)
-    );
+    assert_stderr_has(&usage, "`time-limit=0` is not an episode_ends setting");
 
     let run = dir.path().join("run");
     let train = |extra: &[&str]| {
