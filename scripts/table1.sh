@@ -22,7 +22,7 @@ mkdir -p runs/datasets
 online_sac() {
   local env="$1" dir="$2" steps="$3" thresholds="$4" medium="$5" max_steps="$6"
   if [ ! -f "$dir/summary.json" ]; then
-    if [ -d "$dir/checkpoints" ]; then
+    if [ -d "$dir/resume" ] || [ -d "$dir/checkpoints" ]; then
       "$bin" online --resume "$dir" --quiet >> "$dir.log" 2>&1
     else
       mkdir -p "$(dirname "$dir")"

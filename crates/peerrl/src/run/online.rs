@@ -648,6 +648,14 @@ mod tests {
         );
         assert!(!stopped.join(super::super::run_dir::LOCK_FILE).exists());
 
+        // A fresh start in the stopped run's directory, which holds a resume point and no
+        // checkpoint yet, would overwrite its logs: it is refused.
+        let message = train_online(&config, &stopped, &TrainOptions::quiet())
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("--resume"), "{message}");
+        assert!(checkpoint.exists());
+
         let (resumed, skipped) = resume_online(&stopped, None, &TrainOptions::quiet()).unwrap();
         assert!(skipped.is_empty());
         assert_eq!(

@@ -323,23 +323,28 @@ pub fn train_on(
     run_loop(config, loaded, out_dir, options, None)
 }
 
-/// Refuses to start a new run in a directory that holds a finished run or a checkpoint of one:
-/// training there would overwrite it. A directory whose run stopped before its first
-/// checkpoint holds nothing to lose and is started again.
+/// Refuses to start a new run in a directory that holds a finished run, or a checkpoint or
+/// resume point of one: training there would overwrite it. A directory whose run stopped
+/// before any of these holds nothing to lose and is started again.
 pub(super) fn refuse_a_run_made_already(out_dir: &Path) -> Result<(), RunError> {
     let finished = out_dir.join("summary.json").exists();
-    let has_checkpoint = fs::read_dir(out_dir.join("checkpoints"))
-        .map(|mut entries| entries.next().is_some())
-        .unwrap_or(false);
+    let holds_entries = |folder: &str| {
+        fs::read_dir(out_dir.join(folder))
+            .map(|mut entries| entries.next().is_some())
+            .unwrap_or(false)
+    };
     let dir = out_dir.display();
     if finished {
         return Err(RunError::Config(format!(
             "{dir} already holds a finished run; give another --out (or move it away)"
         )));
     }
-    if has_checkpoint {
+    // An online run writes its resume points before its first checkpoint: both mean a run
+    // that `--resume` continues and a fresh start would overwrite.
+    if holds_entries("checkpoints") || holds_entries(super::resume_point::RESUME_DIR) {
         return Err(RunError::Config(format!(
-            "{dir} already holds a run with checkpoints; continue it with `--resume {dir}`, or              give another --out"
+            "{dir} already holds a run that can be resumed; continue it with `--resume {dir}`, \
+             or give another --out"
         )));
     }
     Ok(())
