@@ -13,6 +13,7 @@ demo: setup
 
 test: setup
 	$(CARGO) test --release --locked --workspace $(FEATURES)
+	.venv/bin/python -m pytest -q python/tests
 	bash scripts/slurm_sweep_test.sh
 
 # A sweep through sbatch on a single-node Slurm cluster started on localhost (root or sudo).

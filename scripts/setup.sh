@@ -22,6 +22,9 @@ TORCH_VERSION=2.15.0
 REFERENCE_PYTHON_PACKAGES=("torch==$TORCH_VERSION" "scipy==1.17.1" "matplotlib==3.11.2")
 # gymnasium-robotics carries the AntMaze and Adroit models, which peerrl's Rust environments read.
 PINNED_PYTHON_PACKAGES=("mujoco==$MUJOCO_VERSION" "gymnasium[mujoco]==1.4.0" "gymnasium-robotics==1.4.2" "h5py==3.16.0" "numpy==2.4.6")
+# python/tests/: pytest; maturin builds the `peerrl` module; TensorBoard, ONNX Runtime, onnx and
+# safetensors read back what peerrl writes.
+PINNED_PYTHON_PACKAGES+=("pytest==9.2.0" "maturin==1.16.0" "tensorboard==2.22.0" "onnxruntime==1.32.0" "onnx==1.23.2" "safetensors==0.8.0")
 
 need_apt=()
 # plotters draws text through fontconfig + freetype and needs a font to draw with.

@@ -1,0 +1,40 @@
+"""Fixtures the Python tests share: the peerrl binary the suite built, and small trained runs
+made with it once per test session."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def peerrl_bin():
+    """The release binary `make test` builds (`PEERRL_BIN` names another)."""
+    path = Path(os.environ.get("PEERRL_BIN", REPO / "target" / "release" / "peerrl"))
+    if not path.exists():
+        pytest.fail(f"{path} is missing: build it with `cargo build --release --features mujoco`")
+    return path
+
+
+def run_peerrl(peerrl_bin, *args):
+    """Runs the binary and returns its stdout; a non-zero exit fails the test with its stderr."""
+    done = subprocess.run([str(peerrl_bin), *map(str, args)], capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.fail(f"peerrl {' '.join(map(str, args))} exited {done.returncode}:\n{done.stderr}")
+    return done.stdout
+
+
+@pytest.fixture(scope="session")
+def td3_bc_run(peerrl_bin, tmp_path_factory):
+    """A TD3+BC run on the built-in lineworld-easy dataset: small networks, 400 steps,
+    evaluations and logs every 100 steps."""
+    out = tmp_path_factory.mktemp("runs") / "td3-bc"
+    run_peerrl(
+        peerrl_bin, "train", "--algo", "td3-bc", "--dataset", "lineworld-easy", "--steps", "400",
+        "--set", "td3.hidden=[32, 32]", "--set", "batch_size=64", "--set", "eval_every=100",
+        "--set", "log_every=100", "--set", "eval_episodes=2", "--out", out, "--quiet",
+    )
+    return out
