@@ -289,8 +289,15 @@ fn plot_writes_lineworld_and_gridworld_pictures() {
         lineworld.join("plots/lineworld_policy.png"),
         lineworld.join("plots/eval_return.png"),
         gridworld.join("plots/gridworld.png"),
+        gridworld.join("plots/q_vs_returns.png"),
+        gridworld.join("plots/peer_share.png"),
+        gridworld.join("plots/a_star_movement.png"),
+        lineworld.join("plots/q_vs_returns.png"),
         compare,
     ];
+    for without_pic in ["peer_share.png", "a_star_movement.png"] {
+        assert!(!lineworld.join("plots").join(without_pic).exists());
+    }
     for picture in pictures {
         let bytes =
             std::fs::read(&picture).unwrap_or_else(|_| panic!("{} exists", picture.display()));

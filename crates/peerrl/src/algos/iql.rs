@@ -42,7 +42,9 @@ use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, critic_values, critics_min_q, fill_state_actions,
     layer_sizes, load_critics, min_over_critics, score_over_critics,
 };
-use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
+use super::pic::{
+    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::{Adam, Mlp, MlpWorkspace, OutputActivation, soft_update};
@@ -623,6 +625,16 @@ impl Algorithm for Iql {
             }
             None => add_clipped_gaussian_noise(actions, self.config.exploration_noise, rng),
         }
+    }
+
+    fn a_star_rows(&mut self, batch: &Batch) -> Option<Vec<u32>> {
+        self.config.pic.as_ref()?;
+        let candidates = self.candidates.clone()?;
+        let drawn =
+            every_critic_scoring(&mut self.scratch.scoring_critics, self.critic_targets.len());
+        self.select_a_star(batch, &candidates);
+        self.scratch.scoring_critics = drawn;
+        Some(self.scratch.pic.a_star_rows().to_vec())
     }
 
     fn critic_values(

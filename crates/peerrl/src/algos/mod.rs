@@ -276,6 +276,14 @@ pub trait Algorithm: Send {
         let _ = (observations, actions, rows);
         None
     }
+    /// For an algorithm with PIC, the row whose dataset action is a* for each state of `batch`
+    /// (`batch.indices` its dataset rows, observations normalised), chosen as an update would
+    /// by the current critics but scored by all of them (`random_double_q` too, whose draw
+    /// would take from the run's random stream); `None` without PIC. Nothing is trained.
+    fn a_star_rows(&mut self, batch: &Batch) -> Option<Vec<u32>> {
+        let _ = batch;
+        None
+    }
     /// Whether the algorithm learns a critic, i.e. whether `min_q` means anything (BC: no).
     fn has_critic(&self) -> bool {
         true

@@ -110,6 +110,13 @@ impl CriticAggregation {
     }
 }
 
+/// Puts every one of `num_critics` critics into the scoring set `chosen` and returns the set it
+/// held, for a selection outside the update (a probe of a*) that must neither draw from the
+/// run's random stream nor depend on the last draw; the caller puts the returned set back.
+pub fn every_critic_scoring(chosen: &mut Vec<usize>, num_critics: usize) -> Vec<usize> {
+    std::mem::replace(chosen, (0..num_critics).collect())
+}
+
 /// The knobs of the Peer-Influenced Constraint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -311,6 +318,8 @@ pub struct PicWorkspace {
     a_star: Vec<f32>,
     /// min over critics of Q(s, a*), `[batch]`.
     q_star: Vec<f32>,
+    /// The dataset (or online) row whose action is a*, `[batch]`.
+    a_star_rows: Vec<u32>,
     /// Whether a* came from a peer state rather than s itself, `[batch]`.
     from_peer: Vec<bool>,
     /// The share of each state's candidates that are peer states' actions, `[batch]`: what
@@ -327,6 +336,12 @@ impl PicWorkspace {
     /// min over critics of Q(s, a*) of the last call, `[batch]`.
     pub fn q_star(&self) -> &[f32] {
         &self.q_star
+    }
+
+    /// The row whose action is a* for each state of the last call, `[batch]`: which candidate
+    /// won, for following a* across selections.
+    pub fn a_star_rows(&self) -> &[u32] {
+        &self.a_star_rows
     }
 
     /// Share of the batch whose a* is an action of a peer state, not of s itself.
@@ -414,6 +429,7 @@ pub fn best_candidates(
 
     ws.a_star.resize(batch * act_dim, 0.0);
     ws.q_star.resize(batch, 0.0);
+    ws.a_star_rows.resize(batch, 0);
     ws.from_peer.resize(batch, false);
     ws.peer_candidate_share.resize(batch, 0.0);
     for (b, &row) in rows.iter().enumerate() {
@@ -438,6 +454,7 @@ pub fn best_candidates(
         let best_row = ws.candidate_rows[best] as usize;
         ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(action_of(best_row));
         ws.q_star[b] = ws.q_min[best];
+        ws.a_star_rows[b] = best_row as u32;
         ws.from_peer[b] = from_peer(best_row);
     }
 }

@@ -52,7 +52,9 @@ use super::common::{
     CheckpointReader, GaussianActor, PolicySamples, adam_counter, ensemble_min_q, fill_normal,
     fill_state_actions, layer_sizes, mean, state_action_rows, temperature_tensors, validate_hidden,
 };
-use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
+use super::pic::{
+    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+};
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
 use crate::nn::{
@@ -589,6 +591,20 @@ impl Algorithm for SacN {
     /// A sample a = tanh(μ(s) + σ(s)·ε), ε ~ N(0, I) from `rng` (SAC's exploration).
     fn explore(&mut self, observations: &[f32], rows: usize, rng: &mut Rng, actions: &mut [f32]) {
         self.actor.explore(observations, rows, rng, actions);
+    }
+
+    fn a_star_rows(&mut self, batch: &Batch) -> Option<Vec<u32>> {
+        if !self.config.variant.uses_pic() {
+            return None;
+        }
+        let candidates = self.candidates.clone()?;
+        let drawn = every_critic_scoring(
+            &mut self.scratch.scoring_critics,
+            self.critics.num_members(),
+        );
+        self.select_a_star(batch, &candidates);
+        self.scratch.scoring_critics = drawn;
+        Some(self.scratch.pic.a_star_rows().to_vec())
     }
 
     fn critic_values(

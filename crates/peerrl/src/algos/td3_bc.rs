@@ -27,7 +27,9 @@ use super::common::{
     ActorPolicy, Td3Critics, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values,
     fill_state_actions, score_over_critics,
 };
-use super::pic::{CandidateActions, PicConfig, PicWorkspace, best_candidates, pic_term};
+use super::pic::{
+    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+};
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
 use crate::nn::MlpWorkspace;
@@ -384,6 +386,18 @@ impl Algorithm for Td3 {
             .forward(observations, rows, &mut self.scratch.explore);
         actions.copy_from_slice(pi);
         add_clipped_gaussian_noise(actions, self.config.exploration_noise, rng);
+    }
+
+    fn a_star_rows(&mut self, batch: &Batch) -> Option<Vec<u32>> {
+        if self.config.constraint != Constraint::Pic {
+            return None;
+        }
+        let candidates = self.candidates.clone()?;
+        let drawn =
+            every_critic_scoring(&mut self.scratch.scoring_critics, self.nets.critics.len());
+        self.select_a_star(batch, &candidates);
+        self.scratch.scoring_critics = drawn;
+        Some(self.scratch.pic.a_star_rows().to_vec())
     }
 
     fn critic_values(

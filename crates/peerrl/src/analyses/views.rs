@@ -193,6 +193,15 @@ pub fn plot_run(run_dir: &Path) -> Result<Vec<PathBuf>, RunError> {
                     ("peer_action_chance", "chance level (random a* from A')"),
                 ][..],
             ),
+            (
+                "a_star_movement.png",
+                "a* of the probe states since the last log row",
+                "share / distance",
+                &[
+                    ("a_star_moved", "share whose a* changed"),
+                    ("a_star_shift", "mean distance a* moved"),
+                ][..],
+            ),
         ];
         if let Some(step) = column("step") {
             for (file, title, y_label, wanted) in figures {

@@ -86,6 +86,10 @@ pub struct ResumeState {
     /// (`control.rs`); the resumed run removes it once it has written a newer one.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub stopped_early: bool,
+    /// PIC's a* for the probe states at the last log row (`a_star_probe.rs`); empty without
+    /// PIC.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub a_star_probe: Vec<u32>,
 }
 
 /// The running sum of one metric over the steps since the last log row.

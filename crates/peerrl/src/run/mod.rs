@@ -9,6 +9,7 @@
 //! ([`crate::collect`]), experiments ([`crate::experiments`]) and analyses
 //! ([`crate::analyses`]) are built on it and share its error type, [`RunError`].
 
+mod a_star_probe;
 pub mod checkpoint;
 pub mod config;
 pub mod control;

@@ -22,6 +22,7 @@ use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex, PeerLists, peer_keys};
 use crate::rng;
 
+use super::a_star_probe::AStarProbe;
 use super::checkpoint::{self, Checkpoint, ResumeState, RunInfo, WindowSum};
 use super::config::build_algorithm;
 use super::control::StopSignal;
@@ -449,6 +450,17 @@ fn run_loop(
             MetricsLog::reopen(out_dir, checkpoint.sidecar.step)?
         }
     };
+    let saved_probe = resume_from
+        .as_ref()
+        .and_then(|(_, c)| c.sidecar.resume.as_ref())
+        .map(|state| state.a_star_probe.clone())
+        .unwrap_or_default();
+    let mut probe = AStarProbe::new(&train_data, saved_probe);
+    if probe.last().is_empty() {
+        // The first choice, before the first update (or, resuming from a checkpoint that
+        // predates the probe, from the restored critics): nothing to compare it with yet.
+        probe.select(algorithm.as_mut(), &train_data);
+    }
     let mut batch = Batch::new(config.batch_size, obs_dim, act_dim);
     let checkpoints = out_dir.join("checkpoints");
     let info = RunInfo {
@@ -519,6 +531,9 @@ fn run_loop(
             for ((name, sum), count) in sums.iter().zip(&counts) {
                 row.push((name.clone(), sum / (*count).max(1) as f64));
             }
+            if let Some(movement) = probe.select(algorithm.as_mut(), &train_data) {
+                row.extend(movement.map(|(name, value)| (name.to_string(), value)));
+            }
             log.train(&row)?;
             sums.clear();
             counts.clear();
@@ -562,6 +577,7 @@ fn run_loop(
                     .collect(),
                 update_seconds,
                 stopped_early: !scheduled,
+                a_star_probe: probe.last().to_vec(),
             };
             last_checkpoint =
                 checkpoint::save(&checkpoints, step, algorithm.as_ref(), &info, Some(state))?;
@@ -757,6 +773,40 @@ mod tests {
             );
             let eval = |dir: &Path| fs::read_to_string(dir.join("eval.csv")).expect("eval.csv");
             assert_eq!(eval(&straight), eval(&interrupted), "{algo}");
+        }
+    }
+
+    #[test]
+    fn pic_runs_log_how_far_a_star_moves_between_log_rows_and_others_do_not() {
+        for algo in AlgoName::ALL
+            .into_iter()
+            .filter(|a| !matches!(a, AlgoName::Td3 | AlgoName::Sac))
+        {
+            let root = tempfile::tempdir().expect("temp dir");
+            let mut config = tiny_config(algo);
+            (config.steps, config.log_every) = (600, 50);
+            (config.eval_every, config.checkpoint_every) = (600, 600);
+            train(&config, root.path(), &TrainOptions::default()).expect("trains");
+            let (columns, rows) = super::super::run_dir::read_csv(&root.path().join("train.csv"))
+                .expect("train.csv reads");
+            let column = |name: &str| columns.iter().position(|c| c == name);
+            let (Some(moved), Some(shift)) = (column("a_star_moved"), column("a_star_shift"))
+            else {
+                assert!(!algo.uses_peers(), "{algo} logs no a* movement");
+                assert_eq!(column("a_star_shift"), None, "{algo}");
+                continue;
+            };
+            assert!(algo.uses_peers(), "{algo} has no a* to follow");
+            for row in &rows {
+                assert!((0.0..=1.0).contains(&row[moved]), "{algo}: {row:?}");
+                // Distinct candidates may hold equal actions, so a move can shift nothing; a
+                // shift without a move cannot happen.
+                assert!(row[shift] >= 0.0 && (row[moved] > 0.0 || row[shift] == 0.0));
+            }
+            assert!(
+                rows.iter().any(|row| row[moved] > 0.0),
+                "{algo}: a* never moved while the critics trained from scratch"
+            );
         }
     }
 
