@@ -38,3 +38,16 @@ def td3_bc_run(peerrl_bin, tmp_path_factory):
         "--set", "log_every=100", "--set", "eval_episodes=2", "--out", out, "--quiet",
     )
     return out
+
+
+@pytest.fixture(scope="session")
+def td3_online_run(peerrl_bin, tmp_path_factory):
+    """An online TD3 run on lineworld: 500 steps, the first 100 of them warm-up, evaluations
+    every 250 steps."""
+    out = tmp_path_factory.mktemp("runs") / "online-td3"
+    run_peerrl(
+        peerrl_bin, "online", "--env", "lineworld", "--algo", "td3", "--steps", "500",
+        "--set", "warmup_steps=100", "--set", "eval_every=250", "--set", "eval_episodes=1",
+        "--set", "td3.hidden=[32, 32]", "--out", out, "--quiet",
+    )
+    return out

@@ -438,11 +438,20 @@ pub fn remove(sidecar: &Path) -> Result<(), RunError> {
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
     tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let mut file = fs::File::create(&tmp).map_err(|e| RunError::io(&tmp, e))?;
-    file.write_all(bytes).map_err(|e| RunError::io(&tmp, e))?;
-    file.sync_all().map_err(|e| RunError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| RunError::io(path, e))?;
+    write_atomically_through(&path.with_file_name(tmp_name), path, bytes)
+}
+
+/// Writes `bytes` to `path` through the temporary file `tmp`, in the same directory, and a
+/// rename.
+pub(crate) fn write_atomically_through(
+    tmp: &Path,
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(), RunError> {
+    let mut file = fs::File::create(tmp).map_err(|e| RunError::io(tmp, e))?;
+    file.write_all(bytes).map_err(|e| RunError::io(tmp, e))?;
+    file.sync_all().map_err(|e| RunError::io(tmp, e))?;
+    fs::rename(tmp, path).map_err(|e| RunError::io(path, e))?;
     // The rename is durable only once the directory entry is.
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         fs::File::open(parent)

@@ -11,7 +11,7 @@
 //! state it landed next to.
 //!
 //! Run directory: `finetune.toml` (these settings and the source checkpoint), `train.csv`,
-//! `eval.csv` (step 0 is the offline agent, before any online step), `metrics.jsonl`,
+//! `eval.csv` (step 0 is the offline agent, before any online step), `metrics.jsonl`, `tb/`,
 //! `checkpoints/`, `resume/` (the newest resume point: the loop state, the agent and the online
 //! transitions only, since the offline part of the buffer is the dataset again), `summary.json`
 //! with the offline and the final evaluation.

@@ -19,6 +19,7 @@ mod peer_cache;
 mod resume_point;
 pub mod rollout;
 pub mod run_dir;
+mod tensorboard;
 pub mod train;
 
 use std::path::PathBuf;

@@ -13,7 +13,7 @@
 //! Run directory: `config.toml`, `train.csv` (one row per `log_every` steps once updates have
 //! begun: the window's mean update metrics, the mean return of the last
 //! [`RETURN_WINDOW`] training episodes, NaN before the first ends), `eval.csv`,
-//! `metrics.jsonl`, `checkpoints/step_*.json` (at `checkpoint_steps` and the last step),
+//! `metrics.jsonl`, `tb/`, `checkpoints/step_*.json` (at `checkpoint_steps` and the last step),
 //! `checkpoints/return-<threshold>/step_*.json` (the first evaluation reaching each threshold),
 //! `replay.hdf5` and, with `save_replay = "checkpoints"`, `<checkpoint>.replay.hdf5` beside
 //! each checkpoint; and `summary.json`. No wall-clock value enters the CSV files, so a seed
@@ -708,6 +708,13 @@ mod tests {
             let read = |d: &Path| fs::read(d.join(file)).unwrap();
             assert_eq!(read(&short), read(&long), "{file}");
         }
+        use crate::run::tensorboard::testing::{assert_tensorboard_holds_the_csvs, read_scalars};
+        assert_tensorboard_holds_the_csvs(&short);
+        assert_eq!(
+            read_scalars(&short),
+            read_scalars(&long),
+            "no TensorBoard value of step 650 survives"
+        );
         let message = resume_online(&short, Some(1050), &quiet)
             .unwrap_err()
             .to_string();

@@ -325,10 +325,12 @@ pub(super) mod testing {
     use std::fs;
     use std::path::{Path, PathBuf};
 
+    use crate::run::tensorboard;
+
     /// Stops the finished run `cut` — a copy of `whole`, whose last checkpoint is
     /// `final_checkpoint` — by removing its summary and final weights, resumes it with `resume`
     /// (which returns the resume points it skipped), and checks that it redid the rest exactly:
-    /// the same logs and the same final weights as `whole`.
+    /// the same logs (CSVs and TensorBoard's) and the same final weights as `whole`.
     pub(in crate::run) fn assert_resume_redoes_the_run(
         whole: &Path,
         cut: &Path,
@@ -344,6 +346,13 @@ pub(super) mod testing {
             let read = |d: &Path| fs::read_to_string(d.join(file)).unwrap();
             assert_eq!(read(cut), read(whole), "{file} of {}", cut.display());
         }
+        tensorboard::testing::assert_tensorboard_holds_the_csvs(cut);
+        assert_eq!(
+            tensorboard::testing::read_scalars(cut),
+            tensorboard::testing::read_scalars(whole),
+            "TensorBoard scalars of {}",
+            cut.display()
+        );
         assert_eq!(
             fs::read(&cut_weights).unwrap(),
             fs::read(&final_weights).unwrap(),

@@ -22,7 +22,8 @@
 //! is taken over.
 //!
 //! The metric sinks of a run ([`MetricsLog`]): `train.csv` and `eval.csv` for spreadsheets and
-//! plots, and `metrics.jsonl` with every record for programs.
+//! plots, `metrics.jsonl` with every record for programs, and TensorBoard event files in `tb/`
+//! holding the CSVs' values (`super::tensorboard`).
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{BufWriter, ErrorKind, Write};
@@ -30,13 +31,15 @@ use std::path::{Path, PathBuf};
 
 use super::RunError;
 use super::config::{OnlineConfig, TrainConfig};
+use super::tensorboard::{EventFile, StepValues, TB_DIR};
 
 /// The files and folders a run writes directly into its directory.
-const RUN_ENTRIES: [&str; 10] = [
+const RUN_ENTRIES: [&str; 11] = [
     "config.toml",
     "train.csv",
     "eval.csv",
     "metrics.jsonl",
+    TB_DIR,
     "summary.json",
     "checkpoints",
     "resume",
@@ -274,7 +277,7 @@ impl Drop for RunLock {
 }
 
 /// This machine's name, as the kernel reports it (empty where it does not).
-fn host_name() -> String {
+pub(super) fn host_name() -> String {
     fs::read_to_string("/proc/sys/kernel/hostname")
         .or_else(|_| fs::read_to_string("/etc/hostname"))
         .map(|name| name.trim().to_string())
@@ -325,7 +328,9 @@ impl CsvSink {
         })
     }
 
-    fn write(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
+    /// Appends `row`'s values of the file's columns; returns them as the row now reads, `None`
+    /// where it has no step.
+    fn write(&mut self, row: &[(String, f64)]) -> Result<Option<StepValues>, RunError> {
         let io = |path: &Path, e| RunError::io(path, e);
         if self.columns.is_none() {
             let names: Vec<String> = row.iter().map(|(n, _)| n.clone()).collect();
@@ -333,18 +338,50 @@ impl CsvSink {
             self.columns = Some(names);
         }
         let columns = self.columns.as_deref().unwrap_or_default();
-        let cells: Vec<String> = columns
+        let values: Vec<Option<f64>> = columns
             .iter()
-            .map(|c| {
-                row.iter()
-                    .find(|(n, _)| n == c)
-                    .map(|(_, v)| v.to_string())
-                    .unwrap_or_default()
-            })
+            .map(|c| row.iter().find(|(n, _)| n == c).map(|(_, v)| *v))
+            .collect();
+        let cells: Vec<String> = values
+            .iter()
+            .map(|v| v.map(|v| v.to_string()).unwrap_or_default())
             .collect();
         writeln!(self.writer, "{}", cells.join(",")).map_err(|e| io(&self.path, e))?;
-        self.writer.flush().map_err(|e| io(&self.path, e))
+        self.writer.flush().map_err(|e| io(&self.path, e))?;
+        Ok(step_values(columns, &values))
     }
+
+    /// The rows the file holds, with their step (rows whose step does not read are left out).
+    fn rows(&self) -> Result<Vec<StepValues>, RunError> {
+        let text = fs::read_to_string(&self.path).map_err(|e| RunError::io(&self.path, e))?;
+        let columns = self.columns.as_deref().unwrap_or_default();
+        Ok(text
+            .lines()
+            .skip(1)
+            .filter_map(|line| {
+                let values: Vec<Option<f64>> = line
+                    .split(',')
+                    .map(|cell| cell.parse::<f64>().ok())
+                    .collect();
+                step_values(columns, &values)
+            })
+            .collect())
+    }
+}
+
+/// A CSV row's `values` by column as [`StepValues`]: the first column is the step; `None` where
+/// it holds none.
+fn step_values(columns: &[String], values: &[Option<f64>]) -> Option<StepValues> {
+    let (step, rest) = values.split_first()?;
+    Some(StepValues {
+        step: (*step)? as u64,
+        values: columns
+            .iter()
+            .skip(1)
+            .zip(rest)
+            .filter_map(|(column, value)| value.map(|v| (column.clone(), v)))
+            .collect(),
+    })
 }
 
 /// The metric files of one run directory.
@@ -353,10 +390,12 @@ pub struct MetricsLog {
     eval: CsvSink,
     jsonl_path: PathBuf,
     jsonl: BufWriter<File>,
+    events: EventFile,
 }
 
 impl MetricsLog {
-    /// Creates `train.csv`, `eval.csv` and `metrics.jsonl` in `dir` (replacing old ones).
+    /// Creates `train.csv`, `eval.csv`, `metrics.jsonl` and an event file in `tb/` in `dir`
+    /// (replacing old ones).
     pub fn create(dir: &Path) -> Result<Self, RunError> {
         let jsonl_path = dir.join("metrics.jsonl");
         let jsonl = File::create(&jsonl_path).map_err(|e| RunError::io(&jsonl_path, e))?;
@@ -365,11 +404,13 @@ impl MetricsLog {
             eval: CsvSink::create(dir.join("eval.csv"))?,
             jsonl_path,
             jsonl: BufWriter::new(jsonl),
+            events: EventFile::create(&dir.join(TB_DIR))?,
         })
     }
 
     /// Reopens the metric files of `dir` to continue a run from `up_to_step`: records of later
-    /// steps, written after the checkpoint being resumed, are dropped.
+    /// steps, written after the checkpoint being resumed, are dropped, and the event file is
+    /// written anew from the rows the CSVs keep.
     pub fn reopen(dir: &Path, up_to_step: u64) -> Result<Self, RunError> {
         let jsonl_path = dir.join("metrics.jsonl");
         let (jsonl, _) = keep_lines(&jsonl_path, |_, line| {
@@ -378,9 +419,17 @@ impl MetricsLog {
                 .and_then(|v| v.get("step").and_then(serde_json::Value::as_f64))
                 .is_some_and(|s| s <= up_to_step as f64)
         })?;
+        let train = CsvSink::reopen(dir.join("train.csv"), up_to_step)?;
+        let eval = CsvSink::reopen(dir.join("eval.csv"), up_to_step)?;
+        let mut rows: Vec<(&str, StepValues)> = Vec::new();
+        rows.extend(train.rows()?.into_iter().map(|row| ("train", row)));
+        rows.extend(eval.rows()?.into_iter().map(|row| ("eval", row)));
+        // In the order the run wrote them: by step, a step's training row before its evaluation.
+        rows.sort_by_key(|(_, row)| row.step);
         Ok(Self {
-            train: CsvSink::reopen(dir.join("train.csv"), up_to_step)?,
-            eval: CsvSink::reopen(dir.join("eval.csv"), up_to_step)?,
+            events: EventFile::rewrite(&dir.join(TB_DIR), &rows)?,
+            train,
+            eval,
             jsonl_path,
             jsonl,
         })
@@ -389,13 +438,19 @@ impl MetricsLog {
     /// Appends a training record (`step` first).
     pub fn train(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
         self.json("train", row)?;
-        self.train.write(row)
+        match self.train.write(row)? {
+            Some(written) => self.events.write("train", &written),
+            None => Ok(()),
+        }
     }
 
     /// Appends an evaluation record (`step` first).
     pub fn eval(&mut self, row: &[(String, f64)]) -> Result<(), RunError> {
         self.json("eval", row)?;
-        self.eval.write(row)
+        match self.eval.write(row)? {
+            Some(written) => self.events.write("eval", &written),
+            None => Ok(()),
+        }
     }
 
     fn json(&mut self, kind: &str, row: &[(String, f64)]) -> Result<(), RunError> {

@@ -656,6 +656,9 @@ pub(crate) mod testing {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::run::tensorboard::testing::{
+        Scalar, assert_tensorboard_holds_the_csvs, read_scalars,
+    };
     use std::collections::BTreeMap;
 
     /// A tiny run of `algo` on lineworld-hard whose log windows (7 steps) straddle its
@@ -713,6 +716,16 @@ mod tests {
             .collect()
     }
 
+    /// The TensorBoard scalars of the run in `dir` but the timing one, after checking that
+    /// they are exactly its CSVs' values.
+    fn tensorboard_without_timing(dir: &Path) -> Vec<Scalar> {
+        assert_tensorboard_holds_the_csvs(dir);
+        read_scalars(dir)
+            .into_iter()
+            .filter(|s| s.tag != "train/steps_per_second")
+            .collect()
+    }
+
     #[test]
     fn every_offline_algorithm_resumes_bit_for_bit_past_a_corrupt_newest_checkpoint() {
         let offline = AlgoName::ALL
@@ -757,6 +770,11 @@ mod tests {
             );
             let eval = |dir: &Path| fs::read_to_string(dir.join("eval.csv")).expect("eval.csv");
             assert_eq!(eval(&straight), eval(&interrupted), "{algo}");
+            assert_eq!(
+                tensorboard_without_timing(&straight),
+                tensorboard_without_timing(&interrupted),
+                "{algo}: TensorBoard scalars differ after resuming"
+            );
         }
     }
 
@@ -941,6 +959,10 @@ mod tests {
         );
         let eval = |dir: &Path| fs::read_to_string(dir.join("eval.csv")).expect("eval.csv");
         assert_eq!(eval(&straight), eval(&stopped));
+        assert_eq!(
+            tensorboard_without_timing(&straight),
+            tensorboard_without_timing(&stopped)
+        );
         assert_eq!(
             checkpoint_names(&straight),
             checkpoint_names(&stopped),
