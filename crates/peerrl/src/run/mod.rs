@@ -1,7 +1,7 @@
 //! Running algorithms: the offline, online and fine-tuning loops, and what they read and write —
 //! configurations, datasets, agents built or restored from checkpoints, rollouts and evaluation,
-//! checkpoints and resume points, run directories and their logs. Written once here and shared
-//! by every algorithm.
+//! checkpoints and resume points, run directories and their logs, and a trained policy as a user
+//! acts with it ([`policy::Policy`]). Written once here and shared by every algorithm.
 //!
 //! This is the layer that touches files: algorithms below it only compute, the CLI above it only
 //! parses arguments and prints what these functions return. It calls [`crate::algos`] and the
@@ -16,6 +16,7 @@ pub mod datasets;
 pub mod finetune;
 pub mod online;
 mod peer_cache;
+pub mod policy;
 mod resume_point;
 pub mod rollout;
 pub mod run_dir;
