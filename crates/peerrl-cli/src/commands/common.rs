@@ -61,14 +61,7 @@ impl FlagSettings {
 /// Names the settings `algo` never reads: they change nothing, which the user may not expect.
 pub fn warn_unread(algo: AlgoName, unread: &[UnreadSetting]) {
     for setting in unread {
-        let source = match &setting.preset {
-            Some(preset) => format!(" (set in {preset})"),
-            None => String::new(),
-        };
-        eprintln!(
-            "warning: {algo} does not read `{}`{source}; the setting has no effect",
-            setting.key
-        );
+        eprintln!("warning: {}", setting.warning(algo));
     }
 }
 

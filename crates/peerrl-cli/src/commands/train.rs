@@ -107,13 +107,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.search_peers_only {
         return search_peers(&args, &config);
     }
-    let out = args.out.clone().unwrap_or_else(|| {
-        let dataset = Path::new(&config.dataset)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| config.dataset.clone());
-        PathBuf::from("runs").join(format!("{}-{dataset}-s{}", config.algo, config.seed))
-    });
+    let out = args.out.clone().unwrap_or_else(|| config.default_run_dir());
     eprintln!(
         "training {} on {} for {} steps (seed {}) into {}",
         config.algo,

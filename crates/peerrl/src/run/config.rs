@@ -8,7 +8,7 @@
 //! back to a default.
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
@@ -238,6 +238,16 @@ impl TrainConfig {
     pub fn to_toml(&self) -> Result<String, RunError> {
         toml::to_string_pretty(self).map_err(|e| RunError::Config(e.to_string()))
     }
+
+    /// Where a run of this configuration goes when told nowhere:
+    /// `runs/<algo>-<dataset file stem or name>-s<seed>`.
+    pub fn default_run_dir(&self) -> PathBuf {
+        let dataset = Path::new(&self.dataset)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.dataset.clone());
+        PathBuf::from("runs").join(format!("{}-{dataset}-s{}", self.algo, self.seed))
+    }
 }
 
 /// The sections of a configuration (`[td3]`, …) that hold the settings of one algorithm
@@ -293,6 +303,21 @@ pub struct UnreadSetting {
     /// Where it was given: the preset's file (or the name its text was parsed under), `None`
     /// for an override.
     pub preset: Option<String>,
+}
+
+impl UnreadSetting {
+    /// What a user is told of it in a run of `algo`: that the setting has no effect, and where
+    /// it was given.
+    pub fn warning(&self, algo: AlgoName) -> String {
+        let source = match &self.preset {
+            Some(preset) => format!(" (set in {preset})"),
+            None => String::new(),
+        };
+        format!(
+            "{algo} does not read `{}`{source}; the setting has no effect",
+            self.key
+        )
+    }
 }
 
 /// The settings of the preset file and of the `key=value` overrides that lie in a section of

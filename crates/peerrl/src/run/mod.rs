@@ -17,6 +17,7 @@ pub mod finetune;
 pub mod online;
 mod peer_cache;
 pub mod policy;
+pub mod progress_lines;
 mod resume_point;
 pub mod rollout;
 pub mod run_dir;

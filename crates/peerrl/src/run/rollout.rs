@@ -189,6 +189,14 @@ pub(crate) const STREAM_ACTIONS: u64 = 3;
 /// The random stream of the seeds episodes reset with.
 pub(crate) const STREAM_RESETS: u64 = 4;
 
+/// The first `count` seeds the episodes of an [`EnvRunner`] made with `seed` reset with, in
+/// order: those of `peerrl datasets collect --seed S` (random, medium, expert) and of an online
+/// run of seed S, so that another program can play the same episodes.
+pub fn episode_seeds(seed: u64, count: usize) -> Vec<u64> {
+    let mut resets = rng::stream(seed, STREAM_RESETS);
+    (0..count).map(|_| resets.random()).collect()
+}
+
 /// How an episode that just ended went.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EpisodeEnd {
@@ -410,6 +418,21 @@ mod tests {
     use super::*;
     use crate::envs::Step;
     use crate::envs::lineworld::{LINEWORLD_GOAL_REWARD, LINEWORLD_MAX_EPISODE_STEPS};
+
+    #[test]
+    fn episode_seeds_are_the_seeds_a_runner_resets_with() {
+        let mut runner = EnvRunner::new(envs::make_env("lineworld").unwrap(), 7);
+        let mut buffer = runner.new_buffer(3 * LINEWORLD_MAX_EPISODE_STEPS).unwrap();
+        let mut seeds = vec![runner.reset_state().1];
+        while seeds.len() < 3 {
+            if runner.step(&[-1.0], &mut buffer).unwrap().is_some() {
+                seeds.push(runner.reset_state().1);
+            }
+        }
+        assert_eq!(episode_seeds(7, 3), seeds);
+        assert_ne!(seeds[0], seeds[1]);
+        assert_ne!(episode_seeds(8, 1)[0], seeds[0]);
+    }
 
     #[test]
     fn rollouts_flag_time_limits_as_timeouts_and_close_the_last_episode() {
