@@ -1,6 +1,7 @@
 # peerrl: `make demo` sets up and trains the embedded default; `make test` runs the whole suite.
 # MuJoCo support is on by default; `make test FEATURES=` builds and tests without it.
-.PHONY: demo test test-slurm setup lint bench bench-reference results env-speed
+# `make python` builds the `peerrl` Python module and installs it into .venv (docs/python.md).
+.PHONY: demo test test-slurm setup python lint bench bench-reference results env-speed
 
 CARGO ?= cargo
 FEATURES ?= --features mujoco
@@ -8,10 +9,14 @@ FEATURES ?= --features mujoco
 setup:
 	bash scripts/setup.sh
 
+# The set-up, then the `peerrl` Python module (crates/peerrl-py) as a wheel installed into .venv.
+python:
+	bash scripts/setup.sh python
+
 demo: setup
 	./target/release/peerrl train
 
-test: setup
+test: python
 	$(CARGO) test --release --locked --workspace $(FEATURES)
 	.venv/bin/python -m pytest -q python/tests
 	bash scripts/slurm_sweep_test.sh

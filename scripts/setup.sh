@@ -10,6 +10,11 @@
 # and the loader look for), `.venv/gymnasium-assets` and `.venv/gymnasium-robotics-assets` (the
 # model XML directories).
 #
+# `scripts/setup.sh python` (what `make python` and `make test` run) also builds the `peerrl`
+# Python module (crates/peerrl-py: the Rust part and python/peerrl) as an abi3 wheel with maturin
+# and installs it into `.venv`, unless `.venv` holds that wheel's files already: cargo rebuilds
+# only what changed, so a second run takes seconds.
+#
 # `scripts/setup.sh bench-reference` also installs PyTorch into `.venv` for the reference
 # implementation the benchmarks compare against (bench/reference/); it is large and no test
 # needs it, so only `make bench-reference` and `make bench` ask for it.
@@ -78,3 +83,27 @@ fi
 
 command -v cargo >/dev/null || { echo "setup: cargo (Rust 1.95 or newer) is required" >&2; exit 1; }
 cargo build --release --locked -p peerrl-cli --features mujoco
+
+# wheel_is_installed WHEEL: whether .venv's `peerrl` package holds each file of WHEEL's as it is.
+wheel_is_installed() {
+  .venv/bin/python - "$1" <<'PY' >/dev/null 2>&1
+import sys, sysconfig, zipfile
+from pathlib import Path
+site_packages = Path(sysconfig.get_paths()["platlib"])
+with zipfile.ZipFile(sys.argv[1]) as wheel:
+    for name in wheel.namelist():
+        if name.startswith("peerrl/"):
+            assert (site_packages / name).read_bytes() == wheel.read(name), name
+PY
+}
+if [ "${1:-}" = python ]; then
+  wheels=target/wheels
+  .venv/bin/maturin build --release --locked --features mujoco -m crates/peerrl-py/Cargo.toml \
+    -i .venv/bin/python -o "$wheels"
+  wheel="$(ls -t "$wheels"/peerrl-*.whl | head -n 1)"
+  if ! wheel_is_installed "$wheel"; then
+    echo "setup: installing $wheel into .venv"
+    .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps \
+      --force-reinstall "$wheel"
+  fi
+fi

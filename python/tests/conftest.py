@@ -38,3 +38,27 @@ def td3_bc_run(peerrl_bin, tmp_path_factory):
         "--set", "log_every=100", "--set", "eval_episodes=2", "--out", out, "--quiet",
     )
     return out
+
+
+@pytest.fixture(scope="session")
+def hopper_random(peerrl_bin, tmp_path_factory):
+    """1000 transitions of Hopper-v5 by a randomly initialised policy, seed 3, as
+    `peerrl datasets collect` writes them (D4RL layout)."""
+    out = tmp_path_factory.mktemp("datasets") / "hopper-random.hdf5"
+    run_peerrl(
+        peerrl_bin, "datasets", "collect", "--env", "Hopper-v5", "--kind", "random",
+        "--transitions", "1000", "--seed", "3", "--out", out,
+    )
+    return out
+
+
+@pytest.fixture(scope="session")
+def hopper_td3_bc_run(peerrl_bin, hopper_random, tmp_path_factory):
+    """A TD3+BC run of 50 steps on `hopper_random`, small networks, one evaluation episode."""
+    out = tmp_path_factory.mktemp("runs") / "td3-bc-hopper"
+    run_peerrl(
+        peerrl_bin, "train", "--algo", "td3-bc", "--dataset", hopper_random, "--steps", "50",
+        "--set", "td3.hidden=[16, 16]", "--set", "batch_size=32", "--set", "eval_every=50",
+        "--set", "log_every=50", "--set", "eval_episodes=1", "--out", out, "--quiet",
+    )
+    return out
