@@ -170,6 +170,83 @@ fn eval_of_the_checkpoint_reproduces_the_final_evaluation() {
     );
 }
 
+#[test]
+fn export_writes_onnx_and_torch_files_and_names_bad_input() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("td3-bc");
+    assert_success(&train_small("td3-bc", "lineworld-medium", &run, 200));
+    let run_arg = run.to_str().unwrap();
+    let onnx = dir.path().join("exports/policy.onnx");
+    let output = peerrl(&[
+        "export",
+        run_arg,
+        "--format",
+        "onnx",
+        "--out",
+        onnx.to_str().unwrap(),
+    ]);
+    assert_success(&output);
+    assert_stdout_has(&output, "td3-bc at step 200 (");
+    assert_stdout_has(
+        &output,
+        "Sequential(Linear(1, 32), ReLU(), Linear(32, 32), ReLU(), Linear(32, 1), Tanh())",
+    );
+    assert_stdout_has(&output, &format!("wrote {} (onnx)", onnx.display()));
+    let model = std::fs::read(&onnx).expect("the model is written");
+    // ModelProto field 1, ir_version 8.
+    assert_eq!(&model[..2], &[0x08, 0x08]);
+
+    let torch = dir.path().join("policy.safetensors");
+    let output = peerrl(&[
+        "export",
+        run_arg,
+        "--format",
+        "torch",
+        "--out",
+        torch.to_str().unwrap(),
+    ]);
+    assert_success(&output);
+    let file = std::fs::read(&torch).expect("the tensors are written");
+    let header_len = u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value =
+        serde_json::from_slice(&file[8..8 + header_len]).expect("a JSON header");
+    assert_eq!(header["net.0.weight"]["shape"], serde_json::json!([32, 1]));
+    assert_eq!(header["net.4.bias"]["shape"], serde_json::json!([1]));
+    assert_eq!(header["__metadata__"]["algorithm"], "td3-bc");
+
+    let unknown = peerrl(&["export", run_arg, "--format", "tflite", "--out", "x"]);
+    assert_eq!(unknown.status.code(), Some(2), "a usage error");
+    assert_stderr_has(
+        &unknown,
+        "unknown export format `tflite`; known: onnx, torch",
+    );
+    assert_fails_with(
+        &peerrl(&[
+            "export",
+            "/no/such/run",
+            "--format",
+            "onnx",
+            "--out",
+            "x.onnx",
+        ]),
+        "/no/such/run",
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert_fails_with(
+        &peerrl(&[
+            "export",
+            empty.to_str().unwrap(),
+            "--format",
+            "torch",
+            "--out",
+            "x.safetensors",
+        ]),
+        "no checkpoint (step_*.json) in this directory",
+    );
+    assert!(!Path::new("x.safetensors").exists() && !Path::new("x.onnx").exists());
+}
+
 /// Trains `algo` for 300 steps on lineworld-hard with tiny networks, then reloads the run with
 /// `eval` and `inspect`; returns the run's train.csv header.
 fn train_and_reload(algo: &str, dir: &Path) -> String {

@@ -1,5 +1,5 @@
-//! The `peerrl` command-line tool: train (offline or online), evaluate, make and collect
-//! datasets, benchmark and plot.
+//! The `peerrl` command-line tool: train (offline or online), evaluate, export policies, make
+//! and collect datasets, benchmark and plot.
 //!
 //! This file parses the command line and hands each subcommand to its module in
 //! [`commands`], which holds its flags, calls the library and prints what comes back.
@@ -21,7 +21,7 @@ use clap::{Parser, Subcommand};
 use peerrl::run::checkpoint::on_unverified_load;
 
 use commands::{
-    analyze, bench, datasets, eval, finetune, inspect, online, plot, report, sweep, train,
+    analyze, bench, datasets, eval, export, finetune, inspect, online, plot, report, sweep, train,
 };
 use signals::StoppedBySignal;
 
@@ -41,6 +41,8 @@ enum Command {
     Online(online::OnlineArgs),
     /// Evaluate a checkpoint (a step_*.json sidecar or a run directory) in its environment.
     Eval(eval::EvalArgs),
+    /// Export a checkpoint's policy, its normaliser folded in, as ONNX or for PyTorch.
+    Export(export::ExportArgs),
     /// Make, list or inspect datasets.
     Datasets {
         #[command(subcommand)]
@@ -88,6 +90,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => train::run(args),
         Command::Online(args) => online::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Export(args) => export::run(args),
         Command::Datasets { command } => datasets::run(command),
         Command::Bench(args) => bench::run(args),
         Command::Plot(args) => plot::run(args),

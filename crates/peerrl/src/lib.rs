@@ -8,9 +8,10 @@
 //! - [`algos`]: the algorithms, which only compute;
 //! - [`run`]: running an algorithm — the offline, online and fine-tuning loops and what they
 //!   read and write;
-//! - [`collect`] (making datasets) and [`experiments`] (sweeps, reports, benchmarks), both on
-//!   top of `run`; [`analyses`] (the paper's analyses of trained agents) on top of `run` and
-//!   `experiments`, whose sweeps it reads.
+//! - [`collect`] (making datasets), [`experiments`] (sweeps, reports, benchmarks) and
+//!   [`export`] (a trained policy as ONNX or PyTorch files), all on top of `run`; [`analyses`]
+//!   (the paper's analyses of trained agents) on top of `run` and `experiments`, whose sweeps it
+//!   reads.
 //!
 //! The command-line tool (`crates/peerrl-cli`) sits above them all.
 #![deny(missing_docs)]
@@ -21,6 +22,7 @@ pub mod collect;
 pub mod data;
 pub mod envs;
 pub mod experiments;
+pub mod export;
 pub mod nn;
 pub mod peers;
 pub mod plots;

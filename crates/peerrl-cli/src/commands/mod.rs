@@ -6,6 +6,7 @@ pub mod analyze;
 pub mod bench;
 pub mod datasets;
 pub mod eval;
+pub mod export;
 pub mod finetune;
 pub mod inspect;
 pub mod online;

@@ -53,7 +53,7 @@ use self::vae::BehaviourVae;
 use super::common::{
     CheckpointReader, GaussianActor, adam_counter, ensemble_min_q, fill_normal, layer_sizes, mean,
 };
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, PolicyStructure};
 use crate::data::Batch;
 use crate::nn::{
     Adam, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy, concat_columns,
@@ -877,6 +877,18 @@ impl Policy for BearPolicy {
             }
             let chosen = (row * k + best) * act;
             actions[row * act..(row + 1) * act].copy_from_slice(&sampled[chosen..chosen + act]);
+        }
+    }
+
+    fn structure(&self) -> PolicyStructure<'_> {
+        match self.mode {
+            EvalMode::Mean => PolicyStructure::TanhMean(&self.actor),
+            EvalMode::BestOfSamples => PolicyStructure::BestOfSamples {
+                actor: &self.actor,
+                critic: &self.critic,
+                member: 0,
+                noise: &self.noise,
+            },
         }
     }
 }

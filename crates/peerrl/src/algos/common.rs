@@ -12,7 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
 use super::pic::CriticAggregation;
-use super::{AlgoError, NamedTensor, Policy};
+use super::{AlgoError, NamedTensor, Policy, PolicyStructure};
 use crate::data::Batch;
 use crate::nn::{
     Adam, EnsembleMlp, EnsembleWorkspace, Mlp, MlpWorkspace, OutputActivation, PolicyWorkspace,
@@ -193,6 +193,10 @@ impl Policy for ActorPolicy {
         let mut ws = self.actor.workspace(rows);
         actions.copy_from_slice(self.actor.forward(observations, rows, &mut ws));
     }
+
+    fn structure(&self) -> PolicyStructure<'_> {
+        PolicyStructure::Network(&self.actor)
+    }
 }
 
 /// tanh(μ(s)) of a tanh-Gaussian actor, the deterministic action used at evaluation.
@@ -204,6 +208,10 @@ impl Policy for TanhMeanPolicy {
     fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]) {
         let mut ws = self.actor.workspace(rows);
         actions.copy_from_slice(self.actor.deterministic_action(observations, rows, &mut ws));
+    }
+
+    fn structure(&self) -> PolicyStructure<'_> {
+        PolicyStructure::TanhMean(&self.actor)
     }
 }
 

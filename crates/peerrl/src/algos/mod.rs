@@ -2,7 +2,8 @@
 //! and the Peer-Influenced Constraint they share.
 //!
 //! Every algorithm implements [`Algorithm`]: `update` takes a sampled batch and returns its
-//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation; `explore`
+//! [`Metrics`]; `policy` hands out a snapshot of the acting policy for evaluation (which also
+//! spells out what it computes, [`PolicyStructure`], for export to other frameworks); `explore`
 //! gives the behaviour policy that online runs and dataset collection act with; `tensors`,
 //! `counters` and `load` carry its whole training state for checkpoints. Algorithms never open
 //! files, print or know about the CLI; the training loop in [`crate::run`] drives them all.
@@ -44,8 +45,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::data::Batch;
-use crate::nn::Mlp;
-use crate::nn::NnError;
+use crate::nn::{EnsembleMlp, Mlp, NnError, TanhGaussianPolicy};
 use crate::peers::PeerError;
 use crate::rng::Rng;
 
@@ -244,6 +244,35 @@ pub trait Policy: Send + Sync {
     /// Writes the deterministic action for each of `rows` observations (`[rows, obs_dim]`, as the
     /// policy was trained on them, i.e. normalised) into `actions` (`[rows, act_dim]`).
     fn act(&self, observations: &[f32], rows: usize, actions: &mut [f32]);
+    /// The networks and steps by which [`Policy::act`] computes its actions, for export to other
+    /// frameworks. There is no default: a policy that acted otherwise than it says would export
+    /// as something it is not.
+    fn structure(&self) -> PolicyStructure<'_>;
+}
+
+/// What a [`Policy`] computes from a normalised observation `s`, in terms of its networks.
+#[derive(Clone, Copy, Debug)]
+pub enum PolicyStructure<'a> {
+    /// `a = net(s)`: a deterministic actor, its output activation included (TD3+BC, PIC-TD3,
+    /// TD3, PRDC, BC, IQL and PIC-IQL: `tanh`).
+    Network(&'a Mlp),
+    /// `a = tanh(μ(s))`, μ the first `act_dim` outputs of the tanh-Gaussian policy's network
+    /// (SAC-N, EDAC, EPIC, PIC-SAC, SAC, CQL, and BEAR with `eval = "mean"`).
+    TanhMean(&'a TanhGaussianPolicy),
+    /// BEAR's `select_action`: for the fixed standard-normal draws `ε_j` (`noise`,
+    /// `[samples, act_dim]`), the candidates `a_j = tanh(μ(s) + σ(s)·ε_j)` with
+    /// `σ = exp(clip(log σ(s), log_std_bounds))`; the action is the first `a_j` of highest
+    /// `Q(s, a_j)` under member `member` of `critic`, whose input rows are `[s, a]`.
+    BestOfSamples {
+        /// The actor.
+        actor: &'a TanhGaussianPolicy,
+        /// The critic ensemble one of whose members scores the candidates.
+        critic: &'a EnsembleMlp,
+        /// The scoring member.
+        member: usize,
+        /// The draws, `[samples, act_dim]`.
+        noise: &'a [f32],
+    },
 }
 
 /// What the training loop needs from an algorithm.

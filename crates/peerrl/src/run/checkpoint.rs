@@ -606,4 +606,167 @@ mod tests {
         assert_eq!(checkpoint.sidecar.tensors_sha256, None);
         assert!(!checkpoint.tensors.is_empty());
     }
+
+    /// docs/checkpoints.md, which lays out the files this module writes.
+    const LAYOUT_DOC: &str = include_str!("../../../../docs/checkpoints.md");
+
+    /// The rows `| `name` | cells.. |` of the doc's tables under each heading of `level`
+    /// (`"##"`, `"###"`), keyed by the heading.
+    fn doc_tables(level: &str) -> Vec<(String, Vec<Vec<String>>)> {
+        let mut sections: Vec<(String, Vec<Vec<String>>)> = Vec::new();
+        for line in LAYOUT_DOC.lines() {
+            if let Some(heading) = line.strip_prefix(level).filter(|h| h.starts_with(' ')) {
+                sections.push((heading.trim().to_string(), Vec::new()));
+            } else if line.starts_with('#')
+                && line.len() - line.trim_start_matches('#').len() < level.len()
+            {
+                sections.push((String::new(), Vec::new()));
+            } else if let (Some(row), Some((_, rows))) =
+                (line.strip_prefix("| `"), sections.last_mut())
+            {
+                let cells = std::iter::once(row.split('`').next().unwrap_or_default().to_string())
+                    .chain(row.split('|').skip(1).map(|c| c.trim().to_string()))
+                    .collect();
+                rows.push(cells);
+            }
+        }
+        sections
+    }
+
+    /// What a table row of the doc looks like for one tensor or counter.
+    fn doc_row(name: &str, kind: &str, values: &str) -> String {
+        format!("| `{name}` | {kind} | {values} |")
+    }
+
+    #[test]
+    fn docs_checkpoints_md_lists_every_tensor_and_counter_of_every_algorithm() {
+        use crate::algos::AlgoName;
+        let (obs_dim, act_dim) = (11, 3);
+        let sections = doc_tables("###");
+        let mut documented = Vec::new();
+        for (heading, rows) in &sections {
+            let algorithms: Vec<AlgoName> = heading
+                .split('`')
+                .skip(1)
+                .step_by(2)
+                .filter_map(|name| name.parse().ok())
+                .collect();
+            for (position, &algo) in algorithms.iter().enumerate() {
+                documented.push(algo);
+                let config = TrainConfig::resolve(None, &[format!("algo=\"{algo}\"")])
+                    .expect("the defaults resolve");
+                let algorithm =
+                    build_algorithm(&config, obs_dim, act_dim, None, None).expect("builds");
+                let dir = tempfile::tempdir().expect("temp dir");
+                let normalizer = Normalizer::identity(obs_dim);
+                let info = RunInfo {
+                    config: &config,
+                    normalizer: &normalizer,
+                    obs_dim,
+                    act_dim,
+                    env: Some("Hopper-v5"),
+                };
+                let path = save(dir.path(), 1, algorithm.as_ref(), &info, None).expect("saves");
+                let (_, checkpoint) = load(&path).expect("reads back");
+                // The layout as the doc would write it: sizes are checked for the first
+                // algorithm of a heading, names for all.
+                let size = |n: usize| {
+                    if position == 0 {
+                        n.to_string()
+                    } else {
+                        String::new()
+                    }
+                };
+                let mut actual: Vec<String> = checkpoint
+                    .tensors
+                    .iter()
+                    .map(|(name, values)| doc_row(name, "tensor", &size(values.len())))
+                    .chain(
+                        checkpoint
+                            .sidecar
+                            .counters
+                            .keys()
+                            .map(|name| doc_row(name, "counter", "")),
+                    )
+                    .collect();
+                let mut written: Vec<String> = rows
+                    .iter()
+                    .map(|cells| {
+                        let values = if cells[1] == "tensor" && position == 0 {
+                            cells[2].as_str()
+                        } else {
+                            ""
+                        };
+                        doc_row(&cells[0], &cells[1], values)
+                    })
+                    .collect();
+                actual.sort();
+                written.sort();
+                assert_eq!(
+                    written,
+                    actual,
+                    "docs/checkpoints.md, section `{heading}`, differs from what {algo} \
+                     saves; its rows should be (name, kind, values for Hopper):\n{}",
+                    actual.join("\n")
+                );
+            }
+        }
+        for algo in AlgoName::ALL {
+            assert!(
+                documented.contains(&algo),
+                "docs/checkpoints.md has no section naming `{algo}`"
+            );
+        }
+    }
+
+    #[test]
+    fn docs_checkpoints_md_lists_every_field_of_the_sidecar() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let config = TrainConfig::resolve(None, &["algo=\"bc\"".into(), "bc.hidden=[4]".into()])
+            .expect("a valid config");
+        let algorithm = build_algorithm(&config, 1, 1, None, None).expect("builds");
+        let normalizer = Normalizer::identity(1);
+        let info = RunInfo {
+            config: &config,
+            normalizer: &normalizer,
+            obs_dim: 1,
+            act_dim: 1,
+            env: Some("lineworld"),
+        };
+        let resume = ResumeState {
+            batch_rng: crate::rng::seeded(1),
+            noise_rng: crate::rng::seeded(2),
+            log_window: vec![WindowSum {
+                name: "actor_loss".to_string(),
+                sum: 1.0,
+                count: 1,
+            }],
+            update_seconds: 0.5,
+            stopped_early: true,
+        };
+        let path = save(dir.path(), 3, algorithm.as_ref(), &info, Some(resume)).expect("saves");
+        let json: serde_json::Value =
+            serde_json::from_slice(&fs::read(path).expect("reads")).expect("JSON");
+        let mut actual = Vec::new();
+        for (key, value) in json.as_object().expect("an object") {
+            actual.push(key.clone());
+            if !matches!(key.as_str(), "config" | "counters")
+                && let Some(fields) = value.as_object()
+            {
+                actual.extend(fields.keys().map(|field| format!("{key}.{field}")));
+            }
+        }
+        let sections = doc_tables("##");
+        let (_, rows) = sections
+            .iter()
+            .find(|(heading, _)| heading.starts_with("The sidecar"))
+            .expect("a section `## The sidecar`");
+        let mut written: Vec<String> = rows.iter().map(|cells| cells[0].clone()).collect();
+        actual.sort();
+        written.sort();
+        assert_eq!(
+            written, actual,
+            "the sidecar's fields in docs/checkpoints.md"
+        );
+    }
 }
