@@ -743,6 +743,7 @@ mod tests {
             }],
             update_seconds: 0.5,
             stopped_early: true,
+            a_star_probe: vec![0, 2],
         };
         let path = save(dir.path(), 3, algorithm.as_ref(), &info, Some(resume)).expect("saves");
         let json: serde_json::Value =
