@@ -5,9 +5,8 @@ is installed, loaded into that module with `strict=True`.
 
 Runs of a TD3-family actor (TD3+BC), tanh-Gaussian actors (EDAC; IQL's) and BEAR's scored
 samples (ONNX only), each on a small random Hopper-v5 dataset with several observation and action
-dimensions and tiny networks. peerrl's actions come from the Python module's `Policy` where it
-is installed, else from the `act_on_dataset` example that `cargo test` builds beside the binary;
-both act as `peerrl eval` does."""
+dimensions and tiny networks. peerrl's actions come from the Python module's `Policy` (installed
+by `make python`, which `make test` runs), which acts as `peerrl eval` does."""
 
 import json
 import re
@@ -83,25 +82,12 @@ def exported(peerrl_bin, run, fmt, suffix):
 
 
 @pytest.fixture(scope="session")
-def peerrl_actions(peerrl_bin, hopper_2000, dataset_states):
+def peerrl_actions(dataset_states):
     """`act(run)`: peerrl's own actions on `dataset_states` for the policy of `run`, each state
     standardised with the checkpoint's normaliser and given to the evaluation policy."""
-    try:
-        import peerrl
-    except ImportError:
-        peerrl = None
-    if peerrl is not None:
-        return lambda run: np.asarray(peerrl.Policy.load(run).act(dataset_states), np.float32)
-    example = peerrl_bin.parent / "examples" / "act_on_dataset"
-    if not example.exists():
-        pytest.fail(f"{example} is missing: build it with `cargo build --release --examples`")
+    import peerrl
 
-    def act(run):
-        printed = run_peerrl(example, run, hopper_2000, len(dataset_states))
-        return np.array([[float(a) for a in line.split()] for line in printed.splitlines()],
-                        dtype=np.float32)
-
-    return act
+    return lambda run: np.asarray(peerrl.Policy.load(run).act(dataset_states), np.float32)
 
 
 def assert_close(actions, expected):
