@@ -377,8 +377,14 @@ impl SacN {
         let critics = &self.critics;
         let ws = &mut self.scratch.candidates;
         let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
+        // Only the scoring members run when they are fewer than all (`random_double_q`).
+        let subset = chosen.len() < critics.num_members();
         let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            let q = critics.forward(inputs, n, ws); // [N, n]
+            let q = if subset {
+                critics.forward_members(chosen, inputs, n, ws)
+            } else {
+                critics.forward(inputs, n, ws)
+            }; // [N, n]
             aggregation.aggregate(chosen, |i| &q[i * n..(i + 1) * n], &mut out[..n]);
         };
         best_candidates(

@@ -303,6 +303,51 @@ impl EnsembleMlp {
         &ws.output[..self.num_members * out_len]
     }
 
+    /// [`EnsembleMlp::forward`] for the members in `members` alone: their outputs land where
+    /// the full pass puts them (`out[i * batch + b]` for member `i`), bit for bit the same, and
+    /// the other members' rows are left as they were. The workspace then holds no pass to
+    /// back-propagate. For scoring with a few members of a large ensemble.
+    ///
+    /// # Panics
+    /// Panics if `input.len() != batch * input_dim()` or a member index is out of range.
+    pub fn forward_members<'w>(
+        &self,
+        members: &[usize],
+        input: &[f32],
+        batch: usize,
+        ws: &'w mut EnsembleWorkspace,
+    ) -> &'w [f32] {
+        assert_eq!(input.len(), batch * self.input_dim());
+        assert!(members.iter().all(|&i| i < self.num_members));
+        ws.prepare(&self.layer_sizes, self.num_members, batch);
+        ws.input[..input.len()].copy_from_slice(input);
+        let out_len = batch * self.output_dim();
+        let last_layer = self.layers.len() - 1;
+        let EnsembleWorkspace {
+            input,
+            output,
+            members: workspaces,
+            ..
+        } = ws;
+        let input = &input[..];
+        for_each_member(
+            self.parallel(batch),
+            workspaces,
+            &mut output[..self.num_members * out_len],
+            out_len,
+            0,
+            &|i, member, out| {
+                if members.contains(&i) {
+                    self.member_view(i)
+                        .forward(input, batch, &mut member.activations);
+                    out.copy_from_slice(&member.activations[last_layer][..out_len]);
+                }
+            },
+        );
+        ws.batch = None;
+        &ws.output[..self.num_members * out_len]
+    }
+
     /// Back-propagates `d_output` = dL/d(output) (`[N, batch, output_dim]`, any 1/batch
     /// included) through the last forward pass on `ws`, overwriting `grads` (laid out like
     /// [`EnsembleMlp::params`]) with dL/dparams of every member.
@@ -1102,6 +1147,26 @@ mod tests {
             }
             assert_eq!(d_input_sum, expected_sum);
         }
+    }
+
+    #[test]
+    fn a_forward_pass_of_some_members_gives_their_rows_of_the_full_pass() {
+        let mut rng = stream(13, 0);
+        let net = EnsembleMlp::new(5, &[9, 32, 24, 1], &mut rng).unwrap();
+        let batch = 16;
+        let input = uniform(&mut rng, batch * 9);
+        let mut ws = net.workspace(batch);
+        let full = net.forward(&input, batch, &mut ws).to_vec();
+        let mut ws = net.workspace(batch);
+        let some = net.forward_members(&[3, 1], &input, batch, &mut ws);
+        for member in [1, 3] {
+            let rows = member * batch..(member + 1) * batch;
+            assert_eq!(some[rows.clone()], full[rows], "member {member}");
+        }
+        assert!(
+            some[..batch].iter().all(|&v| v == 0.0),
+            "member 0 did not run"
+        );
     }
 
     #[test]
