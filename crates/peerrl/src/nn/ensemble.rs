@@ -269,6 +269,39 @@ impl EnsembleMlp {
         batch: usize,
         ws: &'w mut EnsembleWorkspace,
     ) -> &'w [f32] {
+        self.run_members(None, input, batch, ws);
+        ws.batch = Some(batch);
+        &ws.output[..self.num_members * batch * self.output_dim()]
+    }
+
+    /// [`EnsembleMlp::forward`] for the members in `members` alone: their outputs land where
+    /// the full pass puts them (`out[i * batch + b]` for member `i`), bit for bit the same, and
+    /// the other members' rows are left as they were. The workspace then holds no pass to
+    /// back-propagate. For scoring with a few members of a large ensemble.
+    ///
+    /// # Panics
+    /// Panics if `input.len() != batch * input_dim()` or a member index is out of range.
+    pub fn forward_members<'w>(
+        &self,
+        members: &[usize],
+        input: &[f32],
+        batch: usize,
+        ws: &'w mut EnsembleWorkspace,
+    ) -> &'w [f32] {
+        assert!(members.iter().all(|&i| i < self.num_members));
+        self.run_members(Some(members), input, batch, ws);
+        ws.batch = None;
+        &ws.output[..self.num_members * batch * self.output_dim()]
+    }
+
+    /// The forward pass of every member, or of those in `only`, into `ws.output`.
+    fn run_members(
+        &self,
+        only: Option<&[usize]>,
+        input: &[f32],
+        batch: usize,
+        ws: &mut EnsembleWorkspace,
+    ) {
         assert_eq!(
             input.len(),
             batch * self.input_dim(),
@@ -294,58 +327,13 @@ impl EnsembleMlp {
             out_len,
             0,
             &|i, member, out| {
-                self.member_view(i)
-                    .forward(input, batch, &mut member.activations);
-                out.copy_from_slice(&member.activations[last_layer][..out_len]);
-            },
-        );
-        ws.batch = Some(batch);
-        &ws.output[..self.num_members * out_len]
-    }
-
-    /// [`EnsembleMlp::forward`] for the members in `members` alone: their outputs land where
-    /// the full pass puts them (`out[i * batch + b]` for member `i`), bit for bit the same, and
-    /// the other members' rows are left as they were. The workspace then holds no pass to
-    /// back-propagate. For scoring with a few members of a large ensemble.
-    ///
-    /// # Panics
-    /// Panics if `input.len() != batch * input_dim()` or a member index is out of range.
-    pub fn forward_members<'w>(
-        &self,
-        members: &[usize],
-        input: &[f32],
-        batch: usize,
-        ws: &'w mut EnsembleWorkspace,
-    ) -> &'w [f32] {
-        assert_eq!(input.len(), batch * self.input_dim());
-        assert!(members.iter().all(|&i| i < self.num_members));
-        ws.prepare(&self.layer_sizes, self.num_members, batch);
-        ws.input[..input.len()].copy_from_slice(input);
-        let out_len = batch * self.output_dim();
-        let last_layer = self.layers.len() - 1;
-        let EnsembleWorkspace {
-            input,
-            output,
-            members: workspaces,
-            ..
-        } = ws;
-        let input = &input[..];
-        for_each_member(
-            self.parallel(batch),
-            workspaces,
-            &mut output[..self.num_members * out_len],
-            out_len,
-            0,
-            &|i, member, out| {
-                if members.contains(&i) {
+                if only.is_none_or(|only| only.contains(&i)) {
                     self.member_view(i)
                         .forward(input, batch, &mut member.activations);
                     out.copy_from_slice(&member.activations[last_layer][..out_len]);
                 }
             },
         );
-        ws.batch = None;
-        &ws.output[..self.num_members * out_len]
     }
 
     /// Back-propagates `d_output` = dL/d(output) (`[N, batch, output_dim]`, any 1/batch
