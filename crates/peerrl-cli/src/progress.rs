@@ -5,11 +5,10 @@
 
 use std::io::{IsTerminal, Write};
 use std::sync::Mutex;
-use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressState, ProgressStyle};
 use peerrl::run::control::{Progress, ProgressSink};
-use peerrl::run::progress_lines::{LINE_EVERY, ProgressLines, rate_text};
+use peerrl::run::progress_lines::{line_sink, rate_text};
 use peerrl::run::rollout::EvalResult;
 
 /// The progress of the run called `label`: a bar where stderr is a terminal, else lines;
@@ -27,16 +26,9 @@ pub fn shown(label: &str, quiet: bool) -> ProgressSink {
 /// The progress of the run called `label` as lines on stderr, whatever stderr is (a sweep's
 /// runs go in parallel, and their bars would draw over one another).
 pub fn lines(label: &str) -> ProgressSink {
-    let lines = Mutex::new(ProgressLines::new(label, LINE_EVERY, Instant::now()));
-    ProgressSink::new(move |progress| {
-        let line = lines
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .line(progress, Instant::now());
-        if let Some(line) = line {
-            // A line that cannot be written must not end the run.
-            let _ = writeln!(std::io::stderr(), "{line}");
-        }
+    line_sink(label, |line| {
+        // A line that cannot be written must not end the run.
+        let _ = writeln!(std::io::stderr(), "{line}");
     })
 }
 

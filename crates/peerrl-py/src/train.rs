@@ -5,8 +5,7 @@
 //! checkpoint that `peerrl train --resume` continues from.
 
 use std::path::PathBuf;
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
@@ -14,7 +13,7 @@ use pyo3::types::{PyDict, PyString};
 
 use peerrl::run::control::{ProgressSink, StopSignal};
 use peerrl::run::datasets;
-use peerrl::run::progress_lines::{LINE_EVERY, ProgressLines};
+use peerrl::run::progress_lines::line_sink;
 use peerrl::run::train::{TrainOptions, TrainSummary, train_on};
 use peerrl::run::{Preset, RunError, TrainConfig};
 
@@ -127,16 +126,7 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
 
 /// The run's progress as lines on Python's `sys.stderr`.
 fn progress_on_stderr(label: &str) -> ProgressSink {
-    let lines = Mutex::new(ProgressLines::new(label, LINE_EVERY, Instant::now()));
-    ProgressSink::new(move |progress| {
-        let line = lines
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .line(progress, Instant::now());
-        if let Some(line) = line {
-            Python::attach(|py| write_stderr(py, &line));
-        }
-    })
+    line_sink(label, |line| Python::attach(|py| write_stderr(py, line)))
 }
 
 /// Writes `line` to `sys.stderr`, where notebooks and pytest look for it; a line that cannot

@@ -3,9 +3,10 @@
 //! left and the last evaluation's return and normalised score. Only the words are made here;
 //! the program writing them (the command-line tool, the Python module) decides where they go.
 
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use super::control::Progress;
+use super::control::{Progress, ProgressSink};
 
 /// The longest a run writes no line when no terminal shows its bar.
 pub const LINE_EVERY: Duration = Duration::from_secs(60);
@@ -89,6 +90,21 @@ impl ProgressLines {
 
 fn percent(done: u64, total: u64) -> u64 {
     100 * done / total.max(1)
+}
+
+/// A progress sink that hands each line of the run called `label` to `write`, at most one
+/// every [`LINE_EVERY`] between those a step count or evaluation asks for.
+pub fn line_sink(label: &str, write: impl Fn(&str) + Send + Sync + 'static) -> ProgressSink {
+    let lines = Mutex::new(ProgressLines::new(label, LINE_EVERY, Instant::now()));
+    ProgressSink::new(move |progress| {
+        let line = lines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .line(progress, Instant::now());
+        if let Some(line) = line {
+            write(&line);
+        }
+    })
 }
 
 /// A rate as people read it: `602 steps/s`, `3.5 steps/s`, `0.25 steps/s`.
