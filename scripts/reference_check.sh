@@ -49,6 +49,13 @@ for s in 0 1 2; do
   reference_run "$out/ref-epic-s$s.csv" epic_train.py --steps 20000 --seed "$s" --num-critics 10
 done
 
+# EPIC with random_double_q (Fig. 15: two critics drawn from the N score the candidates), the
+# faster a* rule, beside the default's runs above.
+for s in 0 1 2; do
+  peerrl_run "$out/epic-rdq-s$s" "$bin" --preset presets/epic/hopper-medium-v2.toml \
+    --dataset "$data" --seed "$s" --steps 20000 --set pic.aggregation=random_double_q
+done
+
 # n_corner BIN SWEEP_DIR: N ∈ {1, 2, 5} × δ ∈ {0, 1}, 3 seeds, 10k steps (the sweep resumes itself).
 n_corner() {
   "$1" sweep presets/studies/n.toml \

@@ -11,7 +11,6 @@ use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
-use super::pic::CriticAggregation;
 use super::{AlgoError, NamedTensor, Policy, PolicyStructure};
 use crate::data::Batch;
 use crate::nn::{
@@ -152,18 +151,31 @@ pub(crate) fn min_over_critics(
     }
 }
 
-/// PIC's score of `n` rows `[s, a]`: `aggregation` over the critics `chosen`, into `out[..n]`.
-pub(crate) fn score_over_critics(
+/// The [`CriticScores`](super::pic::CriticScores) of critics kept as separate networks: critic
+/// `named[j]`'s Q of the `n` rows `inputs` into `out[j * n..(j + 1) * n]`, the named critics
+/// running in parallel, each on its own workspace.
+pub(crate) fn named_critic_scores(
     critics: &[Mlp],
     workspaces: &mut [MlpWorkspace],
+    named: &[usize],
     inputs: &[f32],
     n: usize,
-    aggregation: CriticAggregation,
-    chosen: &[usize],
     out: &mut [f32],
 ) {
-    let outputs = critic_outputs(critics, workspaces, inputs, n);
-    aggregation.aggregate(chosen, |i| outputs[i], &mut out[..n]);
+    let outputs: Vec<(usize, &[f32])> = critics
+        .par_iter()
+        .zip(workspaces.par_iter_mut())
+        .enumerate()
+        .filter(|(i, _)| named.contains(i))
+        .map(|(i, (critic, ws))| (i, critic.forward(inputs, n, ws)))
+        .collect();
+    for (j, &i) in named.iter().enumerate() {
+        let (_, q) = outputs
+            .iter()
+            .find(|(k, _)| *k == i)
+            .expect("a named critic exists");
+        out[j * n..(j + 1) * n].copy_from_slice(&q[..n]);
+    }
 }
 
 /// min over the members of an ensemble critic of Q(s, a) for `rows` pairs, into `out[..rows]`:

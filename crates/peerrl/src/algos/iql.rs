@@ -40,10 +40,11 @@ use serde::{Deserialize, Serialize};
 
 use super::common::{
     ActorPolicy, CheckpointReader, CriticSet, critic_values, critics_min_q, fill_state_actions,
-    layer_sizes, load_critics, min_over_critics, score_over_critics,
+    layer_sizes, load_critics, min_over_critics, named_critic_scores,
 };
 use super::pic::{
-    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+    CandidateActions, CandidateScoring, PicConfig, PicWorkspace, best_candidates,
+    every_critic_scoring, pic_term,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
@@ -346,16 +347,20 @@ impl Iql {
             .pic
             .as_ref()
             .map_or_else(Default::default, |p| p.aggregation);
-        let chosen = &self.scratch.scoring_critics;
-        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            score_over_critics(targets, target_ws, inputs, n, aggregation, chosen, out);
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            named_critic_scores(targets, target_ws, named, inputs, n, out);
+        };
+        let scoring = CandidateScoring {
+            aggregation,
+            critics: &self.scratch.scoring_critics,
+            score: &mut score,
         };
         best_candidates(
             &batch.observations,
             self.obs_dim,
             &batch.indices,
             candidates,
-            &mut min_q,
+            scoring,
             &mut self.scratch.pic,
         );
     }

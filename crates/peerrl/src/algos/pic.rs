@@ -11,8 +11,12 @@
 //! the PIC distance, used in Eq. 9 and Eq. 10).
 //!
 //! PIC is a plug-in: this module knows nothing about the critic's architecture. The caller
-//! passes a closure that evaluates min over its critics on a block of `[s, a]` rows, so TD3's
-//! two critics, an N-member ensemble and IQL's twin Q all use the same code. Differences from the
+//! passes a closure that evaluates chosen critics on a block of `[s, a]` rows, so TD3's two
+//! critics, an N-member ensemble and IQL's twin Q all use the same code. Under the minimum the
+//! selection is lazy but exact: one critic scores every candidate, which bounds each candidate's
+//! minimum from above, and the other critics score only the candidates whose bound can still
+//! beat the best minimum found, in order of their bound. Typically that is one or two
+//! candidates a state instead of all K + 1, and a* is the one the full evaluation would pick. Differences from the
 //! paper: ties in the argmax go to the earliest candidate, and the candidate lists put the state's
 //! own actions first, so a tie prefers the state's own behaviour action; the `squared` distance is
 //! an ablation the paper does not run.
@@ -25,8 +29,22 @@ use serde::{Deserialize, Serialize};
 use crate::peers::{MetricConfig, PeerIndex, PeerMetric};
 use crate::rng::Rng;
 
-/// Writes min over the critics of Q for `n` rows `[s, a]` (`inputs`) into `out[..n]`.
-pub type MinQ<'a> = dyn FnMut(&[f32], usize, &mut [f32]) + 'a;
+/// Writes the values of the critics numbered in `critics` on `n` rows `[s, a]` (`inputs`) into
+/// `out`, critic `critics[j]`'s at `out[j * n..(j + 1) * n]`. A row's value must not depend on
+/// the other rows of the call (every `nn` network guarantees it), which is what lets
+/// [`best_candidates`] score only the candidates that can still win.
+pub type CriticScores<'a> = dyn FnMut(&[usize], &[f32], usize, &mut [f32]) + 'a;
+
+/// The critics a* is chosen with: the rule, the critics it takes this time (from
+/// [`CriticAggregation::scoring_critics`]) and a way to evaluate them.
+pub struct CandidateScoring<'s, 'f> {
+    /// How the critics' values of a candidate become its score.
+    pub aggregation: CriticAggregation,
+    /// The critics that score, by number.
+    pub critics: &'s [usize],
+    /// Evaluates critics on candidate rows.
+    pub score: &'s mut CriticScores<'f>,
+}
 
 /// Which distance the PIC term measures between π(s) and a*.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -308,8 +326,27 @@ impl CandidateActions {
 pub struct PicWorkspace {
     /// `[total candidates, obs_dim + act_dim]` rows `[s_b, a_c]`.
     inputs: Vec<f32>,
-    /// min over critics for every candidate row.
+    /// The aggregated score of every candidate row (evaluating every critic on every row).
     q_min: Vec<f32>,
+    /// Every scoring critic's value of every candidate row, `[critics, total]`.
+    scores: Vec<f32>,
+    /// The first scoring critic's value of every candidate row: each row's upper bound on its
+    /// minimum over the critics.
+    bounds: Vec<f32>,
+    /// Each state's candidates (positions in `inputs`) by falling bound, ties by position.
+    order: Vec<u32>,
+    /// Per state: how far down `order` the lazy selection has gone.
+    next: Vec<usize>,
+    /// Per state: the position of the best candidate scored so far and its minimum.
+    best: Vec<Option<(usize, f32)>>,
+    /// States whose a* is not settled yet.
+    pending: Vec<usize>,
+    /// The candidates of one lazy round: positions, their states, their rows `[s, a]` and the
+    /// other critics' values of them, `[critics - 1, round]`.
+    round: Vec<usize>,
+    round_states: Vec<usize>,
+    round_inputs: Vec<f32>,
+    round_scores: Vec<f32>,
     /// The dataset row of every candidate.
     candidate_rows: Vec<u32>,
     /// Where each batch state's candidates start in `inputs`; one extra entry at the end.
@@ -376,15 +413,14 @@ impl PicWorkspace {
 ///
 /// `states` are the batch states as the critics see them (`[batch, obs_dim]`, normalised if the
 /// critics were trained on normalised states); `rows[b]` is the dataset row of state `b`, whose
-/// candidate set comes from `candidates`. `min_q(inputs, n, out)` must write min_i Q_θi of the
-/// `n` rows `inputs` (`[n, obs_dim + act_dim]`) into `out[..n]`. The result is in
-/// [`PicWorkspace::a_star`].
+/// candidate set comes from `candidates`. `scoring` names the critics and evaluates them. The
+/// result is in [`PicWorkspace::a_star`].
 pub fn best_candidates(
     states: &[f32],
     obs_dim: usize,
     rows: &[usize],
     candidates: &CandidateActions,
-    min_q: &mut MinQ,
+    scoring: CandidateScoring<'_, '_>,
     ws: &mut PicWorkspace,
 ) {
     let batch = rows.len();
@@ -424,8 +460,10 @@ pub fn best_candidates(
     let total = ws.candidate_rows.len();
     debug_assert_eq!(ws.inputs.len(), total * width);
 
-    ws.q_min.resize(total, 0.0);
-    min_q(&ws.inputs, total, &mut ws.q_min);
+    let lazy = scoring.aggregation != CriticAggregation::Mean && scoring.critics.len() >= 2;
+    if !(lazy && select_lazily(scoring.critics, scoring.score, width, ws)) {
+        score_every_candidate(scoring, total, ws);
+    }
 
     ws.a_star.resize(batch * act_dim, 0.0);
     ws.q_star.resize(batch, 0.0);
@@ -445,18 +483,142 @@ pub fn best_candidates(
             .filter(|&c| from_peer(ws.candidate_rows[c] as usize))
             .count();
         ws.peer_candidate_share[b] = peers as f32 / (end - start) as f32;
-        let mut best = start;
-        for c in start + 1..end {
+        let (position, q) = ws.best[b].expect("every state has a scored candidate");
+        let best_row = ws.candidate_rows[position] as usize;
+        ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(action_of(best_row));
+        ws.q_star[b] = q;
+        ws.a_star_rows[b] = best_row as u32;
+        ws.from_peer[b] = from_peer(best_row);
+    }
+}
+
+/// Scores every candidate with every scoring critic and keeps, per state, the earliest candidate
+/// of the highest score (`>` decides, so a NaN first candidate stays and a later NaN never wins).
+fn score_every_candidate(scoring: CandidateScoring<'_, '_>, total: usize, ws: &mut PicWorkspace) {
+    let critics = scoring.critics;
+    ws.scores.resize(critics.len() * total, 0.0);
+    (scoring.score)(critics, &ws.inputs, total, &mut ws.scores);
+    ws.q_min.resize(total, 0.0);
+    let scores = &ws.scores;
+    let of_critic = |i: usize| {
+        let j = critics
+            .iter()
+            .position(|&c| c == i)
+            .expect("a scoring critic");
+        &scores[j * total..(j + 1) * total]
+    };
+    scoring
+        .aggregation
+        .aggregate(critics, of_critic, &mut ws.q_min[..total]);
+    ws.best.clear();
+    for window in ws.offsets.windows(2) {
+        let mut best = window[0];
+        for c in window[0] + 1..window[1] {
             if ws.q_min[c] > ws.q_min[best] {
                 best = c;
             }
         }
-        let best_row = ws.candidate_rows[best] as usize;
-        ws.a_star[b * act_dim..(b + 1) * act_dim].copy_from_slice(action_of(best_row));
-        ws.q_star[b] = ws.q_min[best];
-        ws.a_star_rows[b] = best_row as u32;
-        ws.from_peer[b] = from_peer(best_row);
+        ws.best.push(Some((best, ws.q_min[best])));
     }
+}
+
+/// The same choice as [`score_every_candidate`] under the minimum, found by scoring with the
+/// other critics only the candidates whose first-critic value (an upper bound on their minimum)
+/// can still beat, or tie from an earlier position, the best minimum found so far, taking each
+/// state's candidates by falling bound. Returns false, having chosen nothing, when a critic
+/// gives a NaN, whose handling the full evaluation defines.
+fn select_lazily(
+    critics: &[usize],
+    score: &mut CriticScores,
+    width: usize,
+    ws: &mut PicWorkspace,
+) -> bool {
+    let (first, others) = critics.split_first().expect("at least one critic scores");
+    let total = ws.candidate_rows.len();
+    let batch = ws.offsets.len() - 1;
+    ws.bounds.resize(total, 0.0);
+    score(
+        std::slice::from_ref(first),
+        &ws.inputs,
+        total,
+        &mut ws.bounds,
+    );
+    if ws.bounds.iter().any(|q| q.is_nan()) {
+        return false;
+    }
+    let bounds = &ws.bounds;
+    ws.order.clear();
+    ws.order.extend(0..total as u32);
+    for window in ws.offsets.windows(2) {
+        // No NaN is left, so `partial_cmp` orders totally, and treats −0 and +0 as ties the way
+        // the full evaluation's `>` does.
+        ws.order[window[0]..window[1]].sort_unstable_by(|&x, &y| {
+            let by_bound = bounds[y as usize].partial_cmp(&bounds[x as usize]);
+            by_bound.expect("no NaN bound").then(x.cmp(&y))
+        });
+    }
+    ws.next.clear();
+    ws.next.extend_from_slice(&ws.offsets[..batch]);
+    ws.best.clear();
+    ws.best.resize(batch, None);
+    ws.pending.clear();
+    ws.pending.extend(0..batch);
+    // One candidate a state first, then two, then all that can still win: three rounds, each
+    // one batched pass of the other critics.
+    for take in [1, 2, usize::MAX] {
+        ws.round.clear();
+        ws.round_states.clear();
+        ws.round_inputs.clear();
+        ws.pending.retain(|&b| ws.next[b] < ws.offsets[b + 1]);
+        for &b in &ws.pending {
+            let end = ws.offsets[b + 1];
+            let mut taken = 0;
+            while taken < take && ws.next[b] < end {
+                let c = ws.order[ws.next[b]] as usize;
+                if let Some((best, q)) = ws.best[b] {
+                    let bound = ws.bounds[c];
+                    if bound < q || (bound == q && c > best) {
+                        // Every later candidate's bound is lower still, or equal from later on.
+                        ws.next[b] = end;
+                        break;
+                    }
+                }
+                ws.next[b] += 1;
+                taken += 1;
+                ws.round.push(c);
+                ws.round_states.push(b);
+                ws.round_inputs
+                    .extend_from_slice(&ws.inputs[c * width..(c + 1) * width]);
+            }
+        }
+        let n = ws.round.len();
+        if n == 0 {
+            break;
+        }
+        ws.round_scores.resize(others.len() * n, 0.0);
+        score(others, &ws.round_inputs, n, &mut ws.round_scores);
+        if ws.round_scores.iter().any(|q| q.is_nan()) {
+            return false;
+        }
+        for (j, (&c, &b)) in ws.round.iter().zip(&ws.round_states).enumerate() {
+            // The minimum as `CriticAggregation::aggregate` takes it, down to the sign of a zero.
+            let mut q = ws.bounds[c];
+            for k in 0..others.len() {
+                let v = ws.round_scores[k * n + j];
+                if v < q {
+                    q = v;
+                }
+            }
+            let better = match ws.best[b] {
+                None => true,
+                Some((best, best_q)) => q > best_q || (q == best_q && c < best),
+            };
+            if better {
+                ws.best[b] = Some((c, q));
+            }
+        }
+    }
+    true
 }
 
 /// The PIC term δ · mean_b d(π(s_b), a*_b) and its gradient with respect to the policy actions.
@@ -519,12 +681,22 @@ mod tests {
     }
 
     /// A hand-made pair of critics: Q1 = −(a − 0.4)², Q2 = −(a − 0.6)²; their minimum peaks at 0.5.
-    fn hand_made_min_q(inputs: &[f32], n: usize, out: &mut [f32]) {
-        for i in 0..n {
-            let a = inputs[2 * i + 1];
-            let q1 = -(a - 0.4) * (a - 0.4);
-            let q2 = -(a - 0.6) * (a - 0.6);
-            out[i] = q1.min(q2);
+    fn hand_made_critics(named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]) {
+        for (j, &i) in named.iter().enumerate() {
+            let peak = [0.4, 0.6][i];
+            for r in 0..n {
+                let a = inputs[2 * r + 1];
+                out[j * n + r] = -(a - peak) * (a - peak);
+            }
+        }
+    }
+
+    /// The minimum over critics 0 and 1 of `score`.
+    fn min_of_two<'s, 'f>(score: &'s mut CriticScores<'f>) -> CandidateScoring<'s, 'f> {
+        CandidateScoring {
+            aggregation: CriticAggregation::Min,
+            critics: &[0, 1],
+            score,
         }
     }
 
@@ -540,7 +712,7 @@ mod tests {
             1,
             &rows,
             &candidates,
-            &mut hand_made_min_q,
+            min_of_two(&mut hand_made_critics),
             &mut ws,
         );
         // State 1's two peers tie at distance 1; the smaller group wins, so its peer is state 0
@@ -562,7 +734,7 @@ mod tests {
             1,
             &[1, 2, 3],
             &candidates,
-            &mut hand_made_min_q,
+            min_of_two(&mut hand_made_critics),
             &mut ws,
         );
         assert_eq!(ws.peer_action_chance(), 0.5);
@@ -583,17 +755,166 @@ mod tests {
         let candidates = line_candidates();
         let mut ws = PicWorkspace::default();
         // Critic 1 loves a = −1, critic 2 hates it: the minimum must reject −1.
-        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            for i in 0..n {
-                let a = inputs[2 * i + 1];
-                let q1: f32 = if a == -1.0 { 10.0 } else { 0.0 };
-                let q2 = if a == -1.0 { -10.0 } else { a };
-                out[i] = q1.min(q2);
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            for (j, &i) in named.iter().enumerate() {
+                for r in 0..n {
+                    let a = inputs[2 * r + 1];
+                    out[j * n + r] = match (i, a == -1.0) {
+                        (0, true) => 10.0,
+                        (0, false) => 0.0,
+                        (_, true) => -10.0,
+                        (_, false) => a,
+                    };
+                }
             }
         };
-        best_candidates(&[0.0], 1, &[0], &candidates, &mut min_q, &mut ws);
+        best_candidates(
+            &[0.0],
+            1,
+            &[0],
+            &candidates,
+            min_of_two(&mut score),
+            &mut ws,
+        );
         assert_eq!(ws.a_star()[0], -0.5);
         assert_eq!(ws.q_star()[0], -0.5);
+    }
+
+    /// 300 states on a line with actions on a coarse grid (so candidate rows repeat) and K = 10.
+    fn grid_candidates() -> (Vec<f32>, CandidateActions) {
+        let observations: Vec<f32> = (0..300).map(|i| (i as f32 * 0.61).sin() * 3.0).collect();
+        let actions: Vec<f32> = (0..300)
+            .map(|i| ((i * 7 % 11) as f32 - 5.0) / 5.0)
+            .collect();
+        let config = PeerConfig {
+            k: 10,
+            ..PeerConfig::default()
+        };
+        let index = PeerIndex::build(&observations, 1, &actions, 1, &config, &|_| {})
+            .expect("peer index builds");
+        (
+            observations.clone(),
+            CandidateActions::new(index, actions, 1),
+        )
+    }
+
+    /// Critics whose values sit on a grid of quarters, so candidates tie often, −0 and +0
+    /// among them; `nan_at` puts a NaN into critic 1's value of rows whose action is that value.
+    fn tied_critics(nan_at: Option<f32>) -> impl FnMut(&[usize], &[f32], usize, &mut [f32]) {
+        move |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            for (j, &i) in named.iter().enumerate() {
+                for r in 0..n {
+                    let (state, action) = (inputs[2 * r], inputs[2 * r + 1]);
+                    let raw = (action * 3.0 + i as f32 * 0.37 * state).sin() * 0.6;
+                    out[j * n + r] = match nan_at {
+                        Some(a) if i == 1 && action == a => f32::NAN,
+                        _ => (raw * 4.0).round() / 4.0,
+                    };
+                }
+            }
+        }
+    }
+
+    /// Runs the selection, then the full evaluation on the same candidates, and requires the
+    /// same winner and the same score bits for every state.
+    fn assert_lazy_choice_is_the_full_one(
+        scoring: CandidateScoring<'_, '_>,
+        states: &[f32],
+        rows: &[usize],
+        candidates: &CandidateActions,
+    ) {
+        let (aggregation, critics) = (scoring.aggregation, scoring.critics.to_vec());
+        let score = scoring.score;
+        let mut ws = PicWorkspace::default();
+        best_candidates(
+            states,
+            1,
+            rows,
+            candidates,
+            CandidateScoring {
+                aggregation,
+                critics: &critics,
+                score: &mut *score,
+            },
+            &mut ws,
+        );
+        let chosen = ws.best.clone();
+        let full = CandidateScoring {
+            aggregation,
+            critics: &critics,
+            score,
+        };
+        score_every_candidate(full, ws.candidate_rows.len(), &mut ws);
+        for (b, (lazy, full)) in chosen.iter().zip(&ws.best).enumerate() {
+            let (lazy, full) = (lazy.unwrap(), full.unwrap());
+            assert_eq!(
+                (lazy.0, lazy.1.to_bits()),
+                (full.0, full.1.to_bits()),
+                "state {b}, critics {critics:?}: lazy {lazy:?}, full {full:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_lazy_selection_picks_what_scoring_every_candidate_picks_ties_included() {
+        let (observations, candidates) = grid_candidates();
+        let rows: Vec<usize> = (0..300).step_by(3).collect();
+        let states: Vec<f32> = rows.iter().map(|&r| observations[r]).collect();
+        for critics in [&[0, 1][..], &[0, 1, 2], &[4, 1, 3, 0, 2], &[3, 1]] {
+            for aggregation in [CriticAggregation::Min, CriticAggregation::RandomDoubleQ] {
+                for nan_at in [None, Some(0.2)] {
+                    let mut score = tied_critics(nan_at);
+                    let scoring = CandidateScoring {
+                        aggregation,
+                        critics,
+                        score: &mut score,
+                    };
+                    assert_lazy_choice_is_the_full_one(scoring, &states, &rows, &candidates);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_lazy_selection_scores_few_candidates_with_real_critics_and_picks_the_same() {
+        let (observations, candidates) = grid_candidates();
+        let rows: Vec<usize> = (0..300).collect();
+        let mut rng = crate::rng::seeded(9);
+        // Trained critics agree closely; these are one network and four slight variations of it.
+        let mut critics = crate::nn::EnsembleMlp::new(5, &[2, 32, 32, 1], &mut rng).unwrap();
+        let shared = critics.member_params(0).to_vec();
+        for member in 1..5 {
+            for (p, &q) in critics.member_params_mut(member).iter_mut().zip(&shared) {
+                *p = q * (1.0 + 0.05 * rng.random_range(-1.0f32..1.0));
+            }
+        }
+        let mut ensemble_ws = critics.workspace(1);
+        let mut rows_seen_by_others = 0;
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            if named.len() < critics.num_members() {
+                rows_seen_by_others += n;
+            }
+            let q = critics.forward_members(named, inputs, n, &mut ensemble_ws);
+            for (j, &i) in named.iter().enumerate() {
+                out[j * n..(j + 1) * n].copy_from_slice(&q[i * n..(i + 1) * n]);
+            }
+        };
+        let scoring = CandidateScoring {
+            aggregation: CriticAggregation::Min,
+            critics: &[0, 1, 2, 3, 4],
+            score: &mut score,
+        };
+        assert_lazy_choice_is_the_full_one(scoring, &observations, &rows, &candidates);
+        let total: usize = rows
+            .iter()
+            .map(|&r| candidates.index().candidates(r).len())
+            .sum();
+        // The lazy pass scored the rest on fewer rows than all; the full pass then scored all.
+        assert!(
+            rows_seen_by_others - total < total / 4,
+            "the other critics scored {} of {total} candidates",
+            rows_seen_by_others - total
+        );
     }
 
     #[test]
@@ -698,16 +1019,19 @@ mod tests {
         assert_eq!(candidates.online_rows(), 2);
         let mut ws = PicWorkspace::default();
         let mut seen = Vec::new();
-        let mut recording = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            seen = (0..n).map(|i| inputs[2 * i + 1]).collect();
-            hand_made_min_q(inputs, n, out);
+        let mut recording = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            // The first critic scores every candidate; the others only those still in the race.
+            if named[0] == 0 {
+                seen = (0..n).map(|i| inputs[2 * i + 1]).collect();
+            }
+            hand_made_critics(named, inputs, n, out);
         };
         best_candidates(
             &[3.1, 0.2],
             1,
             &[4, 5],
             &candidates,
-            &mut recording,
+            min_of_two(&mut recording),
             &mut ws,
         );
         // Row 4: 0.55, then state 3's 1.0 and 0.5; row 5: −0.9, then state 0's −1 and −0.5.

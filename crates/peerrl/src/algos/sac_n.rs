@@ -53,7 +53,8 @@ use super::common::{
     fill_state_actions, layer_sizes, mean, state_action_rows, temperature_tensors, validate_hidden,
 };
 use super::pic::{
-    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+    CandidateActions, CandidateScoring, PicConfig, PicWorkspace, best_candidates,
+    every_critic_scoring, pic_term,
 };
 use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
 use crate::data::Batch;
@@ -376,23 +377,29 @@ impl SacN {
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let critics = &self.critics;
         let ws = &mut self.scratch.candidates;
-        let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
-        // Only the scoring members run when they are fewer than all (`random_double_q`).
-        let subset = chosen.len() < critics.num_members();
-        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            let q = if subset {
-                critics.forward_members(chosen, inputs, n, ws)
+        // Only the named members run when they are fewer than all: the lazy selection's later
+        // rounds and `random_double_q`.
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            let q = if named.len() < critics.num_members() {
+                critics.forward_members(named, inputs, n, ws)
             } else {
                 critics.forward(inputs, n, ws)
             }; // [N, n]
-            aggregation.aggregate(chosen, |i| &q[i * n..(i + 1) * n], &mut out[..n]);
+            for (j, &i) in named.iter().enumerate() {
+                out[j * n..(j + 1) * n].copy_from_slice(&q[i * n..(i + 1) * n]);
+            }
+        };
+        let scoring = CandidateScoring {
+            aggregation: self.config.pic.aggregation,
+            critics: &self.scratch.scoring_critics,
+            score: &mut score,
         };
         best_candidates(
             &batch.observations,
             self.obs_dim,
             &batch.indices,
             candidates,
-            &mut min_q,
+            scoring,
             &mut self.scratch.pic,
         );
     }
@@ -1277,8 +1284,10 @@ mod tests {
             let (d, h) = (f64::from(*d), f64::from(*h));
             let expected = h + beta * (d - h);
             entropy_matters |= (expected - beta * d).abs() > 1e-4 * expected.abs() + 1e-6;
+            // β (hundreds with EDAC's small last layers) multiplies the f32 rounding of d and h.
+            let rounding = beta * 1e-6 * (d.abs() + h.abs());
             assert!(
-                (f64::from(*e) - expected).abs() <= 1e-6 + 1e-4 * expected.abs(),
+                (f64::from(*e) - expected).abs() <= 1e-6 + 1e-4 * expected.abs() + rounding,
                 "parameter {i}: {e} vs {h} + β·({d} − {h})"
             );
         }

@@ -25,10 +25,11 @@ use std::sync::Arc;
 
 use super::common::{
     ActorPolicy, Td3Critics, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values,
-    fill_state_actions, score_over_critics,
+    fill_state_actions, named_critic_scores,
 };
 use super::pic::{
-    CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
+    CandidateActions, CandidateScoring, PicConfig, PicWorkspace, best_candidates,
+    every_critic_scoring, pic_term,
 };
 use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
 use crate::data::Batch;
@@ -232,16 +233,20 @@ impl Td3 {
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
         let critics = &self.nets.critics;
         let critic_ws = &mut self.scratch.td3.critics;
-        let (aggregation, chosen) = (self.config.pic.aggregation, &self.scratch.scoring_critics);
-        let mut min_q = |inputs: &[f32], n: usize, out: &mut [f32]| {
-            score_over_critics(critics, critic_ws, inputs, n, aggregation, chosen, out);
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            named_critic_scores(critics, critic_ws, named, inputs, n, out);
+        };
+        let scoring = CandidateScoring {
+            aggregation: self.config.pic.aggregation,
+            critics: &self.scratch.scoring_critics,
+            score: &mut score,
         };
         best_candidates(
             &batch.observations,
             self.nets.obs_dim,
             &batch.indices,
             candidates,
-            &mut min_q,
+            scoring,
             &mut self.scratch.pic,
         );
     }

@@ -188,6 +188,64 @@ pub(crate) fn matmul(dst: MatMut<'_>, beta_dst: f32, alpha: f32, a: MatRef<'_>, 
     }
 }
 
+/// `dst[i] = Σ_j a[i, j] · w[j]` for every row `i` of the row-major `a` (`[dst.len(), w.len()]`).
+///
+/// Each row is summed in one fixed order (sixteen interleaved partial sums, then a fixed
+/// pairwise reduction), so a row's value does not depend on how many rows share the call. `gemm`'s
+/// matrix-vector path blocks by the number of rows, which moves the last bit; a layer with one
+/// output uses this instead, so that scoring a subset of rows reproduces their values in the
+/// whole batch exactly.
+///
+/// # Panics
+/// Panics if `a` does not hold `dst.len()` rows of `w.len()` values.
+pub(crate) fn row_dots(dst: &mut [f32], a: &[f32], w: &[f32]) {
+    assert_eq!(
+        a.len(),
+        dst.len() * w.len(),
+        "row_dots: {} values do not make {} rows of {}",
+        a.len(),
+        dst.len(),
+        w.len()
+    );
+    if w.is_empty() {
+        dst.fill(0.0);
+        return;
+    }
+    for (y, row) in dst.iter_mut().zip(a.chunks_exact(w.len())) {
+        *y = lane_dot(row, w);
+    }
+}
+
+fn lane_dot(x: &[f32], w: &[f32]) -> f32 {
+    const LANES: usize = 16;
+    let mut lanes = [0.0f32; LANES];
+    let (x_blocks, w_blocks) = (x.chunks_exact(LANES), w.chunks_exact(LANES));
+    let tail: f32 = x_blocks
+        .remainder()
+        .iter()
+        .zip(w_blocks.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (xs, ws) in x_blocks.zip(w_blocks) {
+        let (xs, ws): (&[f32; LANES], &[f32; LANES]) = (
+            xs.try_into().expect("a whole block"),
+            ws.try_into().expect("a whole block"),
+        );
+        for l in 0..LANES {
+            lanes[l] += xs[l] * ws[l];
+        }
+    }
+    // A fixed pairwise reduction: halves added lane by lane until one value is left.
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
+        }
+    }
+    lanes[0] + tail
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,6 +317,26 @@ mod tests {
             MatRef::row_major(&b, 2, 2),
         );
         assert_eq!(dst, [9.0, 1.0, 2.0, 9.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn row_dots_give_each_row_the_same_bits_whatever_the_row_count() {
+        let (rows, cols) = (300, 37);
+        let a: Vec<f32> = (0..rows * cols).map(|x| (x as f32 * 0.37).sin()).collect();
+        let w: Vec<f32> = (0..cols).map(|x| (x as f32 * 0.91).cos()).collect();
+        let mut all = vec![0.0; rows];
+        row_dots(&mut all, &a, &w);
+        for (i, y) in all.iter().enumerate() {
+            let naive: f32 = (0..cols).map(|j| a[i * cols + j] * w[j]).sum();
+            assert!((y - naive).abs() < 1e-4, "row {i}: {y} vs {naive}");
+        }
+        for (start, count) in [(0, 1), (5, 2), (17, 3), (100, 64), (299, 1)] {
+            let mut some = vec![0.0; count];
+            row_dots(&mut some, &a[start * cols..(start + count) * cols], &w);
+            for (k, y) in some.iter().enumerate() {
+                assert_eq!(y.to_bits(), all[start + k].to_bits(), "row {}", start + k);
+            }
+        }
     }
 
     #[test]

@@ -4,7 +4,10 @@
 //! with shape `[in_l, out_l]` followed by the bias `b_l` of length `out_l`, so a layer computes
 //! `Y = X · W_l + b_l` on a row-major batch `X` of shape `[batch, in_l]`. Gradients use the same
 //! layout, which lets [`crate::nn::Adam`] and [`soft_update`] treat a network as one slice.
-//! Each matmul is a `gemm` call; bias and activation are fused into one pass over its output.
+//! Each matmul is a `gemm` call, except in a layer with one output (a critic's or value's last
+//! layer), whose row dot products are summed in a fixed order so that a row's value never
+//! depends on the rows sharing its batch; bias and activation are fused into one pass over the
+//! output.
 //! An [`MlpWorkspace`] keeps the activations of the last forward pass for the backward pass and
 //! is reused across steps, so a training step allocates nothing once it has seen its batch size.
 
@@ -14,7 +17,7 @@ use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
-use super::linalg::{MatMut, MatRef, matmul};
+use super::linalg::{MatMut, MatRef, matmul, row_dots};
 use crate::rng::Rng;
 
 /// The activation applied to the last layer (hidden layers always use ReLU).
@@ -138,13 +141,21 @@ impl<'a> NetView<'a> {
                 &before[l - 1][..batch * slots.inputs]
             };
             let layer_output = &mut rest[0][..batch * slots.outputs];
-            matmul(
-                MatMut::row_major(layer_output, batch, slots.outputs),
-                0.0,
-                1.0,
-                MatRef::row_major(layer_input, batch, slots.inputs),
-                self.weight(slots),
-            );
+            if slots.outputs == 1 {
+                row_dots(
+                    layer_output,
+                    layer_input,
+                    &self.params[slots.weight..slots.bias],
+                );
+            } else {
+                matmul(
+                    MatMut::row_major(layer_output, batch, slots.outputs),
+                    0.0,
+                    1.0,
+                    MatRef::row_major(layer_input, batch, slots.inputs),
+                    self.weight(slots),
+                );
+            }
             let bias = &self.params[slots.bias..slots.end];
             let activation = if l == last_layer {
                 Some(self.output)
@@ -656,6 +667,27 @@ mod tests {
             let out = net.forward(row, 1, &mut single);
             for (a, b) in out.iter().zip(expected) {
                 assert!((a - b).abs() < 1e-6, "row output {a} vs batched {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_scalar_network_gives_each_row_the_same_bits_in_any_batch() {
+        let mut rng = stream(8, 0);
+        let net = Mlp::new(&[23, 64, 64, 1], OutputActivation::Identity, &mut rng).unwrap();
+        let rows = 700;
+        let input = uniform(&mut rng, rows * 23);
+        let mut ws = net.workspace(rows);
+        let whole = net.forward(&input, rows, &mut ws).to_vec();
+        for (start, count) in [(0, 1), (3, 2), (10, 5), (40, 17), (100, 256), (699, 1)] {
+            let mut part_ws = net.workspace(count);
+            let part = net.forward(
+                &input[start * 23..(start + count) * 23],
+                count,
+                &mut part_ws,
+            );
+            for (k, q) in part.iter().enumerate() {
+                assert_eq!(q.to_bits(), whole[start + k].to_bits(), "row {}", start + k);
             }
         }
     }
