@@ -439,6 +439,75 @@ fn bench_reports_every_algorithm() {
     );
 }
 
+/// `bench --profile` splits each step into its phases: shares adding up to the whole step, and
+/// the critics' phase of TD3+BC doing exactly the arithmetic of two critics' forward and
+/// backward passes.
+#[test]
+fn bench_profile_splits_each_step_into_phases() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let output = peerrl(&[
+        "bench",
+        "--transitions",
+        "5000",
+        "--steps",
+        "6",
+        "--warmup",
+        "1",
+        "--algo",
+        "td3-bc",
+        "--algo",
+        "iql",
+        "--algo",
+        "edac",
+        "--set",
+        "sac_n.hidden=[32, 32]",
+        "--set",
+        "sac_n.num_critics=3",
+        "--profile",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_success(&output);
+    assert!(stdout(&output).contains("| phase | ms/step | share | GFLOP/s |"));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for row in report["rows"].as_array().unwrap() {
+        let phases = row["profile"]["phases"].as_array().unwrap();
+        let name = |p: &serde_json::Value| p["name"].as_str().unwrap().to_string();
+        let names: Vec<String> = phases.iter().map(name).collect();
+        for wanted in ["sampling", "target", "critics", "actor", "Adam", "other"] {
+            assert!(
+                names.iter().any(|n| n == wanted),
+                "{}: {names:?}",
+                row["algo"]
+            );
+        }
+        let shares: f64 = phases.iter().map(|p| p["share"].as_f64().unwrap()).sum();
+        assert!(
+            (shares - 1.0).abs() < 1e-6,
+            "{}: shares {shares}",
+            row["algo"]
+        );
+    }
+    let td3 = &report["rows"][0];
+    assert_eq!(td3["algo"], "td3-bc");
+    let critics = td3["profile"]["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "critics")
+        .unwrap();
+    // Per critic and row: forward and weight gradient 23·256 + 256·256 + 256 multiply-adds
+    // each, hidden-layer input gradients 256·256 + 256; two critics, 256 rows, 2 FLOP each.
+    let expected = 2.0 * 2.0 * 256.0 * (2.0 * (23.0 * 256.0 + 65536.0 + 256.0) + 65792.0) / 1e9;
+    let measured = critics["gflop_per_step"].as_f64().unwrap();
+    assert!(
+        (measured - expected).abs() < 0.01 * expected,
+        "critics {measured} GFLOP per step, expected {expected}"
+    );
+}
+
 #[test]
 fn unknown_algorithm_is_a_clear_error() {
     let output = peerrl(&[

@@ -2,6 +2,9 @@
 //! backward pass, a 10-member ensemble's forward pass, PIC's candidate evaluation, and the peer
 //! index build. Throughput is reported in floating-point operations (2 per multiply-add of the
 //! matmuls; bias, activation and the rest uncounted), so criterion's "elem/s" reads as FLOP/s.
+//! The network kernels run twice, in a pool of one thread and in one of two (ids ending in
+//! `1 thread` / `2 threads`): one core's rate and the two cores' rate, the yardstick of the
+//! profile `peerrl bench --profile` prints.
 //!
 //! `cargo bench -p peerrl --bench kernels`
 
@@ -29,33 +32,48 @@ fn inputs(rows: usize, width: usize) -> Vec<f32> {
         .collect()
 }
 
+/// A pool of one thread and one of two, with the suffix their benchmark ids carry.
+fn pools() -> [(rayon::ThreadPool, &'static str); 2] {
+    [(1, "1 thread"), (2, "2 threads")].map(|(threads, name)| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
+        (pool, name)
+    })
+}
+
 fn critic(c: &mut Criterion) {
     let sizes = [OBS + ACT, HIDDEN, HIDDEN, 1];
     let mut rng = peerrl::rng::seeded(0);
     let net = Mlp::new(&sizes, OutputActivation::Identity, &mut rng).expect("builds");
     let mut group = c.benchmark_group("critic 23-256-256-1");
-    // PIC-TD3 evaluates both critics on every candidate of the batch: 256 × 11 rows.
-    for rows in [BATCH, BATCH * 11] {
-        let x = inputs(rows, OBS + ACT);
-        let mut ws = net.workspace(rows);
-        group.throughput(Throughput::Elements(forward_flops(&sizes, rows)));
-        group.bench_with_input(BenchmarkId::new("forward", rows), &rows, |b, &rows| {
-            b.iter(|| net.forward(&x, rows, &mut ws)[0]);
+    for (pool, threads) in pools() {
+        // PIC-TD3 evaluates both critics on every candidate of the batch: 256 × 11 rows.
+        for rows in [BATCH, BATCH * 11] {
+            let x = inputs(rows, OBS + ACT);
+            let mut ws = net.workspace(rows);
+            group.throughput(Throughput::Elements(forward_flops(&sizes, rows)));
+            group.bench_function(BenchmarkId::new(format!("forward, {threads}"), rows), |b| {
+                pool.install(|| b.iter(|| net.forward(&x, rows, &mut ws)[0]));
+            });
+        }
+        let x = inputs(BATCH, OBS + ACT);
+        let mut ws = net.workspace(BATCH);
+        let d_out = vec![1.0 / BATCH as f32; BATCH];
+        let mut grads = vec![0.0; net.num_params()];
+        // Backward: the weight gradient and the input gradient, two matmuls per layer.
+        group.throughput(Throughput::Elements(3 * forward_flops(&sizes, BATCH)));
+        group.bench_function(format!("forward + backward, 256 rows, {threads}"), |b| {
+            pool.install(|| {
+                b.iter(|| {
+                    net.forward(&x, BATCH, &mut ws);
+                    net.backward(&mut ws, &d_out, &mut grads, None);
+                    grads[0]
+                });
+            });
         });
     }
-    let x = inputs(BATCH, OBS + ACT);
-    let mut ws = net.workspace(BATCH);
-    let d_out = vec![1.0 / BATCH as f32; BATCH];
-    let mut grads = vec![0.0; net.num_params()];
-    // Backward: the weight gradient and the input gradient, two matmuls per layer.
-    group.throughput(Throughput::Elements(3 * forward_flops(&sizes, BATCH)));
-    group.bench_function("forward + backward, 256 rows", |b| {
-        b.iter(|| {
-            net.forward(&x, BATCH, &mut ws);
-            net.backward(&mut ws, &d_out, &mut grads, None);
-            grads[0]
-        });
-    });
     group.finish();
 }
 
@@ -70,9 +88,11 @@ fn ensemble(c: &mut Criterion) {
     group.throughput(Throughput::Elements(
         members as u64 * forward_flops(&sizes, BATCH),
     ));
-    group.bench_function("forward, 256 rows", |b| {
-        b.iter(|| net.forward(&x, BATCH, &mut ws)[0]);
-    });
+    for (pool, threads) in pools() {
+        group.bench_function(format!("forward, 256 rows, {threads}"), |b| {
+            pool.install(|| b.iter(|| net.forward(&x, BATCH, &mut ws)[0]));
+        });
+    }
     group.finish();
 }
 

@@ -43,6 +43,10 @@ pub struct BenchArgs {
     /// Steps timed per environment.
     #[arg(long, default_value_t = 20_000)]
     env_steps: usize,
+    /// Also split each algorithm's step into its phases (target, critics, actor, a*
+    /// selection, Adam, sampling, ...): time, share and GFLOP/s of each.
+    #[arg(long)]
+    profile: bool,
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -71,6 +75,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         train: TrainConfig::resolve(None, &args.overrides)?,
         envs: args.envs,
         env_steps: args.env_steps,
+        profile: args.profile,
         ..BenchConfig::default()
     };
     let report = bench(

@@ -861,8 +861,9 @@ impl Td3Critics<'_> {
         }
     }
 
-    /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic, one Adam step each (Algorithm 2).
-    pub(crate) fn update_critics(&mut self, batch: &Batch) -> (f32, f32) {
+    /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic (Algorithm 2): its gradient into the
+    /// critic's buffer, for [`Td3Critics::step_critics`]. Returns the summed loss and mean Q.
+    pub(crate) fn critic_gradients(&mut self, batch: &Batch) -> (f32, f32) {
         let b = batch.size;
         fill_state_actions(
             &batch.observations,
@@ -877,10 +878,9 @@ impl Td3Critics<'_> {
             .critics
             .par_iter_mut()
             .zip(self.critic_ws.par_iter_mut())
-            .zip(self.critic_optimizers.par_iter_mut())
             .zip(self.d_q.par_iter_mut())
             .zip(self.critic_grads.par_iter_mut())
-            .map(|((((critic, ws), optimizer), d_q), grads)| {
+            .map(|(((critic, ws), d_q), grads)| {
                 d_q.resize(b, 0.0);
                 let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
                 let q = critic.forward(state_actions, b, ws);
@@ -891,7 +891,6 @@ impl Td3Critics<'_> {
                     *d_q = 2.0 * error / b as f32;
                 }
                 critic.backward(ws, d_q, grads, None);
-                optimizer.step(critic.params_mut(), grads);
                 (loss, q_sum)
             })
             .collect();
@@ -899,6 +898,18 @@ impl Td3Critics<'_> {
         let q_sum: f64 = per_critic.iter().map(|p| p.1).sum();
         let q_mean = q_sum / (b * self.critics.len()) as f64;
         (loss as f32, q_mean as f32)
+    }
+
+    /// One Adam step on every critic with the gradients of [`Td3Critics::critic_gradients`].
+    pub(crate) fn step_critics(&mut self) {
+        for ((critic, optimizer), grads) in self
+            .critics
+            .iter_mut()
+            .zip(self.critic_optimizers.iter_mut())
+            .zip(self.critic_grads.iter())
+        {
+            optimizer.step(critic.params_mut(), grads);
+        }
     }
 }
 

@@ -41,7 +41,7 @@ use super::common::{
     CheckpointReader, GaussianActor, PolicySamples, adam_counter, ensemble_min_q, fill_normal,
     layer_sizes, mean, temperature_tensors, validate_hidden,
 };
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, PolicyWorkspace, TanhGaussianPolicy,
@@ -210,6 +210,7 @@ pub struct Cql {
     /// Updates so far.
     iterations: u64,
     scratch: Scratch,
+    clock: PhaseClock,
 }
 
 /// Buffers reused by every update; row counts follow the batch size B and n.
@@ -338,6 +339,7 @@ impl Cql {
             obs_dim,
             act_dim,
             config,
+            clock: PhaseClock::default(),
         })
     }
 
@@ -622,14 +624,19 @@ impl Algorithm for Cql {
         self.iterations += 1;
         let b = batch.size;
         self.draw_noise(b, rng);
+        self.clock.start();
         self.repeat_states(batch);
         let alpha = self.alpha();
 
         let actor = self.actor_loss_and_gradient(batch, alpha);
+        self.clock.lap("actor");
         let target_q = self.compute_td_target(batch, alpha);
+        self.clock.lap("target");
         self.sample_policy_actions(b * self.config.num_sampled_actions);
+        self.clock.lap("sampled actions");
         let alpha_prime = self.alpha_prime();
         let critic = self.critic_loss_and_gradient(batch, alpha_prime);
+        self.clock.lap("critics");
 
         let alpha_prime_loss = self
             .config
@@ -640,14 +647,17 @@ impl Algorithm for Cql {
         } else {
             0.0
         };
+        self.clock.lap("temperature");
         self.actor.step(&self.scratch.actor.grads);
         self.critic_optimizer
             .step(self.critics.params_mut(), &self.scratch.critic_grads);
+        self.clock.lap("Adam");
         if self
             .iterations
             .is_multiple_of(self.config.target_update_period)
         {
             soft_update_ensemble(&mut self.critic_targets, &self.critics, self.config.tau);
+            self.clock.lap("soft update");
         }
 
         let mut metrics = Metrics::default();
@@ -722,6 +732,10 @@ impl Algorithm for Cql {
             adam_counter("log_alpha", self.temperature.adam()),
             adam_counter("log_alpha_prime", &self.alpha_prime_optimizer),
         ]
+    }
+
+    fn phase_clock(&mut self) -> Option<&mut PhaseClock> {
+        Some(&mut self.clock)
     }
 
     fn load(

@@ -45,7 +45,9 @@ use super::common::{
 use super::pic::{
     CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
 };
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
+use super::{
+    AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy, add_clipped_gaussian_noise,
+};
 use crate::data::Batch;
 use crate::nn::{Adam, Mlp, MlpWorkspace, OutputActivation, soft_update};
 use crate::rng::Rng;
@@ -255,6 +257,7 @@ pub struct Iql {
     /// Updates so far (CORL's `total_it`).
     iterations: u64,
     scratch: Scratch,
+    clock: PhaseClock,
 }
 
 impl Iql {
@@ -328,6 +331,7 @@ impl Iql {
             iterations: 0,
             scratch,
             config,
+            clock: PhaseClock::default(),
         })
     }
 
@@ -410,8 +414,10 @@ impl Iql {
         }
         self.value
             .backward(&mut s.value, &s.d_output, &mut s.value_grads, None);
+        self.clock.lap("value");
         self.value_optimizer
             .step(self.value.params_mut(), &s.value_grads);
+        self.clock.lap("Adam");
         (loss, v_mean)
     }
 
@@ -438,7 +444,9 @@ impl Iql {
                 *d = 2.0 * error / (b * num_critics) as f32;
             }
             critic.backward(ws, &s.d_output, &mut s.critic_grads, None);
+            self.clock.lap("critics");
             optimizer.step(critic.params_mut(), &s.critic_grads);
+            self.clock.lap("Adam");
         }
         (loss, q_sum / (b * num_critics) as f64)
     }
@@ -467,6 +475,7 @@ impl Iql {
     fn update_actor(&mut self, batch: &Batch, metrics: &mut Metrics) {
         let lr = self.actor_lr();
         let (weighted_bc, pic_loss) = self.actor_loss_and_gradients(batch);
+        self.clock.lap("actor");
         self.actor_optimizer.set_lr(lr);
         self.actor_optimizer
             .step(self.actor.params_mut(), &self.scratch.actor_grads);
@@ -483,6 +492,7 @@ impl Iql {
                 / self.act_dim as f64;
             metrics.push("log_std", mean_log_std);
         }
+        self.clock.lap("Adam");
         let s = &self.scratch;
         let b = batch.size as f64;
         metrics.push("actor_loss", weighted_bc + pic_loss.unwrap_or(0.0));
@@ -571,6 +581,7 @@ impl Algorithm for Iql {
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> Result<Metrics, AlgoError> {
         self.iterations += 1;
         let mut metrics = Metrics::default();
+        self.clock.start();
 
         // PIC: candidates from peer states, a* by min(Q̂1, Q̂2), before the critics move.
         if let Some(pic) = &self.config.pic {
@@ -579,10 +590,12 @@ impl Algorithm for Iql {
             pic.aggregation
                 .scoring_critics(self.critic_targets.len(), rng, chosen);
             self.select_a_star(batch, &candidates);
+            self.clock.lap("a* selection");
         }
 
         // y = r + γ(1 − done)V(s′), from V before its step (CORL's `next_v`).
         self.compute_q_target(batch);
+        self.clock.lap("target");
 
         // L_V: expectile regression of V toward Q̂(s, a); keeps A = Q̂ − V for the actor.
         let (value_loss, v_mean) = self.update_value(batch);
@@ -599,6 +612,7 @@ impl Algorithm for Iql {
         metrics.push("q_loss", q_loss);
         metrics.push("q_data", q_mean);
         self.soft_update_targets();
+        self.clock.lap("soft update");
 
         // L_π: advantage-weighted behaviour cloning (+ δ·E‖μ(s) − a*‖ for PIC-IQL).
         self.update_actor(batch, &mut metrics);
@@ -709,6 +723,10 @@ impl Algorithm for Iql {
         }
         self.critic_set().push_counters(&mut counters);
         counters
+    }
+
+    fn phase_clock(&mut self) -> Option<&mut PhaseClock> {
+        Some(&mut self.clock)
     }
 
     fn load(

@@ -29,6 +29,7 @@ pub mod bc;
 pub mod bear;
 pub mod cql;
 pub mod iql;
+pub mod phase_clock;
 pub mod pic;
 pub mod prdc;
 pub mod sac_n;
@@ -37,6 +38,8 @@ pub mod td3_bc;
 mod common;
 #[cfg(test)]
 mod fixtures;
+
+pub use phase_clock::PhaseClock;
 
 use std::fmt;
 use std::str::FromStr;
@@ -317,6 +320,11 @@ pub trait Algorithm: Send {
     fn has_critic(&self) -> bool {
         true
     }
+    /// The clock `update` marks its phases on, for a profile of the step; `None` where
+    /// `update` marks none. Off unless switched on; training never switches it on.
+    fn phase_clock(&mut self) -> Option<&mut PhaseClock> {
+        None
+    }
     /// Every tensor of the training state: networks, targets, optimiser moments.
     fn tensors(&self) -> Vec<NamedTensor>;
     /// Every integer counter of the training state (update counts, optimiser steps).
@@ -350,5 +358,105 @@ pub(crate) fn add_clipped_gaussian_noise(actions: &mut [f32], sigma: f32, rng: &
     for a in actions {
         let noise: f32 = StandardNormal.sample(rng);
         *a = (*a + sigma * noise).clamp(-1.0, 1.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixtures::{batch_of_rows, random_rows};
+    use super::iql::{Iql, IqlConfig};
+    use super::sac_n::{SacN, SacNConfig, SacVariant};
+    use super::td3_bc::{Constraint, Td3, Td3Config};
+    use super::*;
+
+    /// Builds a fresh algorithm.
+    type Build<'a> = &'a (dyn Fn() -> Box<dyn Algorithm> + Sync);
+
+    /// The bits of a trained state: each tensor's, the counters, and every metric logged.
+    #[derive(PartialEq)]
+    struct TrainedBits {
+        tensors: Vec<(String, Vec<u32>)>,
+        counters: Vec<(String, u64)>,
+        metrics: Vec<u64>,
+    }
+
+    /// Every tensor, counter and metric bit of `steps` updates of a fresh `build()` on batches
+    /// of 256 rows, run inside a pool of `threads` threads.
+    fn train_in_pool(threads: usize, steps: usize, build: Build<'_>) -> TrainedBits {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let (obs_dim, act_dim) = (17, 6);
+            let data = random_rows(1024, obs_dim, act_dim, 1.0, 7);
+            let mut algorithm = build();
+            let mut rng = crate::rng::seeded(3);
+            let mut metric_bits = Vec::new();
+            for step in 0..steps {
+                let rows: Vec<usize> = (0..256).map(|i| (i * 13 + step * 101) % 1024).collect();
+                let batch = batch_of_rows(
+                    &data,
+                    obs_dim,
+                    act_dim,
+                    &rows,
+                    |x| 0.9 * x,
+                    |r| (r % 7) as f32 / 7.0,
+                );
+                let metrics = algorithm.update(&batch, &mut rng).unwrap();
+                metric_bits.extend(metrics.values().iter().map(|(_, v)| v.to_bits()));
+            }
+            TrainedBits {
+                tensors: algorithm
+                    .tensors()
+                    .into_iter()
+                    .map(|t| (t.name, t.values.iter().map(|x| x.to_bits()).collect()))
+                    .collect(),
+                counters: algorithm.counters(),
+                metrics: metric_bits,
+            }
+        })
+    }
+
+    /// The matrix products, Adam and Polyak passes split over two threads, and the critics
+    /// spread over them, change no bit of a 256-256 training against one thread.
+    #[test]
+    fn a_short_training_has_the_same_bits_on_one_thread_and_on_two() {
+        let hidden = vec![256, 256];
+        let td3_bc = || -> Box<dyn Algorithm> {
+            let config = Td3Config {
+                constraint: Constraint::Bc,
+                hidden: hidden.clone(),
+                ..Td3Config::default()
+            };
+            Box::new(Td3::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
+        };
+        let iql = || -> Box<dyn Algorithm> {
+            let config = IqlConfig {
+                hidden: hidden.clone(),
+                total_steps: 100,
+                ..IqlConfig::default()
+            };
+            Box::new(Iql::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
+        };
+        let edac = || -> Box<dyn Algorithm> {
+            let config = SacNConfig {
+                variant: SacVariant::Edac,
+                hidden: hidden.clone(),
+                num_critics: 10,
+                ..SacNConfig::default()
+            };
+            Box::new(SacN::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
+        };
+        let builds: [(&str, Build<'_>); 3] = [("td3-bc", &td3_bc), ("iql", &iql), ("edac", &edac)];
+        for (name, build) in builds {
+            let one = train_in_pool(1, 4, build);
+            let two = train_in_pool(2, 4, build);
+            assert!(
+                !one.tensors.is_empty() && !one.metrics.is_empty(),
+                "{name} trained nothing"
+            );
+            assert!(one == two, "{name}: one thread and two differ");
+        }
     }
 }

@@ -383,7 +383,8 @@ impl Algorithm for Prdc {
 
         let mut critics = self.td3_critics();
         critics.compute_q_target(batch, rng);
-        let (critic_loss, q_data) = critics.update_critics(batch);
+        let (critic_loss, q_data) = critics.critic_gradients(batch);
+        critics.step_critics();
         metrics.push("critic_loss", f64::from(critic_loss));
         metrics.push("q_data", f64::from(q_data));
 

@@ -55,7 +55,7 @@ use super::common::{
 use super::pic::{
     CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
 };
-use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, Policy};
+use super::{AlgoError, AlgoName, Algorithm, Metrics, NamedTensor, PhaseClock, Policy};
 use crate::data::Batch;
 use crate::nn::{
     Adam, AdamConfig, EnsembleMlp, EnsembleWorkspace, TanhCorrection, TanhGaussianPolicy,
@@ -292,6 +292,7 @@ pub struct SacN {
     /// Updates so far.
     iterations: u64,
     scratch: Scratch,
+    clock: PhaseClock,
 }
 
 impl SacN {
@@ -349,6 +350,7 @@ impl SacN {
             iterations: 0,
             scratch,
             config,
+            clock: PhaseClock::default(),
         })
     }
 
@@ -453,6 +455,7 @@ impl SacN {
 
         self.critics
             .backward(&mut s.critics, &s.d_q, &mut s.critic_grads);
+        self.clock.lap("critics");
         let mut critic_loss = td_loss;
         if self.config.variant.diversity() && n > 1 {
             let es = self.critics.diversity_loss_and_grad(
@@ -463,9 +466,11 @@ impl SacN {
             );
             critic_loss += f64::from(es);
             metrics.push("es_loss", f64::from(es));
+            self.clock.lap("ES term");
         }
         self.critic_optimizer
             .step(self.critics.params_mut(), &s.critic_grads);
+        self.clock.lap("Adam");
         metrics.push("critic_loss", critic_loss);
         metrics.push("q_mean", q_mean);
         if let Some(q_std) = q_std {
@@ -526,7 +531,9 @@ impl SacN {
             }
         }
         sampled.backward(&self.actor.policy, alpha_ent);
+        self.clock.lap("actor");
         self.actor.step(&sampled.grads);
+        self.clock.lap("Adam");
 
         let actor_loss = entropy_term + f64::from(beta) * l1 + f64::from(pic_loss);
         metrics.push("actor_loss", actor_loss);
@@ -564,6 +571,7 @@ impl Algorithm for SacN {
         self.iterations += 1;
         let mut metrics = Metrics::default();
         self.draw_noise(batch.size, rng);
+        self.clock.start();
 
         // Algorithm 1: find the peer states, build A′, select a* by min over all N critics.
         if self.config.variant.uses_pic() {
@@ -575,18 +583,22 @@ impl Algorithm for SacN {
                 .aggregation
                 .scoring_critics(members, rng, chosen);
             self.select_a_star(batch, &candidates);
+            self.clock.lap("a* selection");
         }
 
         // Algorithm 1: update θ_i by minimising L_EPIC(θ_i) (TD error + ES).
         self.compute_q_target(batch);
+        self.clock.lap("target");
         self.update_critics(batch, &mut metrics);
 
         // Algorithm 1: update φ with L_EPIC(φ) = β·L1 + δ·E[d_PIC]; then α_ent.
         let mean_log_pi = self.update_actor(batch, &mut metrics);
         self.update_temperature(mean_log_pi, &mut metrics);
+        self.clock.lap("temperature");
 
         // Algorithm 1: θ′_i ← τθ_i + (1 − τ)θ′_i.
         self.soft_update_targets();
+        self.clock.lap("soft update");
         Ok(metrics)
     }
 
@@ -659,6 +671,10 @@ impl Algorithm for SacN {
             adam_counter("critics", &self.critic_optimizer),
             adam_counter("log_alpha", self.temperature.adam()),
         ]
+    }
+
+    fn phase_clock(&mut self) -> Option<&mut PhaseClock> {
+        Some(&mut self.clock)
     }
 
     fn load(

@@ -24,13 +24,15 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, Td3Critics, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values,
-    fill_state_actions, score_over_critics,
+    ActorPolicy, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values, fill_state_actions,
+    score_over_critics,
 };
 use super::pic::{
     CandidateActions, PicConfig, PicWorkspace, best_candidates, every_critic_scoring, pic_term,
 };
-use super::{AlgoError, Algorithm, Metrics, NamedTensor, Policy, add_clipped_gaussian_noise};
+use super::{
+    AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy, add_clipped_gaussian_noise,
+};
 use crate::data::Batch;
 use crate::nn::MlpWorkspace;
 use crate::rng::Rng;
@@ -175,6 +177,7 @@ pub struct Td3 {
     nets: Td3Networks,
     candidates: Option<Arc<CandidateActions>>,
     scratch: Scratch,
+    clock: PhaseClock,
 }
 
 impl Td3 {
@@ -210,22 +213,13 @@ impl Td3 {
             candidates,
             scratch,
             config,
+            clock: PhaseClock::default(),
         })
     }
 
     /// The configuration this agent was built with.
     pub fn config(&self) -> &Td3Config {
         &self.config
-    }
-
-    /// TD3's critic half: its networks and buffers, borrowed for one step.
-    fn td3_critics(&mut self) -> Td3Critics<'_> {
-        let targets = Td3Targets {
-            discount: self.config.discount,
-            target_noise: self.config.target_noise,
-            target_noise_clip: self.config.target_noise_clip,
-        };
-        self.nets.critic_half(&targets, &mut self.scratch.td3)
     }
 
     /// a* for the batch from the current critics (Eq. 6, without gradient).
@@ -316,6 +310,7 @@ impl Td3 {
 
         // dL/dπ = −λ/B · ∂Q1/∂a + d(constraint)/dπ.
         self.nets.actor_gradient(&mut s.td3, lambda, b);
+        self.clock.lap("actor");
         self.nets
             .actor_optimizer
             .step(self.nets.actor.params_mut(), &s.td3.actor_grads);
@@ -344,6 +339,7 @@ impl Algorithm for Td3 {
             .nets
             .iterations
             .is_multiple_of(self.config.policy_delay);
+        self.clock.start();
 
         // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
         if actor_step && self.config.constraint == Constraint::Pic {
@@ -354,19 +350,31 @@ impl Algorithm for Td3 {
                 .aggregation
                 .scoring_critics(self.nets.critics.len(), rng, chosen);
             self.select_a_star(batch, &candidates);
+            self.clock.lap("a* selection");
         }
 
         // Algorithm 2: update θ_i by minimising L(θ_i).
-        let mut critics = self.td3_critics();
+        let targets = Td3Targets {
+            discount: self.config.discount,
+            target_noise: self.config.target_noise,
+            target_noise_clip: self.config.target_noise_clip,
+        };
+        let mut critics = self.nets.critic_half(&targets, &mut self.scratch.td3);
         critics.compute_q_target(batch, rng);
-        let (critic_loss, q_data) = critics.update_critics(batch);
+        self.clock.lap("target");
+        let (critic_loss, q_data) = critics.critic_gradients(batch);
+        self.clock.lap("critics");
+        critics.step_critics();
+        self.clock.lap("Adam");
         metrics.push("critic_loss", f64::from(critic_loss));
         metrics.push("q_data", f64::from(q_data));
 
         // Algorithm 2: if t mod d, update φ with L_PT(φ) and the target networks.
         if actor_step {
             self.update_actor(batch, &mut metrics);
+            self.clock.lap("Adam");
             self.nets.soft_update_targets(self.config.tau);
+            self.clock.lap("soft update");
         }
         Ok(metrics)
     }
@@ -426,6 +434,10 @@ impl Algorithm for Td3 {
 
     fn counters(&self) -> Vec<(String, u64)> {
         self.nets.counters()
+    }
+
+    fn phase_clock(&mut self) -> Option<&mut PhaseClock> {
+        Some(&mut self.clock)
     }
 
     fn load(

@@ -5,6 +5,11 @@
 //!
 //! The data are random, so the numbers measure the code, not learning. Ratios between rows of
 //! one run are what to compare; absolute numbers depend on the machine and its load.
+//!
+//! With [`BenchConfig::profile`] each algorithm's timed steps are also split into the phases
+//! its `update` marks on its [`PhaseClock`], plus the batch sampling around them, each with its
+//! share of the step and the FLOP rate of its matrix products (counted by
+//! [`crate::nn::count_multiply_adds`] while the steps run).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -12,8 +17,9 @@ use std::time::Instant;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use crate::algos::AlgoName;
+use crate::algos::{AlgoName, PhaseClock};
 use crate::data::{Batch, Dataset, DatasetParts};
+use crate::nn::{count_multiply_adds, multiply_adds_counted};
 use crate::rng;
 
 use crate::run::config::build_algorithm;
@@ -45,6 +51,9 @@ pub struct BenchConfig {
     /// Steps timed per environment.
     #[serde(default = "default_env_steps")]
     pub env_steps: usize,
+    /// Also split each algorithm's timed steps into the phases of its update.
+    #[serde(default)]
+    pub profile: bool,
 }
 
 fn default_env_steps() -> usize {
@@ -64,6 +73,7 @@ impl Default for BenchConfig {
             train: TrainConfig::default(),
             envs: Vec::new(),
             env_steps: default_env_steps(),
+            profile: false,
         }
     }
 }
@@ -80,6 +90,77 @@ pub struct BenchRow {
     /// Its networks' hidden sizes and critic count, as configured.
     #[serde(default)]
     pub networks: String,
+    /// Where the timed steps went, when profiled.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile: Option<StepProfile>,
+}
+
+/// Where an algorithm's timed steps went: its update's phases and the sampling of the batches.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StepProfile {
+    /// GFLOP (2 per multiply-add of the matrix products) of one step, on average.
+    pub gflop_per_step: f64,
+    /// The whole step's matmul GFLOP per second of wall time, sampling included.
+    pub gflop_per_second: f64,
+    /// The phases, in the order they first ran; `sampling` first, then the update's phases,
+    /// then `other` for the update time no phase accounts for.
+    pub phases: Vec<PhaseRow>,
+}
+
+/// One phase of a profiled step.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PhaseRow {
+    /// The phase.
+    pub name: String,
+    /// Mean milliseconds per step spent in it.
+    pub ms_per_step: f64,
+    /// Its share of the whole step's time.
+    pub share: f64,
+    /// GFLOP of its matrix products per step, on average.
+    pub gflop_per_step: f64,
+    /// GFLOP per second of its matrix products, when it has any.
+    pub gflop_per_second: Option<f64>,
+}
+
+impl StepProfile {
+    /// The profile of `steps` steps from the clock's totals, the time spent sampling their
+    /// batches, the whole updates' time, and the multiply-adds counted over the updates.
+    fn new(
+        steps: u64,
+        clock: &PhaseClock,
+        sampling_seconds: f64,
+        update_seconds: f64,
+        multiply_adds: u64,
+    ) -> Self {
+        let steps_f = steps.max(1) as f64;
+        let total_seconds = (sampling_seconds + update_seconds).max(1e-12);
+        let row = |name: &str, seconds: f64, multiply_adds: u64| PhaseRow {
+            name: name.to_string(),
+            ms_per_step: 1e3 * seconds / steps_f,
+            share: seconds / total_seconds,
+            gflop_per_step: 2.0 * multiply_adds as f64 / steps_f / 1e9,
+            gflop_per_second: (multiply_adds > 0 && seconds > 0.0)
+                .then(|| 2.0 * multiply_adds as f64 / seconds / 1e9),
+        };
+        let mut phases = vec![row("sampling", sampling_seconds, 0)];
+        let (mut marked_seconds, mut marked_multiply_adds) = (0.0, 0);
+        for total in clock.totals() {
+            let seconds = total.time.as_secs_f64();
+            marked_seconds += seconds;
+            marked_multiply_adds += total.multiply_adds;
+            phases.push(row(total.name, seconds, total.multiply_adds));
+        }
+        phases.push(row(
+            "other",
+            (update_seconds - marked_seconds).max(0.0),
+            multiply_adds.saturating_sub(marked_multiply_adds),
+        ));
+        Self {
+            gflop_per_step: 2.0 * multiply_adds as f64 / steps_f / 1e9,
+            gflop_per_second: 2.0 * multiply_adds as f64 / total_seconds / 1e9,
+            phases,
+        }
+    }
 }
 
 /// The hidden sizes and number of critics `algo` trains with under `config`.
@@ -130,7 +211,8 @@ pub struct BenchReport {
     /// (Linux: VmHWM after resetting it; absent elsewhere).
     #[serde(default)]
     pub peer_index_peak_rss_bytes: Option<u64>,
-    /// Rayon worker threads (the peer index build uses them all; updates use one).
+    /// Rayon worker threads (the peer index build uses them all, and updates split their large
+    /// matrix products, independent networks and long element-wise passes over them).
     pub threads: usize,
     /// One row per algorithm.
     pub rows: Vec<BenchRow>,
@@ -243,14 +325,31 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
             dataset.sample_into(&mut batch_rng, &mut batch);
             algorithm.update(&batch, &mut noise_rng)?;
         }
+        let profiling = config.profile;
+        if profiling {
+            if let Some(clock) = algorithm.phase_clock() {
+                clock.set_on(true);
+            }
+            count_multiply_adds(true);
+        }
+        let counted_before = multiply_adds_counted();
         let mut times = Vec::with_capacity(config.steps as usize);
+        let mut sampling_seconds = 0.0;
         for _ in 0..config.steps {
+            let sampling = Instant::now();
             dataset.sample_into(&mut batch_rng, &mut batch);
             let started = Instant::now();
+            sampling_seconds += (started - sampling).as_secs_f64();
             algorithm.update(&batch, &mut noise_rng)?;
             times.push(started.elapsed().as_secs_f64());
         }
         let total: f64 = times.iter().sum();
+        let profile = profiling.then(|| {
+            count_multiply_adds(false);
+            let multiply_adds = multiply_adds_counted() - counted_before;
+            let clock = algorithm.phase_clock().cloned().unwrap_or_default();
+            StepProfile::new(config.steps, &clock, sampling_seconds, total, multiply_adds)
+        });
         times.sort_by(f64::total_cmp);
         let median = times.get(times.len() / 2).copied().unwrap_or(0.0);
         rows.push(BenchRow {
@@ -258,6 +357,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
             median_ms_per_step: 1e3 * median,
             steps_per_second: times.len() as f64 / total.max(1e-12),
             networks: networks_of(&train, algo),
+            profile,
         });
     }
     let env_rows = config
@@ -318,6 +418,26 @@ impl BenchReport {
                 "| {} | {} | {:.3} | {:.1} |\n",
                 row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
             );
+        }
+        for row in &self.rows {
+            if let Some(profile) = &row.profile {
+                out += &format!(
+                    "\n{}: {:.3} GFLOP per step, {:.1} GFLOP/s over the whole step\n\n\
+                     | phase | ms/step | share | GFLOP/s |\n|---|---:|---:|---:|\n",
+                    row.algo, profile.gflop_per_step, profile.gflop_per_second
+                );
+                for phase in &profile.phases {
+                    let rate = phase
+                        .gflop_per_second
+                        .map_or_else(|| "—".to_string(), |r| format!("{r:.1}"));
+                    out += &format!(
+                        "| {} | {:.3} | {:.1} % | {rate} |\n",
+                        phase.name,
+                        phase.ms_per_step,
+                        100.0 * phase.share
+                    );
+                }
+            }
         }
         if !self.env_rows.is_empty() {
             out += &format!(

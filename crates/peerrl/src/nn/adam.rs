@@ -3,11 +3,14 @@
 //! Same arithmetic as PyTorch's single-tensor CPU path: L2 weight decay added to the gradient,
 //! `m ← m + (1 − β1)(g − m)`, `v ← β2·v + (1 − β2)·g²`, bias corrections computed in f64 from the
 //! step count, and `θ ← θ − (lr / (1 − β1ᵗ)) · m / (sqrt(v) / sqrt(1 − β2ᵗ) + ε)`, so ε is added
-//! after the second-moment correction exactly as torch does.
+//! after the second-moment correction exactly as torch does. Long parameter vectors are
+//! updated in chunks over rayon's threads; each element's arithmetic is the same either way.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
+use super::chunks::{CHUNK_LEN, split_over_threads};
 
 /// Adam's hyper-parameters; `Default` is torch's defaults with a learning rate of 3e-4.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -93,21 +96,33 @@ impl Adam {
         let bias_correction2_sqrt = ((1.0 - f64::from(beta2).powf(t)).sqrt()) as f32;
         let neg_step_size = (-f64::from(lr) / bias_correction1) as f32;
         let (one_minus_beta1, one_minus_beta2) = (1.0 - beta1, 1.0 - beta2);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.first_moment)
-            .zip(&mut self.second_moment)
-        {
-            let g = if weight_decay == 0.0 {
-                g
-            } else {
-                g + weight_decay * *p
-            };
-            *m += one_minus_beta1 * (g - *m);
-            *v = *v * beta2 + one_minus_beta2 * g * g;
-            let denom = v.sqrt() / bias_correction2_sqrt + eps;
-            *p += neg_step_size * *m / denom;
+        let update = |params: &mut [f32], grads: &[f32], first: &mut [f32], second: &mut [f32]| {
+            for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(first).zip(second) {
+                let g = if weight_decay == 0.0 {
+                    g
+                } else {
+                    g + weight_decay * *p
+                };
+                *m += one_minus_beta1 * (g - *m);
+                *v = *v * beta2 + one_minus_beta2 * g * g;
+                let denom = v.sqrt() / bias_correction2_sqrt + eps;
+                *p += neg_step_size * *m / denom;
+            }
+        };
+        if split_over_threads(n) {
+            params
+                .par_chunks_mut(CHUNK_LEN)
+                .zip(grads.par_chunks(CHUNK_LEN))
+                .zip(self.first_moment.par_chunks_mut(CHUNK_LEN))
+                .zip(self.second_moment.par_chunks_mut(CHUNK_LEN))
+                .for_each(|(((p, g), m), v)| update(p, g, m, v));
+        } else {
+            update(
+                params,
+                grads,
+                &mut self.first_moment,
+                &mut self.second_moment,
+            );
         }
     }
 

@@ -6,6 +6,31 @@
 //! `gemm::gemm` sound. Views may have any strides (a transpose is a stride swap, a column block is
 //! an offset plus the parent's row stride, one member of a stacked ensemble is an offset), so a
 //! batched call over equally strided members is a loop of [`matmul`] calls on offset views.
+//!
+//! Large products are split over rayon's threads by `gemm` itself, which hands each thread whole
+//! tiles of the output and keeps every element's sum over `k` in the same order and the same
+//! `k` blocks as on one thread, so a product is bit for bit the same at any thread count (a
+//! test compares the bits over many shapes and strides).
+//!
+//! While [`count_multiply_adds`] is on, every product adds its `m·n·k` to a process-wide tally
+//! ([`multiply_adds_counted`]), which is how a profile reports the FLOP rate of a phase; while it
+//! is off a product pays one relaxed load for it.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static MULTIPLY_ADDS: AtomicU64 = AtomicU64::new(0);
+
+/// Starts or stops adding every matrix product's multiply-adds to the process-wide tally.
+/// Products on every thread count, so the tally means one thing only while one computation runs.
+pub fn count_multiply_adds(on: bool) {
+    COUNTING.store(on, Ordering::Relaxed);
+}
+
+/// The multiply-adds of all matrix products while counting was on, since the process started.
+pub fn multiply_adds_counted() -> u64 {
+    MULTIPLY_ADDS.load(Ordering::Relaxed)
+}
 
 /// A read-only `rows × cols` matrix inside a slice: element `(i, j)` is
 /// `data[i * row_stride + j * col_stride]`.
@@ -137,7 +162,13 @@ impl<'a> MatMut<'a> {
     }
 }
 
-/// `dst = beta_dst * dst + alpha * a · b`, single-threaded.
+/// Below this many multiply-adds a product stays on the calling thread: handing half of it to
+/// another thread costs more than the half takes (a 256-row batch through a 23-wide input layer,
+/// 1.5M multiply-adds, is about the smallest product that gains).
+const PARALLEL_MIN_MULTIPLY_ADDS: usize = 1 << 20;
+
+/// `dst = beta_dst * dst + alpha * a · b`, on all of rayon's threads when the product is large
+/// enough to gain from it, with the same bits either way.
 ///
 /// With `beta_dst == 0` the old contents of `dst` are never read, so they may be anything
 /// (NaN included).
@@ -145,6 +176,28 @@ impl<'a> MatMut<'a> {
 /// # Panics
 /// Panics if the shapes do not agree: `a` is `m × k`, `b` is `k × n`, `dst` is `m × n`.
 pub(crate) fn matmul(dst: MatMut<'_>, beta_dst: f32, alpha: f32, a: MatRef<'_>, b: MatRef<'_>) {
+    let multiply_adds = dst.rows.saturating_mul(dst.cols).saturating_mul(a.cols);
+    if COUNTING.load(Ordering::Relaxed) {
+        MULTIPLY_ADDS.fetch_add(multiply_adds as u64, Ordering::Relaxed);
+    }
+    let parallelism =
+        if multiply_adds >= PARALLEL_MIN_MULTIPLY_ADDS && rayon::current_num_threads() > 1 {
+            gemm::Parallelism::Rayon(0)
+        } else {
+            gemm::Parallelism::None
+        };
+    matmul_with(dst, beta_dst, alpha, a, b, parallelism);
+}
+
+/// [`matmul`] with the thread split chosen by the caller.
+fn matmul_with(
+    dst: MatMut<'_>,
+    beta_dst: f32,
+    alpha: f32,
+    a: MatRef<'_>,
+    b: MatRef<'_>,
+    parallelism: gemm::Parallelism,
+) {
     assert!(
         a.rows == dst.rows && b.cols == dst.cols && a.cols == b.rows,
         "matmul shapes disagree: dst {}x{}, a {}x{}, b {}x{}",
@@ -183,7 +236,7 @@ pub(crate) fn matmul(dst: MatMut<'_>, beta_dst: f32, alpha: f32, a: MatRef<'_>, 
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            parallelism,
         );
     }
 }
@@ -259,6 +312,80 @@ mod tests {
             MatRef::row_major(&b, 2, 2),
         );
         assert_eq!(dst, [9.0, 1.0, 2.0, 9.0, 3.0, 4.0]);
+    }
+
+    /// Products on one thread and split over two give the same bits, for square, thin, odd and
+    /// large shapes, with the transposed and column-block views the backward passes use, and
+    /// with accumulation onto the destination.
+    #[test]
+    fn a_product_split_over_two_threads_has_the_bits_of_one_thread() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        // Odd sizes, gemm's register-tile edges (its tiles are multiples of 8 and 16 rows wide),
+        // the networks' 17 + 6 = 23 inputs and 256 widths, and depths beyond gemm's k block.
+        let sizes = [1, 2, 3, 5, 7, 17, 23, 31, 64, 65, 127, 256, 257, 300, 600];
+        let (mut checked, mut split) = (0, 0);
+        let shapes: Vec<(usize, usize, usize)> = sizes
+            .iter()
+            .flat_map(|&m| sizes.iter().flat_map(move |&n| sizes.map(|k| (m, n, k))))
+            .collect();
+        for (case, &(m, n, k)) in shapes.iter().enumerate() {
+            // Every small shape; of those above gemm's own threading threshold (48·48·256
+            // multiply-adds), where it does split, every fifth.
+            let large = m * n * k >= 48 * 48 * 256;
+            if large && case % 5 != 0 {
+                continue;
+            }
+            let a: Vec<f32> = (0..m * k)
+                .map(|x| ((x * 7919 % 1013) as f32).sin())
+                .collect();
+            let b: Vec<f32> = (0..k * n)
+                .map(|x| ((x * 104_729 % 997) as f32).cos())
+                .collect();
+            let start: Vec<f32> = (0..m * (n + 3)).map(|x| (x as f32 * 0.01).tan()).collect();
+            let layouts = [
+                // a · b, both row-major.
+                (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n)),
+                // aᵀ · bᵀ read from the same memory (a weight gradient's Xᵀ·Δ, a Δ·Wᵀ).
+                (
+                    MatRef::row_major(&a, k, m).t(),
+                    MatRef::row_major(&b, n, k).t(),
+                ),
+                (MatRef::row_major(&a, m, k), MatRef::row_major(&b, n, k).t()),
+            ];
+            for (a_view, b_view) in layouts {
+                for (beta_dst, alpha) in [(0.0, 1.0), (1.0, 0.5)] {
+                    let run = |parallelism| {
+                        let mut dst = start.clone();
+                        // A column block of a wider destination, as an ensemble's rows are.
+                        matmul_with(
+                            MatMut::strided(&mut dst[1..], m, n, n + 3),
+                            beta_dst,
+                            alpha,
+                            a_view,
+                            b_view,
+                            parallelism,
+                        );
+                        dst
+                    };
+                    let one = run(gemm::Parallelism::None);
+                    let two = pool.install(|| run(gemm::Parallelism::Rayon(2)));
+                    let (one, two): (Vec<u32>, Vec<u32>) = (
+                        one.iter().map(|x| x.to_bits()).collect(),
+                        two.iter().map(|x| x.to_bits()).collect(),
+                    );
+                    assert_eq!(one, two, "{m}x{k} · {k}x{n}, beta {beta_dst}");
+                    checked += 1;
+                    split += usize::from(large);
+                }
+            }
+        }
+        assert!(
+            checked > 1000 && split > 500,
+            "only {checked} products compared, {split} of them split"
+        );
     }
 
     #[test]

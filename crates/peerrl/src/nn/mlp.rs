@@ -11,9 +11,11 @@
 use std::ops::Range;
 
 use rand::Rng as _;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
+use super::chunks::{CHUNK_LEN, split_over_threads};
 use super::linalg::{MatMut, MatRef, matmul};
 use crate::rng::Rng;
 
@@ -513,7 +515,8 @@ pub fn soft_update(target: &mut Mlp, source: &Mlp, tau: f32) {
     soft_update_params(&mut target.params, &source.params, tau);
 }
 
-/// Polyak averaging of any flat parameter vector: `θ' ← τ·θ + (1 − τ)·θ'` element-wise.
+/// Polyak averaging of any flat parameter vector: `θ' ← τ·θ + (1 − τ)·θ'` element-wise, in
+/// chunks over rayon's threads when the vector is long (the same bits either way).
 ///
 /// # Panics
 /// Panics if the two slices differ in length.
@@ -524,8 +527,18 @@ pub fn soft_update_params(target: &mut [f32], source: &[f32], tau: f32) {
         "soft update between parameter vectors of different lengths"
     );
     let keep = 1.0 - tau;
-    for (t, &s) in target.iter_mut().zip(source) {
-        *t = tau * s + keep * *t;
+    let average = |target: &mut [f32], source: &[f32]| {
+        for (t, &s) in target.iter_mut().zip(source) {
+            *t = tau * s + keep * *t;
+        }
+    };
+    if split_over_threads(target.len()) {
+        target
+            .par_chunks_mut(CHUNK_LEN)
+            .zip(source.par_chunks(CHUNK_LEN))
+            .for_each(|(t, s)| average(t, s));
+    } else {
+        average(target, source);
     }
 }
 

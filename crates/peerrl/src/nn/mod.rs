@@ -3,7 +3,8 @@
 //! peerrl's networks are narrow (a few 256-wide layers) and trained on batches of a few hundred
 //! rows, where general autodiff frameworks spend most of a step on overhead rather than
 //! arithmetic. This engine instead writes each layer's forward and backward by hand: row-major
-//! f32 buffers, one single-threaded `gemm` call per matrix product, bias and activation fused
+//! f32 buffers, one `gemm` call per matrix product (split over the threads when large, with the
+//! same bits as on one), bias and activation fused
 //! into one pass over its output, and workspaces that keep activations between the forward and
 //! backward passes so our code allocates nothing inside a step in steady state (gemm itself may
 //! take small packing buffers per call). Every backward is
@@ -23,6 +24,7 @@
 //! copies.
 
 mod adam;
+mod chunks;
 mod ensemble;
 mod gaussian;
 mod init;
@@ -39,6 +41,7 @@ pub use ensemble::{
 };
 pub use gaussian::{LOG_STD_MAX, LOG_STD_MIN, PolicyWorkspace, TanhCorrection, TanhGaussianPolicy};
 pub use init::{orthogonal, xavier_uniform};
+pub use linalg::{count_multiply_adds, multiply_adds_counted};
 pub use mlp::{Mlp, MlpWorkspace, OutputActivation, soft_update, soft_update_params};
 pub use ops::{concat_columns, repeat_rows, right_columns};
 pub use temperature::Temperature;
