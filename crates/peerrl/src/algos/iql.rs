@@ -36,6 +36,7 @@
 use std::f64::consts::PI;
 use std::sync::Arc;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
@@ -215,8 +216,12 @@ struct Scratch {
     advantage: Vec<f32>,
     /// w = min(exp(β·A), max_weight), `[batch]`.
     weights: Vec<f32>,
-    /// dL/d(network output) of V or a critic, `[batch]`.
+    /// dL/dV(s), `[batch]`.
     d_output: Vec<f32>,
+    /// Q_i(s, a) of each critic, `[critics][batch]`.
+    critic_q: Vec<Vec<f32>>,
+    /// dL/dQ_i of each critic, `[critics][batch]`.
+    critic_d_output: Vec<Vec<f32>>,
     /// μ(s), the actor's mean action, `[batch, act_dim]`.
     mean: Vec<f32>,
     /// dL/dμ(s), `[batch, act_dim]`.
@@ -227,7 +232,8 @@ struct Scratch {
     d_log_std: Vec<f32>,
     actor_grads: Vec<f32>,
     value_grads: Vec<f32>,
-    critic_grads: Vec<f32>,
+    /// dL/dθ_i of each critic.
+    critic_grads: Vec<Vec<f32>>,
 }
 
 /// The Gaussian actor's learnable log σ (before clamping) and its optimiser.
@@ -311,7 +317,9 @@ impl Iql {
             d_log_std: vec![0.0; act_dim],
             actor_grads: vec![0.0; actor.num_params()],
             value_grads: vec![0.0; value.num_params()],
-            critic_grads: vec![0.0; critics[0].num_params()],
+            critic_q: vec![Vec::new(); critics.len()],
+            critic_d_output: vec![Vec::new(); critics.len()],
+            critic_grads: critics.iter().map(|c| vec![0.0; c.num_params()]).collect(),
         };
         Ok(Self {
             obs_dim,
@@ -422,32 +430,51 @@ impl Iql {
     }
 
     /// One Adam step on each critic for L_Q = mean over the two critics of their MSE to y
-    /// (Eq. 6; CORL averages the two MSEs). Returns (L_Q, mean Q(s, a)).
+    /// (Eq. 6; CORL averages the two MSEs). Returns (L_Q, mean Q(s, a)). The critics are
+    /// independent within the step, so their gradients are computed side by side; the loss is
+    /// then summed in critic order, so nothing depends on the threads.
     fn update_critics(&mut self, batch: &Batch) -> (f64, f64) {
         let b = batch.size;
         let s = &mut self.scratch;
         let num_critics = self.critics.len();
+        let (state_actions, q_target) = (&s.state_actions, &s.q_target);
+        self.critics
+            .par_iter_mut()
+            .zip(s.critics.par_iter_mut())
+            .zip(s.critic_q.par_iter_mut())
+            .zip(s.critic_d_output.par_iter_mut())
+            .zip(s.critic_grads.par_iter_mut())
+            .for_each(|((((critic, ws), q_values), d_output), grads)| {
+                let q = critic.forward(state_actions, b, ws);
+                q_values.clear();
+                q_values.extend_from_slice(q);
+                d_output.clear();
+                d_output.extend(
+                    q.iter()
+                        .zip(q_target)
+                        .map(|(&qi, &y)| 2.0 * (qi - y) / (b * num_critics) as f32),
+                );
+                critic.backward(ws, d_output, grads, None);
+            });
+        self.clock.lap("critics");
         let mut loss = 0.0f64;
         let mut q_sum = 0.0f64;
-        s.d_output.resize(b, 0.0);
-        for ((critic, ws), optimizer) in self
-            .critics
-            .iter_mut()
-            .zip(s.critics.iter_mut())
-            .zip(self.critic_optimizers.iter_mut())
-        {
-            let q = critic.forward(&s.state_actions, b, ws);
-            for ((d, &qi), &y) in s.d_output.iter_mut().zip(q).zip(&s.q_target) {
+        for q in &s.critic_q {
+            for (&qi, &y) in q.iter().zip(q_target) {
                 let error = qi - y;
                 loss += f64::from(error * error) / (b * num_critics) as f64;
                 q_sum += f64::from(qi);
-                *d = 2.0 * error / (b * num_critics) as f32;
             }
-            critic.backward(ws, &s.d_output, &mut s.critic_grads, None);
-            self.clock.lap("critics");
-            optimizer.step(critic.params_mut(), &s.critic_grads);
-            self.clock.lap("Adam");
         }
+        for ((critic, optimizer), grads) in self
+            .critics
+            .iter_mut()
+            .zip(self.critic_optimizers.iter_mut())
+            .zip(&s.critic_grads)
+        {
+            optimizer.step(critic.params_mut(), grads);
+        }
+        self.clock.lap("Adam");
         (loss, q_sum / (b * num_critics) as f64)
     }
 
