@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""The update steps of TD3+BC, PIC-TD3, EDAC and EPIC in plain PyTorch, timed the way
+"""The update steps of TD3+BC, PIC-TD3, IQL, CQL, EDAC and EPIC in plain PyTorch, timed the way
 `peerrl bench` times peerrl's, so that `make bench` can report the ratio between the two.
 
-The math is the one peerrl implements (and CORL's single-file TD3+BC and EDAC): plain
+The math is the one peerrl implements (and CORL's single-file TD3+BC, IQL, CQL and EDAC): plain
 `torch.nn.Linear` layers, `torch.optim.Adam`, an N-member critic ensemble as one batched
 matmul per layer (CORL's VectorizedLinear), EDAC's ensemble-similarity term through a double
 backward, PIC's a* as argmax over each state's candidate actions of min over the critics.
@@ -10,6 +10,13 @@ The data are synthetic and of the paper's sizes (1M transitions, obs 17, act 6; 
 as random-walk episodes of 1000 steps): values do not change the cost of a step. A PIC state's
 candidates are its own action and those of K rows of its own episode, a fixed-size table, which
 is what peerrl's index holds on the same data (mean |A'| = K + 1).
+
+IQL and CQL follow CORL's `algorithms/offline/iql.py` and `cql.py` update loops with their
+defaults (IQL: Gaussian actor with a state-independent log σ, expectile 0.7, β = 3, advantage
+weights clipped at 100, the actor's cosine learning-rate schedule over 1M steps, 256-256
+networks; CQL: twin 256-256-256 critics, a 256-256-256 tanh-Gaussian actor, 10 sampled actions
+per kind, importance sampling, α_CQL = 5 as peerrl's `min_q_weight`, policy lr 3e-5 as peerrl's
+default, automatic entropy tuning, no Lagrange, no max-target backup, no BC warm-up).
 
     torch_reference.py --algo td3-bc --steps 500 --warmup 50 --json out.json
 """
@@ -252,9 +259,144 @@ class SacN:
         soft_update(self.target, self.critic, 5e-3)
 
 
+class Iql:
+    """CORL's ImplicitQLearning: V by expectile regression, twin Q toward r + γV(s′),
+    advantage-weighted Gaussian behaviour cloning."""
+
+    def __init__(self, hidden=256, expectile=0.7, beta=3.0, max_steps=1_000_000):
+        sizes = [hidden, hidden]
+        self.value = mlp([OBS] + sizes + [1])
+        self.critics = [mlp([OBS + ACT] + sizes + [1]) for _ in range(2)]
+        self.targets = [mlp([OBS + ACT] + sizes + [1]) for _ in range(2)]
+        for t, c in zip(self.targets, self.critics):
+            t.load_state_dict(c.state_dict())
+        self.actor = mlp([OBS] + sizes + [ACT], nn.Tanh())
+        self.log_std = nn.Parameter(torch.zeros(ACT))
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=3e-4)
+        self.critic_opt = torch.optim.Adam([p for c in self.critics for p in c.parameters()], lr=3e-4)
+        self.actor_opt = torch.optim.Adam(list(self.actor.parameters()) + [self.log_std], lr=3e-4)
+        self.schedule = torch.optim.lr_scheduler.CosineAnnealingLR(self.actor_opt, max_steps)
+        self.expectile, self.beta = expectile, beta
+
+    def update(self, data, rows, obs, act, rew, next_obs, done, generator):
+        with torch.no_grad():
+            next_v = self.value(next_obs).squeeze(1)
+            x = torch.cat([obs, act], dim=1)
+            target_q = torch.min(self.targets[0](x), self.targets[1](x)).squeeze(1)
+        adv = target_q - self.value(obs).squeeze(1)
+        value_loss = (torch.abs(self.expectile - (adv < 0).float()) * adv**2).mean()
+        self.value_opt.zero_grad()
+        value_loss.backward()
+        self.value_opt.step()
+
+        y = rew + (1 - done) * 0.99 * next_v
+        q_loss = sum(((c(x).squeeze(1) - y) ** 2).mean() for c in self.critics) / 2
+        self.critic_opt.zero_grad()
+        q_loss.backward()
+        self.critic_opt.step()
+        for t, c in zip(self.targets, self.critics):
+            soft_update(t, c, 5e-3)
+
+        weights = torch.exp(self.beta * adv.detach()).clamp(max=100.0)
+        policy = torch.distributions.Normal(self.actor(obs), self.log_std.clamp(-20.0, 2.0).exp())
+        actor_loss = (weights * -policy.log_prob(act).sum(-1)).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.schedule.step()
+
+
+class CqlActor(nn.Module):
+    """CORL's TanhGaussianPolicy: one trunk giving mean and log σ, log σ = m·raw + o, tanh."""
+
+    def __init__(self, hidden):
+        super().__init__()
+        self.net = mlp([OBS] + hidden + [2 * ACT])
+        self.log_std_multiplier = nn.Parameter(torch.ones(()))
+        self.log_std_offset = nn.Parameter(torch.full((), -1.0))
+
+    def forward(self, obs, repeat=None):
+        if repeat is not None:
+            obs = obs.unsqueeze(1).expand(obs.shape[0], repeat, obs.shape[1])
+        mean, raw = torch.split(self.net(obs), ACT, dim=-1)
+        log_std = (self.log_std_multiplier * raw + self.log_std_offset).clamp(-20.0, 2.0)
+        dist = torch.distributions.TransformedDistribution(
+            torch.distributions.Normal(mean, log_std.exp()), torch.distributions.TanhTransform(cache_size=1)
+        )
+        action = dist.rsample()
+        return action, dist.log_prob(action).sum(-1)
+
+
+class Cql:
+    """CORL's ContinuousCQL step: SAC actor and temperature, twin critics with the CQL(H)
+    log-sum-exp regulariser over uniform, current-policy and next-policy actions."""
+
+    def __init__(self, hidden=(256, 256, 256), n_actions=10, cql_alpha=5.0):
+        hidden = list(hidden)
+        self.actor = CqlActor(hidden)
+        self.critics = [mlp([OBS + ACT] + hidden + [1]) for _ in range(2)]
+        self.targets = [mlp([OBS + ACT] + hidden + [1]) for _ in range(2)]
+        for t, c in zip(self.targets, self.critics):
+            t.load_state_dict(c.state_dict())
+        self.log_alpha = torch.zeros((), requires_grad=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-5)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=3e-5)
+        self.critic_opts = [torch.optim.Adam(c.parameters(), lr=3e-4) for c in self.critics]
+        self.n_actions, self.cql_alpha = n_actions, cql_alpha
+
+    def q(self, i, obs, act, target=False):
+        """Critic i at (s, a); `act` [B, A] or [B, n, A] (s repeated n times) → [B] or [B, n]."""
+        if act.dim() == 3:
+            obs = obs.unsqueeze(1).expand(obs.shape[0], act.shape[1], obs.shape[1])
+        net = (self.targets if target else self.critics)[i]
+        return net(torch.cat([obs, act], dim=-1)).squeeze(-1)
+
+    def update(self, data, rows, obs, act, rew, next_obs, done, generator):
+        new_actions, log_pi = self.actor(obs)
+        alpha_loss = -(self.log_alpha * (log_pi - ACT).detach()).mean()
+        alpha = self.log_alpha.exp()
+        q_new = torch.min(self.q(0, obs, new_actions), self.q(1, obs, new_actions))
+        policy_loss = (alpha * log_pi - q_new).mean()
+
+        q_pred = [self.q(i, obs, act) for i in range(2)]
+        with torch.no_grad():
+            next_actions, _ = self.actor(next_obs)
+            target_q = torch.min(self.q(0, next_obs, next_actions, True), self.q(1, next_obs, next_actions, True))
+            y = rew + (1 - done) * 0.99 * target_q
+        n = self.n_actions
+        random_actions = torch.empty(obs.shape[0], n, ACT).uniform_(-1, 1, generator=generator)
+        with torch.no_grad():
+            current_actions, current_log_pi = self.actor(obs, repeat=n)
+            next_sampled, next_log_pi = self.actor(next_obs, repeat=n)
+        random_density = math.log(0.5**ACT)
+        qf_loss = 0.0
+        for i in range(2):
+            q_rand = self.q(i, obs, random_actions)
+            q_current = self.q(i, obs, current_actions)
+            q_next = self.q(i, obs, next_sampled)
+            torch.cat([q_rand, q_pred[i].unsqueeze(1), q_next, q_current], dim=1).std(dim=1)
+            logits = torch.cat([q_rand - random_density, q_next - next_log_pi, q_current - current_log_pi], dim=1)
+            gap = (torch.logsumexp(logits, dim=1) - q_pred[i]).mean()
+            qf_loss = qf_loss + ((q_pred[i] - y) ** 2).mean() + self.cql_alpha * gap
+
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        self.actor_opt.zero_grad()
+        policy_loss.backward()
+        self.actor_opt.step()
+        for opt in self.critic_opts:
+            opt.zero_grad()
+        qf_loss.backward()
+        for opt in self.critic_opts:
+            opt.step()
+        for t, c in zip(self.targets, self.critics):
+            soft_update(t, c, 5e-3)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algo", required=True, choices=["td3-bc", "pic-td3", "edac", "epic"])
+    parser.add_argument("--algo", required=True, choices=["td3-bc", "pic-td3", "iql", "cql", "edac", "epic"])
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--warmup", type=int, default=50)
     parser.add_argument("--transitions", type=int, default=1_000_000)
@@ -273,6 +415,8 @@ def main():
     agent = {
         "td3-bc": lambda: Td3(pic=False, k=args.k),
         "pic-td3": lambda: Td3(pic=True, k=args.k),
+        "iql": lambda: Iql(),
+        "cql": lambda: Cql(),
         "edac": lambda: SacN(args.num_critics, pic=False, k=args.k),
         "epic": lambda: SacN(args.num_critics, pic=True, k=args.k),
     }[args.algo]()
