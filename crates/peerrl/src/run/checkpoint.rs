@@ -535,6 +535,11 @@ mod tests {
 
     /// Saves a small behaviour-cloning agent at step 3 into `dir`; returns the sidecar path.
     fn save_small_agent(dir: &Path) -> PathBuf {
+        save_small_agent_with(dir, None)
+    }
+
+    /// [`save_small_agent`] with a resume state in the sidecar.
+    fn save_small_agent_with(dir: &Path, resume: Option<ResumeState>) -> PathBuf {
         let config = TrainConfig::resolve(None, &["algo=\"bc\"".into(), "bc.hidden=[4]".into()])
             .expect("a valid config");
         let algorithm = build_algorithm(&config, 1, 1, None, None).expect("builds");
@@ -546,7 +551,7 @@ mod tests {
             act_dim: 1,
             env: Some("lineworld"),
         };
-        save(dir, 3, algorithm.as_ref(), &info, None).expect("saves")
+        save(dir, 3, algorithm.as_ref(), &info, resume).expect("saves")
     }
 
     #[test]
@@ -722,17 +727,6 @@ mod tests {
     #[test]
     fn docs_checkpoints_md_lists_every_field_of_the_sidecar() {
         let dir = tempfile::tempdir().expect("temp dir");
-        let config = TrainConfig::resolve(None, &["algo=\"bc\"".into(), "bc.hidden=[4]".into()])
-            .expect("a valid config");
-        let algorithm = build_algorithm(&config, 1, 1, None, None).expect("builds");
-        let normalizer = Normalizer::identity(1);
-        let info = RunInfo {
-            config: &config,
-            normalizer: &normalizer,
-            obs_dim: 1,
-            act_dim: 1,
-            env: Some("lineworld"),
-        };
         let resume = ResumeState {
             batch_rng: crate::rng::seeded(1),
             noise_rng: crate::rng::seeded(2),
@@ -745,7 +739,7 @@ mod tests {
             stopped_early: true,
             a_star_probe: vec![0, 2],
         };
-        let path = save(dir.path(), 3, algorithm.as_ref(), &info, Some(resume)).expect("saves");
+        let path = save_small_agent_with(dir.path(), Some(resume));
         let json: serde_json::Value =
             serde_json::from_slice(&fs::read(path).expect("reads")).expect("JSON");
         let mut actual = Vec::new();
