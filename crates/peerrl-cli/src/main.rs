@@ -72,7 +72,8 @@ enum Command {
 
 fn main() {
     on_unverified_load(warn_unverified);
-    if let Err(error) = run(Cli::parse()) {
+    let cli = Cli::parse();
+    if let Err(error) = peerrl::run::on_compute_thread(|| run(cli)) {
         if let Some(stopped) = error.downcast_ref::<StoppedBySignal>() {
             std::process::exit(stopped.status);
         }

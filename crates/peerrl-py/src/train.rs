@@ -94,7 +94,7 @@ fn run_stoppable<T: Send>(
     let caller = std::thread::current();
     std::thread::scope(|scope| {
         let worker = scope.spawn(move || {
-            let result = work();
+            let result = peerrl::run::on_compute_thread(work);
             caller.unpark();
             result
         });

@@ -91,6 +91,26 @@ pub enum RunError {
     },
 }
 
+/// The stack of each of rayon's global threads once [`on_compute_thread`] builds the pool: the
+/// main thread's usual size, since a whole command runs on one of them.
+const COMPUTE_THREAD_STACK: usize = 8 << 20;
+
+/// Runs `work` on one of rayon's global threads and returns what it returns.
+///
+/// The parallel parts of an update step (critics side by side, matrix products split by tiles,
+/// Adam in chunks) are rayon splits. Started from a rayon thread, a split over one thread runs
+/// inline and one over several hands its halves to the sibling threads directly; started from
+/// any other thread, every split is handed to the pool and waited for, which cost a 256-256
+/// TD3+BC step more than a quarter of its time (docs/benchmarks.md). Results are the same bits either way. The pool is
+/// built here unless something built it already (its size follows `RAYON_NUM_THREADS`).
+pub fn on_compute_thread<T: Send>(work: impl FnOnce() -> T + Send) -> T {
+    // An error only says the global pool exists already, which is all this needs.
+    let _ = rayon::ThreadPoolBuilder::new()
+        .stack_size(COMPUTE_THREAD_STACK)
+        .build_global();
+    rayon::scope(|_| work())
+}
+
 impl RunError {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
