@@ -1609,6 +1609,84 @@ fn peerrl_in(dir: &Path, args: &[&str]) -> Output {
         .expect("the peerrl binary runs")
 }
 
+/// A run's `train.csv` without its timing column (`steps_per_second`, the second).
+fn train_log_without_timing(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("train.csv")).expect("train.csv written");
+    text.lines()
+        .map(|line| {
+            let mut fields: Vec<&str> = line.split(',').collect();
+            fields.remove(1);
+            fields.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn train_seeds_runs_each_seed_as_it_runs_alone_and_skips_finished_ones() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let seeds = dir.path().join("seeds");
+    let seeds_arg = ["--seeds", "0,1,2"];
+    let first = train_small_with("pic-td3", "lineworld-hard", &seeds, 400, &seeds_arg);
+    assert_success(&first);
+    assert_stdout_has(&first, "3 runs finished now, 0 finished before, 0 failed");
+    for seed in ["0", "2"] {
+        let alone = dir.path().join(format!("alone-{seed}"));
+        let output = train_small_with("pic-td3", "lineworld-hard", &alone, 400, &["--seed", seed]);
+        assert_success(&output);
+        let together = seeds.join(format!("s{seed}"));
+        assert_eq!(
+            final_checkpoint_bytes(&together, 400),
+            final_checkpoint_bytes(&alone, 400),
+            "seed {seed}: the weights of a run alone"
+        );
+        assert_eq!(
+            train_log_without_timing(&together),
+            train_log_without_timing(&alone),
+            "seed {seed}: the training log of a run alone"
+        );
+        assert_eq!(
+            std::fs::read(together.join("eval.csv")).expect("eval.csv"),
+            std::fs::read(alone.join("eval.csv")).expect("eval.csv"),
+            "seed {seed}: the evaluations of a run alone"
+        );
+    }
+    assert_ne!(
+        final_checkpoint_bytes(&seeds.join("s0"), 400),
+        final_checkpoint_bytes(&seeds.join("s1"), 400),
+        "each seed trains its own run"
+    );
+
+    let again = train_small_with("pic-td3", "lineworld-hard", &seeds, 400, &seeds_arg);
+    assert_success(&again);
+    assert_stdout_has(&again, "0 runs finished now, 3 finished before, 0 failed");
+    let changed = train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &seeds,
+        400,
+        &["--seeds", "0,1,2", "--set", "pic.delta=2"],
+    );
+    assert_fails_with(&changed, "holds a run of another configuration");
+    assert_fails_with(
+        &train_small_with(
+            "pic-td3",
+            "lineworld-hard",
+            &seeds,
+            400,
+            &["--seeds", "3,3"],
+        ),
+        "seed 3 is named twice",
+    );
+    let both = train_small_with(
+        "pic-td3",
+        "lineworld-hard",
+        &seeds,
+        400,
+        &["--seeds", "4", "--seed", "4"],
+    );
+    assert!(!both.status.success(), "--seeds and --seed do not mix");
+}
+
 #[test]
 fn a_sweep_runs_resumes_reports_and_emits_a_slurm_array() {
     let dir = tempfile::tempdir().unwrap();

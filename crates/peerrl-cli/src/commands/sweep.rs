@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use peerrl::experiments::sweep::{
-    self, SlurmOptions, SweepEvent, SweepManifest, SweepPlan, SweepRun,
+    self, SlurmOptions, SweepEvent, SweepManifest, SweepOutcome, SweepPlan, SweepRun,
 };
 use peerrl::run::train::TrainOptions;
 
@@ -88,30 +88,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
             run.seed
         )
     };
-    let on_event = |event: SweepEvent| match event {
-        SweepEvent::Skipped(run) => eprintln!("{} finished already", describe_run(run)),
-        SweepEvent::Started { run, resumed } => eprintln!(
-            "{} {} in {}",
-            describe_run(run),
-            if resumed { "resuming" } else { "starting" },
-            run.dir.display()
-        ),
-        SweepEvent::Finished(run, summary) => eprintln!(
-            "{} done in {:.0} s: {}",
-            describe_run(run),
-            summary.seconds,
-            summary
-                .final_eval
-                .as_ref()
-                .map_or("no evaluation".to_string(), describe)
-        ),
-        SweepEvent::Failed(run, error) => eprintln!("{} failed: {error}", describe_run(run)),
-        SweepEvent::Stopped { run, step } => eprintln!(
-            "{} stopped after step {step}, its checkpoint in {}",
-            describe_run(run),
-            run.dir.display()
-        ),
-    };
+    let on_event = |event: SweepEvent| report_event(event, &describe_run);
     if let Some(index) = args.task {
         let run = manifest.run(index)?;
         let signals = Signals::install()?;
@@ -184,9 +161,53 @@ pub fn run(args: SweepArgs) -> Result<()> {
         &options_for,
         &on_event,
     );
+    let mut resume = vec!["sweep".to_string(), manifest.out.display().to_string()];
+    if let Some(parallel) = args.parallel {
+        resume.extend(["--parallel".to_string(), parallel.to_string()]);
+    }
+    let label = format!("sweep {}", manifest.name);
+    report_outcome(&label, total, &outcome, &signals, &resume)
+}
+
+/// Tells one event of a sweep's run on stderr, the run as `describe_run` names it.
+pub(crate) fn report_event(event: SweepEvent, describe_run: &dyn Fn(&SweepRun) -> String) {
+    match event {
+        SweepEvent::Skipped(run) => eprintln!("{} finished already", describe_run(run)),
+        SweepEvent::Started { run, resumed } => eprintln!(
+            "{} {} in {}",
+            describe_run(run),
+            if resumed { "resuming" } else { "starting" },
+            run.dir.display()
+        ),
+        SweepEvent::Finished(run, summary) => eprintln!(
+            "{} done in {:.0} s: {}",
+            describe_run(run),
+            summary.seconds,
+            summary
+                .final_eval
+                .as_ref()
+                .map_or("no evaluation".to_string(), describe)
+        ),
+        SweepEvent::Failed(run, error) => eprintln!("{} failed: {error}", describe_run(run)),
+        SweepEvent::Stopped { run, step } => eprintln!(
+            "{} stopped after step {step}, its checkpoint in {}",
+            describe_run(run),
+            run.dir.display()
+        ),
+    }
+}
+
+/// Prints what became of the `total` runs called `label`, and fails if a signal stopped some of
+/// them (naming `resume`, the arguments that continue them) or if any failed.
+pub(crate) fn report_outcome(
+    label: &str,
+    total: usize,
+    outcome: &SweepOutcome,
+    signals: &Signals,
+    resume: &[String],
+) -> Result<()> {
     println!(
-        "sweep {}: {} runs finished now, {} finished before, {} failed",
-        manifest.name,
+        "{label}: {} runs finished now, {} finished before, {} failed",
         outcome.finished,
         outcome.skipped,
         outcome.failed.len()
@@ -194,21 +215,16 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let accounted = outcome.finished + outcome.skipped + outcome.failed.len();
     if signals.received_one() && accounted < total {
         eprintln!(
-            "sweep {} stopped: {} runs stopped at a checkpoint, {} not started",
-            manifest.name,
+            "{label} stopped: {} runs stopped at a checkpoint, {} not started",
             outcome.stopped.len(),
             total - accounted - outcome.stopped.len()
         );
-        let mut resume = vec!["sweep".to_string(), manifest.out.display().to_string()];
-        if let Some(parallel) = args.parallel {
-            resume.extend(["--parallel".to_string(), parallel.to_string()]);
-        }
-        return Err(signals.stopped(&resume).into());
+        return Err(signals.stopped(resume).into());
     }
     if !outcome.failed.is_empty() {
         let indices: Vec<String> = outcome.failed.iter().map(|(i, _)| i.to_string()).collect();
         bail!(
-            "runs {} failed (see above); run the sweep again to retry them",
+            "runs {} failed (see above); run the same command again to retry them",
             indices.join(", ")
         );
     }

@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use peerrl::algos::AlgoName;
+use peerrl::experiments::sweep::{self, SweepManifest, SweepRun};
 use peerrl::peers::PeerMetric;
+use peerrl::run::control::ProgressSink;
 use peerrl::run::datasets;
 use peerrl::run::train::{
     TrainOptions, TrainSummary, fill_peer_cache, find_resume_point, resume, train_on,
@@ -14,7 +16,9 @@ use peerrl::run::train::{
 use peerrl::run::{Preset, TrainConfig};
 
 use super::common::{FlagSettings, Resumable, describe, warn_about_reading, warn_unread};
+use super::sweep::{report_event, report_outcome};
 use crate::progress;
+use crate::signals::Signals;
 
 /// The preset `peerrl train` runs when given no dataset and no preset: PIC-TD3 on lineworld-hard.
 const EMBEDDED_DEFAULT: &str = include_str!("../../../../presets/lineworld-hard.toml");
@@ -37,6 +41,12 @@ pub struct TrainArgs {
     /// Seed of every random draw [default: 0].
     #[arg(long)]
     seed: Option<u64>,
+    /// Train the configuration once for each of these seeds (comma-separated), side by side in
+    /// this process, as many at once as there are cores; each run goes into OUT/s<SEED> with
+    /// --out, else into its default directory, and gets exactly the weights and logs it gets
+    /// alone. Running the same command again skips finished seeds and resumes stopped ones.
+    #[arg(long, value_delimiter = ',', num_args = 1.., conflicts_with_all = ["seed", "search_peers_only"])]
+    seeds: Vec<u64>,
     /// A TOML preset (see presets/); without one and without --dataset, the embedded
     /// lineworld-hard preset.
     #[arg(long)]
@@ -61,7 +71,7 @@ pub struct TrainArgs {
     /// config.toml, to its configured steps (bit-identical to an uninterrupted run), or with
     /// --steps N to N steps: a finished run is extended, its logs kept and continued.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
-        "algo", "dataset", "seed", "preset", "overrides", "out",
+        "algo", "dataset", "seed", "seeds", "preset", "overrides", "out",
         "checkpoint_every", "keep_checkpoints", "peer_metric",
     ])]
     resume: Option<PathBuf>,
@@ -107,6 +117,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if args.search_peers_only {
         return search_peers(&args, &config);
     }
+    if !args.seeds.is_empty() {
+        return train_seeds(&args, &config);
+    }
     let out = args.out.clone().unwrap_or_else(|| config.default_run_dir());
     eprintln!(
         "training {} on {} for {} steps (seed {}) into {}",
@@ -128,6 +141,51 @@ pub fn run(args: TrainArgs) -> Result<()> {
         .with_context(|| format!("training into {}", out.display()))?;
     print_summary(&summary);
     Ok(())
+}
+
+/// Trains `config` at each of `--seeds`, side by side: a sweep of one configuration, its runs
+/// kept where `--out` or their defaults say, without a manifest.
+fn train_seeds(args: &TrainArgs, config: &TrainConfig) -> Result<()> {
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs"));
+    let manifest = SweepManifest::of_seeds(config, &args.seeds, &out, |seeded| match &args.out {
+        Some(out) => out.join(format!("s{}", seeded.seed)),
+        None => seeded.default_run_dir(),
+    })?;
+    sweep::refuse_changed_runs(&manifest)?;
+    let total = manifest.runs.len();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let parallel = total.min(cores);
+    eprintln!(
+        "training {} on {} for {} steps, seeds {}, {parallel} at a time",
+        config.algo,
+        config.dataset,
+        config.steps,
+        args.seeds
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let describe_run = |run: &SweepRun| format!("[s{}]", run.seed);
+    let signals = Signals::install()?;
+    let options_for = |run: &SweepRun| TrainOptions {
+        progress: if args.quiet {
+            ProgressSink::default()
+        } else {
+            progress::lines(&describe_run(run))
+        },
+        stop: signals.stop(),
+        peer_cache: args.peer_cache.clone(),
+    };
+    let outcome = sweep::run_sweep_with(
+        &manifest,
+        parallel,
+        cores / parallel,
+        &options_for,
+        &|event| report_event(event, &describe_run),
+    );
+    let resume: Vec<String> = std::env::args().skip(1).collect();
+    report_outcome(&manifest.name, total, &outcome, &signals, &resume)
 }
 
 /// Continues the run in `run_dir` from its newest valid checkpoint, extended to `--steps`.

@@ -346,6 +346,55 @@ impl SweepManifest {
     }
 }
 
+impl SweepManifest {
+    /// `config` at each of `seeds`, the run of each seed in `dir_of(its config)`: what
+    /// `peerrl train --seeds` runs side by side in one process. Nothing is written: `out` only
+    /// names where the runs belong.
+    pub fn of_seeds(
+        config: &TrainConfig,
+        seeds: &[u64],
+        out: &Path,
+        dir_of: impl Fn(&TrainConfig) -> PathBuf,
+    ) -> Result<Self, RunError> {
+        if seeds.is_empty() {
+            return Err(RunError::Config("no seeds to train".to_string()));
+        }
+        if let Some(repeated) = seeds
+            .iter()
+            .enumerate()
+            .find_map(|(i, seed)| seeds[..i].contains(seed).then_some(seed))
+        {
+            return Err(RunError::Config(format!(
+                "seed {repeated} is named twice; each seed trains once"
+            )));
+        }
+        let runs = seeds
+            .iter()
+            .enumerate()
+            .map(|(index, &seed)| {
+                let config = TrainConfig {
+                    seed,
+                    ..config.clone()
+                };
+                SweepRun {
+                    index,
+                    dataset: dataset_name(&config.dataset),
+                    cell: config.algo.as_str().to_string(),
+                    seed,
+                    dir: dir_of(&config),
+                    config,
+                }
+            })
+            .collect();
+        Ok(Self {
+            name: format!("{} on {}", config.algo, dataset_name(&config.dataset)),
+            out: out.to_path_buf(),
+            parallel: None,
+            runs,
+        })
+    }
+}
+
 /// One run of a sweep.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepRun {
@@ -430,8 +479,8 @@ pub fn run_state(run: &SweepRun) -> Result<RunState, RunError> {
         .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
     if on_disk != run.config {
         return Err(RunError::Config(format!(
-            "{} holds a run of another configuration than the plan's for it; move it away or \
-             restore the plan",
+            "{} holds a run of another configuration than the one asked of it now; move it \
+             away or ask for that configuration again",
             run.dir.display()
         )));
     }
