@@ -476,7 +476,13 @@ fn bench_profile_splits_each_step_into_phases() {
         let phases = row["profile"]["phases"].as_array().unwrap();
         let name = |p: &serde_json::Value| p["name"].as_str().unwrap().to_string();
         let names: Vec<String> = phases.iter().map(name).collect();
-        for wanted in ["sampling", "target", "critics", "actor", "Adam", "other"] {
+        // IQL's value update runs beside its critics, so they share one phase.
+        let critics = if row["algo"] == "iql" {
+            "value and critics"
+        } else {
+            "critics"
+        };
+        for wanted in ["sampling", "target", critics, "actor", "Adam", "other"] {
             assert!(
                 names.iter().any(|n| n == wanted),
                 "{}: {names:?}",

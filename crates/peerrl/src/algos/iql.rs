@@ -393,94 +393,100 @@ impl Iql {
         );
     }
 
-    /// One Adam step on V with the expectile loss toward Q̂(s, a) (Eq. 5). Keeps the advantage
-    /// Q̂(s, a) − V(s), with V before the step, for the actor. Returns (L_V, mean V(s)).
-    fn update_value(&mut self, batch: &Batch) -> (f64, f64) {
+    /// One Adam step on V with the expectile loss toward Q̂(s, a) (Eq. 5), and one on each
+    /// critic for L_Q = mean over the two critics of their MSE to y (Eq. 6; CORL averages the
+    /// two MSEs). Neither waits on the other: y holds V(s′) from before V's step, and L_V reads
+    /// the target critics alone, so V's update runs beside the critics' gradients, each on its
+    /// own buffers. Keeps the advantage Q̂(s, a) − V(s), with V before its step, for the actor.
+    /// Returns ((L_V, mean V(s)), (L_Q, mean Q(s, a))), the loss summed in critic order.
+    fn update_value_and_critics(&mut self, batch: &Batch) -> ((f64, f64), (f64, f64)) {
         let b = batch.size;
-        let s = &mut self.scratch;
+        let Scratch {
+            state_actions,
+            q_target,
+            advantage,
+            d_output,
+            value: value_ws,
+            value_grads,
+            critic_targets: target_ws,
+            critics: critic_ws,
+            critic_q,
+            critic_d_output,
+            critic_grads,
+            ..
+        } = &mut self.scratch;
         fill_state_actions(
             &batch.observations,
             self.obs_dim,
             &batch.actions,
             self.act_dim,
             b,
-            &mut s.state_actions,
+            state_actions,
         );
-        s.advantage.resize(b, 0.0);
-        min_over_critics(
-            &self.critic_targets,
-            &mut s.critic_targets,
-            &s.state_actions,
-            b,
-            &mut s.advantage,
+        let (value, value_optimizer) = (&mut self.value, &mut self.value_optimizer);
+        let (critics, critic_targets) = (&mut self.critics, &self.critic_targets);
+        let (state_actions, q_target) = (&*state_actions, &*q_target);
+        let expectile = self.config.expectile;
+        let num_critics = critics.len();
+        let (value_step, ()) = rayon::join(
+            || {
+                advantage.resize(b, 0.0);
+                min_over_critics(critic_targets, target_ws, state_actions, b, advantage);
+                let v = value.forward(&batch.observations, b, value_ws);
+                let v_mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
+                for (u, &vi) in advantage.iter_mut().zip(v) {
+                    *u -= vi;
+                }
+                d_output.resize(b, 0.0);
+                let loss = expectile_loss(advantage, expectile, d_output);
+                // u = Q̂ − V, so dL/dV = −dL/du.
+                for d in d_output.iter_mut() {
+                    *d = -*d;
+                }
+                value.backward(value_ws, d_output, value_grads, None);
+                value_optimizer.step(value.params_mut(), value_grads);
+                (loss, v_mean)
+            },
+            || {
+                critics
+                    .par_iter_mut()
+                    .zip(critic_ws.par_iter_mut())
+                    .zip(critic_q.par_iter_mut())
+                    .zip(critic_d_output.par_iter_mut())
+                    .zip(critic_grads.par_iter_mut())
+                    .for_each(|((((critic, ws), q_values), d_output), grads)| {
+                        let q = critic.forward(state_actions, b, ws);
+                        q_values.clear();
+                        q_values.extend_from_slice(q);
+                        d_output.clear();
+                        d_output.extend(
+                            q.iter()
+                                .zip(q_target)
+                                .map(|(&qi, &y)| 2.0 * (qi - y) / (b * num_critics) as f32),
+                        );
+                        critic.backward(ws, d_output, grads, None);
+                    });
+            },
         );
-        let v = self.value.forward(&batch.observations, b, &mut s.value);
-        let v_mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / b as f64;
-        for (u, &vi) in s.advantage.iter_mut().zip(v) {
-            *u -= vi;
-        }
-        s.d_output.resize(b, 0.0);
-        let loss = expectile_loss(&s.advantage, self.config.expectile, &mut s.d_output);
-        // u = Q̂ − V, so dL/dV = −dL/du.
-        for d in &mut s.d_output {
-            *d = -*d;
-        }
-        self.value
-            .backward(&mut s.value, &s.d_output, &mut s.value_grads, None);
-        self.clock.lap("value");
-        self.value_optimizer
-            .step(self.value.params_mut(), &s.value_grads);
-        self.clock.lap("Adam");
-        (loss, v_mean)
-    }
-
-    /// One Adam step on each critic for L_Q = mean over the two critics of their MSE to y
-    /// (Eq. 6; CORL averages the two MSEs). Returns (L_Q, mean Q(s, a)). The critics are
-    /// independent within the step, so their gradients are computed side by side; the loss is
-    /// then summed in critic order, so nothing depends on the threads.
-    fn update_critics(&mut self, batch: &Batch) -> (f64, f64) {
-        let b = batch.size;
-        let s = &mut self.scratch;
-        let num_critics = self.critics.len();
-        let (state_actions, q_target) = (&s.state_actions, &s.q_target);
-        self.critics
-            .par_iter_mut()
-            .zip(s.critics.par_iter_mut())
-            .zip(s.critic_q.par_iter_mut())
-            .zip(s.critic_d_output.par_iter_mut())
-            .zip(s.critic_grads.par_iter_mut())
-            .for_each(|((((critic, ws), q_values), d_output), grads)| {
-                let q = critic.forward(state_actions, b, ws);
-                q_values.clear();
-                q_values.extend_from_slice(q);
-                d_output.clear();
-                d_output.extend(
-                    q.iter()
-                        .zip(q_target)
-                        .map(|(&qi, &y)| 2.0 * (qi - y) / (b * num_critics) as f32),
-                );
-                critic.backward(ws, d_output, grads, None);
-            });
-        self.clock.lap("critics");
+        self.clock.lap("value and critics");
         let mut loss = 0.0f64;
         let mut q_sum = 0.0f64;
-        for q in &s.critic_q {
+        for q in critic_q.iter() {
             for (&qi, &y) in q.iter().zip(q_target) {
                 let error = qi - y;
                 loss += f64::from(error * error) / (b * num_critics) as f64;
                 q_sum += f64::from(qi);
             }
         }
-        for ((critic, optimizer), grads) in self
-            .critics
+        for ((critic, optimizer), grads) in critics
             .iter_mut()
             .zip(self.critic_optimizers.iter_mut())
-            .zip(&s.critic_grads)
+            .zip(critic_grads.iter())
         {
             optimizer.step(critic.params_mut(), grads);
         }
         self.clock.lap("Adam");
-        (loss, q_sum / (b * num_critics) as f64)
+        (value_step, (loss, q_sum / (b * num_critics) as f64))
     }
 
     /// Q̂_i ← τ·Q_i + (1 − τ)·Q̂_i.
@@ -629,8 +635,9 @@ impl Algorithm for Iql {
         self.compute_q_target(batch);
         self.clock.lap("target");
 
-        // L_V: expectile regression of V toward Q̂(s, a); keeps A = Q̂ − V for the actor.
-        let (value_loss, v_mean) = self.update_value(batch);
+        // L_V: expectile regression of V toward Q̂(s, a), keeping A = Q̂ − V for the actor;
+        // L_Q: both critics toward y; then Q̂ ← τQ + (1 − τ)Q̂.
+        let ((value_loss, v_mean), (q_loss, q_mean)) = self.update_value_and_critics(batch);
         metrics.push("value_loss", value_loss);
         metrics.push("v_data", v_mean);
         let advantage = &self.scratch.advantage;
@@ -638,9 +645,6 @@ impl Algorithm for Iql {
             "advantage",
             advantage.iter().map(|&a| f64::from(a)).sum::<f64>() / batch.size as f64,
         );
-
-        // L_Q: both critics toward y; then Q̂ ← τQ + (1 − τ)Q̂.
-        let (q_loss, q_mean) = self.update_critics(batch);
         metrics.push("q_loss", q_loss);
         metrics.push("q_data", q_mean);
         self.soft_update_targets();
@@ -999,7 +1003,8 @@ mod tests {
         iql.critic_targets[0].params_mut()[0] += 0.5;
         let params = iql.value.params().to_vec();
         let before = value_loss(&iql, &batch);
-        let (loss, _) = iql.update_value(&batch);
+        iql.compute_q_target(&batch);
+        let ((loss, _), _) = iql.update_value_and_critics(&batch);
         assert!((loss - before).abs() < 1e-5, "{loss} vs {before}");
         let grads = iql.scratch.value_grads.clone();
         let eps = 1e-3;
@@ -1154,7 +1159,7 @@ mod tests {
             iql.select_a_star(batch, &candidates);
         }
         iql.compute_q_target(batch);
-        iql.update_value(batch);
+        iql.update_value_and_critics(batch);
     }
 
     #[test]
