@@ -1632,7 +1632,9 @@ fn train_seeds_runs_each_seed_as_it_runs_alone_and_skips_finished_ones() {
     let dir = tempfile::tempdir().expect("tempdir");
     let seeds = dir.path().join("seeds");
     let seeds_arg = ["--seeds", "0,1,2"];
-    let first = train_small_with("pic-td3", "lineworld-hard", &seeds, 400, &seeds_arg);
+    let train_seeds =
+        |extra: &[&str]| train_small_with("pic-td3", "lineworld-hard", &seeds, 400, extra);
+    let first = train_seeds(&seeds_arg);
     assert_success(&first);
     assert_stdout_has(&first, "3 runs finished now, 0 finished before, 0 failed");
     for seed in ["0", "2"] {
@@ -1662,34 +1664,13 @@ fn train_seeds_runs_each_seed_as_it_runs_alone_and_skips_finished_ones() {
         "each seed trains its own run"
     );
 
-    let again = train_small_with("pic-td3", "lineworld-hard", &seeds, 400, &seeds_arg);
+    let again = train_seeds(&seeds_arg);
     assert_success(&again);
     assert_stdout_has(&again, "0 runs finished now, 3 finished before, 0 failed");
-    let changed = train_small_with(
-        "pic-td3",
-        "lineworld-hard",
-        &seeds,
-        400,
-        &["--seeds", "0,1,2", "--set", "pic.delta=2"],
-    );
+    let changed = train_seeds(&["--seeds", "0,1,2", "--set", "pic.delta=2"]);
     assert_fails_with(&changed, "holds a run of another configuration");
-    assert_fails_with(
-        &train_small_with(
-            "pic-td3",
-            "lineworld-hard",
-            &seeds,
-            400,
-            &["--seeds", "3,3"],
-        ),
-        "seed 3 is named twice",
-    );
-    let both = train_small_with(
-        "pic-td3",
-        "lineworld-hard",
-        &seeds,
-        400,
-        &["--seeds", "4", "--seed", "4"],
-    );
+    assert_fails_with(&train_seeds(&["--seeds", "3,3"]), "seed 3 is named twice");
+    let both = train_seeds(&["--seeds", "4", "--seed", "4"]);
     assert!(!both.status.success(), "--seeds and --seed do not mix");
 }
 
