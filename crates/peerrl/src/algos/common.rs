@@ -782,6 +782,30 @@ pub(crate) struct Td3Targets {
 }
 
 impl Td3Networks {
+    /// The critics with their workspaces, and the critic target ([`Td3Target`]), borrowed
+    /// apart for one step.
+    pub(crate) fn critics_and_target<'a>(
+        &'a self,
+        targets: &Td3Targets,
+        scratch: &'a mut Td3Scratch,
+    ) -> (&'a [Mlp], &'a mut [MlpWorkspace], Td3Target<'a>) {
+        let target = Td3Target {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            discount: targets.discount,
+            target_noise: targets.target_noise,
+            target_noise_clip: targets.target_noise_clip,
+            actor_target: &self.actor_target,
+            critic_targets: &self.critic_targets,
+            actor_target_ws: &mut scratch.actor_target,
+            critic_target_ws: &mut scratch.critic_targets,
+            actions: &mut scratch.actions,
+            state_actions: &mut scratch.state_actions,
+            q_target: &mut scratch.q_target,
+        };
+        (&self.critics, &mut scratch.critics, target)
+    }
+
     /// TD3's critic half: the networks and `scratch`, borrowed for one step.
     pub(crate) fn critic_half<'a>(
         &'a mut self,
@@ -810,36 +834,28 @@ impl Td3Networks {
     }
 }
 
-/// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
-/// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
-/// one update. The critics are independent within a step, so each runs on its own rayon task;
-/// their results are combined in critic order, so the outcome does not depend on the threads.
-pub(crate) struct Td3Critics<'a> {
-    pub(crate) obs_dim: usize,
-    pub(crate) act_dim: usize,
-    pub(crate) discount: f32,
-    pub(crate) target_noise: f32,
-    pub(crate) target_noise_clip: f32,
-    pub(crate) actor_target: &'a Mlp,
-    pub(crate) critics: &'a mut [Mlp],
-    pub(crate) critic_targets: &'a [Mlp],
-    pub(crate) critic_optimizers: &'a mut [Adam],
-    pub(crate) actor_target_ws: &'a mut MlpWorkspace,
-    pub(crate) critic_ws: &'a mut [MlpWorkspace],
-    pub(crate) critic_target_ws: &'a mut [MlpWorkspace],
-    pub(crate) actions: &'a mut Vec<f32>,
-    pub(crate) state_actions: &'a mut Vec<f32>,
-    pub(crate) q_target: &'a mut Vec<f32>,
-    /// One dL/dQ buffer per critic.
-    pub(crate) d_q: &'a mut [Vec<f32>],
-    /// One gradient buffer per critic.
-    pub(crate) critic_grads: &'a mut [Vec<f32>],
+/// TD3's critic target alone: the target networks and the buffers it writes, borrowed apart
+/// from the critics, so that work reading the critics (PIC-TD3's a* selection) can run beside
+/// it. [`Td3Critics::compute_q_target`] runs the same.
+pub(crate) struct Td3Target<'a> {
+    obs_dim: usize,
+    act_dim: usize,
+    discount: f32,
+    target_noise: f32,
+    target_noise_clip: f32,
+    actor_target: &'a Mlp,
+    critic_targets: &'a [Mlp],
+    actor_target_ws: &'a mut MlpWorkspace,
+    critic_target_ws: &'a mut [MlpWorkspace],
+    actions: &'a mut Vec<f32>,
+    state_actions: &'a mut Vec<f32>,
+    q_target: &'a mut Vec<f32>,
 }
 
-impl Td3Critics<'_> {
+impl Td3Target<'_> {
     /// y = r + γ · not_done · min_i Q′_i(s′, a′), a′ = clip(π′(s′) + clip(ε, −c, c), −1, 1),
     /// ε ~ N(0, σ²) (TD3's target policy smoothing; Algorithm 2's target of L(θ_i)).
-    pub(crate) fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
+    pub(crate) fn compute(self, batch: &Batch, rng: &mut Rng) {
         let b = batch.size;
         let next_actions =
             self.actor_target
@@ -871,6 +887,53 @@ impl Td3Critics<'_> {
             self.q_target[i] =
                 batch.rewards[i] + batch.not_done[i] * self.discount * self.q_target[i];
         }
+    }
+}
+
+/// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
+/// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
+/// one update. The critics are independent within a step, so each runs on its own rayon task;
+/// their results are combined in critic order, so the outcome does not depend on the threads.
+pub(crate) struct Td3Critics<'a> {
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
+    pub(crate) discount: f32,
+    pub(crate) target_noise: f32,
+    pub(crate) target_noise_clip: f32,
+    pub(crate) actor_target: &'a Mlp,
+    pub(crate) critics: &'a mut [Mlp],
+    pub(crate) critic_targets: &'a [Mlp],
+    pub(crate) critic_optimizers: &'a mut [Adam],
+    pub(crate) actor_target_ws: &'a mut MlpWorkspace,
+    pub(crate) critic_ws: &'a mut [MlpWorkspace],
+    pub(crate) critic_target_ws: &'a mut [MlpWorkspace],
+    pub(crate) actions: &'a mut Vec<f32>,
+    pub(crate) state_actions: &'a mut Vec<f32>,
+    pub(crate) q_target: &'a mut Vec<f32>,
+    /// One dL/dQ buffer per critic.
+    pub(crate) d_q: &'a mut [Vec<f32>],
+    /// One gradient buffer per critic.
+    pub(crate) critic_grads: &'a mut [Vec<f32>],
+}
+
+impl Td3Critics<'_> {
+    /// y = r + γ · not_done · min_i Q′_i(s′, a′) into the q_target buffer ([`Td3Target`]).
+    pub(crate) fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
+        Td3Target {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            discount: self.discount,
+            target_noise: self.target_noise,
+            target_noise_clip: self.target_noise_clip,
+            actor_target: self.actor_target,
+            critic_targets: self.critic_targets,
+            actor_target_ws: self.actor_target_ws,
+            critic_target_ws: self.critic_target_ws,
+            actions: self.actions,
+            state_actions: self.state_actions,
+            q_target: self.q_target,
+        }
+        .compute(batch, rng);
     }
 
     /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic (Algorithm 2): its gradient into the

@@ -363,7 +363,7 @@ pub(crate) fn add_clipped_gaussian_noise(actions: &mut [f32], sigma: f32, rng: &
 
 #[cfg(test)]
 mod tests {
-    use super::fixtures::{batch_of_rows, random_rows};
+    use super::fixtures::{batch_of_rows, candidates, random_rows};
     use super::iql::{Iql, IqlConfig};
     use super::sac_n::{SacN, SacNConfig, SacVariant};
     use super::td3_bc::{Constraint, Td3, Td3Config};
@@ -418,8 +418,9 @@ mod tests {
         })
     }
 
-    /// The matrix products, Adam and Polyak passes split over two threads, and the critics
-    /// spread over them, change no bit of a 256-256 training against one thread.
+    /// The matrix products, Adam and Polyak passes split over two threads, the critics spread
+    /// over them, and the work run side by side (PIC-TD3's a* beside its target, IQL's value
+    /// beside its critics) change no bit of a 256-256 training against one thread.
     #[test]
     fn a_short_training_has_the_same_bits_on_one_thread_and_on_two() {
         let hidden = vec![256, 256];
@@ -430,6 +431,16 @@ mod tests {
                 ..Td3Config::default()
             };
             Box::new(Td3::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
+        };
+        let pic_td3 = || -> Box<dyn Algorithm> {
+            let config = Td3Config {
+                constraint: Constraint::Pic,
+                hidden: hidden.clone(),
+                ..Td3Config::default()
+            };
+            let candidates = candidates(&random_rows(1024, 17, 6, 1.0, 7), 17, 6, 10);
+            let rng = &mut crate::rng::seeded(0);
+            Box::new(Td3::new(config, 17, 6, Some(candidates), rng).unwrap())
         };
         let iql = || -> Box<dyn Algorithm> {
             let config = IqlConfig {
@@ -448,7 +459,12 @@ mod tests {
             };
             Box::new(SacN::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
         };
-        let builds: [(&str, Build<'_>); 3] = [("td3-bc", &td3_bc), ("iql", &iql), ("edac", &edac)];
+        let builds: [(&str, Build<'_>); 4] = [
+            ("td3-bc", &td3_bc),
+            ("pic-td3", &pic_td3),
+            ("iql", &iql),
+            ("edac", &edac),
+        ];
         for (name, build) in builds {
             let one = train_in_pool(1, 4, build);
             let two = train_in_pool(2, 4, build);

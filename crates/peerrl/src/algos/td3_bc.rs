@@ -24,18 +24,18 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, Td3Networks, Td3Scratch, Td3Shape, Td3Targets, critic_values, fill_state_actions,
-    named_critic_scores,
+    ActorPolicy, Td3Networks, Td3Scratch, Td3Shape, Td3Target, Td3Targets, critic_values,
+    fill_state_actions, named_critic_scores,
 };
 use super::pic::{
-    CandidateActions, CandidateScoring, PicConfig, PicWorkspace, best_candidates,
-    every_critic_scoring, pic_term,
+    CandidateActions, CandidateScoring, CriticAggregation, PicConfig, PicWorkspace,
+    best_candidates, every_critic_scoring, pic_term,
 };
 use super::{
     AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy, add_clipped_gaussian_noise,
 };
 use crate::data::Batch;
-use crate::nn::MlpWorkspace;
+use crate::nn::{Mlp, MlpWorkspace};
 use crate::rng::Rng;
 
 /// How the actor is kept near the data.
@@ -172,6 +172,40 @@ struct Scratch {
     scoring_critics: Vec<usize>,
 }
 
+/// What PIC-TD3's a* selection reads and writes: the critics before their step, their
+/// workspaces, the scoring rule and PIC's buffers.
+struct AStarSelection<'a> {
+    critics: &'a [Mlp],
+    critic_ws: &'a mut [MlpWorkspace],
+    aggregation: CriticAggregation,
+    scoring_critics: &'a [usize],
+    obs_dim: usize,
+    pic: &'a mut PicWorkspace,
+}
+
+impl AStarSelection<'_> {
+    /// a* for the batch (Eq. 6, without gradient) into PIC's buffers.
+    fn select(self, batch: &Batch, candidates: &CandidateActions) {
+        let (critics, critic_ws) = (self.critics, self.critic_ws);
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            named_critic_scores(critics, critic_ws, named, inputs, n, out);
+        };
+        let scoring = CandidateScoring {
+            aggregation: self.aggregation,
+            critics: self.scoring_critics,
+            score: &mut score,
+        };
+        best_candidates(
+            &batch.observations,
+            self.obs_dim,
+            &batch.indices,
+            candidates,
+            scoring,
+            self.pic,
+        );
+    }
+}
+
 /// TD3 with a behaviour-cloning or peer-influenced actor constraint.
 pub struct Td3 {
     config: Td3Config,
@@ -223,26 +257,38 @@ impl Td3 {
         &self.config
     }
 
+    /// TD3's target smoothing and discount, from the configuration.
+    fn targets(&self) -> Td3Targets {
+        Td3Targets {
+            discount: self.config.discount,
+            target_noise: self.config.target_noise,
+            target_noise_clip: self.config.target_noise_clip,
+        }
+    }
+
+    /// PIC's a* selection from the current critics, and TD3's critic target, borrowed apart:
+    /// the one reads the critics, the other only the target networks.
+    fn a_star_and_target<'a>(
+        &'a mut self,
+        targets: &Td3Targets,
+    ) -> (AStarSelection<'a>, Td3Target<'a>) {
+        let (critics, critic_ws, target) =
+            self.nets.critics_and_target(targets, &mut self.scratch.td3);
+        let selection = AStarSelection {
+            critics,
+            critic_ws,
+            aggregation: self.config.pic.aggregation,
+            scoring_critics: &self.scratch.scoring_critics,
+            obs_dim: self.nets.obs_dim,
+            pic: &mut self.scratch.pic,
+        };
+        (selection, target)
+    }
+
     /// a* for the batch from the current critics (Eq. 6, without gradient).
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
-        let critics = &self.nets.critics;
-        let critic_ws = &mut self.scratch.td3.critics;
-        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
-            named_critic_scores(critics, critic_ws, named, inputs, n, out);
-        };
-        let scoring = CandidateScoring {
-            aggregation: self.config.pic.aggregation,
-            critics: &self.scratch.scoring_critics,
-            score: &mut score,
-        };
-        best_candidates(
-            &batch.observations,
-            self.nets.obs_dim,
-            &batch.indices,
-            candidates,
-            scoring,
-            &mut self.scratch.pic,
-        );
+        let targets = self.targets();
+        self.a_star_and_target(&targets).0.select(batch, candidates);
     }
 
     /// TD3+BC: −λ E[Q1(s, π(s))] + E[(π(s) − a)²];
@@ -346,7 +392,10 @@ impl Algorithm for Td3 {
             .is_multiple_of(self.config.policy_delay);
         self.clock.start();
 
-        // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated).
+        // Algorithm 2: find peer states, build A', pick a* (only needed when φ is updated),
+        // beside the target of L(θ_i): a* reads the critics before their step, the target only
+        // the target networks, so neither waits on the other.
+        let targets = self.targets();
         if actor_step && self.config.constraint == Constraint::Pic {
             let candidates = self.candidates.clone().ok_or(AlgoError::MissingPeerIndex)?;
             let chosen = &mut self.scratch.scoring_critics;
@@ -354,19 +403,22 @@ impl Algorithm for Td3 {
                 .pic
                 .aggregation
                 .scoring_critics(self.nets.critics.len(), rng, chosen);
-            self.select_a_star(batch, &candidates);
-            self.clock.lap("a* selection");
+            let (selection, target) = self.a_star_and_target(&targets);
+            rayon::join(
+                || selection.select(batch, &candidates),
+                || target.compute(batch, rng),
+            );
+            self.clock.lap("a* selection and target");
+        } else {
+            let (_, _, target) = self
+                .nets
+                .critics_and_target(&targets, &mut self.scratch.td3);
+            target.compute(batch, rng);
+            self.clock.lap("target");
         }
 
         // Algorithm 2: update θ_i by minimising L(θ_i).
-        let targets = Td3Targets {
-            discount: self.config.discount,
-            target_noise: self.config.target_noise,
-            target_noise_clip: self.config.target_noise_clip,
-        };
         let mut critics = self.nets.critic_half(&targets, &mut self.scratch.td3);
-        critics.compute_q_target(batch, rng);
-        self.clock.lap("target");
         let (critic_loss, q_data) = critics.critic_gradients(batch);
         self.clock.lap("critics");
         critics.step_critics();
