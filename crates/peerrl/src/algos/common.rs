@@ -11,6 +11,9 @@ use rand::Rng as _;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
+use super::pic::{
+    CandidateActions, CandidateScoring, CriticAggregation, PicWorkspace, best_candidates,
+};
 use super::{AlgoError, NamedTensor, Policy, PolicyStructure};
 use crate::data::Batch;
 use crate::nn::{
@@ -774,7 +777,41 @@ impl Td3Scratch {
     }
 }
 
-/// TD3's target smoothing and discount, the settings of [`Td3Critics`] that are not networks.
+/// PIC's a* selection by critics kept as separate networks (PIC-TD3's critics, PIC-IQL's
+/// target critics): the critics, their workspaces, the scoring rule and PIC's buffers.
+pub(crate) struct AStarSelection<'a> {
+    pub(crate) critics: &'a [Mlp],
+    pub(crate) critic_ws: &'a mut [MlpWorkspace],
+    pub(crate) aggregation: CriticAggregation,
+    pub(crate) scoring_critics: &'a [usize],
+    pub(crate) obs_dim: usize,
+    pub(crate) pic: &'a mut PicWorkspace,
+}
+
+impl AStarSelection<'_> {
+    /// a* for the batch (Eq. 6, without gradient) into PIC's buffers.
+    pub(crate) fn select(self, batch: &Batch, candidates: &CandidateActions) {
+        let (critics, critic_ws) = (self.critics, self.critic_ws);
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            named_critic_scores(critics, critic_ws, named, inputs, n, out);
+        };
+        let scoring = CandidateScoring {
+            aggregation: self.aggregation,
+            critics: self.scoring_critics,
+            score: &mut score,
+        };
+        best_candidates(
+            &batch.observations,
+            self.obs_dim,
+            &batch.indices,
+            candidates,
+            scoring,
+            self.pic,
+        );
+    }
+}
+
+/// TD3's target smoothing and discount, the settings of [`Td3Target`] that are not networks.
 pub(crate) struct Td3Targets {
     pub(crate) discount: f32,
     pub(crate) target_noise: f32,
@@ -806,37 +843,25 @@ impl Td3Networks {
         (&self.critics, &mut scratch.critics, target)
     }
 
-    /// TD3's critic half: the networks and `scratch`, borrowed for one step.
-    pub(crate) fn critic_half<'a>(
-        &'a mut self,
-        targets: &Td3Targets,
-        scratch: &'a mut Td3Scratch,
-    ) -> Td3Critics<'a> {
+    /// TD3's critic half: the critics, their optimisers and `scratch`, borrowed for one step
+    /// once its target is in `scratch.q_target` ([`Td3Networks::critics_and_target`]).
+    pub(crate) fn critic_half<'a>(&'a mut self, scratch: &'a mut Td3Scratch) -> Td3Critics<'a> {
         Td3Critics {
             obs_dim: self.obs_dim,
             act_dim: self.act_dim,
-            discount: targets.discount,
-            target_noise: targets.target_noise,
-            target_noise_clip: targets.target_noise_clip,
-            actor_target: &self.actor_target,
             critics: &mut self.critics,
-            critic_targets: &self.critic_targets,
             critic_optimizers: &mut self.critic_optimizers,
-            actor_target_ws: &mut scratch.actor_target,
             critic_ws: &mut scratch.critics,
-            critic_target_ws: &mut scratch.critic_targets,
-            actions: &mut scratch.actions,
             state_actions: &mut scratch.state_actions,
-            q_target: &mut scratch.q_target,
+            q_target: &scratch.q_target,
             d_q: &mut scratch.critic_d_q,
             critic_grads: &mut scratch.critic_grads,
         }
     }
 }
 
-/// TD3's critic target alone: the target networks and the buffers it writes, borrowed apart
-/// from the critics, so that work reading the critics (PIC-TD3's a* selection) can run beside
-/// it. [`Td3Critics::compute_q_target`] runs the same.
+/// TD3's critic target: the target networks and the buffers it writes, borrowed apart from the
+/// critics, so that work reading the critics (PIC-TD3's a* selection) can run beside it.
 pub(crate) struct Td3Target<'a> {
     obs_dim: usize,
     act_dim: usize,
@@ -890,26 +915,19 @@ impl Td3Target<'_> {
     }
 }
 
-/// TD3's critic half (clipped double-Q target with target policy smoothing, then one Adam step
-/// per critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
+/// TD3's critic half (the loss against the clipped double-Q target, then one Adam step per
+/// critic), shared by TD3+BC / PIC-TD3 and PRDC: their networks and buffers, borrowed for
 /// one update. The critics are independent within a step, so each runs on its own rayon task;
 /// their results are combined in critic order, so the outcome does not depend on the threads.
 pub(crate) struct Td3Critics<'a> {
     pub(crate) obs_dim: usize,
     pub(crate) act_dim: usize,
-    pub(crate) discount: f32,
-    pub(crate) target_noise: f32,
-    pub(crate) target_noise_clip: f32,
-    pub(crate) actor_target: &'a Mlp,
     pub(crate) critics: &'a mut [Mlp],
-    pub(crate) critic_targets: &'a [Mlp],
     pub(crate) critic_optimizers: &'a mut [Adam],
-    pub(crate) actor_target_ws: &'a mut MlpWorkspace,
     pub(crate) critic_ws: &'a mut [MlpWorkspace],
-    pub(crate) critic_target_ws: &'a mut [MlpWorkspace],
-    pub(crate) actions: &'a mut Vec<f32>,
     pub(crate) state_actions: &'a mut Vec<f32>,
-    pub(crate) q_target: &'a mut Vec<f32>,
+    /// y, computed by [`Td3Target::compute`].
+    pub(crate) q_target: &'a [f32],
     /// One dL/dQ buffer per critic.
     pub(crate) d_q: &'a mut [Vec<f32>],
     /// One gradient buffer per critic.
@@ -917,25 +935,6 @@ pub(crate) struct Td3Critics<'a> {
 }
 
 impl Td3Critics<'_> {
-    /// y = r + γ · not_done · min_i Q′_i(s′, a′) into the q_target buffer ([`Td3Target`]).
-    pub(crate) fn compute_q_target(&mut self, batch: &Batch, rng: &mut Rng) {
-        Td3Target {
-            obs_dim: self.obs_dim,
-            act_dim: self.act_dim,
-            discount: self.discount,
-            target_noise: self.target_noise,
-            target_noise_clip: self.target_noise_clip,
-            actor_target: self.actor_target,
-            critic_targets: self.critic_targets,
-            actor_target_ws: self.actor_target_ws,
-            critic_target_ws: self.critic_target_ws,
-            actions: self.actions,
-            state_actions: self.state_actions,
-            q_target: self.q_target,
-        }
-        .compute(batch, rng);
-    }
-
     /// L(θ_i) = E[(y − Q_θi(s, a))²] for every critic (Algorithm 2): its gradient into the
     /// critic's buffer, for [`Td3Critics::step_critics`]. Returns the summed loss and mean Q.
     pub(crate) fn critic_gradients(&mut self, batch: &Batch) -> (f32, f32) {
@@ -948,7 +947,7 @@ impl Td3Critics<'_> {
             b,
             self.state_actions,
         );
-        let (state_actions, q_target) = (&*self.state_actions, &*self.q_target);
+        let (state_actions, q_target) = (&*self.state_actions, self.q_target);
         let per_critic: Vec<(f64, f64)> = self
             .critics
             .par_iter_mut()

@@ -40,13 +40,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::common::{
-    ActorPolicy, CheckpointReader, CriticSet, critic_values, critics_min_q, fill_state_actions,
-    layer_sizes, load_critics, min_over_critics, named_critic_scores,
+    AStarSelection, ActorPolicy, CheckpointReader, CriticSet, critic_values, critics_min_q,
+    fill_state_actions, layer_sizes, load_critics, min_over_critics,
 };
-use super::pic::{
-    CandidateActions, CandidateScoring, PicConfig, PicWorkspace, best_candidates,
-    every_critic_scoring, pic_term,
-};
+use super::pic::{CandidateActions, PicConfig, PicWorkspace, every_critic_scoring, pic_term};
 use super::{
     AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy, add_clipped_gaussian_noise,
 };
@@ -352,29 +349,20 @@ impl Iql {
     /// a* = argmax over A′(s) of min(Q̂1, Q̂2)(s, a), without gradient (PIC paper Eq. 6, with
     /// the target critics IQL extracts its policy with).
     fn select_a_star(&mut self, batch: &Batch, candidates: &CandidateActions) {
-        let targets = &self.critic_targets;
-        let target_ws = &mut self.scratch.critic_targets;
         let aggregation = self
             .config
             .pic
             .as_ref()
             .map_or_else(Default::default, |p| p.aggregation);
-        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
-            named_critic_scores(targets, target_ws, named, inputs, n, out);
-        };
-        let scoring = CandidateScoring {
+        AStarSelection {
+            critics: &self.critic_targets,
+            critic_ws: &mut self.scratch.critic_targets,
             aggregation,
-            critics: &self.scratch.scoring_critics,
-            score: &mut score,
-        };
-        best_candidates(
-            &batch.observations,
-            self.obs_dim,
-            &batch.indices,
-            candidates,
-            scoring,
-            &mut self.scratch.pic,
-        );
+            scoring_critics: &self.scratch.scoring_critics,
+            obs_dim: self.obs_dim,
+            pic: &mut self.scratch.pic,
+        }
+        .select(batch, candidates);
     }
 
     /// y = r + γ·(1 − done)·V(s′) with V as it stands before this step's V update (Eq. 6).

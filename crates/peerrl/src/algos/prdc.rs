@@ -306,14 +306,18 @@ impl Prdc {
         &self.config
     }
 
-    /// TD3's critic half: its networks and buffers, borrowed for one step.
-    fn td3_critics(&mut self) -> Td3Critics<'_> {
+    /// TD3's critic half for one step: its target y, then the critics' networks and buffers.
+    fn td3_critics(&mut self, batch: &Batch, rng: &mut Rng) -> Td3Critics<'_> {
         let targets = Td3Targets {
             discount: self.config.discount,
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
         };
-        self.nets.critic_half(&targets, &mut self.scratch.td3)
+        let (_, _, target) = self
+            .nets
+            .critics_and_target(&targets, &mut self.scratch.td3);
+        target.compute(batch, rng);
+        self.nets.critic_half(&mut self.scratch.td3)
     }
 
     /// −λ E[Q1(s, π(s))] + E[(π(s) − a_nn)²], a_nn the action of the dataset pair nearest to
@@ -381,8 +385,7 @@ impl Algorithm for Prdc {
         self.nets.iterations += 1;
         let mut metrics = Metrics::default();
 
-        let mut critics = self.td3_critics();
-        critics.compute_q_target(batch, rng);
+        let mut critics = self.td3_critics(batch, rng);
         let (critic_loss, q_data) = critics.critic_gradients(batch);
         critics.step_critics();
         metrics.push("critic_loss", f64::from(critic_loss));

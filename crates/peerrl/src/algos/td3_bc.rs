@@ -24,18 +24,15 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use super::common::{
-    ActorPolicy, Td3Networks, Td3Scratch, Td3Shape, Td3Target, Td3Targets, critic_values,
-    fill_state_actions, named_critic_scores,
+    AStarSelection, ActorPolicy, Td3Networks, Td3Scratch, Td3Shape, Td3Target, Td3Targets,
+    critic_values, fill_state_actions,
 };
-use super::pic::{
-    CandidateActions, CandidateScoring, CriticAggregation, PicConfig, PicWorkspace,
-    best_candidates, every_critic_scoring, pic_term,
-};
+use super::pic::{CandidateActions, PicConfig, PicWorkspace, every_critic_scoring, pic_term};
 use super::{
     AlgoError, Algorithm, Metrics, NamedTensor, PhaseClock, Policy, add_clipped_gaussian_noise,
 };
 use crate::data::Batch;
-use crate::nn::{Mlp, MlpWorkspace};
+use crate::nn::MlpWorkspace;
 use crate::rng::Rng;
 
 /// How the actor is kept near the data.
@@ -170,40 +167,6 @@ struct Scratch {
     pic: PicWorkspace,
     /// The critics that score PIC candidates this step (see `pic.aggregation`).
     scoring_critics: Vec<usize>,
-}
-
-/// What PIC-TD3's a* selection reads and writes: the critics before their step, their
-/// workspaces, the scoring rule and PIC's buffers.
-struct AStarSelection<'a> {
-    critics: &'a [Mlp],
-    critic_ws: &'a mut [MlpWorkspace],
-    aggregation: CriticAggregation,
-    scoring_critics: &'a [usize],
-    obs_dim: usize,
-    pic: &'a mut PicWorkspace,
-}
-
-impl AStarSelection<'_> {
-    /// a* for the batch (Eq. 6, without gradient) into PIC's buffers.
-    fn select(self, batch: &Batch, candidates: &CandidateActions) {
-        let (critics, critic_ws) = (self.critics, self.critic_ws);
-        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
-            named_critic_scores(critics, critic_ws, named, inputs, n, out);
-        };
-        let scoring = CandidateScoring {
-            aggregation: self.aggregation,
-            critics: self.scoring_critics,
-            score: &mut score,
-        };
-        best_candidates(
-            &batch.observations,
-            self.obs_dim,
-            &batch.indices,
-            candidates,
-            scoring,
-            self.pic,
-        );
-    }
 }
 
 /// TD3 with a behaviour-cloning or peer-influenced actor constraint.
@@ -418,7 +381,7 @@ impl Algorithm for Td3 {
         }
 
         // Algorithm 2: update θ_i by minimising L(θ_i).
-        let mut critics = self.nets.critic_half(&targets, &mut self.scratch.td3);
+        let mut critics = self.nets.critic_half(&mut self.scratch.td3);
         let (critic_loss, q_data) = critics.critic_gradients(batch);
         self.clock.lap("critics");
         critics.step_critics();
