@@ -843,6 +843,18 @@ impl Td3Networks {
         (&self.critics, &mut scratch.critics, target)
     }
 
+    /// y into `scratch.q_target` ([`Td3Target::compute`]), when nothing runs beside it.
+    pub(crate) fn compute_q_target(
+        &self,
+        targets: &Td3Targets,
+        scratch: &mut Td3Scratch,
+        batch: &Batch,
+        rng: &mut Rng,
+    ) {
+        let (_, _, target) = self.critics_and_target(targets, scratch);
+        target.compute(batch, rng);
+    }
+
     /// TD3's critic half: the critics, their optimisers and `scratch`, borrowed for one step
     /// once its target is in `scratch.q_target` ([`Td3Networks::critics_and_target`]).
     pub(crate) fn critic_half<'a>(&'a mut self, scratch: &'a mut Td3Scratch) -> Td3Critics<'a> {

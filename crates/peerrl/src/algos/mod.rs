@@ -380,8 +380,13 @@ mod tests {
         metrics: Vec<u64>,
     }
 
+    /// The dataset of the training: 1024 random rows, 17 state and 6 action values.
+    fn rows() -> (Vec<f32>, Vec<f32>) {
+        random_rows(1024, 17, 6, 1.0, 7)
+    }
+
     /// Every tensor, counter and metric bit of `steps` updates of a fresh `build()` on batches
-    /// of 256 rows, run inside a pool of `threads` threads.
+    /// of 256 rows of [`rows`], run inside a pool of `threads` threads.
     fn train_in_pool(threads: usize, steps: usize, build: Build<'_>) -> TrainedBits {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -389,7 +394,7 @@ mod tests {
             .unwrap();
         pool.install(|| {
             let (obs_dim, act_dim) = (17, 6);
-            let data = random_rows(1024, obs_dim, act_dim, 1.0, 7);
+            let data = rows();
             let mut algorithm = build();
             let mut rng = crate::rng::seeded(3);
             let mut metric_bits = Vec::new();
@@ -424,24 +429,17 @@ mod tests {
     #[test]
     fn a_short_training_has_the_same_bits_on_one_thread_and_on_two() {
         let hidden = vec![256, 256];
-        let td3_bc = || -> Box<dyn Algorithm> {
+        let td3 = |constraint: Constraint| -> Box<dyn Algorithm> {
             let config = Td3Config {
-                constraint: Constraint::Bc,
+                constraint,
                 hidden: hidden.clone(),
                 ..Td3Config::default()
             };
-            Box::new(Td3::new(config, 17, 6, None, &mut crate::rng::seeded(0)).unwrap())
+            let peers = (constraint == Constraint::Pic).then(|| candidates(&rows(), 17, 6, 10));
+            Box::new(Td3::new(config, 17, 6, peers, &mut crate::rng::seeded(0)).unwrap())
         };
-        let pic_td3 = || -> Box<dyn Algorithm> {
-            let config = Td3Config {
-                constraint: Constraint::Pic,
-                hidden: hidden.clone(),
-                ..Td3Config::default()
-            };
-            let candidates = candidates(&random_rows(1024, 17, 6, 1.0, 7), 17, 6, 10);
-            let rng = &mut crate::rng::seeded(0);
-            Box::new(Td3::new(config, 17, 6, Some(candidates), rng).unwrap())
-        };
+        let td3_bc = || td3(Constraint::Bc);
+        let pic_td3 = || td3(Constraint::Pic);
         let iql = || -> Box<dyn Algorithm> {
             let config = IqlConfig {
                 hidden: hidden.clone(),

@@ -16,10 +16,10 @@
 //! selection is lazy but exact: one critic scores every candidate, which bounds each candidate's
 //! minimum from above, and the other critics score only the candidates whose bound can still
 //! beat the best minimum found, in order of their bound. Typically that is one or two
-//! candidates a state instead of all K + 1, and a* is the one the full evaluation would pick. Differences from the
-//! paper: ties in the argmax go to the earliest candidate, and the candidate lists put the state's
-//! own actions first, so a tie prefers the state's own behaviour action; the `squared` distance is
-//! an ablation the paper does not run.
+//! candidates a state instead of all K + 1, and a* is the one the full evaluation would pick.
+//! Differences from the paper: ties in the argmax go to the earliest candidate, and the
+//! candidate lists put the state's own actions first, so a tie prefers the state's own
+//! behaviour action; the `squared` distance is an ablation the paper does not run.
 
 use std::sync::RwLock;
 

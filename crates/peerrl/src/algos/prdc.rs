@@ -313,10 +313,8 @@ impl Prdc {
             target_noise: self.config.target_noise,
             target_noise_clip: self.config.target_noise_clip,
         };
-        let (_, _, target) = self
-            .nets
-            .critics_and_target(&targets, &mut self.scratch.td3);
-        target.compute(batch, rng);
+        self.nets
+            .compute_q_target(&targets, &mut self.scratch.td3, batch, rng);
         self.nets.critic_half(&mut self.scratch.td3)
     }
 

@@ -373,10 +373,8 @@ impl Algorithm for Td3 {
             );
             self.clock.lap("a* selection and target");
         } else {
-            let (_, _, target) = self
-                .nets
-                .critics_and_target(&targets, &mut self.scratch.td3);
-            target.compute(batch, rng);
+            self.nets
+                .compute_q_target(&targets, &mut self.scratch.td3, batch, rng);
             self.clock.lap("target");
         }
 
