@@ -134,13 +134,15 @@ impl StepProfile {
     ) -> Self {
         let steps_f = steps.max(1) as f64;
         let total_seconds = (sampling_seconds + update_seconds).max(1e-12);
+        // Two FLOP per multiply-add.
+        let gflop = |multiply_adds: u64| 2.0 * multiply_adds as f64 / 1e9;
         let row = |name: &str, seconds: f64, multiply_adds: u64| PhaseRow {
             name: name.to_string(),
             ms_per_step: 1e3 * seconds / steps_f,
             share: seconds / total_seconds,
-            gflop_per_step: 2.0 * multiply_adds as f64 / steps_f / 1e9,
+            gflop_per_step: gflop(multiply_adds) / steps_f,
             gflop_per_second: (multiply_adds > 0 && seconds > 0.0)
-                .then(|| 2.0 * multiply_adds as f64 / seconds / 1e9),
+                .then(|| gflop(multiply_adds) / seconds),
         };
         let mut phases = vec![row("sampling", sampling_seconds, 0)];
         let (mut marked_seconds, mut marked_multiply_adds) = (0.0, 0);
@@ -156,8 +158,8 @@ impl StepProfile {
             multiply_adds.saturating_sub(marked_multiply_adds),
         ));
         Self {
-            gflop_per_step: 2.0 * multiply_adds as f64 / steps_f / 1e9,
-            gflop_per_second: 2.0 * multiply_adds as f64 / total_seconds / 1e9,
+            gflop_per_step: gflop(multiply_adds) / steps_f,
+            gflop_per_second: gflop(multiply_adds) / total_seconds,
             phases,
         }
     }
