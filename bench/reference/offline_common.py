@@ -1,6 +1,7 @@
 """What the PyTorch reference trainers share (td3_bc_train.py, pic_td3_train.py, epic_train.py):
 reading a D4RL-layout HDF5 file, standardising its states, the peer candidate sets of PIC from
-SciPy's cKDTree, evaluation in Gymnasium, and one CSV row per evaluation.
+SciPy's cKDTree, evaluation in Gymnasium, one CSV row per evaluation, and a checkpoint from which
+a stopped run goes on exactly as if it had not stopped.
 
 The peer search follows the paper's Eq. 7, not peerrl: for each dataset state s, the K nearest
 dataset states other than s itself, in raw (unstandardised) state space, s excluded by its row
@@ -8,6 +9,7 @@ index so that an exact duplicate of s at distance 0 still counts as a peer.
 """
 
 import csv
+import os
 import sys
 import time
 from collections import deque
@@ -16,6 +18,7 @@ import gymnasium as gym
 import h5py
 import numpy as np
 import torch
+from torch import nn
 from scipy.spatial import cKDTree
 
 # D4RL's reference returns (random, expert) per environment family.
@@ -106,15 +109,20 @@ class EvalLog:
     """One CSV row per evaluation (step, return, normalised score, then the trainer's columns),
     echoed to stdout."""
 
-    def __init__(self, path, extra_columns):
+    def __init__(self, path, extra_columns, rows=()):
+        """Starts the file anew, with `rows` (a resumed run's rows so far) under the header."""
         self.file = open(path, "w", newline="") if path else None
         self.columns = ["step", "mean_return", "normalized_score", *extra_columns]
+        self.rows = list(rows)
         if self.file:
             self.writer = csv.writer(self.file)
             self.writer.writerow(self.columns)
+            self.writer.writerows(self.rows)
+            self.file.flush()
 
     def write(self, step, mean_return, score, **extra):
         row = [step, mean_return, score, *(extra[c] for c in self.columns[3:])]
+        self.rows.append(row)
         if self.file:
             self.writer.writerow(row)
             self.file.flush()
@@ -149,22 +157,73 @@ def add_common_arguments(parser):
         help="steps each logged metric is averaged over (peerrl's log_every, so both average the same steps)",
     )
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--checkpoint",
+        help="keep the whole training state in this file, and go on from it if it exists",
+    )
+    parser.add_argument("--checkpoint-every", type=int, default=1000)
+
+
+def agent_state(agent):
+    """Every network, optimiser and free tensor (a temperature) the agent holds, by name."""
+    state = {}
+    for name, value in vars(agent).items():
+        if isinstance(value, (nn.Module, torch.optim.Optimizer)):
+            state[name] = value.state_dict()
+        elif isinstance(value, torch.Tensor):
+            state[name] = value.detach().clone()
+    return state
+
+
+def load_agent_state(agent, state):
+    for name, value in state.items():
+        held = getattr(agent, name)
+        if isinstance(held, torch.Tensor):
+            with torch.no_grad():
+                held.copy_(value)
+        else:
+            held.load_state_dict(value)
+
+
+def save_checkpoint(path, step, agent, generator, window, log):
+    """Written beside the file and renamed over it, so a stop mid-write keeps the last one."""
+    state = {
+        "step": step,
+        "agent": agent_state(agent),
+        "generator": generator.get_state(),
+        "torch_rng": torch.get_rng_state(),
+        "window": {name: list(values) for name, values in window.items()},
+        "rows": log.rows,
+    }
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
 
 
 def train(args, make_agent, columns):
     """Seeds, reads the data, searches the peers, then runs make_agent(obs_dim, act_dim)'s
     `update(step, data, candidates, rows, generator)` (a dict of `columns`) for args.steps steps,
-    evaluating its `act` every args.eval_every steps."""
+    evaluating its `act` every args.eval_every steps. With args.checkpoint, the state is kept there
+    every args.checkpoint_every steps, and a run that finds the file goes on from its step."""
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     data, raw_states, mean, std = load(args.dataset)
     candidates = peer_candidates(raw_states, args.k)
     agent = make_agent(data["obs"].shape[1], data["act"].shape[1])
-    log = EvalLog(args.csv, columns)
     window = {c: deque(maxlen=args.log_window) for c in columns}
+    first_step, rows_so_far = 1, []
+    if args.checkpoint and os.path.exists(args.checkpoint):
+        state = torch.load(args.checkpoint, weights_only=False)
+        load_agent_state(agent, state["agent"])
+        generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        for name, values in state["window"].items():
+            window[name].extend(values)
+        first_step, rows_so_far = state["step"] + 1, state["rows"]
+        print(f"resumed from {args.checkpoint} at step {state['step']}", file=sys.stderr)
+    log = EvalLog(args.csv, columns, rows_so_far)
     transitions = data["obs"].shape[0]
-    for step in range(1, args.steps + 1):
+    for step in range(first_step, args.steps + 1):
         rows = torch.randint(0, transitions, (args.batch_size,), generator=generator)
         for name, value in agent.update(step, data, candidates, rows, generator).items():
             window[name].append(value)
@@ -172,3 +231,5 @@ def train(args, make_agent, columns):
             mean_return = evaluate(agent.act, args.env, mean, std, args.eval_episodes, args.seed + step)
             extra = {c: sum(v) / len(v) if v else float("nan") for c, v in window.items()}
             log.write(step, mean_return, normalised_score(args.env, mean_return), **extra)
+        if args.checkpoint and (step % args.checkpoint_every == 0 or step == args.steps):
+            save_checkpoint(args.checkpoint, step, agent, generator, window, log)
