@@ -514,6 +514,91 @@ fn bench_profile_splits_each_step_into_phases() {
     );
 }
 
+/// Every file of a run directory and its bytes, to check that a command left the run alone.
+fn run_files(run: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut folders = vec![run.to_path_buf()];
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(&folder).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                folders.push(path);
+            } else {
+                let bytes = std::fs::read(&path).unwrap();
+                files.push((path, bytes));
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
+/// `bench --run` times a run's own algorithm on its own dataset from its newest checkpoint, or
+/// from the one named, and leaves the run as it was.
+#[test]
+fn bench_times_a_run_from_its_checkpoint_and_leaves_it_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("pic");
+    let trained = train_small_with(
+        "pic-td3",
+        "lineworld-medium",
+        &run,
+        200,
+        &["--set", "checkpoint_every=100"],
+    );
+    assert_success(&trained);
+    let before = run_files(&run);
+    let json = dir.path().join("bench.json");
+    let older = run.join("checkpoints/step_000000100.json");
+    let output = peerrl(&[
+        "bench",
+        "--run",
+        run.to_str().unwrap(),
+        "--run",
+        older.to_str().unwrap(),
+        "--steps",
+        "3",
+        "--warmup",
+        "1",
+        "--profile",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_success(&output);
+    assert_eq!(run_files(&run), before, "bench changed the run directory");
+    let text = stdout(&output);
+    assert!(!text.contains("synthetic dataset"), "{text}");
+    assert!(text.contains("| pic-td3 | "), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    let steps: Vec<u64> = rows
+        .iter()
+        .map(|row| row["checkpoint"]["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [200, 100]);
+    for row in rows {
+        assert_eq!(row["algo"], "pic-td3");
+        assert_eq!(row["checkpoint"]["dataset"], "lineworld-medium");
+        assert_eq!(row["networks"], "32-32, 2 critics");
+        let phases = row["profile"]["phases"].as_array().unwrap();
+        assert!(
+            phases
+                .iter()
+                .any(|p| p["name"].as_str().unwrap().contains("a* selection")),
+            "{phases:?}"
+        );
+    }
+
+    let missing = dir.path().join("no-such-run");
+    assert_fails_with(
+        &peerrl(&["bench", "--run", missing.to_str().unwrap()]),
+        "no-such-run",
+    );
+    let cache = peerrl(&["bench", "--peer-cache", dir.path().to_str().unwrap()]);
+    assert_eq!(cache.status.code(), Some(2), "a usage error");
+}
+
 #[test]
 fn unknown_algorithm_is_a_clear_error() {
     let output = peerrl(&[

@@ -1,5 +1,5 @@
-//! `peerrl bench`: time update steps of each algorithm on a synthetic dataset, and
-//! environment steps.
+//! `peerrl bench`: time update steps of each algorithm on a synthetic dataset, or of a run
+//! from one of its checkpoints, and environment steps.
 
 use std::path::PathBuf;
 
@@ -28,10 +28,21 @@ pub struct BenchArgs {
     /// dataset) or as independent uniform points (`uniform`, a KD-tree's worst case).
     #[arg(long, default_value = "trajectories")]
     states: String,
-    /// Algorithms to time (repeatable) [default: all].
+    /// Algorithms to time on the synthetic dataset (repeatable) [default: all, or none with
+    /// --run].
     #[arg(long = "algo")]
     algos: Vec<String>,
-    /// Override any training setting (batch size, hidden sizes, K), as for `train`.
+    /// Also time this run (repeatable): its algorithm and settings on its own dataset, from
+    /// its newest checkpoint (a run directory) or the one given (a checkpoint's `.json`), as
+    /// the run would take its next steps.
+    #[arg(long = "run", value_name = "RUN")]
+    runs: Vec<PathBuf>,
+    /// With --run: read each run's peer lists from this cache (and keep them there), as
+    /// `train --peer-cache` does.
+    #[arg(long, value_name = "DIR", requires = "runs")]
+    peer_cache: Option<PathBuf>,
+    /// Override any training setting of the synthetic runs (batch size, hidden sizes, K), as
+    /// for `train`; a --run keeps its own.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
     /// Also write the report as JSON to this file.
@@ -50,7 +61,7 @@ pub struct BenchArgs {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
-    let algos = if args.algos.is_empty() {
+    let algos = if args.algos.is_empty() && args.runs.is_empty() {
         AlgoName::ALL.to_vec()
     } else {
         args.algos
@@ -72,6 +83,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         steps: args.steps,
         warmup: args.warmup,
         algos,
+        runs: args.runs,
         train: TrainConfig::resolve(None, &args.overrides)?,
         envs: args.envs,
         env_steps: args.env_steps,
@@ -82,6 +94,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         &config,
         &TrainOptions {
             progress: progress::shown("bench", false),
+            peer_cache: args.peer_cache,
             ..TrainOptions::default()
         },
     )?;

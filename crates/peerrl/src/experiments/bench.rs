@@ -6,25 +6,33 @@
 //! The data are random, so the numbers measure the code, not learning. Ratios between rows of
 //! one run are what to compare; absolute numbers depend on the machine and its load.
 //!
+//! [`BenchConfig::runs`] times a run's own algorithm on its own dataset from one of its
+//! checkpoints instead: what a step costs with trained networks, where PIC's lazy a* selection
+//! prunes more than at initialisation.
+//!
 //! With [`BenchConfig::profile`] each algorithm's timed steps are also split into the phases
 //! its `update` marks on its [`PhaseClock`], plus the batch sampling around them, each with its
 //! share of the step and the FLOP rate of its matrix products (counted by
 //! [`crate::nn::count_multiply_adds`] while the steps run).
 
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use crate::algos::{AlgoName, PhaseClock};
+use crate::algos::{AlgoName, Algorithm, PhaseClock};
 use crate::data::{Batch, Dataset, DatasetParts};
 use crate::nn::{count_multiply_adds, multiply_adds_counted};
 use crate::rng;
 
+use crate::rng::Rng;
 use crate::run::config::build_algorithm;
-use crate::run::train::{STREAM_BATCHES, STREAM_NOISE, TrainOptions, build_candidates};
-use crate::run::{RunError, TrainConfig};
+use crate::run::train::{
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, TrainingSetup, build_candidates,
+};
+use crate::run::{RunError, TrainConfig, checkpoint, datasets};
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -41,8 +49,13 @@ pub struct BenchConfig {
     pub steps: u64,
     /// Untimed warm-up steps per algorithm.
     pub warmup: u64,
-    /// The algorithms to time.
+    /// The algorithms to time on the synthetic dataset (none skips it).
     pub algos: Vec<AlgoName>,
+    /// Checkpoints (sidecars, or run directories for their newest) whose run to time: its
+    /// algorithm, settings and dataset, from the checkpoint's weights, optimiser state and
+    /// random streams.
+    #[serde(default)]
+    pub runs: Vec<PathBuf>,
     /// Base configuration (batch size, hidden sizes, K, ...).
     pub train: TrainConfig,
     /// Environments whose steps to time (random actions, one thread; [`env_speed`]).
@@ -70,6 +83,7 @@ impl Default for BenchConfig {
             steps: 500,
             warmup: 50,
             algos: AlgoName::ALL.to_vec(),
+            runs: Vec::new(),
             train: TrainConfig::default(),
             envs: Vec::new(),
             env_steps: default_env_steps(),
@@ -90,9 +104,23 @@ pub struct BenchRow {
     /// Its networks' hidden sizes and critic count, as configured.
     #[serde(default)]
     pub networks: String,
+    /// The checkpoint it was timed from, when it was a run's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<CheckpointSource>,
     /// Where the timed steps went, when profiled.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub profile: Option<StepProfile>,
+}
+
+/// The run checkpoint a row was timed from.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CheckpointSource {
+    /// The checkpoint's sidecar.
+    pub path: PathBuf,
+    /// The training step it was written at.
+    pub step: u64,
+    /// The run's dataset.
+    pub dataset: String,
 }
 
 /// Where an algorithm's timed steps went: its update's phases and the sampling of the batches.
@@ -288,79 +316,50 @@ pub fn synthetic_dataset(
 
 /// Runs the benchmark.
 pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport, RunError> {
-    let dataset = synthetic_dataset(
-        config.transitions,
-        config.obs_dim,
-        config.act_dim,
-        config.states,
-        config.train.seed,
-    )?;
     let mut peer_index_seconds = None;
     let mut mean_candidates = None;
-    let mut candidates = None;
     let mut peer_index_peak_rss_bytes = None;
-    if config.algos.iter().any(|a| a.uses_peers()) {
-        reset_peak_rss();
-        let started = Instant::now();
-        let built = build_candidates(&dataset, &config.train, options)?;
-        peer_index_seconds = Some(started.elapsed().as_secs_f64());
-        peer_index_peak_rss_bytes = peak_rss_bytes();
-        mean_candidates = Some(built.index().mean_candidates_per_state());
-        candidates = Some(Arc::new(built));
-    }
-
+    let mut dataset_bytes = 0;
     let mut rows = Vec::new();
-    for &algo in &config.algos {
-        let mut train = config.train.clone();
-        train.algo = algo;
-        let mut algorithm = build_algorithm(
-            &train,
+    if !config.algos.is_empty() {
+        let dataset = synthetic_dataset(
+            config.transitions,
             config.obs_dim,
             config.act_dim,
-            candidates.clone(),
-            Some(&dataset),
+            config.states,
+            config.train.seed,
         )?;
-        let mut batch_rng = rng::stream(train.seed, STREAM_BATCHES);
-        let mut noise_rng = rng::stream(train.seed, STREAM_NOISE);
-        let mut batch = Batch::new(train.batch_size, config.obs_dim, config.act_dim);
-        for _ in 0..config.warmup {
-            dataset.sample_into(&mut batch_rng, &mut batch);
-            algorithm.update(&batch, &mut noise_rng)?;
-        }
-        let profiling = config.profile;
-        if profiling {
-            if let Some(clock) = algorithm.phase_clock() {
-                clock.set_on(true);
-            }
-            count_multiply_adds(true);
-        }
-        let counted_before = multiply_adds_counted();
-        let mut times = Vec::with_capacity(config.steps as usize);
-        let mut sampling_seconds = 0.0;
-        for _ in 0..config.steps {
-            let sampling = Instant::now();
-            dataset.sample_into(&mut batch_rng, &mut batch);
+        dataset_bytes = (4 * dataset.len() * (2 * config.obs_dim + config.act_dim + 3)) as u64;
+        let mut candidates = None;
+        if config.algos.iter().any(|a| a.uses_peers()) {
+            reset_peak_rss();
             let started = Instant::now();
-            sampling_seconds += (started - sampling).as_secs_f64();
-            algorithm.update(&batch, &mut noise_rng)?;
-            times.push(started.elapsed().as_secs_f64());
+            let built = build_candidates(&dataset, &config.train, options)?;
+            peer_index_seconds = Some(started.elapsed().as_secs_f64());
+            peer_index_peak_rss_bytes = peak_rss_bytes();
+            mean_candidates = Some(built.index().mean_candidates_per_state());
+            candidates = Some(Arc::new(built));
         }
-        let total: f64 = times.iter().sum();
-        let profile = profiling.then(|| {
-            count_multiply_adds(false);
-            let multiply_adds = multiply_adds_counted() - counted_before;
-            let clock = algorithm.phase_clock().cloned().unwrap_or_default();
-            StepProfile::new(config.steps, &clock, sampling_seconds, total, multiply_adds)
-        });
-        times.sort_by(f64::total_cmp);
-        let median = times.get(times.len() / 2).copied().unwrap_or(0.0);
-        rows.push(BenchRow {
-            algo: algo.as_str().to_string(),
-            median_ms_per_step: 1e3 * median,
-            steps_per_second: times.len() as f64 / total.max(1e-12),
-            networks: networks_of(&train, algo),
-            profile,
-        });
+        for &algo in &config.algos {
+            let mut train = config.train.clone();
+            train.algo = algo;
+            let mut algorithm = build_algorithm(
+                &train,
+                config.obs_dim,
+                config.act_dim,
+                candidates.clone(),
+                Some(&dataset),
+            )?;
+            let streams = (
+                rng::stream(train.seed, STREAM_BATCHES),
+                rng::stream(train.seed, STREAM_NOISE),
+            );
+            let timing = time_updates(algorithm.as_mut(), &dataset, &train, streams, config)?;
+            rows.push(timing.into_row(algo, &train, None));
+        }
+    }
+    for path in &config.runs {
+        rows.push(bench_checkpoint(path, config, options)?);
     }
     let env_rows = config
         .envs
@@ -376,7 +375,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         config: config.clone(),
         peer_index_seconds,
         mean_candidates,
-        dataset_bytes: (4 * dataset.len() * (2 * config.obs_dim + config.act_dim + 3)) as u64,
+        dataset_bytes,
         peer_index_peak_rss_bytes,
         threads: rayon::current_num_threads(),
         rows,
@@ -384,21 +383,141 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
     })
 }
 
+/// Times the run of the checkpoint at `path` (a sidecar, or a run directory for its newest):
+/// its algorithm as configured, on its own dataset, from the checkpoint's state. The batches
+/// and noise go on from the checkpoint's random streams, so the timed steps are the ones the
+/// run itself takes next.
+fn bench_checkpoint(
+    path: &std::path::Path,
+    config: &BenchConfig,
+    options: &TrainOptions,
+) -> Result<BenchRow, RunError> {
+    let (sidecar_path, checkpoint) = checkpoint::load(path)?;
+    let train = checkpoint.sidecar.config.clone();
+    let loaded = datasets::load_with(&train.dataset, train.seed, train.episode_ends)?;
+    let mut setup = TrainingSetup::new(&train, loaded.dataset, options)?;
+    checkpoint.restore_into(setup.algorithm.as_mut(), &sidecar_path)?;
+    let streams = match &checkpoint.sidecar.resume {
+        Some(state) => (state.batch_rng.clone(), state.noise_rng.clone()),
+        None => (
+            rng::stream(train.seed, STREAM_BATCHES),
+            rng::stream(train.seed, STREAM_NOISE),
+        ),
+    };
+    let timing = time_updates(
+        setup.algorithm.as_mut(),
+        &setup.train_data,
+        &train,
+        streams,
+        config,
+    )?;
+    let source = CheckpointSource {
+        path: sidecar_path,
+        step: checkpoint.sidecar.step,
+        dataset: train.dataset.clone(),
+    };
+    Ok(timing.into_row(train.algo, &train, Some(source)))
+}
+
+/// What [`time_updates`] measured.
+struct UpdateTiming {
+    median_seconds: f64,
+    steps_per_second: f64,
+    profile: Option<StepProfile>,
+}
+
+impl UpdateTiming {
+    fn into_row(
+        self,
+        algo: AlgoName,
+        train: &TrainConfig,
+        checkpoint: Option<CheckpointSource>,
+    ) -> BenchRow {
+        BenchRow {
+            algo: algo.as_str().to_string(),
+            median_ms_per_step: 1e3 * self.median_seconds,
+            steps_per_second: self.steps_per_second,
+            networks: networks_of(train, algo),
+            checkpoint,
+            profile: self.profile,
+        }
+    }
+}
+
+/// `config.warmup` untimed updates of `algorithm` on batches of `data`, then `config.steps`
+/// timed ones (profiled when `config.profile`), batches and noise from `streams`.
+fn time_updates(
+    algorithm: &mut dyn Algorithm,
+    data: &Dataset,
+    train: &TrainConfig,
+    (mut batch_rng, mut noise_rng): (Rng, Rng),
+    config: &BenchConfig,
+) -> Result<UpdateTiming, RunError> {
+    let mut batch = Batch::new(train.batch_size, data.obs_dim(), data.act_dim());
+    for _ in 0..config.warmup {
+        data.sample_into(&mut batch_rng, &mut batch);
+        algorithm.update(&batch, &mut noise_rng)?;
+    }
+    if config.profile {
+        if let Some(clock) = algorithm.phase_clock() {
+            clock.set_on(true);
+        }
+        count_multiply_adds(true);
+    }
+    let counted_before = multiply_adds_counted();
+    let mut times = Vec::with_capacity(config.steps as usize);
+    let mut sampling_seconds = 0.0;
+    for _ in 0..config.steps {
+        let sampling = Instant::now();
+        data.sample_into(&mut batch_rng, &mut batch);
+        let started = Instant::now();
+        sampling_seconds += (started - sampling).as_secs_f64();
+        algorithm.update(&batch, &mut noise_rng)?;
+        times.push(started.elapsed().as_secs_f64());
+    }
+    let total: f64 = times.iter().sum();
+    let profile = config.profile.then(|| {
+        count_multiply_adds(false);
+        let multiply_adds = multiply_adds_counted() - counted_before;
+        let clock = algorithm.phase_clock().cloned().unwrap_or_default();
+        StepProfile::new(config.steps, &clock, sampling_seconds, total, multiply_adds)
+    });
+    times.sort_by(f64::total_cmp);
+    Ok(UpdateTiming {
+        median_seconds: times.get(times.len() / 2).copied().unwrap_or(0.0),
+        steps_per_second: times.len() as f64 / total.max(1e-12),
+        profile,
+    })
+}
+
 impl BenchReport {
     /// The report as a markdown table.
     pub fn to_markdown(&self) -> String {
         let c = &self.config;
-        let mut out = format!(
-            "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, K {}; {} timed steps after {} warm-up\n\n",
-            c.transitions,
-            c.states,
-            c.obs_dim,
-            c.act_dim,
-            c.train.batch_size,
-            c.train.pic.k,
-            c.steps,
-            c.warmup
-        );
+        let synthetic: Vec<&BenchRow> = self
+            .rows
+            .iter()
+            .filter(|row| row.checkpoint.is_none())
+            .collect();
+        let from_runs: Vec<(&BenchRow, &CheckpointSource)> = self
+            .rows
+            .iter()
+            .filter_map(|row| row.checkpoint.as_ref().map(|source| (row, source)))
+            .collect();
+        let mut out = String::new();
+        if !synthetic.is_empty() {
+            out += &format!(
+                "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, K {}; {} timed steps after {} warm-up\n\n",
+                c.transitions,
+                c.states,
+                c.obs_dim,
+                c.act_dim,
+                c.train.batch_size,
+                c.train.pic.k,
+                c.steps,
+                c.warmup
+            );
+        }
         if let Some(seconds) = self.peer_index_seconds {
             out += &format!(
                 "peer index build: {seconds:.2} s on {} threads, mean |A'| {:.2}",
@@ -414,19 +533,48 @@ impl BenchReport {
             }
             out += "\n\n";
         }
-        out += "| algorithm | networks | median ms/step | steps/s |\n|---|---|---:|---:|\n";
-        for row in &self.rows {
+        if !synthetic.is_empty() {
+            out += "| algorithm | networks | median ms/step | steps/s |\n|---|---|---:|---:|\n";
+            for row in &synthetic {
+                out += &format!(
+                    "| {} | {} | {:.3} | {:.1} |\n",
+                    row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
+                );
+            }
+        }
+        if !from_runs.is_empty() {
+            if !synthetic.is_empty() {
+                out += "\n";
+            }
             out += &format!(
-                "| {} | {} | {:.3} | {:.1} |\n",
-                row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
+                "runs, each from its checkpoint on its own dataset: {} timed steps after {} warm-up\n\n\
+                 | algorithm | checkpoint | step | dataset | networks | median ms/step | steps/s |\n\
+                 |---|---|---:|---|---|---:|---:|\n",
+                c.steps, c.warmup
             );
+            for (row, source) in &from_runs {
+                out += &format!(
+                    "| {} | {} | {} | {} | {} | {:.3} | {:.1} |\n",
+                    row.algo,
+                    source.path.display(),
+                    source.step,
+                    source.dataset,
+                    row.networks,
+                    row.median_ms_per_step,
+                    row.steps_per_second
+                );
+            }
         }
         for row in &self.rows {
             if let Some(profile) = &row.profile {
+                let label = match &row.checkpoint {
+                    Some(source) => format!("{} ({})", row.algo, source.path.display()),
+                    None => row.algo.clone(),
+                };
                 out += &format!(
-                    "\n{}: {:.3} GFLOP per step, {:.1} GFLOP/s over the whole step\n\n\
+                    "\n{label}: {:.3} GFLOP per step, {:.1} GFLOP/s over the whole step\n\n\
                      | phase | ms/step | share | GFLOP/s |\n|---|---:|---:|---:|\n",
-                    row.algo, profile.gflop_per_step, profile.gflop_per_second
+                    profile.gflop_per_step, profile.gflop_per_second
                 );
                 for phase in &profile.phases {
                     let rate = phase

@@ -14,9 +14,9 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::algos::AlgoName;
 use crate::algos::iql::LrSchedule;
 use crate::algos::pic::CandidateActions;
+use crate::algos::{AlgoName, Algorithm};
 use crate::data::{Batch, Dataset, Normalizer};
 use crate::envs;
 use crate::peers::{PeerConfig, PeerIndex, PeerLists, peer_keys};
@@ -303,6 +303,62 @@ pub fn build_candidates(
     ))
 }
 
+/// What a run of `config` trains: its dataset as the updates see it and the freshly built
+/// algorithm. A new run, a resumed one and `peerrl bench --run` make it the same way.
+pub struct TrainingSetup {
+    /// The state normaliser fitted to the dataset (the identity without `normalize_states`).
+    pub normalizer: Normalizer,
+    /// The dataset with normalised states and transformed rewards, as batches are drawn from.
+    pub train_data: Dataset,
+    /// The algorithm, with its peer candidates when it uses them.
+    pub algorithm: Box<dyn Algorithm>,
+    /// Seconds the peer index took to build, for algorithms that use peers.
+    pub peer_index_seconds: Option<f64>,
+    /// Mean |A'| per state of that index.
+    pub mean_candidates: Option<f64>,
+}
+
+impl TrainingSetup {
+    /// Fits the normalisers to `dataset`, builds the peer index when the algorithm uses peers,
+    /// and builds the algorithm.
+    pub fn new(
+        config: &TrainConfig,
+        dataset: Dataset,
+        options: &TrainOptions,
+    ) -> Result<Self, RunError> {
+        let (obs_dim, act_dim) = (dataset.obs_dim(), dataset.act_dim());
+        let normalizer = if config.normalize_states {
+            Normalizer::from_observations(dataset.observations(), obs_dim, config.normalizer_eps)
+        } else {
+            Normalizer::identity(obs_dim)
+        };
+        let mut peer_index_seconds = None;
+        let mut mean_candidates = None;
+        let candidates = if config.algo.uses_peers() {
+            let peers_started = Instant::now();
+            let candidates = build_candidates(&dataset, config, options)?;
+            peer_index_seconds = Some(peers_started.elapsed().as_secs_f64());
+            mean_candidates = Some(candidates.index().mean_candidates_per_state());
+            Some(Arc::new(candidates))
+        } else {
+            None
+        };
+        let reward_normalizer = config.reward_normalization.fit(&dataset)?;
+        let train_data = dataset
+            .with_normalized_observations(&normalizer)
+            .with_normalized_rewards(&reward_normalizer)
+            .with_transformed_rewards(config.reward_scale, config.reward_shift);
+        let algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
+        Ok(Self {
+            normalizer,
+            train_data,
+            algorithm,
+            peer_index_seconds,
+            mean_candidates,
+        })
+    }
+}
+
 /// Trains `config` on its dataset, writing logs and checkpoints into `out_dir`.
 pub fn train(
     config: &TrainConfig,
@@ -389,31 +445,14 @@ fn run_loop(
         check_env_matches(name, obs_dim, act_dim)?;
     }
 
-    let normalizer = if config.normalize_states {
-        Normalizer::from_observations(dataset.observations(), obs_dim, config.normalizer_eps)
-    } else {
-        Normalizer::identity(obs_dim)
-    };
-
-    let mut peer_index_seconds = None;
-    let mut mean_candidates = None;
-    let candidates = if config.algo.uses_peers() {
-        let peers_started = Instant::now();
-        let candidates = build_candidates(&dataset, config, options)?;
-        peer_index_seconds = Some(peers_started.elapsed().as_secs_f64());
-        mean_candidates = Some(candidates.index().mean_candidates_per_state());
-        Some(Arc::new(candidates))
-    } else {
-        None
-    };
-    let reward_normalizer = config.reward_normalization.fit(&dataset)?;
-    let train_data = dataset
-        .with_normalized_observations(&normalizer)
-        .with_normalized_rewards(&reward_normalizer)
-        .with_transformed_rewards(config.reward_scale, config.reward_shift);
-
+    let TrainingSetup {
+        normalizer,
+        train_data,
+        mut algorithm,
+        peer_index_seconds,
+        mean_candidates,
+    } = TrainingSetup::new(config, dataset, options)?;
     let returns_to_go = train_data.returns_to_go(config.discount());
-    let mut algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
     let mut batch_rng = rng::stream(config.seed, STREAM_BATCHES);
     let mut noise_rng = rng::stream(config.seed, STREAM_NOISE);
     let mut sums: Vec<(String, f64)> = Vec::new();
