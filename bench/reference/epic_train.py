@@ -23,7 +23,8 @@ log α_ent starting at 0. Hopper-medium's Table 5 row: N = 10, K = 10, η = 1, �
 
 One CSV row per evaluation (deterministic policy tanh(μ)), with the mean over the last
 `--log-window` steps of Q on the batch's dataset actions (all critics, before their update), of
-min_i Q_i(s, a*), of a*'s peer share, of β and of the temperature α_ent.
+min_i Q_i(s, a*) (the value that chose a*, the critics before their update), of a*'s peer
+share, of β and of the temperature α_ent.
 """
 
 import argparse
@@ -149,7 +150,9 @@ class Epic:
         obs, act, rew = data["obs"][rows], data["act"][rows], data["rew"][rows]
         next_obs, done = data["next_obs"][rows], data["done"][rows]
         metrics = {}
-        a_star, metrics["peer_share"] = common.select_a_star(data, rows, obs, candidates, self.critics.q_min)
+        a_star, metrics["peer_share"], metrics["q_a_star"] = common.select_a_star(
+            data, rows, obs, candidates, self.critics.q_min
+        )
         alpha = self.log_alpha.exp().detach()
 
         with torch.no_grad():
@@ -182,7 +185,6 @@ class Epic:
         with torch.no_grad():
             for t, s in zip(self.critics_target.parameters(), self.critics.parameters()):
                 t.mul_(1 - args.tau).add_(s, alpha=args.tau)
-            metrics["q_a_star"] = self.critics.q_min(obs, a_star).mean().item()
         metrics["beta"] = beta.item()
         metrics["temperature"] = alpha.item()
         return metrics

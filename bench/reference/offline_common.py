@@ -66,7 +66,8 @@ def peer_candidates(raw_states, k):
 
 
 def select_a_star(data, rows, obs, candidates, q_min):
-    """a* = argmax over the batch states' candidate actions of q_min(s, a), without gradient."""
+    """a* = argmax over the batch states' candidate actions of q_min(s, a), without gradient;
+    with a*'s peer share and the batch mean of q_min(s, a*), both as the choice saw them."""
     with torch.no_grad():
         cand_rows = candidates[rows]  # [B, C]
         cand_actions = data["act"][cand_rows]  # [B, C, A]
@@ -76,7 +77,8 @@ def select_a_star(data, rows, obs, candidates, q_min):
         best = scores.argmax(dim=1)
         a_star = cand_actions[torch.arange(b), best]
         peer_share = (best > 0).float().mean().item()
-    return a_star, peer_share
+        q_a_star = scores.max(dim=1).values.mean().item()
+    return a_star, peer_share, q_a_star
 
 
 def evaluate(act, env_name, mean, std, episodes, seed):

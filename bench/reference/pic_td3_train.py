@@ -16,7 +16,9 @@ default initialisation, Adam 3e-4, batch 256, γ 0.99, τ 0.005, target noise 0.
 
 One CSV row per evaluation: the return and normalised score of the deterministic policy, the
 mean over the last `--log-window` steps of Q on the batch's dataset actions (both critics, before
-their update), of Q1(s, a*), of a*'s peer share (chance: K/(K+1)) and of β.
+their update), of min(Q1, Q2)(s, a*) (the value that chose a*), of a*'s peer share (chance:
+K/(K+1)) and of β. (CSVs written before 2026-12-18 hold Q1(s, a*) after the critics' update in
+that column.)
 """
 
 import argparse
@@ -68,7 +70,9 @@ class PicTd3:
         actor_step = step % args.policy_delay == 0
         metrics = {}
         if actor_step:
-            a_star, metrics["peer_share"] = common.select_a_star(data, rows, obs, candidates, self.critic.q_min)
+            a_star, metrics["peer_share"], metrics["q_a_star"] = common.select_a_star(
+                data, rows, obs, candidates, self.critic.q_min
+            )
 
         with torch.no_grad():
             noise = (torch.randn(act.shape, generator=generator) * args.target_noise).clamp(-args.noise_clip, args.noise_clip)
@@ -90,8 +94,6 @@ class PicTd3:
             self.actor_optimizer.zero_grad()
             actor_loss.backward()
             self.actor_optimizer.step()
-            with torch.no_grad():
-                metrics["q_a_star"] = self.critic(obs, a_star)[0].mean().item()
             metrics["beta"] = beta.item()
             soft_update(self.critic_target, self.critic, args.tau)
             soft_update(self.actor_target, self.actor, args.tau)
