@@ -595,8 +595,65 @@ fn bench_times_a_run_from_its_checkpoint_and_leaves_it_alone() {
         &peerrl(&["bench", "--run", missing.to_str().unwrap()]),
         "no-such-run",
     );
-    let cache = peerrl(&["bench", "--peer-cache", dir.path().to_str().unwrap()]);
-    assert_eq!(cache.status.code(), Some(2), "a usage error");
+    assert_fails_with(
+        &peerrl(&["bench", "--peer-cache", dir.path().to_str().unwrap()]),
+        "--peer-cache needs --run or --dataset",
+    );
+}
+
+/// `bench --dataset` times the algorithms on a real dataset instead of the synthetic one.
+#[test]
+fn bench_times_the_algorithms_on_a_dataset_given() {
+    let output = peerrl(&[
+        "bench",
+        "--dataset",
+        "gridworld",
+        "--algo",
+        "td3-bc",
+        "--algo",
+        "pic-td3",
+        "--steps",
+        "3",
+        "--warmup",
+        "1",
+        "--set",
+        "td3.hidden=[32, 32]",
+    ]);
+    assert_success(&output);
+    let text = stdout(&output);
+    assert!(text.contains("dataset gridworld: "), "{text}");
+    assert!(text.contains(", obs 2, act 2; "), "{text}");
+    assert!(!text.contains("synthetic"), "{text}");
+    assert!(text.contains("| pic-td3 | 32-32, 2 critics |"), "{text}");
+    assert!(text.contains("peer index build"), "{text}");
+
+    // A preset's settings, its algorithm without --algo, and --set above them.
+    let preset_file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../presets/baselines/edac/hopper-medium.toml");
+    let preset = peerrl(&[
+        "bench",
+        "--dataset",
+        "gridworld",
+        "--preset",
+        preset_file.to_str().unwrap(),
+        "--set",
+        "sac_n.hidden=[16, 16]",
+        "--steps",
+        "2",
+        "--warmup",
+        "0",
+    ]);
+    assert_success(&preset);
+    let text = stdout(&preset);
+    assert!(text.contains("| edac | 16-16, 50 critics |"), "{text}");
+    assert_eq!(text.matches("| 16-16, ").count(), 1, "{text}");
+
+    let both = peerrl(&["bench", "--dataset", "gridworld", "--transitions", "10"]);
+    assert_eq!(both.status.code(), Some(2), "a usage error");
+    assert_fails_with(
+        &peerrl(&["bench", "--dataset", "no-such-file.hdf5", "--algo", "bc"]),
+        "no-such-file.hdf5",
+    );
 }
 
 #[test]

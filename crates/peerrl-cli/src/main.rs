@@ -48,7 +48,8 @@ enum Command {
         #[command(subcommand)]
         command: datasets::DatasetsCommand,
     },
-    /// Time update steps of each algorithm on a synthetic HalfCheetah-sized dataset.
+    /// Time update steps of each algorithm on a synthetic HalfCheetah-sized dataset or a real
+    /// one, or of a run from its checkpoint.
     Bench(bench::BenchArgs),
     /// Draw a run's training curves and what its agent learned into RUN_DIR/plots/.
     Plot(plot::PlotArgs),

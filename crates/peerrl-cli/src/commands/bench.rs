@@ -1,5 +1,5 @@
-//! `peerrl bench`: time update steps of each algorithm on a synthetic dataset, or of a run
-//! from one of its checkpoints, and environment steps.
+//! `peerrl bench`: time update steps of each algorithm on a synthetic dataset or a real one, or
+//! of a run from one of its checkpoints, and environment steps.
 
 use std::path::PathBuf;
 
@@ -8,13 +8,17 @@ use clap::Args;
 
 use peerrl::algos::AlgoName;
 use peerrl::experiments::bench::{BenchConfig, SyntheticStates, bench};
-use peerrl::run::TrainConfig;
 use peerrl::run::train::TrainOptions;
+use peerrl::run::{Preset, TrainConfig};
 
 use crate::progress;
 
 #[derive(Args)]
 pub struct BenchArgs {
+    /// Time the algorithms on this dataset (a file or a built-in name), its states and rewards
+    /// as training sees them, instead of on a synthetic one.
+    #[arg(long, conflicts_with_all = ["transitions", "states"])]
+    dataset: Option<String>,
     /// Transitions in the synthetic dataset.
     #[arg(long, default_value_t = 1_000_000)]
     transitions: usize,
@@ -37,12 +41,16 @@ pub struct BenchArgs {
     /// the run would take its next steps.
     #[arg(long = "run", value_name = "RUN")]
     runs: Vec<PathBuf>,
-    /// With --run: read each run's peer lists from this cache (and keep them there), as
+    /// With --run or --dataset: read the peer lists from this cache (and keep them there), as
     /// `train --peer-cache` does.
-    #[arg(long, value_name = "DIR", requires = "runs")]
+    #[arg(long, value_name = "DIR")]
     peer_cache: Option<PathBuf>,
-    /// Override any training setting of the synthetic runs (batch size, hidden sizes, K), as
-    /// for `train`; a --run keeps its own.
+    /// A TOML preset (see presets/) whose settings the algorithms are timed with, under the
+    /// --set overrides; without --algo, its algorithm is timed. A --run keeps its own.
+    #[arg(long)]
+    preset: Option<PathBuf>,
+    /// Override any training setting of the timed algorithms (batch size, hidden sizes, K),
+    /// as for `train`; a --run keeps its own.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
     /// Also write the report as JSON to this file.
@@ -61,7 +69,11 @@ pub struct BenchArgs {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
-    let algos = if args.algos.is_empty() && args.runs.is_empty() {
+    let preset = args.preset.as_deref().map(Preset::read).transpose()?;
+    let train = TrainConfig::resolve(preset.as_ref(), &args.overrides)?;
+    let algos = if args.algos.is_empty() && preset.is_some() {
+        vec![train.algo]
+    } else if args.algos.is_empty() && args.runs.is_empty() {
         AlgoName::ALL.to_vec()
     } else {
         args.algos
@@ -69,6 +81,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .map(|a| a.parse())
             .collect::<Result<Vec<AlgoName>, _>>()?
     };
+    if args.peer_cache.is_some() && args.runs.is_empty() && args.dataset.is_none() {
+        bail!(
+            "--peer-cache needs --run or --dataset: the synthetic dataset is made anew each time"
+        );
+    }
     if args.steps == 0 {
         bail!("--steps must be at least 1");
     }
@@ -78,13 +95,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
         other => bail!("--states must be trajectories or uniform, not `{other}`"),
     };
     let config = BenchConfig {
+        dataset: args.dataset,
         transitions: args.transitions,
         states,
         steps: args.steps,
         warmup: args.warmup,
         algos,
         runs: args.runs,
-        train: TrainConfig::resolve(None, &args.overrides)?,
+        train,
         envs: args.envs,
         env_steps: args.env_steps,
         profile: args.profile,

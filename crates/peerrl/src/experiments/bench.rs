@@ -1,6 +1,7 @@
 //! `peerrl bench`: update steps per second of each algorithm on a synthetic dataset of the
-//! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions), the peer-index build time, and
-//! the evaluation environments' steps per second.
+//! paper's sizes (HalfCheetah: obs 17, act 6, 1M transitions) or on a real one
+//! ([`BenchConfig::dataset`]), the peer-index build time, and the evaluation environments'
+//! steps per second.
 //! The synthetic datasets also serve the examples.
 //!
 //! The data are random, so the numbers measure the code, not learning. Ratios between rows of
@@ -30,13 +31,17 @@ use crate::rng;
 use crate::rng::Rng;
 use crate::run::config::build_algorithm;
 use crate::run::train::{
-    STREAM_BATCHES, STREAM_NOISE, TrainOptions, TrainingSetup, build_candidates,
+    STREAM_BATCHES, STREAM_NOISE, TrainOptions, TrainingSetup, build_candidates, updates_view,
 };
 use crate::run::{RunError, TrainConfig, checkpoint, datasets};
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BenchConfig {
+    /// A dataset (a file or a built-in name) to time the algorithms on instead of the
+    /// synthetic one, its states and rewards as training sees them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset: Option<String>,
     /// Transitions in the synthetic dataset.
     pub transitions: usize,
     /// Observation dimension.
@@ -76,6 +81,7 @@ fn default_env_steps() -> usize {
 impl Default for BenchConfig {
     fn default() -> Self {
         Self {
+            dataset: None,
             transitions: 1_000_000,
             obs_dim: 17,
             act_dim: 6,
@@ -233,10 +239,14 @@ pub struct BenchReport {
     pub peer_index_seconds: Option<f64>,
     /// Mean |A'| per state of that index.
     pub mean_candidates: Option<f64>,
-    /// Bytes of the synthetic dataset's arrays (observations, next observations, actions,
-    /// rewards, flags).
+    /// Bytes of the dataset's arrays (observations, next observations, actions, rewards,
+    /// flags).
     #[serde(default)]
     pub dataset_bytes: u64,
+    /// Transitions, observation and action dimensions of the dataset the algorithms were
+    /// timed on (the synthetic one's are the config's).
+    #[serde(default)]
+    pub dataset_shape: (usize, usize, usize),
     /// Peak resident memory of the process while the peer index was built, dataset included
     /// (Linux: VmHWM after resetting it; absent elsewhere).
     #[serde(default)]
@@ -321,35 +331,43 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
     let mut peer_index_peak_rss_bytes = None;
     let mut dataset_bytes = 0;
     let mut rows = Vec::new();
+    let mut dataset_shape = (config.transitions, config.obs_dim, config.act_dim);
     if !config.algos.is_empty() {
-        let dataset = synthetic_dataset(
-            config.transitions,
-            config.obs_dim,
-            config.act_dim,
-            config.states,
-            config.train.seed,
-        )?;
-        dataset_bytes = (4 * dataset.len() * (2 * config.obs_dim + config.act_dim + 3)) as u64;
+        let raw = match &config.dataset {
+            Some(spec) => {
+                let train = &config.train;
+                datasets::load_with(spec, train.seed, train.episode_ends)?.dataset
+            }
+            None => synthetic_dataset(
+                config.transitions,
+                config.obs_dim,
+                config.act_dim,
+                config.states,
+                config.train.seed,
+            )?,
+        };
+        let (obs_dim, act_dim) = (raw.obs_dim(), raw.act_dim());
+        dataset_shape = (raw.len(), obs_dim, act_dim);
+        dataset_bytes = (4 * raw.len() * (2 * obs_dim + act_dim + 3)) as u64;
         let mut candidates = None;
         if config.algos.iter().any(|a| a.uses_peers()) {
             reset_peak_rss();
             let started = Instant::now();
-            let built = build_candidates(&dataset, &config.train, options)?;
+            let built = build_candidates(&raw, &config.train, options)?;
             peer_index_seconds = Some(started.elapsed().as_secs_f64());
             peer_index_peak_rss_bytes = peak_rss_bytes();
             mean_candidates = Some(built.index().mean_candidates_per_state());
             candidates = Some(Arc::new(built));
         }
+        let dataset = match config.dataset {
+            Some(_) => updates_view(&config.train, raw)?.1,
+            None => raw,
+        };
         for &algo in &config.algos {
             let mut train = config.train.clone();
             train.algo = algo;
-            let mut algorithm = build_algorithm(
-                &train,
-                config.obs_dim,
-                config.act_dim,
-                candidates.clone(),
-                Some(&dataset),
-            )?;
+            let mut algorithm =
+                build_algorithm(&train, obs_dim, act_dim, candidates.clone(), Some(&dataset))?;
             let streams = (
                 rng::stream(train.seed, STREAM_BATCHES),
                 rng::stream(train.seed, STREAM_NOISE),
@@ -376,6 +394,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         peer_index_seconds,
         mean_candidates,
         dataset_bytes,
+        dataset_shape,
         peer_index_peak_rss_bytes,
         threads: rayon::current_num_threads(),
         rows,
@@ -494,7 +513,7 @@ impl BenchReport {
     /// The report as a markdown table.
     pub fn to_markdown(&self) -> String {
         let c = &self.config;
-        let synthetic: Vec<&BenchRow> = self
+        let fresh: Vec<&BenchRow> = self
             .rows
             .iter()
             .filter(|row| row.checkpoint.is_none())
@@ -505,17 +524,18 @@ impl BenchReport {
             .filter_map(|row| row.checkpoint.as_ref().map(|source| (row, source)))
             .collect();
         let mut out = String::new();
-        if !synthetic.is_empty() {
+        if !fresh.is_empty() {
+            let (transitions, obs_dim, act_dim) = self.dataset_shape;
+            let dataset = match &c.dataset {
+                Some(spec) => format!("dataset {spec}: {transitions} transitions"),
+                None => format!(
+                    "synthetic dataset: {transitions} transitions ({:?} states)",
+                    c.states
+                ),
+            };
             out += &format!(
-                "synthetic dataset: {} transitions ({:?} states), obs {}, act {}; batch {}, K {}; {} timed steps after {} warm-up\n\n",
-                c.transitions,
-                c.states,
-                c.obs_dim,
-                c.act_dim,
-                c.train.batch_size,
-                c.train.pic.k,
-                c.steps,
-                c.warmup
+                "{dataset}, obs {obs_dim}, act {act_dim}; batch {}, K {}; {} timed steps after {} warm-up\n\n",
+                c.train.batch_size, c.train.pic.k, c.steps, c.warmup
             );
         }
         if let Some(seconds) = self.peer_index_seconds {
@@ -533,9 +553,9 @@ impl BenchReport {
             }
             out += "\n\n";
         }
-        if !synthetic.is_empty() {
+        if !fresh.is_empty() {
             out += "| algorithm | networks | median ms/step | steps/s |\n|---|---|---:|---:|\n";
-            for row in &synthetic {
+            for row in &fresh {
                 out += &format!(
                     "| {} | {} | {:.3} | {:.1} |\n",
                     row.algo, row.networks, row.median_ms_per_step, row.steps_per_second
@@ -543,7 +563,7 @@ impl BenchReport {
             }
         }
         if !from_runs.is_empty() {
-            if !synthetic.is_empty() {
+            if !fresh.is_empty() {
                 out += "\n";
             }
             out += &format!(

@@ -327,11 +327,6 @@ impl TrainingSetup {
         options: &TrainOptions,
     ) -> Result<Self, RunError> {
         let (obs_dim, act_dim) = (dataset.obs_dim(), dataset.act_dim());
-        let normalizer = if config.normalize_states {
-            Normalizer::from_observations(dataset.observations(), obs_dim, config.normalizer_eps)
-        } else {
-            Normalizer::identity(obs_dim)
-        };
         let mut peer_index_seconds = None;
         let mut mean_candidates = None;
         let candidates = if config.algo.uses_peers() {
@@ -343,11 +338,7 @@ impl TrainingSetup {
         } else {
             None
         };
-        let reward_normalizer = config.reward_normalization.fit(&dataset)?;
-        let train_data = dataset
-            .with_normalized_observations(&normalizer)
-            .with_normalized_rewards(&reward_normalizer)
-            .with_transformed_rewards(config.reward_scale, config.reward_shift);
+        let (normalizer, train_data) = updates_view(config, dataset)?;
         let algorithm = build_algorithm(config, obs_dim, act_dim, candidates, Some(&train_data))?;
         Ok(Self {
             normalizer,
@@ -357,6 +348,29 @@ impl TrainingSetup {
             mean_candidates,
         })
     }
+}
+
+/// The state normaliser `config` fits to `dataset` (the identity without `normalize_states`),
+/// and the dataset as the updates see it: normalised states, normalised and transformed rewards.
+pub fn updates_view(
+    config: &TrainConfig,
+    dataset: Dataset,
+) -> Result<(Normalizer, Dataset), RunError> {
+    let normalizer = if config.normalize_states {
+        Normalizer::from_observations(
+            dataset.observations(),
+            dataset.obs_dim(),
+            config.normalizer_eps,
+        )
+    } else {
+        Normalizer::identity(dataset.obs_dim())
+    };
+    let reward_normalizer = config.reward_normalization.fit(&dataset)?;
+    let train_data = dataset
+        .with_normalized_observations(&normalizer)
+        .with_normalized_rewards(&reward_normalizer)
+        .with_transformed_rewards(config.reward_scale, config.reward_shift);
+    Ok((normalizer, train_data))
 }
 
 /// Trains `config` on its dataset, writing logs and checkpoints into `out_dir`.
