@@ -599,6 +599,12 @@ fn bench_times_a_run_from_its_checkpoint_and_leaves_it_alone() {
         &peerrl(&["bench", "--peer-cache", dir.path().to_str().unwrap()]),
         "--peer-cache needs --run or --dataset",
     );
+    let online = dir.path().join("online");
+    assert_success(&online_small(&online, 300, &[]));
+    assert_fails_with(
+        &peerrl(&["bench", "--run", online.to_str().unwrap()]),
+        "an online run's checkpoint",
+    );
 }
 
 /// `bench --dataset` times the algorithms on a real dataset instead of the synthetic one.

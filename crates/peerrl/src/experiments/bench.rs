@@ -405,24 +405,26 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
 /// Times the run of the checkpoint at `path` (a sidecar, or a run directory for its newest):
 /// its algorithm as configured, on its own dataset, from the checkpoint's state. The batches
 /// and noise go on from the checkpoint's random streams, so the timed steps are the ones the
-/// run itself takes next.
+/// run itself takes next; an online run's checkpoint, which holds no such streams, is refused.
 fn bench_checkpoint(
     path: &std::path::Path,
     config: &BenchConfig,
     options: &TrainOptions,
 ) -> Result<BenchRow, RunError> {
     let (sidecar_path, checkpoint) = checkpoint::load(path)?;
+    let Some(state) = &checkpoint.sidecar.resume else {
+        return Err(RunError::Checkpoint {
+            path: sidecar_path,
+            reason: "holds no offline training-loop state (an online run's checkpoint): \
+                     bench --run times an offline run's next steps on its dataset"
+                .to_string(),
+        });
+    };
+    let streams = (state.batch_rng.clone(), state.noise_rng.clone());
     let train = checkpoint.sidecar.config.clone();
     let loaded = datasets::load_with(&train.dataset, train.seed, train.episode_ends)?;
     let mut setup = TrainingSetup::new(&train, loaded.dataset, options)?;
     checkpoint.restore_into(setup.algorithm.as_mut(), &sidecar_path)?;
-    let streams = match &checkpoint.sidecar.resume {
-        Some(state) => (state.batch_rng.clone(), state.noise_rng.clone()),
-        None => (
-            rng::stream(train.seed, STREAM_BATCHES),
-            rng::stream(train.seed, STREAM_NOISE),
-        ),
-    };
     let timing = time_updates(
         setup.algorithm.as_mut(),
         &setup.train_data,
