@@ -8,6 +8,9 @@
 # command that resumes it all.
 #   bash scripts/table1.sh            # everything, in order
 #   LEVEL=1 bash scripts/table1.sh    # datasets and level-1 runs only
+# Level 3 ends with the long runs: EDAC seed 0 on to 300k, TD3+BC and PIC-TD3 seed 0 on
+# hopper-medium on to 1M (copies in runs/d4rl-long/), and EPIC at Table 5's N = 10 on
+# hopper-medium, one seed, towards 300k.
 # The table, from what has finished:
 #   peerrl report --table --timing --eval-episodes 100 --plots docs/img/table1 runs/d4rl/*-medium/*/
 # BIN names the peerrl binary; PARALLEL runs offline runs at once (default 1).
@@ -86,3 +89,28 @@ offline halfcheetah-medium iql 300000
 offline hopper-medium iql 300000
 [ "$level" -ge 3 ] || exit 0
 offline halfcheetah-medium edac 100000
+
+# extended TASK RUN STEPS: a copy of the finished run runs/d4rl/TASK/RUN in runs/d4rl-long/TASK/,
+# trained on to STEPS (so the Table 1 cell keeps its own run), then its final policy evaluated
+# over 100 episodes as the others are.
+extended() {
+  local task="$1" run="$2" steps="$3"
+  local src="runs/d4rl/$task/$run" dest="runs/d4rl-long/$task/$run"
+  [ -f "$src/summary.json" ] || return 0
+  if ! grep -q "\"steps\": $steps," "$dest/summary.json" 2>/dev/null; then
+    if [ ! -d "$dest" ]; then
+      mkdir -p "$(dirname "$dest")"
+      cp -r "$src" "$dest.partial"
+      mv "$dest.partial" "$dest"
+    fi
+    "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
+      >> "$dest.log" 2>&1
+  fi
+  local saved
+  saved="$dest/evaluations/step_$(printf %09d "$steps")-100-episodes.json"
+  [ -f "$saved" ] || "$bin" eval "$dest" --episodes 100 --save >> "$dest.log" 2>&1
+}
+extended halfcheetah-medium edac-s0 300000
+extended hopper-medium td3-bc-s0 1000000
+extended hopper-medium pic-td3-s0 1000000
+offline hopper-medium epic 300000 0
