@@ -18,7 +18,7 @@
 //! the paper reports on is shown beside the paper's own ([`super::paper`]). Run directories
 //! made apart are laid out as a sweep's table through [`SweepManifest::of_runs`].
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -914,8 +914,9 @@ pub fn timing_to_markdown(report: &SweepReport) -> String {
 /// Draws each dataset's training curves, one line per cell with a mean ± std band over its
 /// seeds (the paper's Fig. 16), into `PLOTS/<dataset>.png` (a sweep's are in
 /// `SWEEP_DIR/plots`), and, where the runs log Q on the dataset actions, each cell's Q beside
-/// the data's discounted Monte-Carlo return into `PLOTS/<dataset>-q.png`. A cell's curve holds
-/// the steps every one of its runs logged; runs still going count up to where they are.
+/// the data's discounted Monte-Carlo return into `PLOTS/<dataset>-q.png`. A cell's curve is, at
+/// each step, the mean over the runs that logged it, so a run still going counts up to where it
+/// is, and the legend says where the count falls ("2 seeds to 15000, then 1").
 pub fn plot_sweep_curves(
     manifest: &SweepManifest,
     report: &SweepReport,
@@ -963,7 +964,11 @@ pub fn plot_sweep_curves(
             written.push(path);
         }
         if !q.is_empty() {
-            q.extend(mc_return);
+            // The runs measure one quantity of the data, so their number is not its legend's.
+            q.extend(mc_return.map(|curve| Curve {
+                label: "data's MC return".to_string(),
+                ..curve
+            }));
             let path = plots.join(format!("{dataset}-q.png"));
             plot_curves(
                 &path,
@@ -1002,24 +1007,50 @@ fn cell_curve(
         };
         per_run.push(rows.iter().map(|r| (r[step] as u64, r[value])).collect());
     }
-    let Some(first) = per_run.first() else {
-        return Ok(None);
-    };
+    let steps: BTreeSet<u64> = per_run.iter().flat_map(|run| run.keys().copied()).collect();
     let mut points = Vec::new();
     let mut band = Vec::new();
-    for &step in first.keys() {
-        let values: Option<Vec<f64>> = per_run.iter().map(|run| run.get(&step).copied()).collect();
-        if let Some(values) = values.filter(|v| v.iter().all(|x| x.is_finite())) {
+    for step in steps {
+        let values: Vec<f64> = per_run
+            .iter()
+            .filter_map(|run| run.get(&step).copied())
+            .collect();
+        if values.iter().all(|x| x.is_finite()) {
             let (mean, std) = mean_std(&values);
             points.push((step as f64, mean));
             band.push((step as f64, mean - std, mean + std));
         }
     }
     Ok((!points.is_empty()).then(|| Curve {
-        label: format!("{label} ({})", seed_count(per_run.len())),
+        label: format!("{label} ({})", seeds_along(&per_run)),
         points,
         band: Some(band),
     }))
+}
+
+/// How many runs a curve averages, and where that falls as runs still going end: "3 seeds",
+/// or "2 seeds to 15000, then 1".
+fn seeds_along(per_run: &[BTreeMap<u64, f64>]) -> String {
+    let mut ends: Vec<u64> = per_run
+        .iter()
+        .filter_map(|run| run.keys().next_back().copied())
+        .collect();
+    ends.sort_unstable();
+    let mut parts = Vec::new();
+    let mut counted = 0;
+    while counted < ends.len() {
+        let end = ends[counted];
+        let left = ends.len() - counted;
+        counted += ends[counted..].iter().take_while(|&&e| e == end).count();
+        parts.push(if counted < ends.len() {
+            format!("{} to {end}", seed_count(left))
+        } else if parts.is_empty() {
+            seed_count(left)
+        } else {
+            format!("then {left}")
+        });
+    }
+    parts.join(", ")
 }
 
 fn read_summary(dir: &Path) -> Result<TrainSummary, RunError> {
@@ -1042,6 +1073,67 @@ mod tests {
     use super::*;
     use crate::run::TrainConfig;
     use crate::run::train::{TrainOptions, train};
+
+    /// A cell's curve averages, at each step, the runs that logged it: a run still going
+    /// counts up to its last row, the finished ones on to theirs, and the legend says so.
+    #[test]
+    fn a_cell_curve_averages_the_runs_that_reached_each_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows = [
+            "step,normalized_score\n5000,10\n10000,20\n15000,30\n",
+            "step,normalized_score\n5000,12\n10000,22\n",
+            "step,normalized_score\n5000,14\n",
+        ];
+        let runs: Vec<SweepRun> = rows
+            .iter()
+            .enumerate()
+            .map(|(seed, csv)| {
+                let run_dir = dir.path().join(format!("s{seed}"));
+                fs::create_dir_all(&run_dir).unwrap();
+                fs::write(run_dir.join("eval.csv"), csv).unwrap();
+                SweepRun {
+                    index: seed,
+                    dataset: "d".to_string(),
+                    cell: "c".to_string(),
+                    seed: seed as u64,
+                    dir: run_dir,
+                    config: TrainConfig::default(),
+                }
+            })
+            .collect();
+        let cell = CellRuns {
+            dataset: "d".to_string(),
+            label: "c".to_string(),
+            runs: runs.iter().collect(),
+        };
+        let curve = cell_curve(&cell, "eval.csv", &["normalized_score"], "c")
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            curve.points,
+            [(5000.0, 12.0), (10000.0, 21.0), (15000.0, 30.0)]
+        );
+        let band = curve.band.unwrap();
+        assert_eq!(band[1], (10000.0, 20.0, 22.0));
+        assert_eq!(band[2], (15000.0, 30.0, 30.0));
+        assert_eq!(curve.label, "c (3 seeds to 5000, 2 seeds to 10000, then 1)");
+    }
+
+    #[test]
+    fn seeds_along_names_where_the_count_falls() {
+        let ending_at = |ends: &[u64]| -> Vec<BTreeMap<u64, f64>> {
+            ends.iter()
+                .map(|&e| BTreeMap::from([(0, 0.0), (e, 0.0)]))
+                .collect()
+        };
+        assert_eq!(seeds_along(&ending_at(&[300, 300, 300])), "3 seeds");
+        assert_eq!(seeds_along(&ending_at(&[300])), "1 seed");
+        assert_eq!(seeds_along(&ending_at(&[300, 15])), "2 seeds to 15, then 1");
+        assert_eq!(
+            seeds_along(&ending_at(&[300, 15, 15, 300])),
+            "4 seeds to 15, then 2"
+        );
+    }
 
     fn run(dir: &Path, algo: &str, seed: u64) -> PathBuf {
         let config = TrainConfig::resolve(
