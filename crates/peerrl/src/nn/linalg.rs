@@ -165,7 +165,7 @@ impl<'a> MatMut<'a> {
 /// Below this many multiply-adds a product stays on the calling thread: handing half of it to
 /// another thread costs more than the half takes (a 256-row batch through a 23-wide input layer,
 /// 1.5M multiply-adds, is about the smallest product that gains).
-const PARALLEL_MIN_MULTIPLY_ADDS: usize = 1 << 20;
+pub(crate) const PARALLEL_MIN_MULTIPLY_ADDS: usize = 1 << 20;
 
 /// `dst = beta_dst * dst + alpha * a · b`, on all of rayon's threads when the product is large
 /// enough to gain from it, with the same bits either way.

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::NnError;
 use super::chunks::{CHUNK_LEN, split_over_threads};
-use super::linalg::{MatMut, MatRef, matmul, row_dots};
+use super::linalg::{MatMut, MatRef, PARALLEL_MIN_MULTIPLY_ADDS, matmul, row_dots};
 use crate::rng::Rng;
 
 /// The activation applied to the last layer (hidden layers always use ReLU).
@@ -229,9 +229,7 @@ impl<'a> NetView<'a> {
             } else {
                 &activations[l - 1][..batch * slots.inputs]
             };
-            if let Some(grads) = grads.as_deref_mut() {
-                let (d_weight, d_bias) =
-                    grads[slots.weight..slots.end].split_at_mut(slots.bias - slots.weight);
+            let weight_gradient = |(d_weight, d_bias): (&mut [f32], &mut [f32])| {
                 matmul(
                     MatMut::row_major(d_weight, slots.inputs, slots.outputs),
                     0.0,
@@ -243,34 +241,60 @@ impl<'a> NetView<'a> {
                 for row in delta.chunks_exact(slots.outputs) {
                     d_bias.iter_mut().zip(row).for_each(|(g, d)| *g += d);
                 }
-            }
+            };
             let weight_t = self.weight(slots).t();
-            if l > 0 {
-                let d_hidden = &mut next[..batch * slots.inputs];
+            let input_gradient = |d_layer_input: &mut [f32]| {
                 matmul(
-                    MatMut::row_major(d_hidden, batch, slots.inputs),
+                    MatMut::row_major(d_layer_input, batch, slots.inputs),
                     0.0,
                     1.0,
                     delta_mat,
                     weight_t,
                 );
-                // ReLU passes gradient where its output was positive; a select rather than a
-                // branch, which vectorises and does not mispredict on half-dead layers.
-                for (d, &h) in d_hidden.iter_mut().zip(layer_input) {
-                    *d = if h <= 0.0 { 0.0 } else { *d };
+                if l > 0 {
+                    // ReLU passes gradient where its output was positive; a select rather than
+                    // a branch, which vectorises and does not mispredict on half-dead layers.
+                    for (d, &h) in d_layer_input.iter_mut().zip(layer_input) {
+                        *d = if h <= 0.0 { 0.0 } else { *d };
+                    }
                 }
+            };
+            let d_params = grads.as_deref_mut().map(|grads| {
+                grads[slots.weight..slots.end].split_at_mut(slots.bias - slots.weight)
+            });
+            let d_layer_input = if l > 0 {
+                Some(&mut next[..batch * slots.inputs])
+            } else {
+                d_input
+                    .as_deref_mut()
+                    .map(|d_input| &mut d_input[..batch * slots.inputs])
+            };
+            match (d_params, d_layer_input) {
+                // dW = Xᵀδ and dX = δWᵀ read the same δ and write apart, so they run side by
+                // side; a 256-row product split in two gains less than two products at once.
+                (Some(d_params), Some(d_layer_input))
+                    if rayon::current_num_threads() > 1
+                        && batch * slots.inputs * slots.outputs >= PARALLEL_MIN_MULTIPLY_ADDS =>
+                {
+                    rayon::join(
+                        || weight_gradient(d_params),
+                        || input_gradient(d_layer_input),
+                    );
+                }
+                (d_params, d_layer_input) => {
+                    if let Some(d_params) = d_params {
+                        weight_gradient(d_params);
+                    }
+                    if let Some(d_layer_input) = d_layer_input {
+                        input_gradient(d_layer_input);
+                    }
+                }
+            }
+            if l > 0 {
                 current = match current {
                     Delta::Scratch(0) => Delta::Scratch(1),
                     Delta::Output | Delta::Scratch(_) => Delta::Scratch(0),
                 };
-            } else if let Some(d_input) = d_input.as_deref_mut() {
-                matmul(
-                    MatMut::row_major(d_input, batch, slots.inputs),
-                    0.0,
-                    1.0,
-                    delta_mat,
-                    weight_t,
-                );
             }
         }
     }
