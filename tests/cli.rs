@@ -3396,6 +3396,65 @@ fn report_sets_runs_of_other_settings_apart_and_refuses_a_seed_counted_twice() {
 }
 
 #[test]
+fn report_progress_says_where_each_run_stands() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_arg = run.to_str().unwrap();
+    assert_success(&train_small("td3-bc", "lineworld-easy", &run, 200));
+    let progress = |args: &[&str]| {
+        let mut all = vec!["report", "--progress"];
+        all.extend_from_slice(args);
+        peerrl(&all)
+    };
+    let row_start = format!("| {run_arg} | td3-bc | lineworld-easy | 0 | 200 | 200 | 200 | ");
+
+    let finished = progress(&[run_arg]);
+    assert_success(&finished);
+    assert_stdout_has(&finished, &row_start);
+    assert_stdout_has(&finished, "| — | finished |");
+    assert_stdout_has(
+        &finished,
+        "left in all, one run after another at these speeds: 0s",
+    );
+
+    // Given more steps and held by a live process (this one), it is running with time left.
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    std::fs::write(
+        run.join("config.toml"),
+        config.replace("steps = 200\n", "steps = 1000\n"),
+    )
+    .unwrap();
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    std::fs::write(
+        run.join("run.lock"),
+        format!("{} {}\n", std::process::id(), host.trim()),
+    )
+    .unwrap();
+    let running = progress(&[run_arg]);
+    assert_success(&running);
+    let row_start = row_start.replace("| 200 | 200 | 200 | ", "| 200 | 1000 | 200 | ");
+    assert_stdout_has(&running, &row_start);
+    assert_stdout_has(&running, "| running |");
+    assert!(
+        !stdout(&running).contains("| — | running |"),
+        "time left is shown:\n{}",
+        stdout(&running)
+    );
+
+    std::fs::remove_file(run.join("run.lock")).unwrap();
+    let stopped = progress(&[run_arg]);
+    assert_success(&stopped);
+    assert_stdout_has(
+        &stopped,
+        &format!("| stopped; `peerrl train --resume {run_arg}` goes on from step 200 |"),
+    );
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert_fails_with(&progress(&[empty.to_str().unwrap()]), "config.toml");
+}
+
+#[test]
 fn eval_save_keeps_the_protocol_evaluation_that_report_counts_and_table_lays_runs_out() {
     let dir = tempfile::tempdir().unwrap();
     let run = |algo: &str, seed: &str| {

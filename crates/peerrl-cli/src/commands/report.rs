@@ -1,11 +1,13 @@
 //! `peerrl report`: tabulate runs' evaluations, as rows or in a sweep's Table-1 layout with its
-//! timing and training-curve plots, beside the paper's scores.
+//! timing and training-curve plots, beside the paper's scores; or, with `--progress`, where each
+//! run stands.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::Args;
 
+use peerrl::experiments::progress;
 use peerrl::experiments::report::{self, Evaluation};
 use peerrl::experiments::sweep::{MANIFEST_FILE, SweepManifest};
 
@@ -41,6 +43,11 @@ pub struct ReportArgs {
     /// Where the training curves go [default: a sweep's plots/ folder; with --table, none].
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
+    /// Where each run stands instead, finished or not: the step it has logged and its newest
+    /// checkpoint, its last evaluation, its recent steps/s, the time left at that speed, and
+    /// whether it runs, has finished, or waits for `peerrl train --resume`.
+    #[arg(long, conflicts_with_all = ["at_step", "eval_episodes", "table", "timing", "q", "plots"])]
+    progress: bool,
 }
 
 impl ReportArgs {
@@ -52,6 +59,9 @@ impl ReportArgs {
 }
 
 pub fn run(args: ReportArgs) -> Result<()> {
+    if args.progress {
+        return report_progress(&args.runs);
+    }
     if let [dir] = args.runs.as_slice()
         && dir.join(MANIFEST_FILE).exists()
     {
@@ -106,6 +116,30 @@ fn report_sweep(manifest: &SweepManifest, args: &ReportArgs, plots: Option<&Path
         eprintln!("not counted ({why}): {}", dir.display());
     }
     report_unevaluated(&summary.unevaluated, args.eval_episodes, args.at_step);
+    Ok(())
+}
+
+/// `--progress`: the runs given, or those of a sweep that have started.
+fn report_progress(runs: &[PathBuf]) -> Result<()> {
+    let (dirs, not_started) = match runs {
+        [dir] if dir.join(MANIFEST_FILE).exists() => {
+            let manifest = SweepManifest::read(dir)?;
+            let (started, waiting): (Vec<PathBuf>, Vec<PathBuf>) = manifest
+                .runs
+                .into_iter()
+                .map(|run| run.dir)
+                .partition(|dir| dir.join("config.toml").exists());
+            (started, waiting.len())
+        }
+        _ => (runs.to_vec(), 0),
+    };
+    print!(
+        "{}",
+        progress::progress_to_markdown(&progress::progress(&dirs)?)
+    );
+    if not_started > 0 {
+        println!("not started: {not_started} run(s) of the sweep");
+    }
     Ok(())
 }
 

@@ -1053,7 +1053,7 @@ fn seeds_along(per_run: &[BTreeMap<u64, f64>]) -> String {
     parts.join(", ")
 }
 
-fn read_summary(dir: &Path) -> Result<TrainSummary, RunError> {
+pub(super) fn read_summary(dir: &Path) -> Result<TrainSummary, RunError> {
     let path = dir.join("summary.json");
     let text = std::fs::read(&path).map_err(|e| RunError::io(&path, e))?;
     serde_json::from_slice(&text).map_err(|e| RunError::Config(format!("{}: {e}", path.display())))

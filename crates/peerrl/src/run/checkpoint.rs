@@ -385,6 +385,16 @@ pub fn all(path: &Path) -> Result<Vec<PathBuf>, RunError> {
     Ok(found)
 }
 
+/// The step a checkpoint sidecar's name (`step_000030000.json`) gives.
+pub fn step_of(sidecar: &Path) -> Option<u64> {
+    sidecar
+        .file_stem()?
+        .to_str()?
+        .strip_prefix("step_")?
+        .parse()
+        .ok()
+}
+
 /// The newest checkpoint sidecar in a run directory (or its `checkpoints/` folder).
 pub fn newest(dir: &Path) -> Result<PathBuf, RunError> {
     let folder = checkpoint_folder(dir);

@@ -119,7 +119,7 @@ pub fn rate_text(steps_per_second: f64) -> String {
 }
 
 /// Seconds as `42s`, `3m 05s` or `2h 07m`.
-fn duration_text(seconds: f64) -> String {
+pub fn duration_text(seconds: f64) -> String {
     let seconds = seconds.round() as u64;
     match seconds {
         0..60 => format!("{seconds}s"),
