@@ -11,7 +11,7 @@ use super::report::read_summary;
 use super::sweep::dataset_name;
 use crate::run::progress_lines::duration_text;
 use crate::run::run_dir::{is_held, read_csv};
-use crate::run::{RunError, TrainConfig, checkpoint};
+use crate::run::{OnlineConfig, RunError, TrainConfig, checkpoint};
 
 /// How many of the newest `train.csv` rows the speed is the median of: enough that one row
 /// slowed by a pause or a neighbour does not set it.
@@ -78,7 +78,7 @@ pub fn progress(run_dirs: &[PathBuf]) -> Result<Vec<RunProgress>, RunError> {
 }
 
 fn run_progress(dir: &Path) -> Result<RunProgress, RunError> {
-    let config = TrainConfig::of_run(dir)?;
+    let config = TrainConfig::of_run(dir).map_err(|e| refuse_online_run(dir).unwrap_or(e))?;
     let (logged_step, steps_per_second) = logged_rows(dir)?;
     let checkpoint_step = checkpoint::newest(dir)
         .ok()
@@ -103,6 +103,16 @@ fn run_progress(dir: &Path) -> Result<RunProgress, RunError> {
         steps_per_second,
         state,
     })
+}
+
+/// The error for an online run's directory, whose `config.toml` is not a training run's.
+fn refuse_online_run(dir: &Path) -> Option<RunError> {
+    let text = std::fs::read_to_string(dir.join("config.toml")).ok()?;
+    toml::from_str::<OnlineConfig>(&text).ok()?;
+    Some(RunError::Config(format!(
+        "{} is an online run (`peerrl online`); --progress reads offline training runs",
+        dir.display()
+    )))
 }
 
 /// The newest logged step and the median speed of the newest rows of `train.csv` (none before
@@ -291,6 +301,17 @@ mod tests {
         .unwrap();
         // The newest five: 100, 3, 0.5, 4, 2 → median 3.
         assert_eq!(logged_rows(dir).unwrap(), (60, Some(3.0)));
+    }
+
+    #[test]
+    fn an_online_run_is_refused_by_name() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let config = toml::to_string(&OnlineConfig::default()).unwrap();
+        std::fs::write(root.path().join("config.toml"), config).unwrap();
+        let err = progress(&[root.path().to_path_buf()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("is an online run (`peerrl online`)"), "{err}");
     }
 
     #[test]
