@@ -15,8 +15,9 @@
 //! critics, an N-member ensemble and IQL's twin Q all use the same code. Under the minimum the
 //! selection is lazy but exact: one critic scores every candidate, which bounds each candidate's
 //! minimum from above, and the other critics score only the candidates whose bound can still
-//! beat the best minimum found, in order of their bound. Typically that is one or two
-//! candidates a state instead of all K + 1, and a* is the one the full evaluation would pick.
+//! beat the best minimum found, in order of their bound, and the last of those one critic at a
+//! time until their minimum so far falls below the best. a* is the one the full evaluation
+//! would pick, with the same score to the bit.
 //! Differences from the paper: ties in the argmax go to the earliest candidate, and the
 //! candidate lists put the state's own actions first, so a tie prefers the state's own
 //! behaviour action; the `squared` distance is an ablation the paper does not run.
@@ -341,12 +342,13 @@ pub struct PicWorkspace {
     best: Vec<Option<(usize, f32)>>,
     /// States whose a* is not settled yet.
     pending: Vec<usize>,
-    /// The candidates of one lazy round: positions, their states, their rows `[s, a]` and the
-    /// other critics' values of them, `[critics - 1, round]`.
+    /// The candidates of one lazy round: positions, their states, their rows `[s, a]`, the
+    /// values of the critics scoring them, `[critics, round]`, and their minimum so far.
     round: Vec<usize>,
     round_states: Vec<usize>,
     round_inputs: Vec<f32>,
     round_scores: Vec<f32>,
+    round_q: Vec<f32>,
     /// The dataset row of every candidate.
     candidate_rows: Vec<u32>,
     /// Where each batch state's candidates start in `inputs`; one extra entry at the end.
@@ -525,8 +527,9 @@ fn score_every_candidate(scoring: CandidateScoring<'_, '_>, total: usize, ws: &m
 /// The same choice as [`score_every_candidate`] under the minimum, found by scoring with the
 /// other critics only the candidates whose first-critic value (an upper bound on their minimum)
 /// can still beat, or tie from an earlier position, the best minimum found so far, taking each
-/// state's candidates by falling bound. Returns false, having chosen nothing, when a critic
-/// gives a NaN, whose handling the full evaluation defines.
+/// state's candidates by falling bound; the last of them one critic at a time, each dropped
+/// once its minimum so far can no longer win. Returns false, having chosen nothing, when a
+/// critic gives a NaN on a candidate it scores, whose handling the full evaluation defines.
 fn select_lazily(
     critics: &[usize],
     score: &mut CriticScores,
@@ -563,8 +566,8 @@ fn select_lazily(
     ws.best.resize(batch, None);
     ws.pending.clear();
     ws.pending.extend(0..batch);
-    // One candidate a state first, then two, then all that can still win: three rounds, each
-    // one batched pass of the other critics.
+    // One candidate a state first, then two, each round one batched pass of the other critics;
+    // then all that can still win, critic by critic.
     for take in [1, 2, usize::MAX] {
         ws.round.clear();
         ws.round_states.clear();
@@ -591,24 +594,27 @@ fn select_lazily(
                     .extend_from_slice(&ws.inputs[c * width..(c + 1) * width]);
             }
         }
-        let n = ws.round.len();
-        if n == 0 {
+        if ws.round.is_empty() {
             break;
         }
-        ws.round_scores.resize(others.len() * n, 0.0);
-        score(others, &ws.round_inputs, n, &mut ws.round_scores);
-        if ws.round_scores.iter().any(|q| q.is_nan()) {
+        // The round's minima so far: each candidate's bound.
+        ws.round_q.clear();
+        ws.round_q.extend(ws.round.iter().map(|&c| ws.bounds[c]));
+        if take == usize::MAX {
+            // Every candidate left can still win on its bound. One critic at a time, each
+            // keeps the ones whose minimum so far can still beat their state's best: a minimum
+            // only falls, so one critic's low value settles what the rest would confirm.
+            for critic in others {
+                if !score_round(std::slice::from_ref(critic), score, width, ws) {
+                    return false;
+                }
+                keep_round_candidates_that_can_win(width, ws);
+            }
+        } else if !score_round(others, score, width, ws) {
             return false;
         }
         for (j, (&c, &b)) in ws.round.iter().zip(&ws.round_states).enumerate() {
-            // The minimum as `CriticAggregation::aggregate` takes it, down to the sign of a zero.
-            let mut q = ws.bounds[c];
-            for k in 0..others.len() {
-                let v = ws.round_scores[k * n + j];
-                if v < q {
-                    q = v;
-                }
-            }
+            let q = ws.round_q[j];
             let better = match ws.best[b] {
                 None => true,
                 Some((best, best_q)) => q > best_q || (q == best_q && c < best),
@@ -619,6 +625,65 @@ fn select_lazily(
         }
     }
     true
+}
+
+/// Scores the round's candidates with `critics` and lowers each one's minimum so far by their
+/// values, in their order: the minimum as `CriticAggregation::aggregate` takes it, down to the
+/// sign of a zero. False, with nothing lowered, when a critic gives a NaN.
+fn score_round(
+    critics: &[usize],
+    score: &mut CriticScores,
+    width: usize,
+    ws: &mut PicWorkspace,
+) -> bool {
+    let n = ws.round.len();
+    if n == 0 {
+        return true;
+    }
+    ws.round_scores.resize(critics.len() * n, 0.0);
+    score(
+        critics,
+        &ws.round_inputs[..n * width],
+        n,
+        &mut ws.round_scores,
+    );
+    if ws.round_scores.iter().any(|q| q.is_nan()) {
+        return false;
+    }
+    for (j, q) in ws.round_q.iter_mut().enumerate() {
+        for k in 0..critics.len() {
+            let v = ws.round_scores[k * n + j];
+            if v < *q {
+                *q = v;
+            }
+        }
+    }
+    true
+}
+
+/// Drops from the round the candidates whose minimum so far is below their state's best (or
+/// equal to it from a later position): their full minimum can only be lower.
+fn keep_round_candidates_that_can_win(width: usize, ws: &mut PicWorkspace) {
+    let mut kept = 0;
+    for j in 0..ws.round.len() {
+        let (c, b, q) = (ws.round[j], ws.round_states[j], ws.round_q[j]);
+        let can_win = match ws.best[b] {
+            None => true,
+            Some((best, best_q)) => q > best_q || (q == best_q && c < best),
+        };
+        if can_win {
+            ws.round[kept] = c;
+            ws.round_states[kept] = b;
+            ws.round_q[kept] = q;
+            ws.round_inputs
+                .copy_within(j * width..(j + 1) * width, kept * width);
+            kept += 1;
+        }
+    }
+    ws.round.truncate(kept);
+    ws.round_states.truncate(kept);
+    ws.round_q.truncate(kept);
+    ws.round_inputs.truncate(kept * width);
 }
 
 /// The PIC term δ · mean_b d(π(s_b), a*_b) and its gradient with respect to the policy actions.
@@ -914,6 +979,41 @@ mod tests {
             rows_seen_by_others - total < total / 4,
             "the other critics scored {} of {total} candidates",
             rows_seen_by_others - total
+        );
+    }
+
+    #[test]
+    fn the_last_round_drops_a_candidate_at_the_first_critic_that_rules_it_out() {
+        let (observations, candidates) = grid_candidates();
+        let rows: Vec<usize> = (0..300).collect();
+        // Critic 0 bounds nothing (the same value everywhere); critic 1 is the minimum, the
+        // action itself; critics 2 and 3 agree with critic 0. Past the first rounds, critic 1
+        // alone rules out every candidate below its state's best.
+        let mut rows_scored = [0usize; 4];
+        let mut score = |named: &[usize], inputs: &[f32], n: usize, out: &mut [f32]| {
+            for (j, &i) in named.iter().enumerate() {
+                rows_scored[i] += n;
+                for r in 0..n {
+                    out[j * n + r] = if i == 1 { inputs[2 * r + 1] } else { 10.0 };
+                }
+            }
+        };
+        let scoring = CandidateScoring {
+            aggregation: CriticAggregation::Min,
+            critics: &[0, 1, 2, 3],
+            score: &mut score,
+        };
+        assert_lazy_choice_is_the_full_one(scoring, &observations, &rows, &candidates);
+        let total: usize = rows
+            .iter()
+            .map(|&r| candidates.index().candidates(r).len())
+            .sum();
+        // The full pass at the end scored every row once with every critic.
+        let lazy = rows_scored.map(|n| n - total);
+        assert_eq!(lazy[0], total, "the first critic bounds every candidate");
+        assert!(
+            lazy[2] < lazy[1] * 3 / 5 && lazy[3] == lazy[2],
+            "critics 2 and 3 score only what critic 1 left: {lazy:?}"
         );
     }
 
