@@ -880,6 +880,13 @@ mod tests {
         }
     }
 
+    /// How many candidate rows the states of `rows` have in all.
+    fn candidate_count(rows: &[usize], candidates: &CandidateActions) -> usize {
+        rows.iter()
+            .map(|&r| candidates.index().candidates(r).len())
+            .sum()
+    }
+
     /// Runs the selection, then the full evaluation on the same candidates, and requires the
     /// same winner and the same score bits for every state.
     fn assert_lazy_choice_is_the_full_one(
@@ -970,10 +977,7 @@ mod tests {
             score: &mut score,
         };
         assert_lazy_choice_is_the_full_one(scoring, &observations, &rows, &candidates);
-        let total: usize = rows
-            .iter()
-            .map(|&r| candidates.index().candidates(r).len())
-            .sum();
+        let total = candidate_count(&rows, &candidates);
         // The lazy pass scored the rest on fewer rows than all; the full pass then scored all.
         assert!(
             rows_seen_by_others - total < total / 4,
@@ -1004,10 +1008,7 @@ mod tests {
             score: &mut score,
         };
         assert_lazy_choice_is_the_full_one(scoring, &observations, &rows, &candidates);
-        let total: usize = rows
-            .iter()
-            .map(|&r| candidates.index().candidates(r).len())
-            .sum();
+        let total = candidate_count(&rows, &candidates);
         // The full pass at the end scored every row once with every critic.
         let lazy = rows_scored.map(|n| n - total);
         assert_eq!(lazy[0], total, "the first critic bounds every candidate");
