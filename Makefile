@@ -19,6 +19,7 @@ demo: setup
 test: python
 	$(CARGO) test --release --locked --workspace $(FEATURES)
 	.venv/bin/python -m pytest -q python/tests
+	bash scripts/records_test.sh
 	bash scripts/slurm_sweep_test.sh
 
 # A sweep through sbatch on a single-node Slurm cluster started on localhost (root or sudo).

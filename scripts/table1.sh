@@ -8,11 +8,15 @@
 # command that resumes it all.
 #   bash scripts/table1.sh            # everything, in order
 #   LEVEL=1 bash scripts/table1.sh    # datasets and level-1 runs only
+# The three medium policies, the SAC checkpoints the datasets come from, are shipped in
+# policies/TASK/ (policies/README.md), so a fresh machine collects each dataset from them without
+# training its SAC again; REMAKE_POLICIES=1 trains the SAC runs and collects from their own
+# checkpoints instead (the same policies, bit for bit, from the build policies/README.md names).
 # Level 3 ends with the long runs: EDAC seed 0 on to 300k, TD3+BC and PIC-TD3 seed 0 on
 # hopper-medium on to 1M (copies in runs/d4rl-long/), and EPIC at Table 5's N = 10 on
 # hopper-medium, one seed, towards 300k.
-# The table, from what has finished:
-#   peerrl report --table --timing --eval-episodes 100 --plots docs/img/table1 runs/d4rl/*-medium/*/
+# The table, from the records of the finished runs:
+#   peerrl report --table --timing --q --eval-episodes 100 --plots docs/img/table1 results/d4rl/*-medium/*/
 # BIN names the peerrl binary; PARALLEL runs offline runs at once (default 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +24,7 @@ export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
 bin="${BIN:-./target/release/peerrl}"
 level="${LEVEL:-3}"
 mkdir -p runs/datasets
+source scripts/records.sh
 
 # online_sac ENV RUN_DIR STEPS THRESHOLDS MEDIUM MAX_STEPS: an online SAC run of STEPS steps,
 # keeping a checkpoint at the first evaluation reaching each of THRESHOLDS; while none has
@@ -45,48 +50,66 @@ online_sac() {
   done
 }
 
-# medium ENV RUN_DIR THRESHOLD OUT
-medium() {
-  local env="$1" dir="$2" threshold="$3" out="$4"
+# medium_dataset TASK ENV RUN_DIR STEPS THRESHOLDS MEDIUM MAX_STEPS: runs/datasets/TASK.hdf5, 1M
+# transitions of the medium policy, shipped in policies/TASK or, without it or with
+# REMAKE_POLICIES=1, the `return-MEDIUM` checkpoint of the online SAC run (online_sac's arguments).
+medium_dataset() {
+  local task="$1" env="$2" dir="$3" medium="$6" out="runs/datasets/$1.hdf5"
   [ -f "$out" ] && return
-  "$bin" datasets collect --env "$env" --kind medium --policy "$dir/checkpoints/return-$threshold" \
+  local policy="policies/$task"
+  if [ -n "${REMAKE_POLICIES:-}" ] || [ ! -d "$policy" ]; then
+    online_sac "$env" "$dir" "$4" "$5" "$medium" "$7"
+    policy="$dir/checkpoints/return-$medium"
+  fi
+  "$bin" datasets collect --env "$env" --kind medium --policy "$policy" \
     --seed 0 --out "${out%.hdf5}.partial.hdf5" --force
   mv "${out%.hdf5}.partial.hdf5" "$out"
   "$bin" datasets info "$out" > "$out.info.txt"
 }
 
-online_sac Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,3000]' 1000 500000
-medium Hopper-v5 runs/sac-hopper/s0 1000 runs/datasets/hopper-medium.hdf5
-online_sac HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]' 4000 500000
-medium HalfCheetah-v5 runs/sac-halfcheetah/s0 4000 runs/datasets/halfcheetah-medium.hdf5
-online_sac Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]' 1500 500000
-medium Walker2d-v5 runs/sac-walker2d/s0 1500 runs/datasets/walker2d-medium.hdf5
+medium_dataset hopper-medium Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,3000]' 1000 500000
+medium_dataset halfcheetah-medium HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]' 4000 500000
+medium_dataset walker2d-medium Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]' 1500 500000
 
 # offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10
 # episodes (Table 4's preset), then its final policy over 100 episodes
 # (RUN/evaluations/step_<STEPS>-100-episodes.json, what `report --eval-episodes 100` counts).
+# A finished run's record (scripts/records.sh) lands in results/d4rl/TASK/ALGO-sSEED, which is
+# committed; a run with a record there is done, on whatever machine trained it, and a run that
+# scripts/carry.sh carried there goes on from its checkpoint.
 offline() {
   local task="$1" algos="$2" steps="$3" seeds="${4:-0 1 2}"
-  DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$algos" STEPS="$steps" SEEDS="$seeds" \
-    BIN="$bin" PARALLEL="${PARALLEL:-1}" bash scripts/d4rl_compare.sh
   for a in $algos; do
+    local todo=""
     for s in $seeds; do
+      has_record "runs/d4rl/$task/$a-s$s" && continue
+      restore "runs/d4rl/$task/$a-s$s"
+      todo="$todo $s"
+    done
+    [ -n "$todo" ] || continue
+    DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$a" STEPS="$steps" SEEDS="$todo" \
+      BIN="$bin" PARALLEL="${PARALLEL:-1}" bash scripts/d4rl_compare.sh
+    for s in $todo; do
       local run="runs/d4rl/$task/$a-s$s"
       local saved
       saved="$run/evaluations/step_$(printf %09d "$steps")-100-episodes.json"
       if [ -f "$run/summary.json" ] && [ ! -f "$saved" ]; then
         "$bin" eval "$run" --episodes 100 --save >> "$run.log" 2>&1
       fi
+      if [ -f "$saved" ]; then keep_record "$run"; fi
     done
   done
 }
 
-offline halfcheetah-medium "td3-bc pic-td3 epic" 300000
+offline halfcheetah-medium epic 300000
 offline hopper-medium "td3-bc pic-td3" 300000
 [ "$level" -ge 2 ] || exit 0
 offline walker2d-medium "td3-bc pic-td3" 300000
 offline halfcheetah-medium iql 300000
 offline hopper-medium iql 300000
+# Level 1's halfcheetah-medium TD3+BC and PIC-TD3 finished on a machine whose runs/ was lost
+# before records were kept (their scores are in docs/results.md): run again for their records.
+offline halfcheetah-medium "td3-bc pic-td3" 300000
 [ "$level" -ge 3 ] || exit 0
 offline halfcheetah-medium edac 100000
 

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Before giving up the machine: every Table 1 and fidelity run under way (checkpointed, not
+# finished) copied into results/ with its newest checkpoint (scripts/records.sh), to be
+# committed. scripts/table1.sh and scripts/reference_check.sh go on from there on a new machine,
+# where runs/ is empty. The PyTorch references' checkpoints are not carried.
+#   bash scripts/carry.sh && git add results
+set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/records.sh
+for config in runs/d4rl/*/*/config.toml runs/check/*/config.toml; do
+  [ -f "$config" ] || continue
+  carry "$(dirname "$config")"
+done

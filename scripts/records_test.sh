@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# The records of scripts/records.sh, for real: a lineworld run is stopped by SIGTERM, carried
+# into results/, its runs/ directory deleted (a new machine), restored and resumed; it must end
+# with the weights and evaluations of the same run never stopped, and its record, once kept,
+# must hold no checkpoint and read back in `peerrl report`.
+# BIN names the peerrl binary [default: target/release/peerrl, built by `make test`].
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+bin=$(realpath "${BIN:-target/release/peerrl}")
+[ -x "$bin" ] || { echo "records_test: $bin is not built (run make test first)" >&2; exit 1; }
+fail() { echo "records_test: $*" >&2; exit 1; }
+
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+cd "$work"
+source "$root/scripts/records.sh"
+args=(--algo td3-bc --dataset lineworld-hard --steps 30000 --set "td3.hidden=[32,32]"
+  --set eval_every=2000 --checkpoint-every 2000 --quiet)
+"$bin" train "${args[@]}" --out runs/d4rl/lw/whole >/dev/null 2>&1
+run=runs/d4rl/lw/td3-bc-s0
+"$bin" train "${args[@]}" --out "$run" >/dev/null 2>&1 &
+pid=$!
+until [ -n "$(find "$run/checkpoints" -name 'step_*.json' 2>/dev/null)" ]; do sleep 0.2; done
+kill -TERM "$pid"
+status=0
+wait "$pid" || status=$?
+[ "$status" -eq 143 ] || fail "the stopped run exited with $status, not 143"
+
+carry "$run"
+[ "$(find results/d4rl/lw/td3-bc-s0/checkpoints -name 'step_*.json' | wc -l)" -eq 1 ] ||
+  fail "the carried run does not hold exactly its newest checkpoint"
+! has_record "$run" || fail "a carried run counts as finished"
+rm -rf runs/d4rl/lw/td3-bc-s0
+restore "$run"
+[ -d "$run/checkpoints" ] || fail "nothing restored"
+"$bin" train --resume "$run" --quiet >/dev/null 2>&1 || fail "the restored run does not resume"
+cmp -s runs/d4rl/lw/whole/checkpoints/step_000030000.safetensors \
+  "$run/checkpoints/step_000030000.safetensors" || fail "the restored run ended with other weights"
+diff -q <(cut -d, -f1-3 runs/d4rl/lw/whole/eval.csv) <(cut -d, -f1-3 "$run/eval.csv") >/dev/null ||
+  fail "the restored run logged other evaluations"
+
+keep_record "$run"
+has_record "$run" || fail "no record kept for the finished run"
+[ ! -e results/d4rl/lw/td3-bc-s0/checkpoints ] || fail "the record still holds checkpoints"
+"$bin" report results/d4rl/lw/td3-bc-s0 | grep -q "td3-bc" || fail "report does not read the record"
+echo "records_test: carried, restored, resumed to the same weights, recorded"
