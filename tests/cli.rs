@@ -3603,3 +3603,46 @@ fn eval_save_keeps_the_protocol_evaluation_that_report_counts_and_table_lays_run
     assert_eq!(elsewhere.status.code(), Some(2), "a usage error");
     assert_stderr_has(&elsewhere, "cannot be used with");
 }
+
+/// The medium policies shipped in `policies/` (the SAC checkpoints Table 1's datasets come from)
+/// load in today's binary, tensor hashes checked, and act as trained policies: 2000 collected
+/// transitions of each return far more per episode than a freshly initialised policy's.
+#[cfg(feature = "mujoco")]
+#[test]
+fn shipped_medium_policies_collect_their_datasets() {
+    let dir = tempfile::tempdir().unwrap();
+    let policies = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../policies");
+    for (task, env) in [
+        ("hopper-medium", "Hopper-v5"),
+        ("halfcheetah-medium", "HalfCheetah-v5"),
+        ("walker2d-medium", "Walker2d-v5"),
+    ] {
+        let mean_return = |kind: &str| {
+            let out = dir.path().join(format!("{task}-{kind}.hdf5"));
+            let policy = policies.join(task);
+            let mut args = vec![
+                "datasets",
+                "collect",
+                "--env",
+                env,
+                "--kind",
+                kind,
+                "--transitions",
+                "2000",
+                "--out",
+                out.to_str().unwrap(),
+            ];
+            if kind == "medium" {
+                args.extend(["--policy", policy.to_str().unwrap()]);
+            }
+            assert_success(&peerrl(&args));
+            let returns = read_dataset(&out).episode_returns();
+            returns.iter().sum::<f32>() / returns.len() as f32
+        };
+        let (medium, random) = (mean_return("medium"), mean_return("random"));
+        assert!(
+            medium > random + 500.0,
+            "{task}: the shipped policy's episodes return {medium}, a fresh policy's {random}"
+        );
+    }
+}
