@@ -19,6 +19,10 @@ bin="${BIN:-./target/release/peerrl}"
 python="${PYTHON:-.venv/bin/python}"
 data=runs/datasets/hopper-medium.hdf5
 out=runs/check
+[ -f "$data" ] || {
+  echo "reference_check: $data is missing; scripts/table1.sh makes it (from policies/hopper-medium)" >&2
+  exit 1
+}
 mkdir -p "$out"
 source scripts/records.sh
 
