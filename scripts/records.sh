@@ -14,35 +14,39 @@ has_record() {
   [ -f "$(record_of "$1")/summary.json" ]
 }
 
-# keep_record RUN: copies the finished RUN's record into results/, whole or not at all.
-keep_record() {
-  local run="$1" record
+# write_record RUN FILE...: RUN's settings, logs and saved evaluations, and FILE... (paths below
+# RUN), copied into its record in place of any before, whole or not at all.
+write_record() {
+  local run="$1" record file
   record="$(record_of "$1")"
-  [ -f "$run/summary.json" ] || return 0
+  shift
   rm -rf "$record.partial"
   mkdir -p "$record.partial"
-  cp "$run"/config.toml "$run"/summary.json "$run"/train.csv "$run"/eval.csv "$record.partial/"
-  [ -d "$run/evaluations" ] && cp -r "$run/evaluations" "$record.partial/"
+  for file in config.toml train.csv eval.csv "$@"; do
+    mkdir -p "$record.partial/$(dirname "$file")"
+    cp "$run/$file" "$record.partial/$file"
+  done
+  if [ -d "$run/evaluations" ]; then cp -r "$run/evaluations" "$record.partial/"; fi
   rm -rf "$record"
   mv "$record.partial" "$record"
+}
+
+# keep_record RUN: the finished RUN's record, with its summary.
+keep_record() {
+  [ -f "$1/summary.json" ] || return 0
+  write_record "$1" summary.json
 }
 
 # carry RUN: a run under way (checkpointed, not finished) copied into results/ with its newest
 # checkpoint alone, so that a new machine goes on from there (restore) instead of from step 0.
 # The metric rows it logged past that checkpoint are dropped when it resumes.
 carry() {
-  local run="$1" record newest
-  record="$(record_of "$1")"
+  local run="$1" newest
   [ -f "$run/summary.json" ] && return 0
   newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' 2>/dev/null | sort | tail -n 1)"
   [ -n "$newest" ] || return 0
-  rm -rf "$record.partial"
-  mkdir -p "$record.partial/checkpoints"
-  cp "$run"/config.toml "$run"/train.csv "$run"/eval.csv "$run"/metrics.jsonl "$record.partial/"
-  if [ -d "$run/evaluations" ]; then cp -r "$run/evaluations" "$record.partial/"; fi
-  cp "$newest" "${newest%.json}.safetensors" "$record.partial/checkpoints/"
-  rm -rf "$record"
-  mv "$record.partial" "$record"
+  newest="checkpoints/$(basename "$newest" .json)"
+  write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors"
 }
 
 # restore RUN: a run carried into results/ copied back to RUN, when RUN has no checkpoints.

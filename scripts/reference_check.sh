@@ -33,8 +33,10 @@ peerrl_run() {
   has_record "$dir" && return
   restore "$dir"
   if [ -f "$dir/summary.json" ]; then
-    :
-  elif [ -d "$dir/checkpoints" ]; then
+    keep_record "$dir"
+    return
+  fi
+  if [ -d "$dir/checkpoints" ]; then
     "$runner" train --resume "$dir" --quiet >> "$dir.log" 2>&1
   else
     "$runner" train "$@" --checkpoint-every 5000 --out "$dir" --quiet > "$dir.log" 2>&1
