@@ -101,8 +101,8 @@ offline() {
   done
 }
 
-offline halfcheetah-medium epic 300000
 offline hopper-medium "td3-bc pic-td3" 300000
+offline halfcheetah-medium epic 300000
 [ "$level" -ge 2 ] || exit 0
 offline walker2d-medium "td3-bc pic-td3" 300000
 offline halfcheetah-medium iql 300000
