@@ -12,6 +12,7 @@
 # on another.
 #   bash scripts/reference_check.sh
 #   BEFORE_BIN=../peerrl-before/target/release/peerrl bash scripts/reference_check.sh
+#   bash scripts/reference_check.sh epic-references   # the EPIC references first, two at once
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
@@ -86,6 +87,24 @@ n_corner() {
     --set steps=10000 --set checkpoint_every=2500 --set eval_every=2500 --parallel 1 --out "$2"
   find "$2" -name summary.json | while read -r summary; do keep_record "$(dirname "$summary")"; done
 }
+
+# `reference_check.sh epic-references`: the three EPIC references alone, two at once, then EPIC
+# in peerrl beside the third. A reference keeps its checkpoint in runs/ only, and at EPIC's N it
+# finishes within a session (about three hours) only with a core to itself (docs/results.md), so
+# this is what a session starts with when both cores are free for it.
+if [ "${1:-}" = epic-references ]; then
+  epic_reference 0 &
+  first=$!
+  epic_reference 1 &
+  second=$!
+  wait "$first"
+  wait "$second"
+  epic_reference 2 &
+  third=$!
+  for s in 0 1 2; do epic "$s"; done
+  wait "$third"
+  exit 0
+fi
 
 # What is left, in order of priority: EDAC at EPIC's N and η (EPIC without PIC), for its
 # temperature beside EPIC's before and after the fix; EPIC before the fix; the N corner.
