@@ -39,12 +39,19 @@ keep_record() {
 
 # carry RUN: a run under way (checkpointed, not finished) copied into results/ with its newest
 # checkpoint alone, so that a new machine goes on from there (restore) instead of from step 0.
-# The metric rows it logged past that checkpoint are dropped when it resumes.
+# The metric rows it logged past that checkpoint are dropped when it resumes. A checkpoint above
+# CARRY_MAX_MB (default 10; an EPIC or EDAC run at N = 10 holds about 23 MB) stays in runs/ only,
+# as a PyTorch reference's does, so results/ does not grow by that much at every stop.
 carry() {
-  local run="$1" newest
+  local run="$1" newest bytes
   [ -f "$run/summary.json" ] && return 0
   newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' 2>/dev/null | sort | tail -n 1)"
   [ -n "$newest" ] || return 0
+  bytes="$(stat -c %s "${newest%.json}.safetensors")"
+  if [ "$bytes" -gt $((${CARRY_MAX_MB:-10} * 1024 * 1024)) ]; then
+    echo "carry: $run not carried: its checkpoint is $((bytes / 1024 / 1024)) MB (CARRY_MAX_MB=${CARRY_MAX_MB:-10})" >&2
+    return 0
+  fi
   newest="checkpoints/$(basename "$newest" .json)"
   write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors"
 }
