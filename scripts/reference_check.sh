@@ -88,10 +88,12 @@ n_corner() {
   find "$2" -name summary.json | while read -r summary; do keep_record "$(dirname "$summary")"; done
 }
 
-# `reference_check.sh epic-references`: the three EPIC references alone, two at once, then EPIC
-# in peerrl beside the third. A reference keeps its checkpoint in runs/ only, and at EPIC's N it
-# finishes within a session (about three hours) only with a core to itself (docs/results.md), so
-# this is what a session starts with when both cores are free for it.
+# `reference_check.sh epic-references`: the three EPIC references alone, two at once, then the
+# third beside EPIC in peerrl on two lanes (seeds 0 and 1 on one, seed 2 on the other), so the
+# third reference and peerrl's three runs end at about the same time. A reference
+# keeps its checkpoint in runs/ only, and at EPIC's N it finishes within a session (about three
+# hours) only with a core to itself (docs/results.md), so this is what a session starts with when
+# both cores are free for it.
 if [ "${1:-}" = epic-references ]; then
   epic_reference 0 &
   first=$!
@@ -101,7 +103,10 @@ if [ "${1:-}" = epic-references ]; then
   wait "$second"
   epic_reference 2 &
   third=$!
-  for s in 0 1 2; do epic "$s"; done
+  epic 2 &
+  peerrl_seed_2=$!
+  for s in 0 1; do epic "$s"; done
+  wait "$peerrl_seed_2"
   wait "$third"
   exit 0
 fi
