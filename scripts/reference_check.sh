@@ -90,10 +90,10 @@ n_corner() {
 
 # `reference_check.sh epic-references`: the three EPIC references alone, two at once, then the
 # third beside EPIC in peerrl on two lanes (seeds 0 and 1 on one, seed 2 on the other), so the
-# third reference and peerrl's three runs end at about the same time. A reference
-# keeps its checkpoint in runs/ only, and at EPIC's N it finishes within a session (about three
-# hours) only with a core to itself (docs/results.md), so this is what a session starts with when
-# both cores are free for it.
+# third reference and peerrl's three runs end at about the same time. A reference keeps its
+# checkpoint in runs/ only, and at EPIC's N it finishes within a session (about three hours) only
+# with a core to itself (docs/results.md): so the peerrl lanes run at nice 10 beside it, and this
+# is what a session starts with when both cores are free for it.
 if [ "${1:-}" = epic-references ]; then
   epic_reference 0 &
   first=$!
@@ -103,9 +103,9 @@ if [ "${1:-}" = epic-references ]; then
   wait "$second"
   epic_reference 2 &
   third=$!
-  epic 2 &
+  (renice -n 10 -p "$BASHPID" > /dev/null || true; epic 2) &
   peerrl_seed_2=$!
-  for s in 0 1; do epic "$s"; done
+  (renice -n 10 -p "$BASHPID" > /dev/null || true; for s in 0 1; do epic "$s"; done)
   wait "$peerrl_seed_2"
   wait "$third"
   exit 0
