@@ -103,10 +103,14 @@ if [ "${1:-}" = epic-references ]; then
   wait "$second"
   epic_reference 2 &
   third=$!
-  (renice -n 10 -p "$BASHPID" > /dev/null || true; epic 2) &
-  peerrl_seed_2=$!
-  (renice -n 10 -p "$BASHPID" > /dev/null || true; for s in 0 1; do epic "$s"; done)
-  wait "$peerrl_seed_2"
+  (
+    renice -n 10 -p "$BASHPID" > /dev/null || true
+    epic 2 &
+    seed_2=$!
+    epic 0
+    epic 1
+    wait "$seed_2"
+  )
   wait "$third"
   exit 0
 fi
