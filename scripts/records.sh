@@ -66,3 +66,31 @@ restore() {
   cp -r "$record" "$run.partial"
   mv "$run.partial" "$run"
 }
+
+# carry_sweep SWEEP_DIR: a sweep under way copied into results/: its manifest, the records of its
+# finished runs and its unfinished runs carried as carry does, so that a new machine goes on
+# with the runs it has not finished (restore_sweep) instead of starting all of them again.
+carry_sweep() {
+  local sweep="$1" record config
+  [ -f "$sweep/manifest.json" ] || return 0
+  record="$(record_of "$sweep")"
+  mkdir -p "$record"
+  cp "$sweep/manifest.json" "$record/manifest.json.partial"
+  mv "$record/manifest.json.partial" "$record/manifest.json"
+  find "$sweep" -name config.toml | while read -r config; do
+    keep_record "$(dirname "$config")"
+    carry "$(dirname "$config")"
+  done
+}
+
+# restore_sweep SWEEP_DIR: a sweep carried into results/ copied back to SWEEP_DIR, when SWEEP_DIR
+# has no manifest; `peerrl sweep` then skips the runs with a summary and resumes the carried ones.
+restore_sweep() {
+  local sweep="$1" record
+  record="$(record_of "$1")"
+  [ -f "$record/manifest.json" ] && [ ! -f "$sweep/manifest.json" ] || return 0
+  rm -rf "$sweep" "$sweep.partial"
+  mkdir -p "$(dirname "$sweep")"
+  cp -r "$record" "$sweep.partial"
+  mv "$sweep.partial" "$sweep"
+}

@@ -2,7 +2,9 @@
 # The records of scripts/records.sh, for real: a lineworld run is stopped by SIGTERM, carried
 # into results/, its runs/ directory deleted (a new machine), restored and resumed; it must end
 # with the weights and evaluations of the same run never stopped, and its record, once kept,
-# must hold no checkpoint and read back in `peerrl report`.
+# must hold no checkpoint and read back in `peerrl report`. Then a sweep stopped in its second run
+# is carried, deleted and restored: run again, it must skip its finished run and end the second
+# with the weights of that run never stopped.
 # BIN names the peerrl binary [default: target/release/peerrl, built by `make test`].
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,4 +46,39 @@ keep_record "$run"
 has_record "$run" || fail "no record kept for the finished run"
 [ ! -e results/d4rl/lw/td3-bc-s0/checkpoints ] || fail "the record still holds checkpoints"
 "$bin" report results/d4rl/lw/td3-bc-s0 | grep -q "td3-bc" || fail "report does not read the record"
-echo "records_test: carried, restored, resumed to the same weights, recorded"
+
+cat > plan.toml <<'PLAN'
+algos = ["td3-bc"]
+datasets = ["lineworld-hard"]
+seeds = [0, 1]
+steps = 30000
+set = ["td3.hidden=[32,32]", "eval_every=2000", "checkpoint_every=2000"]
+PLAN
+"$bin" train "${args[@]}" --seed 1 --out runs/d4rl/lw/whole-s1 >/dev/null 2>&1
+sweep=runs/sweeps/lw
+"$bin" sweep plan.toml --parallel 1 --out "$sweep" >/dev/null 2>&1 &
+pid=$!
+second() { find "$sweep" -path '*s1/checkpoints/step_*.json' 2>/dev/null; }
+until [ -n "$(second)" ]; do sleep 0.2; done
+kill -TERM "$pid"
+wait "$pid" || true
+first_summary="$(find "$sweep" -path '*s0/summary.json')"
+[ -n "$first_summary" ] || fail "the sweep's first run did not finish before its second began"
+cp "$first_summary" first-summary.json
+
+carry_sweep "$sweep"
+[ -f "results/sweeps/lw/manifest.json" ] || fail "the carried sweep has no manifest"
+[ "$(find results/sweeps/lw -name summary.json | wc -l)" -eq 1 ] ||
+  fail "the carried sweep does not hold exactly its finished run's record"
+rm -rf "$sweep"
+restore_sweep "$sweep"
+[ -n "$(second)" ] || fail "the sweep's stopped run was not restored with its checkpoint"
+"$bin" sweep plan.toml --parallel 1 --out "$sweep" >/dev/null 2>sweep.log ||
+  fail "the restored sweep fails"
+[ "$(grep -c resuming sweep.log)" -eq 1 ] && ! grep -q starting sweep.log ||
+  fail "the restored sweep did not resume its stopped run alone: $(cat sweep.log)"
+cmp -s first-summary.json "$first_summary" || fail "the restored sweep ran its finished run again"
+cmp -s runs/d4rl/lw/whole-s1/checkpoints/step_000030000.safetensors \
+  "$(dirname "$(second | head -n 1)")/step_000030000.safetensors" ||
+  fail "the sweep's restored run ended with other weights"
+echo "records_test: carried, restored, resumed to the same weights, recorded; a sweep too"

@@ -76,12 +76,14 @@ epic_reference() {
   reference_run "$out/ref-epic-s$1.csv" epic_train.py --steps 20000 --seed "$1" --num-critics 10
 }
 
-# n_corner BIN SWEEP_DIR: N ∈ {1, 2, 5} × δ ∈ {0, 1}, 3 seeds, 10k steps (the sweep resumes itself).
-# Its 18 runs' records are kept once the sweep has finished.
+# n_corner BIN SWEEP_DIR: N ∈ {1, 2, 5} × δ ∈ {0, 1}, 3 seeds, 10k steps (the sweep resumes itself,
+# and goes on from what scripts/carry.sh carried). Its 18 runs' records are kept once the sweep
+# has finished.
 n_corner() {
   local kept
   kept="$(find "$(record_of "$2")" -name summary.json 2>/dev/null | wc -l)"
   [ "$kept" -ge 18 ] && return
+  restore_sweep "$2"
   "$1" sweep presets/studies/n.toml \
     --plan 'grid={ "sac_n.num_critics" = [1, 2, 5], "pic.delta" = [0.0, 1.0] }' \
     --set steps=10000 --set checkpoint_every=2500 --set eval_every=2500 --parallel 1 --out "$2"
