@@ -81,7 +81,7 @@ epic_reference() {
 # has finished.
 n_corner() {
   local kept
-  kept="$(find "$(record_of "$2")" -name summary.json 2>/dev/null | wc -l)"
+  kept="$({ find "$(record_of "$2")" -name summary.json 2>/dev/null || true; } | wc -l)"
   [ "$kept" -ge 18 ] && return
   restore_sweep "$2"
   "$1" sweep presets/studies/n.toml \

@@ -334,6 +334,27 @@ fn dataset_file_round_trips_through_make_and_train() {
         json["metadata"]["source"],
         "peerrl datasets make lineworld-random --seed 0"
     );
+    let digest = json["content_sha256"].as_str().expect("content_sha256");
+    assert_eq!(digest.len(), 64, "{json}");
+    assert!(
+        text.contains(&format!("content sha256: {digest}")),
+        "{text}"
+    );
+    let content_sha256 = |spec: &str| {
+        let info = peerrl(&["datasets", "info", spec, "--json"]);
+        assert_success(&info);
+        let json: serde_json::Value = serde_json::from_str(&stdout(&info)).expect("JSON");
+        json["content_sha256"]
+            .as_str()
+            .expect("content_sha256")
+            .to_string()
+    };
+    assert_eq!(
+        content_sha256("lineworld-random"),
+        digest,
+        "the file and the built-in dataset it was written from differ"
+    );
+    assert_ne!(content_sha256("lineworld-medium"), digest);
 
     let run = dir.path().join("from-file");
     let output = train_small("pic-td3", file_arg, &run, 200);

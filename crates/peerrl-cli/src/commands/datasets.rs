@@ -33,7 +33,8 @@ pub enum DatasetsCommand {
     Collect(CollectArgs),
     /// List the built-in datasets.
     List,
-    /// Print a dataset's size, dimensions, episodes, return statistics and metadata.
+    /// Print a dataset's size, dimensions, episodes, return statistics, content SHA-256 and
+    /// metadata.
     Info {
         /// A D4RL HDF5 file, a Minari dataset (its main_data.hdf5 or its directory) or a
         /// built-in dataset name.

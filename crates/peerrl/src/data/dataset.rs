@@ -1,5 +1,7 @@
 //! The validated transition dataset: a structure of arrays with one row per transition.
 
+use sha2::{Digest, Sha256};
+
 use super::DataError;
 use super::normalize::Normalizer;
 use super::rewards::RewardNormalizer;
@@ -269,6 +271,38 @@ impl Dataset {
             }
         }
         self
+    }
+
+    /// The SHA-256, in lowercase hex, of the transitions themselves: what tells two files, made
+    /// on two machines or with other metadata, apart only where their contents differ. It hashes
+    /// the tag `peerrl-dataset-v1`, `obs_dim`, `act_dim` and the row count as little-endian
+    /// `u64`s, then observations, actions, rewards and next observations as little-endian `f32`
+    /// bytes, then terminals and timeouts as one byte (0 or 1) per row.
+    pub fn content_sha256(&self) -> String {
+        let mut hasher = Sha256::new();
+        hasher.update(b"peerrl-dataset-v1");
+        for size in [self.obs_dim, self.act_dim, self.len()] {
+            hasher.update((size as u64).to_le_bytes());
+        }
+        for field in [
+            &self.observations,
+            &self.actions,
+            &self.rewards,
+            &self.next_observations,
+        ] {
+            for value in field.iter() {
+                hasher.update(value.to_le_bytes());
+            }
+        }
+        for flags in [&self.terminals, &self.timeouts] {
+            let bytes: Vec<u8> = flags.iter().map(|&flag| u8::from(flag)).collect();
+            hasher.update(&bytes);
+        }
+        hasher
+            .finalize()
+            .iter()
+            .map(|byte| format!("{byte:02x}"))
+            .collect()
     }
 
     /// The discounted Monte-Carlo return of every row's own trajectory from that row on,
@@ -541,5 +575,50 @@ pub(crate) mod tests {
             .unwrap()
             .with_transformed_rewards(2.0, -1.0);
         assert_eq!(dataset.rewards(), &[-1.0, 1.0]);
+    }
+
+    #[test]
+    fn content_sha256_hashes_the_documented_layout() {
+        let parts = small_parts();
+        let mut bytes = b"peerrl-dataset-v1".to_vec();
+        for size in [2u64, 1, 3] {
+            bytes.extend(size.to_le_bytes());
+        }
+        for field in [
+            &parts.observations,
+            &parts.actions,
+            &parts.rewards,
+            &parts.next_observations,
+        ] {
+            bytes.extend(field.iter().flat_map(|v| v.to_le_bytes()));
+        }
+        bytes.extend([0, 1, 0, 0, 0, 0]);
+        let expected: String = Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        assert_eq!(Dataset::new(parts).unwrap().content_sha256(), expected);
+    }
+
+    #[test]
+    fn content_sha256_changes_with_one_bit_or_one_flag() {
+        let digest = |parts: DatasetParts| Dataset::new(parts).unwrap().content_sha256();
+        let original = digest(small_parts());
+        assert_eq!(digest(small_parts()), original);
+        let mut last_bit = small_parts();
+        last_bit.rewards[2] = f32::from_bits(last_bit.rewards[2].to_bits() ^ 1);
+        let mut moved_flag = small_parts();
+        moved_flag.terminals = vec![false, false, true];
+        let mut timeout_for_terminal = small_parts();
+        timeout_for_terminal.terminals[1] = false;
+        timeout_for_terminal.timeouts[1] = true;
+        let digests = [
+            digest(last_bit),
+            digest(moved_flag),
+            digest(timeout_for_terminal),
+        ];
+        for (i, changed) in digests.iter().enumerate() {
+            assert_ne!(changed, &original, "change {i} left the digest alone");
+        }
     }
 }

@@ -101,6 +101,9 @@ pub struct DatasetInfo {
     pub metadata: BTreeMap<String, String>,
     /// Size, dimensions, episodes and returns.
     pub stats: DatasetStats,
+    /// [`Dataset::content_sha256`]: equal for two files only when their transitions are equal
+    /// bit for bit, whatever their metadata.
+    pub content_sha256: String,
 }
 
 /// Describes `spec` (as [`load_with`] takes it; a built-in dataset is made with seed 0), with
@@ -122,6 +125,7 @@ pub fn info(
         env: loaded.env,
         metadata,
         stats: DatasetStats::of(&loaded.dataset),
+        content_sha256: loaded.dataset.content_sha256(),
     };
     Ok((info, loaded.warnings))
 }
@@ -140,6 +144,7 @@ impl std::fmt::Display for DatasetInfo {
         }
         writeln!(f, "env: {}", self.env.as_deref().unwrap_or("unknown"))?;
         write!(f, "{}", self.stats)?;
+        writeln!(f, "content sha256: {}", self.content_sha256)?;
         if !self.metadata.is_empty() {
             writeln!(f, "metadata:")?;
             for (key, value) in &self.metadata {
