@@ -39,12 +39,16 @@ keep_record() {
 
 # carry RUN: a run under way (checkpointed, not finished) copied into results/ with its newest
 # checkpoint alone, so that a new machine goes on from there (restore) instead of from step 0.
-# The metric rows it logged past that checkpoint are dropped when it resumes. A checkpoint above
-# CARRY_MAX_MB (default 10; an EPIC or EDAC run at N = 10 holds about 23 MB) stays in runs/ only,
-# as a PyTorch reference's does, so results/ does not grow by that much at every stop.
+# The metric rows it logged past that checkpoint are dropped when it resumes. A run that finished
+# but whose record was not kept yet (scripts/table1.sh keeps it after the 100-episode evaluation)
+# is carried with its summary and final checkpoint, so that the evaluation can still be run. A
+# checkpoint above CARRY_MAX_MB (default 10; an EPIC or EDAC run at N = 10 holds about 23 MB)
+# stays in runs/ only, as a PyTorch reference's does, so results/ does not grow by that much at
+# every stop.
 carry() {
-  local run="$1" newest bytes
-  [ -f "$run/summary.json" ] && return 0
+  local run="$1" newest bytes summary=""
+  has_record "$run" && [ ! -d "$(record_of "$run")/checkpoints" ] && return 0
+  [ -f "$run/summary.json" ] && summary=summary.json
   newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' 2>/dev/null | sort | tail -n 1)"
   [ -n "$newest" ] || return 0
   bytes="$(stat -c %s "${newest%.json}.safetensors")"
@@ -53,7 +57,7 @@ carry() {
     return 0
   fi
   newest="checkpoints/$(basename "$newest" .json)"
-  write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors"
+  write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors" $summary
 }
 
 # restore RUN: a run carried into results/ copied back to RUN, when RUN has no checkpoints.

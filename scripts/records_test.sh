@@ -4,7 +4,8 @@
 # with the weights and evaluations of the same run never stopped, and its record, once kept,
 # must hold no checkpoint and read back in `peerrl report`. Then a sweep stopped in its second run
 # is carried, deleted and restored: run again, it must skip its finished run and end the second
-# with the weights of that run never stopped.
+# with the weights of that run never stopped. Last, a finished run whose record was not kept yet is
+# carried with its final checkpoint, restored, evaluated and recorded.
 # BIN names the peerrl binary [default: target/release/peerrl, built by `make test`].
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -81,4 +82,18 @@ cmp -s first-summary.json "$first_summary" || fail "the restored sweep ran its f
 cmp -s runs/d4rl/lw/whole-s1/checkpoints/step_000030000.safetensors \
   "$(dirname "$(second | head -n 1)")/step_000030000.safetensors" ||
   fail "the sweep's restored run ended with other weights"
-echo "records_test: carried, restored, resumed to the same weights, recorded; a sweep too"
+
+finished=runs/d4rl/lw/whole
+carry "$finished"
+[ -f results/d4rl/lw/whole/summary.json ] &&
+  [ -f results/d4rl/lw/whole/checkpoints/step_000030000.safetensors ] ||
+  fail "a finished run without a record was not carried with its summary and final checkpoint"
+rm -rf "$finished"
+restore "$finished"
+"$bin" eval "$finished" --episodes 3 --save >/dev/null 2>&1 ||
+  fail "the restored finished run cannot be evaluated"
+keep_record "$finished"
+[ -f results/d4rl/lw/whole/evaluations/step_000030000-3-episodes.json ] &&
+  [ ! -e results/d4rl/lw/whole/checkpoints ] ||
+  fail "the evaluated run's record is not its summary and evaluation alone"
+echo "records_test: carried, restored, resumed to the same weights, recorded; a sweep and a finished run too"

@@ -71,19 +71,26 @@ medium_dataset hopper-medium Hopper-v5 runs/sac-hopper/s0 150000 '[1000,2000,300
 medium_dataset halfcheetah-medium HalfCheetah-v5 runs/sac-halfcheetah/s0 150000 '[4000,5000]' 4000 500000
 medium_dataset walker2d-medium Walker2d-v5 runs/sac-walker2d/s0 200000 '[1500,2000,3000]' 1500 500000
 
+# saved_eval STEPS: the 100-episode evaluation of a run's final policy, inside its directory.
+saved_eval() {
+  printf 'evaluations/step_%09d-100-episodes.json\n' "$1"
+}
+
 # offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10
 # episodes (Table 4's preset), then its final policy over 100 episodes
 # (RUN/evaluations/step_<STEPS>-100-episodes.json, what `report --eval-episodes 100` counts).
 # A finished run's record (scripts/records.sh) lands in results/d4rl/TASK/ALGO-sSEED, which is
-# committed; a run with a record there is done, on whatever machine trained it, and a run that
-# scripts/carry.sh carried there goes on from its checkpoint.
+# committed; a run with a record and its 100-episode evaluation there is done, on whatever machine
+# trained it, and a run that scripts/carry.sh carried there goes on from its checkpoint (a
+# finished one only to its 100-episode evaluation).
 offline() {
   local task="$1" algos="$2" steps="$3" seeds="${4:-0 1 2}"
   for a in $algos; do
     local todo=""
     for s in $seeds; do
-      has_record "runs/d4rl/$task/$a-s$s" && continue
-      restore "runs/d4rl/$task/$a-s$s"
+      local run="runs/d4rl/$task/$a-s$s"
+      has_record "$run" && [ -f "$(record_of "$run")/$(saved_eval "$steps")" ] && continue
+      restore "$run"
       todo="$todo $s"
     done
     [ -n "$todo" ] || continue
@@ -92,7 +99,7 @@ offline() {
     for s in $todo; do
       local run="runs/d4rl/$task/$a-s$s"
       local saved
-      saved="$run/evaluations/step_$(printf %09d "$steps")-100-episodes.json"
+      saved="$run/$(saved_eval "$steps")"
       if [ -f "$run/summary.json" ] && [ ! -f "$saved" ]; then
         "$bin" eval "$run" --episodes 100 --save >> "$run.log" 2>&1
       fi
@@ -130,7 +137,7 @@ extended() {
       >> "$dest.log" 2>&1
   fi
   local saved
-  saved="$dest/evaluations/step_$(printf %09d "$steps")-100-episodes.json"
+  saved="$dest/$(saved_eval "$steps")"
   [ -f "$saved" ] || "$bin" eval "$dest" --episodes 100 --save >> "$dest.log" 2>&1
 }
 extended halfcheetah-medium edac-s0 300000
