@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/records.sh
-for config in runs/d4rl/*/*/config.toml runs/check/*/config.toml; do
+for config in runs/d4rl/*/*/config.toml runs/d4rl-long/*/*/config.toml runs/check/*/config.toml; do
   [ -f "$config" ] || continue
   carry "$(dirname "$config")"
 done

@@ -122,23 +122,41 @@ offline halfcheetah-medium edac 100000
 
 # extended TASK RUN STEPS: a copy of the finished run runs/d4rl/TASK/RUN in runs/d4rl-long/TASK/,
 # trained on to STEPS (so the Table 1 cell keeps its own run), then its final policy evaluated
-# over 100 episodes as the others are.
+# over 100 episodes as the others are, and its record kept in results/d4rl-long/. The copy is
+# carried between machines as the other runs are; where neither it nor the finished run's
+# checkpoints are left (a new machine: a record holds no checkpoint), it trains from step 0 with
+# the settings of RUN's record.
 extended() {
   local task="$1" run="$2" steps="$3"
   local src="runs/d4rl/$task/$run" dest="runs/d4rl-long/$task/$run"
-  [ -f "$src/summary.json" ] || return 0
+  local settings
+  settings="$(record_of "$src")/config.toml"
+  has_record "$dest" && [ -f "$(record_of "$dest")/$(saved_eval "$steps")" ] && return 0
+  restore "$dest"
   if ! grep -q "\"steps\": $steps," "$dest/summary.json" 2>/dev/null; then
-    if [ ! -d "$dest" ]; then
+    if [ -d "$dest/checkpoints" ]; then
+      "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
+        >> "$dest.log" 2>&1
+    elif [ -f "$src/summary.json" ] && [ -d "$src/checkpoints" ]; then
+      rm -rf "$dest" "$dest.partial"
       mkdir -p "$(dirname "$dest")"
       cp -r "$src" "$dest.partial"
       mv "$dest.partial" "$dest"
+      "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
+        >> "$dest.log" 2>&1
+    elif [ -f "$settings" ]; then
+      rm -rf "$dest"
+      mkdir -p "$(dirname "$dest")"
+      "$bin" train --preset "$settings" --steps "$steps" --peer-cache runs/peer-cache \
+        --out "$dest" --quiet > "$dest.log" 2>&1
+    else
+      return 0
     fi
-    "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
-      >> "$dest.log" 2>&1
   fi
   local saved
   saved="$dest/$(saved_eval "$steps")"
   [ -f "$saved" ] || "$bin" eval "$dest" --episodes 100 --save >> "$dest.log" 2>&1
+  keep_record "$dest"
 }
 extended halfcheetah-medium edac-s0 300000
 extended hopper-medium td3-bc-s0 1000000
