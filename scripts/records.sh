@@ -60,15 +60,19 @@ carry() {
   write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors" $summary
 }
 
+# copy_back DIR: DIR's record copied back to DIR in place of what is there, whole or not at all.
+copy_back() {
+  local dir="$1"
+  rm -rf "$dir" "$dir.partial"
+  mkdir -p "$(dirname "$dir")"
+  cp -r "$(record_of "$dir")" "$dir.partial"
+  mv "$dir.partial" "$dir"
+}
+
 # restore RUN: a run carried into results/ copied back to RUN, when RUN has no checkpoints.
 restore() {
-  local run="$1" record
-  record="$(record_of "$1")"
-  [ -d "$record/checkpoints" ] && [ ! -d "$run/checkpoints" ] || return 0
-  rm -rf "$run" "$run.partial"
-  mkdir -p "$(dirname "$run")"
-  cp -r "$record" "$run.partial"
-  mv "$run.partial" "$run"
+  [ -d "$(record_of "$1")/checkpoints" ] && [ ! -d "$1/checkpoints" ] || return 0
+  copy_back "$1"
 }
 
 # carry_sweep SWEEP_DIR: a sweep under way copied into results/: its manifest, the records of its
@@ -90,11 +94,6 @@ carry_sweep() {
 # restore_sweep SWEEP_DIR: a sweep carried into results/ copied back to SWEEP_DIR, when SWEEP_DIR
 # has no manifest; `peerrl sweep` then skips the runs with a summary and resumes the carried ones.
 restore_sweep() {
-  local sweep="$1" record
-  record="$(record_of "$1")"
-  [ -f "$record/manifest.json" ] && [ ! -f "$sweep/manifest.json" ] || return 0
-  rm -rf "$sweep" "$sweep.partial"
-  mkdir -p "$(dirname "$sweep")"
-  cp -r "$record" "$sweep.partial"
-  mv "$sweep.partial" "$sweep"
+  [ -f "$(record_of "$1")/manifest.json" ] && [ ! -f "$1/manifest.json" ] || return 0
+  copy_back "$1"
 }
