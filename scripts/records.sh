@@ -60,13 +60,18 @@ carry() {
   write_record "$run" metrics.jsonl "$newest.json" "$newest.safetensors" $summary
 }
 
-# copy_back DIR: DIR's record copied back to DIR in place of what is there, whole or not at all.
+# copy_whole SRC DEST: the directory SRC copied to DEST in place of what is there, whole or not at
+# all.
+copy_whole() {
+  rm -rf "$2" "$2.partial"
+  mkdir -p "$(dirname "$2")"
+  cp -r "$1" "$2.partial"
+  mv "$2.partial" "$2"
+}
+
+# copy_back DIR: DIR's record copied back to DIR.
 copy_back() {
-  local dir="$1"
-  rm -rf "$dir" "$dir.partial"
-  mkdir -p "$(dirname "$dir")"
-  cp -r "$(record_of "$dir")" "$dir.partial"
-  mv "$dir.partial" "$dir"
+  copy_whole "$(record_of "$1")" "$1"
 }
 
 # restore RUN: a run carried into results/ copied back to RUN, when RUN has no checkpoints.

@@ -76,6 +76,11 @@ saved_eval() {
   printf 'evaluations/step_%09d-100-episodes.json\n' "$1"
 }
 
+# evaluated_record RUN STEPS: whether RUN's record holds its 100-episode evaluation (it is done).
+evaluated_record() {
+  has_record "$1" && [ -f "$(record_of "$1")/$(saved_eval "$2")" ]
+}
+
 # offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10
 # episodes (Table 4's preset), then its final policy over 100 episodes
 # (RUN/evaluations/step_<STEPS>-100-episodes.json, what `report --eval-episodes 100` counts).
@@ -89,7 +94,7 @@ offline() {
     local todo=""
     for s in $seeds; do
       local run="runs/d4rl/$task/$a-s$s"
-      has_record "$run" && [ -f "$(record_of "$run")/$(saved_eval "$steps")" ] && continue
+      evaluated_record "$run" "$steps" && continue
       restore "$run"
       todo="$todo $s"
     done
@@ -131,17 +136,13 @@ extended() {
   local src="runs/d4rl/$task/$run" dest="runs/d4rl-long/$task/$run"
   local settings
   settings="$(record_of "$src")/config.toml"
-  has_record "$dest" && [ -f "$(record_of "$dest")/$(saved_eval "$steps")" ] && return 0
+  evaluated_record "$dest" "$steps" && return 0
   restore "$dest"
   if ! grep -q "\"steps\": $steps," "$dest/summary.json" 2>/dev/null; then
+    if [ ! -d "$dest/checkpoints" ] && [ -f "$src/summary.json" ] && [ -d "$src/checkpoints" ]; then
+      copy_whole "$src" "$dest"
+    fi
     if [ -d "$dest/checkpoints" ]; then
-      "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
-        >> "$dest.log" 2>&1
-    elif [ -f "$src/summary.json" ] && [ -d "$src/checkpoints" ]; then
-      rm -rf "$dest" "$dest.partial"
-      mkdir -p "$(dirname "$dest")"
-      cp -r "$src" "$dest.partial"
-      mv "$dest.partial" "$dest"
       "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
         >> "$dest.log" 2>&1
     elif [ -f "$settings" ]; then

@@ -322,9 +322,12 @@ fn dataset_file_round_trips_through_make_and_train() {
         assert!(text.contains(line), "no `{line}` in {text}");
     }
 
-    let info = peerrl(&["datasets", "info", file_arg, "--json"]);
-    assert_success(&info);
-    let json: serde_json::Value = serde_json::from_str(&stdout(&info)).expect("JSON");
+    let info_json = |spec: &str| -> serde_json::Value {
+        let info = peerrl(&["datasets", "info", spec, "--json"]);
+        assert_success(&info);
+        serde_json::from_str(&stdout(&info)).expect("JSON")
+    };
+    let json = info_json(file_arg);
     assert_eq!(json["format"], "d4rl");
     assert_eq!(json["env"], "lineworld");
     assert_eq!(json["stats"]["transitions"], 9900);
@@ -341,10 +344,7 @@ fn dataset_file_round_trips_through_make_and_train() {
         "{text}"
     );
     let content_sha256 = |spec: &str| {
-        let info = peerrl(&["datasets", "info", spec, "--json"]);
-        assert_success(&info);
-        let json: serde_json::Value = serde_json::from_str(&stdout(&info)).expect("JSON");
-        json["content_sha256"]
+        info_json(spec)["content_sha256"]
             .as_str()
             .expect("content_sha256")
             .to_string()

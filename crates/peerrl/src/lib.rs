@@ -23,6 +23,7 @@ pub mod data;
 pub mod envs;
 pub mod experiments;
 pub mod export;
+mod hex;
 pub mod nn;
 pub mod peers;
 pub mod plots;

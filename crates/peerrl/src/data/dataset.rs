@@ -5,6 +5,7 @@ use sha2::{Digest, Sha256};
 use super::DataError;
 use super::normalize::Normalizer;
 use super::rewards::RewardNormalizer;
+use crate::hex::lower_hex;
 
 /// The raw arrays of a dataset, before validation or after [`Dataset::into_parts`].
 ///
@@ -298,11 +299,7 @@ impl Dataset {
             let bytes: Vec<u8> = flags.iter().map(|&flag| u8::from(flag)).collect();
             hasher.update(&bytes);
         }
-        hasher
-            .finalize()
-            .iter()
-            .map(|byte| format!("{byte:02x}"))
-            .collect()
+        lower_hex(&hasher.finalize())
     }
 
     /// The discounted Monte-Carlo return of every row's own trajectory from that row on,
@@ -593,10 +590,7 @@ pub(crate) mod tests {
             bytes.extend(field.iter().flat_map(|v| v.to_le_bytes()));
         }
         bytes.extend([0, 1, 0, 0, 0, 0]);
-        let expected: String = Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
+        let expected = lower_hex(&Sha256::digest(&bytes));
         assert_eq!(Dataset::new(parts).unwrap().content_sha256(), expected);
     }
 

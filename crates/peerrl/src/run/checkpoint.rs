@@ -29,6 +29,7 @@ use sha2::{Digest, Sha256};
 use crate::algos::Algorithm;
 use crate::data::Normalizer;
 use crate::envs::{self, Env};
+use crate::hex::lower_hex;
 use crate::rng::Rng;
 
 use super::config::build_algorithm;
@@ -312,10 +313,7 @@ pub fn load(path: &Path) -> Result<(PathBuf, Checkpoint), RunError> {
 
 /// `bytes`' SHA-256 in lowercase hex.
 fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    lower_hex(&Sha256::digest(bytes))
 }
 
 /// What hears of checkpoints loaded without a checksum to verify.
