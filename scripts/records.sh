@@ -102,3 +102,17 @@ restore_sweep() {
   [ -f "$(record_of "$1")/manifest.json" ] && [ ! -f "$1/manifest.json" ] || return 0
   copy_back "$1"
 }
+
+# claimed CLAIM CMD...: CMD run while this process holds the lock on the file CLAIM, and skipped
+# while another process holds it, so that lanes running the same list of work (two lanes of
+# scripts/table1.sh, or two of its processes) never run one item twice. The lock is the kernel's
+# (flock): it ends with the processes holding it, so a lane that is killed leaves no stale claim.
+claimed() {
+  local claim="$1"
+  shift
+  mkdir -p "$(dirname "$claim")"
+  (
+    flock -n 9 || exit 0
+    "$@"
+  ) 9> "$claim"
+}

@@ -5,7 +5,8 @@
 # must hold no checkpoint and read back in `peerrl report`. Then a sweep stopped in its second run
 # is carried, deleted and restored: run again, it must skip its finished run and end the second
 # with the weights of that run never stopped. Last, a finished run whose record was not kept yet is
-# carried with its final checkpoint, restored, evaluated and recorded.
+# carried with its final checkpoint, restored, evaluated and recorded. And an item claimed by one
+# process (scripts/table1.sh's lanes) is skipped by another until the first is done.
 # BIN names the peerrl binary [default: target/release/peerrl, built by `make test`].
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -96,4 +97,12 @@ keep_record "$finished"
 [ -f results/d4rl/lw/whole/evaluations/step_000030000-3-episodes.json ] &&
   [ ! -e results/d4rl/lw/whole/checkpoints ] ||
   fail "the evaluated run's record is not its summary and evaluation alone"
-echo "records_test: carried, restored, resumed to the same weights, recorded; a sweep and a finished run too"
+claimed runs/claims/item bash -c 'touch first; sleep 3' &
+holder=$!
+until [ -f first ]; do sleep 0.1; done
+claimed runs/claims/item touch second
+[ ! -e second ] || fail "a claimed item ran while another process held its claim"
+wait "$holder"
+claimed runs/claims/item touch second
+[ -e second ] || fail "a claimed item did not run once its claim was free"
+echo "records_test: carried, restored, resumed to the same weights, recorded; a sweep and a finished run too; claims"

@@ -17,7 +17,9 @@
 # hopper-medium, one seed, towards 300k.
 # The table, from the records of the finished runs:
 #   peerrl report --table --timing --q --eval-episodes 100 --plots docs/img/table1 results/d4rl/*-medium/*/
-# BIN names the peerrl binary; PARALLEL runs offline runs at once (default 1).
+# BIN names the peerrl binary. PARALLEL=N runs N lanes (default 1), each walking the list of
+# offline runs in order and taking the next one that is neither done nor taken by another lane;
+# a second table1.sh started beside a first shares the list the same way.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
@@ -81,57 +83,47 @@ evaluated_record() {
   has_record "$1" && [ -f "$(record_of "$1")/$(saved_eval "$2")" ]
 }
 
-# offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each evaluated every 5k steps over 10
-# episodes (Table 4's preset), then its final policy over 100 episodes
-# (RUN/evaluations/step_<STEPS>-100-episodes.json, what `report --eval-episodes 100` counts).
-# A finished run's record (scripts/records.sh) lands in results/d4rl/TASK/ALGO-sSEED, which is
-# committed; a run with a record and its 100-episode evaluation there is done, on whatever machine
-# trained it, and a run that scripts/carry.sh carried there goes on from its checkpoint (a
-# finished one only to its 100-episode evaluation).
+# offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each run on its own (offline_run) while
+# this lane holds its claim (records.sh `claimed`), so the lanes of PARALLEL, or a second
+# table1.sh, share the list without running one run twice.
 offline() {
-  local task="$1" algos="$2" steps="$3" seeds="${4:-0 1 2}"
+  local task="$1" algos="$2" steps="$3" seeds="${4:-0 1 2}" a s
   for a in $algos; do
-    local todo=""
     for s in $seeds; do
-      local run="runs/d4rl/$task/$a-s$s"
-      evaluated_record "$run" "$steps" && continue
-      restore "$run"
-      todo="$todo $s"
-    done
-    [ -n "$todo" ] || continue
-    DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$a" STEPS="$steps" SEEDS="$todo" \
-      BIN="$bin" PARALLEL="${PARALLEL:-1}" bash scripts/d4rl_compare.sh
-    for s in $todo; do
-      local run="runs/d4rl/$task/$a-s$s"
-      local saved
-      saved="$run/$(saved_eval "$steps")"
-      if [ -f "$run/summary.json" ] && [ ! -f "$saved" ]; then
-        "$bin" eval "$run" --episodes 100 --save >> "$run.log" 2>&1
-      fi
-      if [ -f "$saved" ]; then keep_record "$run"; fi
+      claimed "runs/claims/d4rl/$task/$a-s$s" offline_run "$task" "$a" "$steps" "$s"
     done
   done
 }
 
-offline hopper-medium "td3-bc pic-td3" 300000
-offline halfcheetah-medium epic 300000
-[ "$level" -ge 2 ] || exit 0
-offline walker2d-medium "td3-bc pic-td3" 300000
-offline halfcheetah-medium iql 300000
-offline hopper-medium iql 300000
-# Level 1's halfcheetah-medium TD3+BC and PIC-TD3 finished on a machine whose runs/ was lost
-# before records were kept (their scores are in docs/results.md): run again for their records.
-offline halfcheetah-medium "td3-bc pic-td3" 300000
-[ "$level" -ge 3 ] || exit 0
-offline halfcheetah-medium edac 100000
+# offline_run TASK ALGO STEPS SEED: the run runs/d4rl/TASK/ALGO-sSEED, evaluated every 5k steps over
+# 10 episodes (Table 4's preset), then its final policy over 100 episodes
+# (RUN/evaluations/step_<STEPS>-100-episodes.json, what `report --eval-episodes 100` counts).
+# Its record (scripts/records.sh) lands in results/d4rl/TASK/ALGO-sSEED, which is committed; a run
+# with a record and its 100-episode evaluation there is done, on whatever machine trained it, and
+# a run that scripts/carry.sh carried there goes on from its checkpoint (a finished one only to
+# its 100-episode evaluation).
+offline_run() {
+  local task="$1" a="$2" steps="$3" s="$4" run="runs/d4rl/$1/$2-s$4" saved
+  evaluated_record "$run" "$steps" && return 0
+  restore "$run"
+  DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$a" STEPS="$steps" SEEDS="$s" \
+    BIN="$bin" bash scripts/d4rl_compare.sh
+  saved="$run/$(saved_eval "$steps")"
+  [ -f "$saved" ] || "$bin" eval "$run" --episodes 100 --save >> "$run.log" 2>&1
+  keep_record "$run"
+}
 
 # extended TASK RUN STEPS: a copy of the finished run runs/d4rl/TASK/RUN in runs/d4rl-long/TASK/,
 # trained on to STEPS (so the Table 1 cell keeps its own run), then its final policy evaluated
 # over 100 episodes as the others are, and its record kept in results/d4rl-long/. The copy is
 # carried between machines as the other runs are; where neither it nor the finished run's
 # checkpoints are left (a new machine: a record holds no checkpoint), it trains from step 0 with
-# the settings of RUN's record.
+# the settings of RUN's record. It waits for RUN: it starts only once RUN has finished.
 extended() {
+  claimed "runs/claims/d4rl-long/$1/$2" extended_run "$@"
+}
+
+extended_run() {
   local task="$1" run="$2" steps="$3"
   local src="runs/d4rl/$task/$run" dest="runs/d4rl-long/$task/$run"
   local settings
@@ -139,8 +131,9 @@ extended() {
   evaluated_record "$dest" "$steps" && return 0
   restore "$dest"
   if ! grep -q "\"steps\": $steps," "$dest/summary.json" 2>/dev/null; then
-    if [ ! -d "$dest/checkpoints" ] && [ -f "$src/summary.json" ] && [ -d "$src/checkpoints" ]; then
-      copy_whole "$src" "$dest"
+    if [ ! -d "$dest/checkpoints" ]; then
+      [ -f "$src/summary.json" ] || has_record "$src" || return 0
+      if [ -f "$src/summary.json" ] && [ -d "$src/checkpoints" ]; then copy_whole "$src" "$dest"; fi
     fi
     if [ -d "$dest/checkpoints" ]; then
       "$bin" train --resume "$dest" --steps "$steps" --peer-cache runs/peer-cache --quiet \
@@ -159,7 +152,32 @@ extended() {
   [ -f "$saved" ] || "$bin" eval "$dest" --episodes 100 --save >> "$dest.log" 2>&1
   keep_record "$dest"
 }
-extended halfcheetah-medium edac-s0 300000
-extended hopper-medium td3-bc-s0 1000000
-extended hopper-medium pic-td3-s0 1000000
-offline hopper-medium epic 300000 0
+
+# lane: every offline run in the issue's order of priority, each skipped once done or while another
+# lane holds it.
+lane() {
+  offline hopper-medium "td3-bc pic-td3" 300000
+  offline halfcheetah-medium epic 300000
+  [ "$level" -ge 2 ] || return 0
+  offline walker2d-medium "td3-bc pic-td3" 300000
+  offline halfcheetah-medium iql 300000
+  offline hopper-medium iql 300000
+  # Level 1's halfcheetah-medium TD3+BC and PIC-TD3 finished on a machine whose runs/ was lost
+  # before records were kept (their scores are in docs/results.md): run again for their records.
+  offline halfcheetah-medium "td3-bc pic-td3" 300000
+  [ "$level" -ge 3 ] || return 0
+  offline halfcheetah-medium edac 100000
+  extended halfcheetah-medium edac-s0 300000
+  extended hopper-medium td3-bc-s0 1000000
+  extended hopper-medium pic-td3-s0 1000000
+  offline hopper-medium epic 300000 0
+}
+
+lanes=()
+for _ in $(seq "${PARALLEL:-1}"); do
+  lane &
+  lanes+=("$!")
+done
+status=0
+for pid in "${lanes[@]}"; do wait "$pid" || status=$?; done
+exit "$status"
