@@ -77,8 +77,9 @@ epic_reference() {
 }
 
 # n_corner BIN SWEEP_DIR: N ∈ {1, 2, 5} × δ ∈ {0, 1}, 3 seeds, 10k steps (the sweep resumes itself,
-# and goes on from what scripts/carry.sh carried). Its 18 runs' records are kept once the sweep
-# has finished.
+# and goes on from what scripts/carry.sh carried). Once the sweep has finished, its manifest, which
+# `peerrl report` reads, and its 18 runs' records are kept (carry_sweep, which finds nothing
+# unfinished to carry then).
 n_corner() {
   local kept
   kept="$({ find "$(record_of "$2")" -name summary.json 2>/dev/null || true; } | wc -l)"
@@ -87,7 +88,7 @@ n_corner() {
   "$1" sweep presets/studies/n.toml \
     --plan 'grid={ "sac_n.num_critics" = [1, 2, 5], "pic.delta" = [0.0, 1.0] }' \
     --set steps=10000 --set checkpoint_every=2500 --set eval_every=2500 --parallel 1 --out "$2"
-  find "$2" -name summary.json | while read -r summary; do keep_record "$(dirname "$summary")"; done
+  carry_sweep "$2"
 }
 
 # `reference_check.sh epic-references`: the three EPIC references alone, two at once, then the
