@@ -83,6 +83,13 @@ evaluated_record() {
   has_record "$1" && [ -f "$(record_of "$1")/$(saved_eval "$2")" ]
 }
 
+# evaluated_and_kept RUN STEPS: the finished RUN's final policy evaluated over 100 episodes (unless
+# it was), then its record kept.
+evaluated_and_kept() {
+  [ -f "$1/$(saved_eval "$2")" ] || "$bin" eval "$1" --episodes 100 --save >> "$1.log" 2>&1
+  keep_record "$1"
+}
+
 # offline TASK ALGOS STEPS [SEEDS]: 3 seeds by default, each run on its own (offline_run) while
 # this lane holds its claim (records.sh `claimed`), so the lanes of PARALLEL, or a second
 # table1.sh, share the list without running one run twice.
@@ -103,14 +110,12 @@ offline() {
 # a run that scripts/carry.sh carried there goes on from its checkpoint (a finished one only to
 # its 100-episode evaluation).
 offline_run() {
-  local task="$1" a="$2" steps="$3" s="$4" run="runs/d4rl/$1/$2-s$4" saved
+  local task="$1" a="$2" steps="$3" s="$4" run="runs/d4rl/$1/$2-s$4"
   evaluated_record "$run" "$steps" && return 0
   restore "$run"
   DATASET="runs/datasets/$task.hdf5" TASK="$task" ALGOS="$a" STEPS="$steps" SEEDS="$s" \
     BIN="$bin" bash scripts/d4rl_compare.sh
-  saved="$run/$(saved_eval "$steps")"
-  [ -f "$saved" ] || "$bin" eval "$run" --episodes 100 --save >> "$run.log" 2>&1
-  keep_record "$run"
+  evaluated_and_kept "$run" "$steps"
 }
 
 # extended TASK RUN STEPS: a copy of the finished run runs/d4rl/TASK/RUN in runs/d4rl-long/TASK/,
@@ -147,10 +152,7 @@ extended_run() {
       return 0
     fi
   fi
-  local saved
-  saved="$dest/$(saved_eval "$steps")"
-  [ -f "$saved" ] || "$bin" eval "$dest" --episodes 100 --save >> "$dest.log" 2>&1
-  keep_record "$dest"
+  evaluated_and_kept "$dest" "$steps"
 }
 
 # lane: every offline run in the issue's order of priority, each skipped once done or while another
