@@ -1,8 +1,9 @@
 //! The scores the paper reports, so that a report can put them beside ours: the mean
 //! D4RL-normalised score over five seeds of Tables 1 (Gym-MuJoCo), 2 (AntMaze) and 3 (Adroit) of
-//! "Efficient Offline RL via Peer-Influenced Constraint", for the algorithms peerrl has
-//! (the tables' SAC-RND, MSG, SAC-BC-N and RORL columns are left out). A dash in a table is a
-//! score the paper does not give.
+//! "Efficient Offline RL via Peer-Influenced Constraint", and of Table 6's walker2d rows (the
+//! appendix's Gym-MuJoCo table, whose other rows repeat Table 1's), for the algorithms peerrl has
+//! (the tables' SAC-RND, MSG, SAC-BC-N, RORL, EPIC-I and EPIC-II columns are left out). A dash in
+//! a table is a score the paper does not give.
 
 /// A dash in a table: a score the paper does not give.
 const DASH: f64 = f64::NAN;
@@ -14,8 +15,8 @@ struct Table {
     rows: &'static [(&'static str, &'static [f64])],
 }
 
-/// Tables 1 (Gym-MuJoCo), 2 (AntMaze) and 3 (Adroit).
-const TABLES: [Table; 3] = [
+/// Tables 1 (Gym-MuJoCo), 2 (AntMaze), 3 (Adroit) and 6 (walker2d, which Table 1 lacks).
+const TABLES: [Table; 4] = [
     Table {
         algos: &[
             "td3-bc", "iql", "cql", "prdc", "sac-n", "edac", "pic-td3", "epic",
@@ -120,6 +121,20 @@ const TABLES: [Table; 3] = [
             ),
         ],
     },
+    Table {
+        algos: &["prdc", "sac-n", "edac", "pic-td3", "epic"],
+        rows: &[
+            ("walker2d-random", &[5.0, 21.7, 16.6, 14.6, 22.4]),
+            ("walker2d-medium", &[85.2, 87.9, 92.5, 94.9, 95.9]),
+            ("walker2d-expert", &[DASH, 107.4, 115.1, 114.6, 117.7]),
+            (
+                "walker2d-medium-expert",
+                &[111.2, 116.7, 114.7, 114.4, 116.4],
+            ),
+            ("walker2d-medium-replay", &[92.0, 78.7, 87.1, 95.5, 95.2]),
+            ("walker2d-full-replay", &[DASH, 94.6, 99.8, 103.0, 107.4]),
+        ],
+    },
 ];
 
 /// The paper's task name of a dataset: D4RL's name without its version (`hopper-medium-v2`,
@@ -157,6 +172,8 @@ mod tests {
         assert_eq!(paper_score("antmaze-umaze-v2", "iql"), Some(83.3));
         assert_eq!(paper_score("pen-expert-v1", "bc"), Some(85.1));
         assert_eq!(paper_score("relocate-expert", "epic"), Some(108.4));
+        assert_eq!(paper_score("walker2d-medium-v2", "pic-td3"), Some(94.9));
+        assert_eq!(paper_score("walker2d-medium-replay", "sac-n"), Some(78.7));
     }
 
     #[test]
@@ -174,6 +191,7 @@ mod tests {
         assert_eq!(paper_score("hopper-expert", "sac-n"), Some(110.3));
         assert_eq!(paper_score("halfcheetah-full-replay", "epic"), Some(87.3));
         assert_eq!(paper_score("walker2d-medium", "td3-bc"), None);
+        assert_eq!(paper_score("walker2d-expert", "prdc"), None);
         assert_eq!(paper_score("pen-human", "sac-n"), None);
         assert_eq!(paper_score("lineworld-hard", "pic-td3"), None);
     }

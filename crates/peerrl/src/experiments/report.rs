@@ -845,7 +845,7 @@ pub fn sweep_to_markdown(report: &SweepReport) -> String {
     out += &first_seen(steps.iter().map(String::as_str)).join(", ");
     out.push('\n');
     if report.cells.iter().any(|c| c.paper.is_some()) {
-        out += "paper: the paper's Tables 1–3 (D4RL's dataset of the task's name, 1M steps, 5 seeds)\n";
+        out += "paper: the paper's Tables 1–3 and 6 (D4RL's dataset of the task's name, 1M steps, 5 seeds)\n";
     }
     out
 }
@@ -1410,7 +1410,10 @@ mod tests {
             table.contains("each run's final policy evaluated again over 100 episodes"),
             "{table}"
         );
-        assert!(table.contains("paper: the paper's Tables 1–3"), "{table}");
+        assert!(
+            table.contains("paper: the paper's Tables 1–3 and 6"),
+            "{table}"
+        );
     }
 
     #[test]
