@@ -97,8 +97,11 @@ def test_other_python_threads_run_while_it_trains(tmp_path):
     assert counted > 1000, counted
 
 
+# A process started from a shell's background job inherits SIGINT ignored, and Python then
+# installs no Ctrl-C handler; the run restores Python's own, as an interactive session has it.
 STOPPED_RUN = """
-import sys, peerrl
+import signal, sys, peerrl
+signal.signal(signal.SIGINT, signal.default_int_handler)
 peerrl.train(None, out=sys.argv[1], algo="bc", dataset="lineworld-easy", steps=10**8,
              eval_every=500, log_every=500, eval_episodes=1, **{"bc.hidden": [8]})
 """
@@ -108,14 +111,18 @@ def test_ctrl_c_stops_the_run_at_a_checkpoint_to_resume_from(tmp_path):
     out = tmp_path / "stopped"
     command = [sys.executable, "-c", STOPPED_RUN, str(out)]
     with subprocess.Popen(command, stderr=subprocess.PIPE, text=True) as run:
+        # A run that does not stop is killed, so the test fails instead of waiting 10^8 steps.
+        watchdog = threading.Timer(120, run.kill)
+        watchdog.start()
         try:
             for line in run.stderr:
                 if "evaluation at step" in line:
                     run.send_signal(signal.SIGINT)
                     break
             rest = run.stderr.read()
-            assert run.wait(timeout=120) != 0
+            assert run.wait() != 0
         finally:
+            watchdog.cancel()
             run.kill()
     assert "KeyboardInterrupt: stopped on request after step" in rest, rest
     checkpoints = sorted((out / "checkpoints").glob("step_*.json"))
