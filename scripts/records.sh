@@ -48,6 +48,9 @@ keep_record() {
 carry() {
   local run="$1" newest bytes summary=""
   has_record "$run" && [ ! -d "$(record_of "$run")/checkpoints" ] && return 0
+  # A run that has just started has no checkpoints directory yet, and `find` on it would fail
+  # the caller's `set -e` and stop it before the runs after this one.
+  [ -d "$run/checkpoints" ] || return 0
   [ -f "$run/summary.json" ] && summary=summary.json
   newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' 2>/dev/null | sort | tail -n 1)"
   [ -n "$newest" ] || return 0

@@ -6,7 +6,8 @@
 # is carried, deleted and restored: run again, it must skip its finished run and end the second
 # with the weights of that run never stopped. Last, a finished run whose record was not kept yet is
 # carried with its final checkpoint, restored, evaluated and recorded. And an item claimed by one
-# process (scripts/table1.sh's lanes) is skipped by another until the first is done.
+# process (scripts/table1.sh's lanes) is skipped by another until the first is done. A run that
+# has no checkpoint yet is not carried, and does not stop the carrying.
 # BIN names the peerrl binary [default: target/release/peerrl, built by `make test`].
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -35,6 +36,13 @@ carry "$run"
 [ "$(find results/d4rl/lw/td3-bc-s0/checkpoints -name 'step_*.json' | wc -l)" -eq 1 ] ||
   fail "the carried run does not hold exactly its newest checkpoint"
 ! has_record "$run" || fail "a carried run counts as finished"
+mkdir -p runs/d4rl/lw/just-started
+cp "$run/config.toml" runs/d4rl/lw/just-started/
+went_on=$(bash -c 'set -euo pipefail; source "$1"; carry "$2"; echo went-on' _ \
+  "$root/scripts/records.sh" runs/d4rl/lw/just-started 2>&1) || true
+[ "$went_on" = went-on ] || fail "carry stopped scripts/carry.sh at a run with no checkpoints yet"
+[ ! -e results/d4rl/lw/just-started ] || fail "a run with no checkpoint was carried"
+rm -rf runs/d4rl/lw/just-started
 rm -rf runs/d4rl/lw/td3-bc-s0
 restore "$run"
 [ -d "$run/checkpoints" ] || fail "nothing restored"
