@@ -31,8 +31,8 @@ pub struct ReportArgs {
     /// per algorithm), with training curves per dataset drawn into --plots.
     #[arg(long)]
     table: bool,
-    /// Also the training time of each cell (the paper's Fig. 11); with a sweep or --table, of
-    /// finished runs.
+    /// Also the training time of each cell (the paper's Fig. 11) and the CPUs its runs trained
+    /// on; with a sweep or --table, of finished runs.
     #[arg(long, conflicts_with = "at_step")]
     timing: bool,
     /// Also each cell's Q on the dataset actions (and PIC's Q(s, a*)) against the data's

@@ -33,7 +33,7 @@ use crate::run::config::build_algorithm;
 use crate::run::train::{
     STREAM_BATCHES, STREAM_NOISE, TrainOptions, TrainingSetup, build_candidates, updates_view,
 };
-use crate::run::{RunError, TrainConfig, checkpoint, datasets};
+use crate::run::{RunError, TrainConfig, checkpoint, datasets, machine};
 
 /// What to measure.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -254,6 +254,10 @@ pub struct BenchReport {
     /// Rayon worker threads (the peer index build uses them all, and updates split their large
     /// matrix products, independent networks and long element-wise passes over them).
     pub threads: usize,
+    /// The CPU measured on ([`crate::run::machine::cpu`]; empty in reports written before it
+    /// was recorded).
+    #[serde(default)]
+    pub cpu: String,
     /// One row per algorithm.
     pub rows: Vec<BenchRow>,
     /// Steps per second of each environment asked for, in order.
@@ -397,6 +401,7 @@ pub fn bench(config: &BenchConfig, options: &TrainOptions) -> Result<BenchReport
         dataset_shape,
         peer_index_peak_rss_bytes,
         threads: rayon::current_num_threads(),
+        cpu: machine::cpu(),
         rows,
         env_rows,
     })
@@ -526,6 +531,9 @@ impl BenchReport {
             .filter_map(|row| row.checkpoint.as_ref().map(|source| (row, source)))
             .collect();
         let mut out = String::new();
+        if !self.cpu.is_empty() {
+            out += &format!("CPU: {}, {} threads\n\n", self.cpu, self.threads);
+        }
         if !fresh.is_empty() {
             let (transitions, obs_dim, act_dim) = self.dataset_shape;
             let dataset = match &c.dataset {

@@ -509,6 +509,8 @@ pub struct SweepCell {
     pub seconds: f64,
     /// Mean gradient steps per second.
     pub steps_per_second: f64,
+    /// The CPUs its runs trained on, each once in first-seen order (see [`CellCpus`]).
+    pub cpus: CellCpus,
     /// Mean seconds spent building the peer index, for PIC algorithms.
     pub peer_index_seconds: Option<f64>,
     /// The paper's score for this algorithm on this task, if its tables give one.
@@ -516,6 +518,56 @@ pub struct SweepCell {
     /// Q against the data's returns at the last logged step of the cell's runs, where their
     /// `train.csv` logs them.
     pub q: QDiagnosis,
+}
+
+/// The CPUs a cell's runs trained on, from their summaries' `cpus`; timings compare only
+/// within one CPU.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CellCpus {
+    /// Each CPU recorded, once, in first-seen order.
+    pub recorded: Vec<String>,
+    /// Runs whose summaries predate the record and name none.
+    pub unrecorded_runs: usize,
+}
+
+impl CellCpus {
+    /// Gathers the CPUs of `summaries`.
+    pub fn of<'a>(summaries: impl IntoIterator<Item = &'a TrainSummary>) -> Self {
+        let mut cpus = Self::default();
+        for summary in summaries {
+            if summary.cpus.is_empty() {
+                cpus.unrecorded_runs += 1;
+            }
+            for cpu in &summary.cpus {
+                if !cpus.recorded.contains(cpu) {
+                    cpus.recorded.push(cpu.clone());
+                }
+            }
+        }
+        cpus
+    }
+
+    /// Whether timings of the two cells are known to come from different CPUs: each names some,
+    /// and they are not the one same CPU.
+    pub fn differ_from(&self, other: &Self) -> bool {
+        let unknown = self.recorded.is_empty() || other.recorded.is_empty();
+        let one_same = self.recorded.len() == 1 && self.recorded == other.recorded;
+        !unknown && !one_same
+    }
+
+    /// The CPUs as a table cell: "AMD EPYC, AVX-512", several joined by "; ", and how many runs
+    /// name none.
+    pub fn describe(&self) -> String {
+        let mut parts = self.recorded.clone();
+        if self.unrecorded_runs > 0 {
+            parts.push(if parts.is_empty() {
+                "not recorded".to_string()
+            } else {
+                format!("{} runs not recorded", self.unrecorded_runs)
+            });
+        }
+        parts.join("; ")
+    }
 }
 
 /// Whether the critics overestimate, from the last row of each run's `train.csv`: mean ± std
@@ -746,6 +798,7 @@ pub fn summarize_sweep(
             std,
             seconds: average(&|s| s.seconds),
             steps_per_second: average(&|s| s.steps_per_second),
+            cpus: CellCpus::of(summaries.iter().copied()),
             peer_index_seconds: (!peer.is_empty()).then(|| mean_std(&peer).0),
             paper: match kind {
                 ScoreKind::Normalized => paper_score(&dataset, &summaries[0].algo),
@@ -782,6 +835,7 @@ fn summary_at_step(run: &SweepRun, step: u64, eval: EvalResult) -> TrainSummary 
         steps: step,
         seconds: f64::NAN,
         steps_per_second: f64::NAN,
+        cpus: Vec::new(),
         peer_index_seconds: None,
         mean_candidates: None,
         final_eval: Some(eval),
@@ -879,34 +933,44 @@ pub fn q_to_markdown(report: &SweepReport) -> String {
     out
 }
 
-/// Training time per cell beside its score (the paper's Fig. 11), from the runs' own summaries;
-/// "× TD3+BC" is the time per gradient step over that of the dataset's `td3-bc` cell, if the
-/// sweep has one.
+/// Training time per cell beside its score (the paper's Fig. 11), from the runs' own summaries,
+/// with the CPUs they ran on; "× TD3+BC" is the time per gradient step over that of the
+/// dataset's `td3-bc` cell, if the sweep has one and the two did not run on different CPUs.
 pub fn timing_to_markdown(report: &SweepReport) -> String {
     let mut out = String::from(
-        "| dataset | algorithm | runs | steps | wall-clock per run (s) | steps/s | × TD3+BC per step | peer index (s) | score |\n|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| dataset | algorithm | runs | steps | wall-clock per run (s) | steps/s | × TD3+BC per step | peer index (s) | score | CPU |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
+    let mut mixed = false;
     for c in &report.cells {
         let peer = c
             .peer_index_seconds
             .map_or("—".to_string(), |s| format!("{s:.2}"));
-        let relative = report
+        let relative = match report
             .cells
             .iter()
             .find(|r| r.dataset == c.dataset && r.cell == "td3-bc")
-            .map_or("—".to_string(), |r| {
-                format!("{:.2}", r.steps_per_second / c.steps_per_second)
-            });
+        {
+            Some(r) if r.cpus.differ_from(&c.cpus) => {
+                mixed = true;
+                "—".to_string()
+            }
+            Some(r) => format!("{:.2}", r.steps_per_second / c.steps_per_second),
+            None => "—".to_string(),
+        };
         out += &format!(
-            "| {} | {} | {} | {} | {:.1} | {:.0} | {relative} | {peer} | {:.1} |\n",
+            "| {} | {} | {} | {} | {:.1} | {:.0} | {relative} | {peer} | {:.1} | {} |\n",
             c.dataset,
             c.cell,
             c.seeds.len(),
             c.steps,
             c.seconds,
             c.steps_per_second,
-            c.mean
+            c.mean,
+            c.cpus.describe()
         );
+    }
+    if mixed {
+        out += "\n× TD3+BC is left out where the two cells ran on different CPUs\n";
     }
     out
 }
@@ -1379,6 +1443,7 @@ mod tests {
             iqm: 61.0,
             seconds: 1.0,
             steps_per_second: 10.0,
+            cpus: CellCpus::default(),
             peer_index_seconds: None,
             paper,
             q: QDiagnosis::default(),
@@ -1422,6 +1487,82 @@ mod tests {
         assert_eq!(interquartile_mean(&[100.0, 1.0, 2.0, 3.0, -50.0]), 2.0);
         assert_eq!(interquartile_mean(&[8.0, 1.0, 2.0, 4.0]), 3.0);
         assert_eq!(interquartile_mean(&[5.0]), 5.0);
+    }
+
+    #[test]
+    fn timing_compares_a_cell_with_td3_bc_only_where_they_ran_on_one_cpu() {
+        let cpus = |recorded: &[&str], unrecorded_runs| CellCpus {
+            recorded: recorded.iter().map(|c| c.to_string()).collect(),
+            unrecorded_runs,
+        };
+        let cell = |name: &str, steps_per_second, cpus| SweepCell {
+            dataset: "halfcheetah-medium".to_string(),
+            cell: name.to_string(),
+            kind: ScoreKind::Normalized,
+            seeds: vec![0],
+            steps: 10,
+            scores: vec![40.0],
+            mean: 40.0,
+            std: 0.0,
+            iqm: 40.0,
+            seconds: 1.0,
+            steps_per_second,
+            cpus,
+            peer_index_seconds: None,
+            paper: None,
+            q: QDiagnosis::default(),
+        };
+        let report = |cells| SweepReport {
+            name: "s".to_string(),
+            cells,
+            evaluation: Evaluation::Saved(100),
+            at_step: None,
+            unfinished: Vec::new(),
+            unevaluated: Vec::new(),
+        };
+        let row = |timing: &str, name: &str| {
+            timing
+                .lines()
+                .find(|l| l.starts_with(&format!("| halfcheetah-medium | {name} |")))
+                .unwrap()
+                .to_string()
+        };
+        let zen = "AMD EPYC, AVX-512";
+        let timing = timing_to_markdown(&report(vec![
+            cell("td3-bc", 200.0, cpus(&[zen], 0)),
+            cell("edac", 20.0, cpus(&[zen], 0)),
+            cell("iql", 100.0, cpus(&[], 3)),
+        ]));
+        assert!(
+            row(&timing, "edac").ends_with("| 10.00 | — | 40.0 | AMD EPYC, AVX-512 |"),
+            "{timing}"
+        );
+        assert!(
+            row(&timing, "iql").ends_with("| 2.00 | — | 40.0 | not recorded |"),
+            "{timing}"
+        );
+        assert!(!timing.contains("different CPUs"), "{timing}");
+
+        let timing = timing_to_markdown(&report(vec![
+            cell("td3-bc", 200.0, cpus(&[zen], 1)),
+            cell("epic", 20.0, cpus(&["AMD EPYC, AVX2"], 0)),
+            cell("pic-td3", 100.0, cpus(&["AMD EPYC, AVX2", zen], 0)),
+        ]));
+        assert!(
+            row(&timing, "td3-bc")
+                .ends_with("| 1.00 | — | 40.0 | AMD EPYC, AVX-512; 1 runs not recorded |"),
+            "{timing}"
+        );
+        assert!(row(&timing, "epic").contains("| 20 | — | — |"), "{timing}");
+        assert!(
+            row(&timing, "pic-td3")
+                .ends_with("| — | — | 40.0 | AMD EPYC, AVX2; AMD EPYC, AVX-512 |"),
+            "{timing}"
+        );
+        assert!(
+            timing.ends_with("× TD3+BC is left out where the two cells ran on different CPUs\n"),
+            "{timing}"
+        );
     }
 
     #[test]
@@ -1502,6 +1643,11 @@ mod tests {
             "{timing}"
         );
         assert!(td3_bc_row.contains("| 1.00 | — |"), "{timing}");
+        assert!(
+            td3_bc_row.ends_with(&format!("| {} |", crate::run::machine::cpu())),
+            "{timing}"
+        );
+        assert!(!timing.contains("different CPUs"), "{timing}");
 
         let plots = plot_sweep_curves(&manifest, &report, &manifest.out.join("plots")).unwrap();
         assert_eq!(

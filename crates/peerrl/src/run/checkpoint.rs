@@ -87,6 +87,10 @@ pub struct ResumeState {
     /// checkpoints written before it was kept, whose runs then count only their last process).
     #[serde(default)]
     pub seconds: f64,
+    /// The CPUs of the processes that trained the run so far ([`super::machine::cpu`]), each
+    /// once, in the order they came (empty in checkpoints written before they were kept).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cpus: Vec<String>,
     /// Whether the run wrote this checkpoint off its schedule because it was asked to stop
     /// (`control.rs`); the resumed run removes it once it has written a newer one.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
@@ -749,6 +753,7 @@ mod tests {
             }],
             update_seconds: 0.5,
             seconds: 0.75,
+            cpus: vec!["AMD EPYC, AVX-512".to_string()],
             stopped_early: true,
             a_star_probe: vec![0, 2],
         };

@@ -15,6 +15,7 @@ pub mod config;
 pub mod control;
 pub mod datasets;
 pub mod finetune;
+pub mod machine;
 pub mod online;
 mod peer_cache;
 pub mod policy;

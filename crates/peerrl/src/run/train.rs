@@ -28,6 +28,7 @@ use super::config::build_algorithm;
 use super::control::StopSignal;
 use super::control::{Progress, ProgressSink};
 use super::datasets::{self, LoadedDataset};
+use super::machine;
 use super::peer_cache;
 use super::rollout::{EvalResult, evaluate, evaluation_seed};
 use super::run_dir::MetricsLog;
@@ -80,6 +81,12 @@ pub struct TrainSummary {
     pub seconds: f64,
     /// Gradient steps per second, evaluation excluded.
     pub steps_per_second: f64,
+    /// The CPUs of the processes that trained the run ([`super::machine::cpu`]), each once, in
+    /// the order they came: more than one where it was resumed on another machine, whose
+    /// timing then mixes them (a run resumed from a checkpoint that predates this list holds
+    /// only the processes since; empty in summaries written before it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cpus: Vec<String>,
     /// Seconds spent building the peer index, for PIC algorithms.
     pub peer_index_seconds: Option<f64>,
     /// Mean candidate-set size |A'| per state, for PIC algorithms.
@@ -473,6 +480,7 @@ fn run_loop(
     let mut counts: Vec<u64> = Vec::new();
     let mut update_seconds = 0.0;
     let mut seconds_before = 0.0;
+    let mut cpus = Vec::new();
     let mut first_step = 1;
     let mut last_checkpoint = PathBuf::new();
     let mut log = match &resume_from {
@@ -495,11 +503,16 @@ fn run_loop(
             }
             update_seconds = state.update_seconds;
             seconds_before = state.seconds;
+            cpus = state.cpus;
             first_step = checkpoint.sidecar.step + 1;
             last_checkpoint = path.clone();
             MetricsLog::reopen(out_dir, checkpoint.sidecar.step)?
         }
     };
+    let this_cpu = machine::cpu();
+    if !cpus.contains(&this_cpu) {
+        cpus.push(this_cpu);
+    }
     let saved_probe = resume_from
         .as_ref()
         .and_then(|(_, c)| c.sidecar.resume.as_ref())
@@ -627,6 +640,7 @@ fn run_loop(
                     .collect(),
                 update_seconds,
                 seconds: seconds_before + started.elapsed().as_secs_f64(),
+                cpus: cpus.clone(),
                 stopped_early: !scheduled,
                 a_star_probe: probe.last().to_vec(),
             };
@@ -672,6 +686,7 @@ fn run_loop(
         steps: config.steps,
         seconds: seconds_before + started.elapsed().as_secs_f64(),
         steps_per_second: config.steps as f64 / update_seconds.max(1e-12),
+        cpus,
         peer_index_seconds,
         mean_candidates,
         final_eval,
@@ -897,6 +912,27 @@ mod tests {
             eval_rows.lines().count(),
             2,
             "the final evaluation is logged once"
+        );
+    }
+
+    #[test]
+    fn a_run_resumed_on_another_cpu_names_both_in_its_summary() {
+        let root = tempfile::tempdir().expect("temp dir");
+        let run = root.path().join("run");
+        let options = TrainOptions::default();
+        let straight = train(&tiny_config(AlgoName::Td3Bc), &run, &options).expect("trains");
+        assert_eq!(straight.cpus, [machine::cpu()]);
+        fs::remove_file(run.join("summary.json")).expect("summary removed");
+        let point = find_resume_point(&run).expect("a resume point");
+        let mut sidecar: serde_json::Value =
+            serde_json::from_slice(&fs::read(&point.sidecar_path).expect("reads")).expect("JSON");
+        sidecar["resume"]["cpus"] = serde_json::json!(["Another CPU, AVX2"]);
+        fs::write(&point.sidecar_path, sidecar.to_string()).expect("writes");
+        let resumed =
+            resume(find_resume_point(&run).expect("a resume point"), &options).expect("resumes");
+        assert_eq!(
+            resumed.cpus,
+            ["Another CPU, AVX2".to_string(), machine::cpu()]
         );
     }
 
