@@ -563,7 +563,12 @@ impl CellCpus {
             parts.push(if parts.is_empty() {
                 "not recorded".to_string()
             } else {
-                format!("{} runs not recorded", self.unrecorded_runs)
+                let runs = if self.unrecorded_runs == 1 {
+                    "run"
+                } else {
+                    "runs"
+                };
+                format!("{} {runs} not recorded", self.unrecorded_runs)
             });
         }
         parts.join("; ")
@@ -1550,7 +1555,7 @@ mod tests {
         ]));
         assert!(
             row(&timing, "td3-bc")
-                .ends_with("| 1.00 | — | 40.0 | AMD EPYC, AVX-512; 1 runs not recorded |"),
+                .ends_with("| 1.00 | — | 40.0 | AMD EPYC, AVX-512; 1 run not recorded |"),
             "{timing}"
         );
         assert!(row(&timing, "epic").contains("| 20 | — | — |"), "{timing}");
