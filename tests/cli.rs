@@ -455,6 +455,11 @@ fn bench_reports_every_algorithm() {
     );
     assert!(text.contains("peer index build"), "{text}");
     assert!(
+        text.lines()
+            .any(|line| line.starts_with("CPU: ") && line.ends_with(" threads")),
+        "the benchmark names its CPU: {text}"
+    );
+    assert!(
         text.contains("| environment | steps/s |\n|---|---:|\n| lineworld | "),
         "{text}"
     );
@@ -493,6 +498,10 @@ fn bench_profile_splits_each_step_into_phases() {
     assert!(stdout(&output).contains("| phase | ms/step | share | GFLOP/s |"));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        report["cpu"].as_str().is_some_and(|cpu| !cpu.is_empty()),
+        "{report}"
+    );
     for row in report["rows"].as_array().unwrap() {
         let phases = row["profile"]["phases"].as_array().unwrap();
         let name = |p: &serde_json::Value| p["name"].as_str().unwrap().to_string();
