@@ -52,7 +52,7 @@ carry() {
   # the caller's `set -e` and stop it before the runs after this one.
   [ -d "$run/checkpoints" ] || return 0
   [ -f "$run/summary.json" ] && summary=summary.json
-  newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' 2>/dev/null | sort | tail -n 1)"
+  newest="$(find "$run/checkpoints" -maxdepth 1 -name 'step_*.json' | sort | tail -n 1)"
   [ -n "$newest" ] || return 0
   bytes="$(stat -c %s "${newest%.json}.safetensors")"
   if [ "$bytes" -gt $((${CARRY_MAX_MB:-10} * 1024 * 1024)) ]; then

@@ -532,19 +532,14 @@ pub struct CellCpus {
 
 impl CellCpus {
     /// Gathers the CPUs of `summaries`.
-    pub fn of<'a>(summaries: impl IntoIterator<Item = &'a TrainSummary>) -> Self {
-        let mut cpus = Self::default();
-        for summary in summaries {
-            if summary.cpus.is_empty() {
-                cpus.unrecorded_runs += 1;
-            }
-            for cpu in &summary.cpus {
-                if !cpus.recorded.contains(cpu) {
-                    cpus.recorded.push(cpu.clone());
-                }
-            }
+    pub fn of(summaries: &[&TrainSummary]) -> Self {
+        let named = summaries
+            .iter()
+            .flat_map(|s| s.cpus.iter().map(String::as_str));
+        Self {
+            recorded: first_seen(named).into_iter().map(String::from).collect(),
+            unrecorded_runs: summaries.iter().filter(|s| s.cpus.is_empty()).count(),
         }
-        cpus
     }
 
     /// Whether timings of the two cells are known to come from different CPUs: each names some,
@@ -803,7 +798,7 @@ pub fn summarize_sweep(
             std,
             seconds: average(&|s| s.seconds),
             steps_per_second: average(&|s| s.steps_per_second),
-            cpus: CellCpus::of(summaries.iter().copied()),
+            cpus: CellCpus::of(&summaries),
             peer_index_seconds: (!peer.is_empty()).then(|| mean_std(&peer).0),
             paper: match kind {
                 ScoreKind::Normalized => paper_score(&dataset, &summaries[0].algo),
